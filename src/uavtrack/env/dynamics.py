@@ -1,0 +1,85 @@
+"""Kinematics of the UAV and of the ground target, on batches of N worlds (leading axis N).
+
+Both environments call these functions, so one world and a batch of worlds obey the same code.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from uavtrack.config import WorldConfig
+
+# Column layout of the state arrays, shared with the ``info["uav"]`` / ``info["target"]`` contract.
+X, Y, HEADING, SPEED = 0, 1, 2, 3
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
+    """Wrap to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def uav_step(
+    uav: np.ndarray, accel: np.ndarray, yaw_rate: np.ndarray, wind: np.ndarray, cfg: WorldConfig
+) -> np.ndarray:
+    """Semi-implicit Euler step of x' = v cos(phi) + w_x, y' = v sin(phi) + w_y, phi' = omega, v' = a.
+
+    Speed and heading are updated first and the position moves with the new ones (SPEC 1.1).
+    """
+    dt = cfg.dt
+    speed = np.clip(uav[:, SPEED] + accel * dt, cfg.v_min, cfg.v_max)
+    heading = wrap_angle(uav[:, HEADING] + yaw_rate * dt)
+    x = uav[:, X] + (speed * np.cos(heading) + wind[:, 0]) * dt
+    y = uav[:, Y] + (speed * np.sin(heading) + wind[:, 1]) * dt
+    return np.stack([x, y, heading, speed], axis=1)
+
+
+def target_step(target: np.ndarray, turn_rate: np.ndarray, dt: float) -> np.ndarray:
+    """Exact constant-turn step (a straight line where ``turn_rate`` is 0) at constant speed.
+
+    Integrating the arc exactly makes the path independent of dt: after any number of steps the
+    target lies on the closed-form CV line or CT circle.
+    """
+    x, y, h, v = target[:, X], target[:, Y], target[:, HEADING], target[:, SPEED]
+    h_new = h + turn_rate * dt
+    turning = np.abs(turn_rate) > 1e-12
+    safe_rate = np.where(turning, turn_rate, 1.0)
+    dx = np.where(turning, v / safe_rate * (np.sin(h_new) - np.sin(h)), v * np.cos(h) * dt)
+    dy = np.where(turning, v / safe_rate * (np.cos(h) - np.cos(h_new)), v * np.sin(h) * dt)
+    return np.stack([x + dx, y + dy, wrap_angle(h_new), v], axis=1)
+
+
+def sample_turn_schedule(rng: np.random.Generator, cfg: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The target's turn rate for a whole episode, drawn at reset: (segment end steps, rates).
+
+    'cv': one straight segment. 'ct': one turn rate uniform in +-target_omega_max. 'random':
+    segments of uniform length in [segment_min, segment_max] (whole steps), each CT with
+    probability ct_probability (rate uniform in +-target_omega_max), else CV. Drawing the whole
+    schedule at reset keeps ``step`` free of random draws, so a batch of worlds steps without a
+    Python loop and still matches single worlds seeded alike.
+    """
+    horizon = cfg.max_steps
+    if cfg.target_motion == "cv":
+        return np.array([horizon]), np.zeros(1)
+    if cfg.target_motion == "ct":
+        rate = rng.uniform(-cfg.target_omega_max, cfg.target_omega_max)
+        return np.array([horizon]), np.array([rate])
+    lo, hi = round(cfg.segment_min / cfg.dt), round(cfg.segment_max / cfg.dt)
+    count = schedule_length(cfg)
+    lengths = rng.integers(lo, hi + 1, size=count)
+    is_ct = rng.random(count) < cfg.ct_probability
+    rates = np.where(is_ct, rng.uniform(-cfg.target_omega_max, cfg.target_omega_max, count), 0.0)
+    return np.cumsum(lengths), rates
+
+
+def schedule_length(cfg: WorldConfig) -> int:
+    """Number of segments in a turn schedule: enough of the shortest ones to cover an episode."""
+    if cfg.target_motion != "random":
+        return 1
+    return -(-cfg.max_steps // round(cfg.segment_min / cfg.dt))
+
+
+def scheduled_turn_rate(seg_end: np.ndarray, rates: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """Turn rate of each world at integer time step ``step`` (shape (N,)), from (N, S) schedules."""
+    segment = (step[:, None] >= seg_end).sum(axis=1)
+    segment = np.minimum(segment, seg_end.shape[1] - 1)
+    return np.take_along_axis(rates, segment[:, None], axis=1)[:, 0]

@@ -1,0 +1,277 @@
+"""Crash-safe file writing: atomic replace for bytes, text, JSON and metrics CSV files.
+
+Every writer puts the data in a temporary file in the target's directory, flushes and fsyncs
+it, renames it over the target with ``os.replace`` and fsyncs the directory. A reader sees the
+old file or the new one, never a partial one; on failure the temporary file is removed and the
+old file is left as it was.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import errno
+import io
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "AtomicCsvWriter",
+    "append_csv_rows",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "atomic_write_text",
+    "read_csv",
+    "to_jsonable",
+]
+
+# Read once at import: os.umask can only be queried by setting it, which is not thread-safe.
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+# Filesystems that cannot fsync a directory answer with one of these; the rename itself is done.
+_DIR_FSYNC_UNSUPPORTED = {errno.EINVAL, errno.ENOTSUP, errno.EBADF, errno.EACCES}
+
+
+def _path_error(exc: OSError, path: Path) -> OSError:
+    """An OSError of the same kind (errno preserved) whose message names ``path``."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    if exc.errno is not None:
+        # OSError(errno, ...) picks the matching subclass (FileNotFoundError, PermissionError...).
+        return OSError(exc.errno, f"cannot write {path} atomically: {reason}", str(path))
+    return OSError(f"cannot write {path} atomically: {reason}")
+
+
+def _fsync_directory(directory: Path) -> None:
+    if os.name != "posix":
+        return
+    fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        os.fsync(fd)
+    except OSError as exc:
+        if exc.errno not in _DIR_FSYNC_UNSUPPORTED:
+            raise
+    finally:
+        os.close(fd)
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Replace ``path`` with ``data`` atomically and durably; return the path.
+
+    The new file keeps the mode of the file it replaces (or gets the usual umask mode).
+    Raises an ``OSError`` (same errno, message naming ``path``) when the write fails; the
+    previous content of ``path`` is then untouched and no temporary file is left behind.
+    """
+    path = Path(path)
+    directory = path.parent
+    tmp_name: str | None = None
+    try:
+        try:
+            mode = path.stat().st_mode & 0o7777
+        except FileNotFoundError:
+            mode = 0o666 & ~_UMASK
+        with tempfile.NamedTemporaryFile(
+            dir=directory, prefix=f".{path.name}.", suffix=".tmp", delete=False
+        ) as tmp:
+            tmp_name = tmp.name
+            tmp.write(data)
+            tmp.flush()
+            if hasattr(os, "fchmod"):  # NamedTemporaryFile creates 0600; match a normal file
+                os.fchmod(tmp.fileno(), mode)
+            os.fsync(tmp.fileno())
+        os.replace(tmp_name, path)
+        tmp_name = None
+        _fsync_directory(directory)
+    except OSError as exc:
+        raise _path_error(exc, path) from exc
+    finally:
+        if tmp_name is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp_name)
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str, encoding: str = "utf-8") -> Path:
+    """Replace ``path`` with ``text`` atomically (no newline translation); return the path."""
+    return atomic_write_bytes(path, text.encode(encoding))
+
+
+def to_jsonable(obj: Any, _where: str = "") -> Any:
+    """Return ``obj`` as plain JSON types: numpy scalars/arrays become numbers/lists,
+    tuples become lists, paths become strings, integer keys become strings.
+
+    Raises ``ValueError`` naming the offending key for NaN or infinite floats (JSON has no
+    such numbers) and ``TypeError`` naming it for values JSON cannot hold.
+    """
+    where = _where or "<root>"
+    if obj is None or isinstance(obj, bool | str):
+        return obj
+    if isinstance(obj, int):
+        return int(obj)
+    if isinstance(obj, float):
+        if not math.isfinite(obj):
+            raise ValueError(f"non-finite float {obj!r} at {where} cannot be written as JSON")
+        return float(obj)
+    if isinstance(obj, np.ndarray):
+        if obj.dtype.kind == "f" and not np.isfinite(obj).all():
+            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(obj))[0])
+            index = "".join(f"[{i}]" for i in bad)
+            raise ValueError(
+                f"non-finite float {obj[bad]!r} at {_where}{index} cannot be written as JSON"
+            )
+        if obj.dtype.kind in "biuf":
+            return obj.tolist()
+        return to_jsonable(obj.tolist(), _where)
+    if isinstance(obj, np.generic):
+        return to_jsonable(obj.item(), _where)
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if isinstance(obj, Mapping):
+        out: dict[str, Any] = {}
+        for key, value in obj.items():
+            if isinstance(key, np.integer | int) and not isinstance(key, bool):
+                key = str(int(key))
+            if not isinstance(key, str):
+                raise TypeError(f"JSON object key {key!r} at {where} is not a string")
+            out[key] = to_jsonable(value, f"{_where}.{key}" if _where else key)
+        return out
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v, f"{_where}[{i}]") for i, v in enumerate(obj)]
+    raise TypeError(f"value of type {type(obj).__name__} at {where} cannot be written as JSON")
+
+
+def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> Path:
+    """Write ``obj`` as JSON (sorted keys, indent 2, trailing newline) atomically.
+
+    The whole object is converted before the file is touched, so a ``ValueError`` for a
+    non-finite float (or ``TypeError``) leaves an existing file unchanged.
+    """
+    text = json.dumps(to_jsonable(obj), sort_keys=True, indent=2, allow_nan=False) + "\n"
+    return atomic_write_text(path, text)
+
+
+# --- metrics CSV -----------------------------------------------------------------------------
+#
+# Design: the writer keeps all rows in memory and every flush() rewrites the whole file with
+# atomic_write_bytes. Appending in place (even with fsync) can leave a torn last line after a
+# crash, and a reader plotting a live run can see half a row; an atomic rewrite means the file
+# on disk is always a complete CSV. Runs log at most a few thousand short rows (~100 bytes
+# each), so a rewrite is a few hundred kB and milliseconds, cheap next to an episode.
+
+
+def _csv_cell(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, bool):
+        return int(value)  # 0/1, so the file loads with numpy as well as csv
+    return value
+
+
+def _format_rows(header: Sequence[str], rows: Iterable[Sequence[str]]) -> bytes:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    return buffer.getvalue().encode("utf-8")
+
+
+def read_csv(path: str | os.PathLike[str]) -> tuple[list[str], list[list[str]]]:
+    """Return ``(header, rows)`` of a CSV file, cells as strings."""
+    with open(path, newline="", encoding="utf-8") as f:
+        lines = list(csv.reader(f))
+    if not lines:
+        raise ValueError(f"{path} is empty: no CSV header")
+    return lines[0], lines[1:]
+
+
+class AtomicCsvWriter:
+    """Collects metric rows in memory; ``flush()`` atomically rewrites the whole CSV file.
+
+    Rows are sequences in header order or mappings with exactly the header's keys. Bools are
+    written as 0/1. With ``resume=True`` an existing file's rows are kept (its header must
+    match); otherwise an existing file is replaced at the first flush. Use as a context manager
+    to flush on exit.
+    """
+
+    def __init__(
+        self, path: str | os.PathLike[str], header: Sequence[str], *, resume: bool = False
+    ) -> None:
+        self.path = Path(path)
+        self.header = [str(h) for h in header]
+        if not self.header or len(set(self.header)) != len(self.header):
+            raise ValueError(f"CSV header for {self.path} must be non-empty and unique: {header}")
+        self._rows: list[list[Any]] = []
+        self._dirty = True
+        if resume and self.path.exists():
+            old_header, old_rows = read_csv(self.path)
+            if old_header != self.header:
+                raise ValueError(
+                    f"{self.path} has header {old_header}, expected {self.header}; "
+                    "refusing to mix columns"
+                )
+            self._rows = list(old_rows)
+            self._dirty = False
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    @property
+    def rows(self) -> list[list[Any]]:
+        """A copy of the rows collected so far (including resumed ones)."""
+        return [list(r) for r in self._rows]
+
+    def append(self, row: Sequence[Any] | Mapping[str, Any]) -> None:
+        """Add one row (not written until ``flush``)."""
+        if isinstance(row, Mapping):
+            if set(row) != set(self.header):
+                missing = sorted(set(self.header) - set(row))
+                extra = sorted(set(row) - set(self.header))
+                raise ValueError(
+                    f"row for {self.path} does not match header: missing {missing}, extra {extra}"
+                )
+            cells = [row[h] for h in self.header]
+        else:
+            cells = list(row)
+            if len(cells) != len(self.header):
+                raise ValueError(
+                    f"row for {self.path} has {len(cells)} values, header has {len(self.header)}"
+                )
+        self._rows.append([_csv_cell(c) for c in cells])
+        self._dirty = True
+
+    def extend(self, rows: Iterable[Sequence[Any] | Mapping[str, Any]]) -> None:
+        """Add several rows (not written until ``flush``)."""
+        for row in rows:
+            self.append(row)
+
+    def flush(self) -> Path:
+        """Atomically rewrite the file with the header and all rows."""
+        if self._dirty or not self.path.exists():
+            atomic_write_bytes(self.path, _format_rows(self.header, self._rows))
+            self._dirty = False
+        return self.path
+
+    def __enter__(self) -> AtomicCsvWriter:
+        return self
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        self.flush()
+
+
+def append_csv_rows(
+    path: str | os.PathLike[str],
+    header: Sequence[str],
+    rows: Iterable[Sequence[Any] | Mapping[str, Any]],
+) -> Path:
+    """Append ``rows`` to the CSV at ``path`` (created with ``header`` if absent) by an atomic
+    rewrite; an existing file must have the same header."""
+    writer = AtomicCsvWriter(path, header, resume=True)
+    writer.extend(rows)
+    return writer.flush()
