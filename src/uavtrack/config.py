@@ -47,7 +47,7 @@ class WorldConfig:
 
     # --- target motion (SPEC 1.2) ---
     target_motion: str = "random"
-    """'cv' (straight line), 'ct' (one constant turn rate per episode) or 'random' (CV/CT segments)."""
+    """'cv' (straight line), 'ct' (one turn rate per episode) or 'random' (CV/CT segments)."""
     target_speed: float = 20.0
     """Ground target speed [m/s]. [P]"""
     segment_min: float = 2.0
@@ -130,7 +130,8 @@ class WorldConfig:
             try:
                 object.__setattr__(self, name, tuple(float(a) for a in value))
             except (TypeError, ValueError):
-                raise ValueError(f"WorldConfig.{name} must be a list of numbers, got {value!r}") from None
+                raise ValueError(
+                    f"WorldConfig.{name} must be a list of numbers, got {value!r}") from None
         _validate(self)
 
     # Derived quantities used by the physics, kept here so they have one definition.

@@ -21,7 +21,7 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
 def uav_step(
     uav: np.ndarray, accel: np.ndarray, yaw_rate: np.ndarray, wind: np.ndarray, cfg: WorldConfig
 ) -> np.ndarray:
-    """Semi-implicit Euler step of x' = v cos(phi) + w_x, y' = v sin(phi) + w_y, phi' = omega, v' = a.
+    """Semi-implicit Euler: x' = v cos(phi) + w_x, y' = v sin(phi) + w_y, phi' = omega, v' = a.
 
     Speed and heading are updated first and the position moves with the new ones (SPEC 1.1).
     """
@@ -48,7 +48,9 @@ def target_step(target: np.ndarray, turn_rate: np.ndarray, dt: float) -> np.ndar
     return np.stack([x + dx, y + dy, wrap_angle(h_new), v], axis=1)
 
 
-def sample_turn_schedule(rng: np.random.Generator, cfg: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
+def sample_turn_schedule(
+    rng: np.random.Generator, cfg: WorldConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """The target's turn rate for a whole episode, drawn at reset: (segment end steps, rates).
 
     'cv': one straight segment. 'ct': one turn rate uniform in +-target_omega_max. 'random':

@@ -41,7 +41,7 @@ def range_readings(
 
 
 def collided(position: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
-    """True where the UAV is closer to an obstacle centre than its radius. Shapes (N, 2), (N, M, 3)."""
+    """True where the UAV is nearer an obstacle centre than its radius. Shapes (N, 2), (N, M, 3)."""
     if obstacles.shape[1] == 0:
         return np.zeros(position.shape[0], dtype=bool)
     d2 = (obstacles[:, :, 0] - position[:, 0:1]) ** 2 + (obstacles[:, :, 1] - position[:, 1:2]) ** 2
