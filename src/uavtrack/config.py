@@ -67,7 +67,7 @@ class WorldConfig:
     obstacle_radius_max: float = 25.0
     """Largest obstacle radius [m]. [R]"""
     obstacle_along_min: float = 100.0
-    """Obstacle centres lie this far or farther along the target's nominal path [m]. [R]"""
+    """Obstacle centres lie this far or farther along the path the target drives [m]. [R]"""
     obstacle_along_max: float = 600.0
     """... and at most this far along it [m]. [R]"""
     obstacle_lateral: float = 20.0

@@ -85,3 +85,21 @@ def scheduled_turn_rate(seg_end: np.ndarray, rates: np.ndarray, step: np.ndarray
     segment = (step[:, None] >= seg_end).sum(axis=1)
     segment = np.minimum(segment, seg_end.shape[1] - 1)
     return np.take_along_axis(rates, segment[:, None], axis=1)[:, 0]
+
+
+def target_state_at(
+    target0: np.ndarray, seg_end: np.ndarray, rates: np.ndarray, step: int, dt: float
+) -> np.ndarray:
+    """State (4,) of one target after ``step`` steps of its turn schedule, segment by segment.
+
+    Each segment is one exact arc, so this equals ``step`` calls of :func:`target_step`.
+    """
+    state = target0[None, :].copy()
+    start = 0
+    for end, rate in zip(seg_end, rates, strict=True):
+        n = min(int(end), step) - start
+        if n <= 0:
+            break
+        state = target_step(state, np.array([rate]), n * dt)
+        start += n
+    return state[0]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from uavtrack.config import WorldConfig
@@ -49,19 +51,19 @@ def collided(position: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
 
 
 def place_obstacles(
-    rng: np.random.Generator, cfg: WorldConfig, uav_xy: np.ndarray, target_xy: np.ndarray,
-    target_heading: float, max_tries: int = 10_000,
+    rng: np.random.Generator, cfg: WorldConfig, uav_xy: np.ndarray,
+    target_at: Callable[[float], np.ndarray], max_tries: int = 10_000,
 ) -> np.ndarray:
-    """``num_obstacles`` circles spread along the target's nominal (straight) path ahead [R].
+    """``num_obstacles`` circles spread along the path the target will drive [R].
 
-    Centre = target start + s * heading direction + l * its normal, s uniform in
+    ``target_at(s)`` gives the target state [x, y, heading, speed] after it has driven ``s``
+    metres. Centre = that point + l * the path normal there, s uniform in
     [obstacle_along_min, obstacle_along_max], l uniform in +-obstacle_lateral, radius uniform in
-    [obstacle_radius_min, obstacle_radius_max]. A candidate is redrawn while it comes within
-    ``obstacle_gap`` of the UAV start or of an obstacle already placed.
+    [obstacle_radius_min, obstacle_radius_max]; so the UAV must leave the target's track to get
+    past them. A candidate is redrawn while it comes within ``obstacle_gap`` of the UAV start or
+    of an obstacle already placed.
     """
     placed: list[tuple[float, float, float]] = []
-    direction = np.array([np.cos(target_heading), np.sin(target_heading)])
-    normal = np.array([-direction[1], direction[0]])
     tries = 0
     while len(placed) < cfg.num_obstacles:
         tries += 1
@@ -73,7 +75,8 @@ def place_obstacles(
         s = rng.uniform(cfg.obstacle_along_min, cfg.obstacle_along_max)
         lateral = rng.uniform(-cfg.obstacle_lateral, cfg.obstacle_lateral)
         radius = rng.uniform(cfg.obstacle_radius_min, cfg.obstacle_radius_max)
-        centre = target_xy + s * direction + lateral * normal
+        x, y, heading, _ = target_at(s)
+        centre = np.array([x - lateral * np.sin(heading), y + lateral * np.cos(heading)])
         if np.hypot(*(centre - uav_xy)) < radius + cfg.obstacle_gap:
             continue
         if any(np.hypot(centre[0] - cx, centre[1] - cy) < radius + r + cfg.obstacle_gap

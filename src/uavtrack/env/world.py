@@ -17,6 +17,7 @@ from uavtrack.env.dynamics import (
     sample_turn_schedule,
     schedule_length,
     scheduled_turn_rate,
+    target_state_at,
     target_step,
     uav_step,
     wrap_angle,
@@ -63,8 +64,13 @@ class TrackingWorld:
                           cfg.target_speed)
         seg_end, rates = sample_turn_schedule(rng, cfg)
         self.seg_end[i], self.turn_rates[i] = seg_end, rates
-        self.obstacles[i] = place_obstacles(rng, cfg, self.uav[i, :2], self.target[i, :2],
-                                            float(t_heading))
+        target0 = self.target[i].copy()
+
+        def target_at(metres: float) -> np.ndarray:
+            step = round(metres / (cfg.target_speed * cfg.dt))
+            return target_state_at(target0, seg_end, rates, step, cfg.dt)
+
+        self.obstacles[i] = place_obstacles(rng, cfg, self.uav[i, :2], target_at)
         # Optional disturbances draw only when switched on, so the default stream is unchanged.
         if cfg.wind_speed > 0:
             w_dir = rng.uniform(-np.pi, np.pi)
