@@ -128,7 +128,8 @@ def _array_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
         if not isinstance(key, str) or array.dtype.kind not in "biuf":
             raise TypeError(f"arrays[{key!r}] must be a numeric or bool array under a str key")
         # safetensors.numpy copies raw memory from the data pointer: it must be contiguous.
-        prepared[key] = np.ascontiguousarray(array)
+        # (Not np.ascontiguousarray: that turns 0-d arrays into shape (1,).)
+        prepared[key] = array if array.flags.c_contiguous else array.copy(order="C")
     try:
         return safetensors.numpy.save(prepared)
     except Exception as exc:  # SafetensorError: a dtype safetensors lacks (e.g. float128)
@@ -184,7 +185,9 @@ def _read_manifest(manifest_path: Path) -> dict[str, Any]:
     try:
         manifest = json.loads(manifest_path.read_bytes().decode("utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{where}: manifest is not readable JSON (truncated?): {exc}") from exc
+        raise CheckpointError(
+            f"{where}: manifest is not readable JSON (truncated?): {exc}"
+        ) from exc
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise CheckpointError(f"{where}: not a uavtrack checkpoint (no format {FORMAT!r})")
     version = manifest.get("format_version")
