@@ -137,7 +137,9 @@ class WorldConfig:
     # Derived quantities used by the physics, kept here so they have one definition.
     @property
     def obs_dim(self) -> int:
-        return OBSERVATION_MODES[self.observation]
+        # [x, y, v, phi_rel, D] + one reading per beam (+ 2 relative-velocity values).
+        extra = OBSERVATION_MODES[self.observation] - OBSERVATION_MODES["paper"]
+        return 5 + len(self.sensor_angles_deg) + extra
 
     @property
     def v_mid(self) -> float:

@@ -54,9 +54,8 @@ def evaluate(
     """Run every agent on every test seed for one episode, without exploration noise."""
     k, e = num_agents, len(seeds)
     world = TrackingWorld(cfg, k * e)
-    for i in range(k * e):
-        world.reset_world(i, seeding.np_random(seeds[i % e])[0])
     n = k * e
+    world.reset_worlds(np.arange(n), [seeding.np_random(seeds[i % e])[0] for i in range(n)])
     alive = np.ones(n, dtype=bool)
     ret = np.zeros(n)
     length = np.zeros(n, dtype=np.int64)

@@ -15,7 +15,9 @@ X, Y, HEADING, SPEED = 0, 1, 2, 3
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
     """Wrap to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+    wrapped = (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+    # The float modulo of a tiny negative number rounds up to 2 pi, which would give +pi.
+    return wrapped - 2.0 * np.pi * (wrapped >= np.pi)
 
 
 def uav_step(
@@ -92,14 +94,38 @@ def target_state_at(
 ) -> np.ndarray:
     """State (4,) of one target after ``step`` steps of its turn schedule, segment by segment.
 
-    Each segment is one exact arc, so this equals ``step`` calls of :func:`target_step`.
+    Each segment is one exact arc, so this equals ``step`` calls of :func:`target_step`. As in
+    :func:`scheduled_turn_rate`, the last segment goes on past the schedule's end.
     """
     state = target0[None, :].copy()
     start = 0
-    for end, rate in zip(seg_end, rates, strict=True):
-        n = min(int(end), step) - start
+    last = len(seg_end) - 1
+    for k, (end, rate) in enumerate(zip(seg_end, rates, strict=True)):
+        n = (step if k == last else min(int(end), step)) - start
         if n <= 0:
             break
         state = target_step(state, np.array([rate]), n * dt)
         start += n
     return state[0]
+
+
+def target_path(
+    target0: np.ndarray, seg_end: np.ndarray, rates: np.ndarray, steps: int, dt: float
+) -> np.ndarray:
+    """States (steps + 1, 4) of one target after 0, 1, ..., ``steps`` steps of its schedule.
+
+    The vectorised form of :func:`target_state_at` for every step at once (one exact arc per
+    step, summed in order); equal to it up to rounding. Used to place obstacles along the path.
+    """
+    k = np.arange(steps)
+    rate = rates[np.minimum(np.searchsorted(seg_end, k, side="right"), len(seg_end) - 1)]
+    heading = target0[HEADING] + np.concatenate(([0.0], np.cumsum(rate * dt)))
+    h0, h1 = heading[:-1], heading[1:]
+    v = target0[SPEED]
+    turning = np.abs(rate) > 1e-12
+    safe_rate = np.where(turning, rate, 1.0)
+    dx = np.where(turning, v / safe_rate * (np.sin(h1) - np.sin(h0)), v * np.cos(h0) * dt)
+    dy = np.where(turning, v / safe_rate * (np.cos(h0) - np.cos(h1)), v * np.sin(h0) * dt)
+    x = target0[X] + np.concatenate(([0.0], np.cumsum(dx)))
+    y = target0[Y] + np.concatenate(([0.0], np.cumsum(dy)))
+    return np.stack([x, y, wrap_angle(heading), np.full(steps + 1, v)], axis=1)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -21,24 +22,32 @@ def range_readings(
     """
     n, m = obstacles.shape[0], obstacles.shape[1]
     readings = np.full((n, angles.shape[0]), float(sensor_range))
-    if m == 0:
+    if m == 0 or n == 0:
         return readings
-    beam = heading[:, None] + angles[None, :]  # (N, B)
-    ux, uy = np.cos(beam), np.sin(beam)
     fx = obstacles[:, :, 0] - position[:, 0:1]  # (N, M): vector UAV -> centre
     fy = obstacles[:, :, 1] - position[:, 1:2]
-    r2 = obstacles[:, :, 2] ** 2
+    radius = obstacles[:, :, 2]
+    centre2 = fx**2 + fy**2
+    # Only worlds with an obstacle boundary nearer than the range can read less than the range:
+    # the beams of the others are done (usually most worlds, so this is the fast path).
+    near = np.flatnonzero((centre2 < (sensor_range + radius) ** 2).any(axis=1))
+    if near.size == 0:
+        return readings
+    if near.size < n:
+        fx, fy, radius, centre2 = fx[near], fy[near], radius[near], centre2[near]
+        heading = heading[near]
+    r2 = radius**2
+    beam = heading[:, None] + angles[None, :]  # (K, B)
+    ux, uy = np.cos(beam), np.sin(beam)
     # Projection of the centre on the beam, and squared distance of the centre to the beam's line.
-    along = ux[:, :, None] * fx[:, None, :] + uy[:, :, None] * fy[:, None, :]  # (N, B, M)
-    centre2 = (fx**2 + fy**2)[:, None, :]
-    miss2 = centre2 - along**2
+    along = ux[:, :, None] * fx[:, None, :] + uy[:, :, None] * fy[:, None, :]  # (K, B, M)
+    miss2 = centre2[:, None, :] - along**2
     half_chord = np.sqrt(np.maximum(r2[:, None, :] - miss2, 0.0))
     entry = along - half_chord
     hit = (miss2 <= r2[:, None, :]) & (entry >= 0.0)
-    dist = np.where(hit, entry, np.inf).min(axis=2)
-    readings = np.minimum(readings, dist)
-    inside = (fx**2 + fy**2 < r2).any(axis=1)
-    readings[inside] = 0.0
+    dist = np.minimum(np.where(hit, entry, np.inf).min(axis=2), float(sensor_range))
+    dist[(centre2 < r2).any(axis=1)] = 0.0  # inside an obstacle: every beam reads 0
+    readings[near] = dist
     return readings
 
 
@@ -64,6 +73,8 @@ def place_obstacles(
     of an obstacle already placed.
     """
     placed: list[tuple[float, float, float]] = []
+    ux, uy = float(uav_xy[0]), float(uav_xy[1])
+    gap = cfg.obstacle_gap
     tries = 0
     while len(placed) < cfg.num_obstacles:
         tries += 1
@@ -75,12 +86,11 @@ def place_obstacles(
         s = rng.uniform(cfg.obstacle_along_min, cfg.obstacle_along_max)
         lateral = rng.uniform(-cfg.obstacle_lateral, cfg.obstacle_lateral)
         radius = rng.uniform(cfg.obstacle_radius_min, cfg.obstacle_radius_max)
-        x, y, heading, _ = target_at(s)
-        centre = np.array([x - lateral * np.sin(heading), y + lateral * np.cos(heading)])
-        if np.hypot(*(centre - uav_xy)) < radius + cfg.obstacle_gap:
+        x, y, heading, _ = (float(a) for a in target_at(s))
+        cx, cy = x - lateral * math.sin(heading), y + lateral * math.cos(heading)
+        if math.hypot(cx - ux, cy - uy) < radius + gap:
             continue
-        if any(np.hypot(centre[0] - cx, centre[1] - cy) < radius + r + cfg.obstacle_gap
-               for cx, cy, r in placed):
+        if any(math.hypot(cx - px, cy - py) < radius + r + gap for px, py, r in placed):
             continue
-        placed.append((float(centre[0]), float(centre[1]), float(radius)))
+        placed.append((cx, cy, float(radius)))
     return np.array(placed, dtype=np.float64).reshape(-1, 3)

@@ -98,7 +98,7 @@ class UAVTrackingVectorEnv(VectorEnv):
         for i in np.flatnonzero(mask):
             if seeds[i] is not None:
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
-            self.world.reset_world(int(i), self._rngs[i])
+        self.world.reset_worlds(np.flatnonzero(mask), self._rngs)
         self._needs_reset[mask] = False
         self._reset_tracks(np.flatnonzero(mask))
         return self.world.observation(), self._info(mask)
@@ -138,8 +138,7 @@ class UAVTrackingVectorEnv(VectorEnv):
         return self.world.observation(), reward, terminated, truncated, info
 
     def _reset_worlds(self, mask: np.ndarray) -> None:
-        for i in np.flatnonzero(mask):
-            self.world.reset_world(int(i), self._rngs[i])
+        self.world.reset_worlds(np.flatnonzero(mask), self._rngs)
         self._reset_tracks(np.flatnonzero(mask))
 
     def _info(self, mask: np.ndarray) -> dict[str, Any]:

@@ -17,7 +17,7 @@ from uavtrack.env.dynamics import (
     sample_turn_schedule,
     schedule_length,
     scheduled_turn_rate,
-    target_state_at,
+    target_path,
     target_step,
     uav_step,
     wrap_angle,
@@ -50,8 +50,9 @@ class TrackingWorld:
         self.obs_high = self._observation_bound()
 
     # ------------------------------------------------------------------ reset
-    def reset_world(self, i: int, rng: np.random.Generator) -> None:
-        """Draw a new episode for world ``i`` (SPEC 1.4) from ``rng``."""
+    def reset_world(self, i: int, rng: np.random.Generator, sense: bool = True) -> None:
+        """Draw a new episode for world ``i`` (SPEC 1.4) from ``rng``; ``sense=False`` leaves
+        the readings, distance and flags to a later :meth:`_sense` (batched resets)."""
         cfg = self.cfg
         heading = np.deg2rad(rng.uniform(-cfg.uav_heading_spread_deg, cfg.uav_heading_spread_deg))
         self.uav[i] = (0.0, 0.0, heading, cfg.uav_speed0)
@@ -64,13 +65,15 @@ class TrackingWorld:
                           cfg.target_speed)
         seg_end, rates = sample_turn_schedule(rng, cfg)
         self.seg_end[i], self.turn_rates[i] = seg_end, rates
-        target0 = self.target[i].copy()
+        if cfg.num_obstacles > 0:
+            # The target's path, step by step, as far as obstacles may lie along it.
+            horizon = round(cfg.obstacle_along_max / (cfg.target_speed * cfg.dt))
+            path = target_path(self.target[i], seg_end, rates, horizon, cfg.dt)
 
-        def target_at(metres: float) -> np.ndarray:
-            step = round(metres / (cfg.target_speed * cfg.dt))
-            return target_state_at(target0, seg_end, rates, step, cfg.dt)
+            def target_at(metres: float) -> np.ndarray:
+                return path[min(round(metres / (cfg.target_speed * cfg.dt)), horizon)]
 
-        self.obstacles[i] = place_obstacles(rng, cfg, self.uav[i, :2], target_at)
+            self.obstacles[i] = place_obstacles(rng, cfg, self.uav[i, :2], target_at)
         # Optional disturbances draw only when switched on, so the default stream is unchanged.
         if cfg.wind_speed > 0:
             w_dir = rng.uniform(-np.pi, np.pi)
@@ -81,8 +84,14 @@ class TrackingWorld:
         self.steps[i] = 0
         self.collided[i] = False
         self.lost[i] = False
-        idx = np.array([i])
-        self._sense(idx)
+        if sense:
+            self._sense(np.array([i]))
+
+    def reset_worlds(self, worlds: np.ndarray, rngs: list[np.random.Generator]) -> None:
+        """:meth:`reset_world` for each index in ``worlds`` (with ``rngs[i]``), sensing once."""
+        for i in worlds:
+            self.reset_world(int(i), rngs[i], sense=False)
+        self._sense(np.asarray(worlds, dtype=np.int64))
 
     # ------------------------------------------------------------------- step
     def step(
