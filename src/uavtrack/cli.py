@@ -1,18 +1,33 @@
-"""The ``uavtrack`` command line. Wrong input gets a one-line error and exit code 2."""
+"""The ``uavtrack`` command line. Wrong input gets a one-line error and exit code 2.
+
+Every option has a default; ``uavtrack COMMAND --help`` explains each. Options and config files
+are validated before any work starts.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
+import os
 import sys
+import tomllib
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 from uavtrack.config import TASKS
+from uavtrack.errors import TrainingError
+
+ALGO_CHOICES = ("ddpg", "mn-ddpg", "td3")
+_CONFIG_TABLES = {"world", "learner", "train"}
 
 
-class UsageError(Exception):
+class UsageError(ValueError):
     """Bad user input: printed as one line, exit code 2."""
 
 
+# ----------------------------------------------------------------------------- arguments
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -23,21 +38,357 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _seed_list(text: str) -> list[int]:
+    """'0,1,2' or '0-4' (inclusive range) or a mix: '0-2,7'. Seeds are non-negative."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.strip().partition("-")
+            first, last = int(lo), int(hi or lo)
+            if first < 0 or last < first:
+                raise ValueError
+            seeds.extend(range(first, last + 1))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected non-negative seeds like '0,1,2' or '0-4', got {text!r}") from None
+    if len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"seeds must be distinct, got {text!r}")
+    return seeds
+
+
+def _existing_file(text: str) -> Path:
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"file {text!r} does not exist")
+    return path
+
+
+def _existing_path(text: str) -> Path:
+    path = Path(text)
+    if not path.exists():
+        raise argparse.ArgumentTypeError(f"{text!r} does not exist")
+    return path
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="uavtrack",
-        description="UAV maneuvering-target tracking with MN-DDPG, TD3 and transfer learning.",
+        description="UAV maneuvering-target tracking with DDPG, MN-DDPG, TD3 and transfer "
+                    "learning by task decomposition.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    tasks = sorted(TASKS)
 
-    demo = sub.add_parser("demo", help="fly the classical pursuit policy; write a trajectory PNG")
-    demo.add_argument("--out", default="demo", help="output directory (default: %(default)s)")
-    demo.add_argument("--task", choices=sorted(TASKS), default="obstacles",
-                      help="task to fly (default: %(default)s)")
-    demo.add_argument("--seed", type=int, default=0, help="first episode seed (default: 0)")
-    demo.add_argument("--episodes", type=_positive_int, default=50,
-                      help="episodes to evaluate for the summary (default: %(default)s)")
+    p = sub.add_parser("demo", help="fly the classical pursuit policy; write a trajectory PNG")
+    p.add_argument("--out", default="demo", help="output directory (default: %(default)s)")
+    p.add_argument("--task", choices=tasks, default="obstacles",
+                   help="task to fly (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="first episode seed (default: 0)")
+    p.add_argument("--episodes", type=_positive_int, default=50,
+                   help="episodes to evaluate for the summary (default: %(default)s)")
+
+    p = sub.add_parser("train", help="train one learner on one task, one agent per seed")
+    p.add_argument("--task", choices=tasks, default="cv",
+                   help="cv: sub-task 1, maneuver: sub-task 2, obstacles: final task "
+                        "(default: %(default)s)")
+    p.add_argument("--algo", choices=ALGO_CHOICES, default="mn-ddpg",
+                   help="learner (default: %(default)s)")
+    p.add_argument("--episodes", type=_positive_int, default=300,
+                   help="training episodes per agent (default: %(default)s)")
+    p.add_argument("--seeds", type=_seed_list, default=[0],
+                   help="one agent per seed, trained side by side: '0,1,2' or '0-4' "
+                        "(default: 0)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="run directory (default: runs/<task>-<algo>)")
+    p.add_argument("--init", type=_existing_path, default=None,
+                   help="start from a saved policy (a run directory or its policy.json): "
+                        "actor, critic and targets")
+    p.add_argument("--config", type=_existing_file, default=None,
+                   help="TOML file with [world], [learner] and [train] tables of overrides")
+    p.add_argument("--resume", type=_existing_path, default=None, metavar="RUN_DIR",
+                   help="continue an interrupted run from its last good checkpoint "
+                        "(all other options are taken from the run's config.json)")
+    p.add_argument("--force", action="store_true",
+                   help="write into --out even if it holds another run (its files are replaced)")
+    p.add_argument("--eval-interval", type=_positive_int, default=None,
+                   help="environment steps between evaluations (default: 10000)")
+    p.add_argument("--checkpoint-interval", type=_positive_int, default=None,
+                   help="environment steps between resumable checkpoints (default: 20000)")
+    p.add_argument("--device", default=None, help="torch device, e.g. cpu or cuda (default: cpu)")
+    p.add_argument("--threads", type=_positive_int, default=None,
+                   help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("evaluate", help="evaluate a saved policy on the fixed test seeds")
+    p.add_argument("checkpoint", type=_existing_path,
+                   help="a run directory, its policy.json, or 'pursuit' for the classical "
+                        "guidance baseline")
+    p.add_argument("--task", choices=tasks, default=None,
+                   help="task (default: the task the policy was trained on)")
+    p.add_argument("--episodes", type=_positive_int, default=100,
+                   help="test episodes (default: %(default)s)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--config", type=_existing_file, default=None,
+                   help="TOML file whose [world] table changes the test world (e.g. wind, "
+                        "sensor noise, more obstacles)")
+
+    p = sub.add_parser("plot", help="learning curves and a test episode of a run (PNG)")
+    p.add_argument("run_dir", type=_existing_path, help="run directory")
+    p.add_argument("--window", type=_positive_int, default=20,
+                   help="moving-average window of the learning curve (default: %(default)s)")
+
+    p = sub.add_parser("curriculum",
+                       help="the main job: sub-task 1 -> N1 -> sub-task 2 -> N2 -> final task")
+    p.add_argument("--config", type=_existing_file, default=None,
+                   help="curriculum TOML (default: the shipped presets/curriculum.toml)")
+    p.add_argument("--preset", choices=("curriculum", "quick"), default="curriculum",
+                   help="shipped curriculum to run when --config is not given; 'quick' is a "
+                        "few-minute first run (default: %(default)s)")
+    p.add_argument("--seeds", type=_seed_list, default=None,
+                   help="override the curriculum's seeds: '0,1,2' or '0-4'")
+    p.add_argument("--out", type=Path, default=None,
+                   help="run directory (default: runs/curriculum-<preset>)")
+    p.add_argument("--resume", type=_existing_path, default=None, metavar="RUN_DIR",
+                   help="continue an interrupted curriculum (finished stages are skipped)")
+    p.add_argument("--force", action="store_true",
+                   help="write into --out even if it holds another run")
+    p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("reproduce", help="the paper's experiments E1-E4 (figures and tables)")
+    p.add_argument("experiment", choices=("e1", "e2", "e3", "e4", "all"))
+    p.add_argument("--seeds", type=_positive_int, default=5,
+                   help="training seeds per learner (default: %(default)s)")
+    p.add_argument("--out", type=Path, default=Path("runs/reproduce"),
+                   help="output directory (default: %(default)s)")
+    p.add_argument("--scale", type=float, default=1.0,
+                   help="multiply every episode budget (e.g. 0.1 for a quick look; "
+                        "default: %(default)s)")
+    p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("export", help="write one agent's actor for onboard use (NumPy only)")
+    p.add_argument("checkpoint", type=_existing_path, help="a run directory or its policy.json")
+    p.add_argument("--agent", type=int, default=0, help="agent index (default: 0)")
+    p.add_argument("--out", type=Path, default=Path("actor"),
+                   help="output stem: writes STEM.safetensors and STEM.json (default: actor)")
     return parser
+
+
+# ------------------------------------------------------------------------------ commands
+def _read_overrides(path: Path | None) -> dict[str, dict[str, Any]]:
+    if path is None:
+        return {}
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise UsageError(f"{path}: not valid TOML: {e}") from None
+    unknown = set(data) - _CONFIG_TABLES
+    if unknown:
+        raise UsageError(f"{path}: unknown tables {sorted(unknown)}; allowed: "
+                         f"{sorted(_CONFIG_TABLES)}")
+    for key, value in data.items():
+        if not isinstance(value, dict):
+            raise UsageError(f"{path}: [{key}] must be a table")
+    return data
+
+
+def make_config(cls: type, data: dict[str, Any], where: str) -> Any:
+    """``cls(**data)`` for a config dataclass, with unknown keys named in the error."""
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - known
+    if unknown:
+        raise UsageError(f"{where}: unknown keys {sorted(unknown)} for {cls.__name__}")
+    return cls(**data)
+
+
+def _check_out(out: Path, force: bool) -> None:
+    """Refuse to write over another run unless --force."""
+    if out.exists() and any(out.iterdir()) and not force:
+        raise UsageError(f"{out} already holds files (another run?); choose another --out, "
+                         "continue it with --resume, or pass --force to overwrite")
+
+
+def _set_threads(threads: int | None) -> None:
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from uavtrack.agents.actor_critic import LearnerConfig
+    from uavtrack.config import WorldConfig, world_config
+    from uavtrack.policy import resolve_policy_path
+    from uavtrack.train import checkpoint as ckpt
+    from uavtrack.train.trainer import TrainSettings, train
+
+    _set_threads(args.threads)
+    if args.resume is not None:
+        run_dir = args.resume
+        config = _run_config(run_dir)
+        where = str(run_dir / "config.json")
+        world = make_config(WorldConfig, config["world"], where)
+        learners = [make_config(LearnerConfig, c, where) for c in config["learners"]]
+        settings = make_config(TrainSettings, {**config["train"], "progress": not args.no_progress},
+                               where)
+        extra = {k: v for k, v in config.items() if k not in ("world", "learners", "train")}
+        result = train(run_dir, world, learners, settings, resume=True, extra_config=extra)
+        _print_final(result)
+        return 0
+
+    overrides = _read_overrides(args.config)
+    world = world_config(args.task, **overrides.get("world", {}))
+    learner = make_config(LearnerConfig, {"algo": args.algo, **overrides.get("learner", {})},
+                          str(args.config))
+    train_over = dict(overrides.get("train", {}))
+    for opt, key in (("eval_interval", "eval_interval"),
+                     ("checkpoint_interval", "checkpoint_interval"), ("device", "device")):
+        if getattr(args, opt) is not None:
+            train_over[key] = getattr(args, opt)
+    settings = make_config(TrainSettings, {"episodes": args.episodes, "seeds": tuple(args.seeds),
+                                           "progress": not args.no_progress, **train_over},
+                           str(args.config))
+    out = args.out or Path("runs") / f"{args.task}-{args.algo}"
+    _check_out(out, args.force)
+    init = None
+    if args.init is not None:
+        init = ckpt.load_checkpoint(resolve_policy_path(args.init))
+    extra = {"task": args.task, "init": str(args.init) if args.init else None,
+             "command": sys.argv}
+    print(f"training {len(args.seeds)} x {args.algo} on '{args.task}' for {args.episodes} "
+          f"episodes -> {out}")
+    result = train(out, world, learner, settings, init=init, extra_config=extra)
+    _print_final(result)
+    return 0
+
+
+def _run_config(run_dir: Path) -> dict[str, Any]:
+    path = run_dir / "config.json"
+    if not path.is_file():
+        raise UsageError(f"{run_dir} is not a run directory (no config.json)")
+    return json.loads(path.read_text())
+
+
+def _print_final(result: Any) -> None:
+    from uavtrack.report import format_table, metrics_table
+
+    means = result.final.agent_means()
+    print(f"final policy on {result.final.metrics['return'].shape[1]} test episodes "
+          f"({len(means['return'])} agents):")
+    print(format_table(metrics_table(means, ("return", "success", "tracking_ratio", "collided",
+                                             "lost"))))
+    print(f"run directory: {result.run_dir}")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from uavtrack.agents.guidance import PursuitGuidance
+    from uavtrack.config import world_config
+    from uavtrack.evaluation import evaluate, test_seeds
+    from uavtrack.policy import load_policy
+    from uavtrack.report import format_table, metrics_table
+
+    overrides = _read_overrides(args.config).get("world", {})
+    if str(args.checkpoint) == "pursuit" and not Path("pursuit").exists():
+        cfg = world_config(args.task or "obstacles", **overrides)
+        policy, k, source = PursuitGuidance(cfg), 1, "pursuit guidance"
+    else:
+        policy = load_policy(args.checkpoint)
+        run_cfg = policy.meta.get("config", {})
+        task = args.task or run_cfg.get("task") or run_cfg.get("stage", {}).get("task")
+        if task is None:
+            raise UsageError(f"{args.checkpoint}: cannot tell its task; pass --task")
+        trained = {k: v for k, v in run_cfg.get("world", {}).items()
+                   if k not in ("target_motion", "num_obstacles")}
+        cfg = world_config(task, **{**trained, **overrides})
+        if cfg.obs_dim != policy.meta["obs_dim"]:
+            raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
+                             f"'{task}' with this config has {cfg.obs_dim}")
+        k, source = policy.num_agents, str(policy.path)
+    seeds = test_seeds(args.episodes)
+    result = evaluate(policy, cfg, k, seeds)
+    per_agent = result.agent_means()
+    rows = metrics_table(per_agent)
+    if args.json:
+        print(json.dumps({"policy": source, "task_config": cfg.to_dict(),
+                          "test_seeds": {"first": seeds[0], "count": len(seeds)},
+                          "per_agent": {m: v.tolist() for m, v in per_agent.items()},
+                          "summary": rows}, indent=2))
+    else:
+        print(f"{source}: {k} agent(s) x {len(seeds)} test episodes "
+              f"(seeds {seeds[0]}..{seeds[-1]}); across agents: mean, 95% bootstrap CI, IQM")
+        print(format_table(rows))
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from uavtrack.report import plot_run
+
+    for path in plot_run(args.run_dir, window=args.window):
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_curriculum(args: argparse.Namespace) -> int:
+    from uavtrack.train.curriculum import (
+        load_curriculum,
+        parse_curriculum,
+        preset_path,
+        run_curriculum,
+    )
+
+    _set_threads(args.threads)
+    if args.resume is not None:
+        out = args.resume
+        saved = out / "curriculum.json"
+        if not saved.is_file():
+            raise UsageError(f"{out} is not a curriculum run (no curriculum.json)")
+        curriculum = parse_curriculum(json.loads(saved.read_text())["source"], str(saved))
+    else:
+        source = args.config or preset_path(args.preset)
+        curriculum = load_curriculum(source, args.seeds)
+        name = "custom" if args.config else args.preset
+        out = args.out or Path("runs") / f"curriculum-{name}"
+        _check_out(out, args.force)
+        out.mkdir(parents=True, exist_ok=True)
+        from uavtrack.io import atomic_write_json
+
+        data = tomllib.loads(Path(source).read_text())
+        if args.seeds is not None:
+            data["seeds"] = args.seeds
+        atomic_write_json(out / "curriculum.json", {"file": str(source), "source": data,
+                                                    "resolved": curriculum.to_dict()})
+    run_curriculum(curriculum, out, progress=not args.no_progress)
+    from uavtrack.experiments import curriculum_report
+
+    report = curriculum_report(curriculum, out)
+    print(f"wrote {report}")
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from uavtrack.experiments import run_experiments
+
+    _set_threads(args.threads)
+    if not 0 < args.scale <= 10:
+        raise UsageError(f"--scale must be in (0, 10], got {args.scale}")
+    for path in run_experiments(args.experiment, args.out, num_seeds=args.seeds,
+                                scale=args.scale, progress=not args.no_progress):
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from uavtrack.policy import export_actor, load_policy
+
+    card = export_actor(load_policy(args.checkpoint), args.agent, args.out)
+    print(f"wrote {card} and its weights; run them with "
+          f"uavtrack.policy.NumpyActor.load({str(card)!r})")
+    return 0
+
+
+COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "plot": cmd_plot,
+            "curriculum": cmd_curriculum, "reproduce": cmd_reproduce, "export": cmd_export}
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -51,7 +402,7 @@ def _run(args: argparse.Namespace) -> int:
               f"tracking ratio {summary['tracking_ratio']:.2f}, "
               f"collisions {summary['collided']:.2f}")
         return 0
-    raise UsageError(f"unknown command {args.command!r}")
+    return COMMANDS[args.command](args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -59,10 +410,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return _run(args)
-    except (UsageError, ValueError) as e:
-        print(f"uavtrack {args.command}: error: {e}", file=sys.stderr)
+    except TrainingError as e:
+        print(f"uavtrack {args.command}: training stopped: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"uavtrack {args.command}: interrupted; the last checkpoint is kept "
+              "(continue with --resume)", file=sys.stderr)
+        return 130
+    except (ValueError, FileNotFoundError) as e:
+        # Config validation, checkpoint errors (CheckpointError is a ValueError), bad files.
+        if os.environ.get("UAVTRACK_DEBUG"):
+            raise
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        print(f"uavtrack {args.command}: error: {msg}", file=sys.stderr)
         return 2
 
 
 if __name__ == "__main__":
     sys.exit(main())
+

@@ -246,6 +246,16 @@ class AtomicCsvWriter:
         self._rows.append([_csv_cell(c) for c in cells])
         self._dirty = True
 
+    def truncate(self, count: int) -> None:
+        """Keep only the first ``count`` rows (e.g. those a resumed run had checkpointed)."""
+        if count < len(self._rows):
+            del self._rows[count:]
+            self._dirty = True
+
+    def tail(self, count: int) -> list[list[Any]]:
+        """The last ``count`` rows (copies)."""
+        return [list(r) for r in self._rows[-count:]] if count > 0 else []
+
     def extend(self, rows: Iterable[Sequence[Any] | Mapping[str, Any]]) -> None:
         """Add several rows (not written until ``flush``)."""
         for row in rows:

@@ -1,0 +1,293 @@
+"""The paper's experiments (SPEC 6) and the curriculum report.
+
+| id | paper      | what                                                                  |
+|----|------------|-----------------------------------------------------------------------|
+| E1 | Fig. 6-8   | trajectory, distance and speed of the N1, N2 and final policies       |
+| E2 | Fig. 9, 10 | DDPG vs MN-DDPG on sub-task 1: training return; 50 test episodes      |
+| E3 | Fig. 11    | N1 on sub-task 2 without fine-tuning, against N2                      |
+| E4 | Fig. 12    | final task: DDPG, MN-DDPG from scratch vs MN-DDPG/TD3 + transfer      |
+
+Every experiment writes PNG figures and a markdown + CSV table into its folder. Runs are
+resumable like the curriculum: a finished training run is not repeated, so ``reproduce all``
+after ``reproduce e4`` only adds what is missing. E1, E3 and E4 share one curriculum run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavtrack.agents.actor_critic import LearnerConfig
+from uavtrack.config import world_config
+from uavtrack.evaluation import METRICS, evaluate, test_seeds
+from uavtrack.io import atomic_write_text, read_csv
+from uavtrack.plots import plot_curves
+from uavtrack.policy import load_policy
+from uavtrack.report import (
+    curves_by_label,
+    episode_figure,
+    format_table,
+    metrics_table,
+)
+from uavtrack.stats import first_sustained_episode, summarize
+from uavtrack.train.curriculum import (
+    Curriculum,
+    load_curriculum,
+    preset_path,
+    run_curriculum,
+    stage_done,
+)
+from uavtrack.train.trainer import TrainSettings, train
+
+# Evaluation return that counts as "solved" for E4's episodes-to-threshold column [R]: the
+# classical pursuit guidance scores about 175 on the final task, holding the target within D_e
+# the whole episode about 350.
+E4_THRESHOLD = 150.0
+E2_TEST_EPISODES = 50  # [P]
+FINAL_TEST_EPISODES = 200
+
+
+def scaled_curriculum(num_seeds: int, scale: float, algo: str = "mn-ddpg") -> Curriculum:
+    """The shipped curriculum with ``num_seeds`` seeds and every stage's episodes scaled."""
+    base = load_curriculum(preset_path("curriculum"), list(range(num_seeds)))
+    stages = tuple(dataclasses.replace(s, episodes=max(1, round(s.episodes * scale)), algo=algo)
+                   for s in base.stages)
+    return dataclasses.replace(base, stages=stages)
+
+
+def _agent_rows(run_dir: Path, name: str = "final_eval.json") -> list[dict[str, Any]]:
+    import json
+
+    return json.loads((run_dir / name).read_text())["agents"]
+
+
+def _per_label(rows: list[dict[str, Any]]) -> dict[str, dict[str, np.ndarray]]:
+    out: dict[str, dict[str, list[float]]] = {}
+    for row in rows:
+        d = out.setdefault(row["label"], {m: [] for m in METRICS})
+        for m in METRICS:
+            d[m].append(row[m])
+    return {label: {m: np.array(v) for m, v in d.items()} for label, d in out.items()}
+
+
+def _summary_table(groups: dict[str, dict[str, np.ndarray]], metrics: Sequence[str],
+                   extra: dict[str, dict[str, str]] | None = None) -> tuple[str, str]:
+    """Markdown and CSV tables: one row per group, mean [95% CI] per metric."""
+    extra = extra or {}
+    extra_cols = sorted({c for v in extra.values() for c in v})
+    head = ["learner", "seeds"] + list(metrics) + extra_cols
+    md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    csv = [",".join(["learner", "seeds"] + [f"{m}_{s}" for m in metrics
+                                           for s in ("mean", "ci_low", "ci_high")] + extra_cols)]
+    for label, per_agent in groups.items():
+        cells, csv_cells = [label, str(len(per_agent["return"]))], [label,
+                                                                    str(len(per_agent["return"]))]
+        for m in metrics:
+            s = summarize(per_agent[m])
+            cells.append(f"{s['mean']:.3f} [{s['ci_low']:.3f}, {s['ci_high']:.3f}]")
+            csv_cells += [f"{s['mean']:.6g}", f"{s['ci_low']:.6g}", f"{s['ci_high']:.6g}"]
+        for c in extra_cols:
+            cells.append(extra.get(label, {}).get(c, ""))
+            csv_cells.append(extra.get(label, {}).get(c, ""))
+        md.append("| " + " | ".join(cells) + " |")
+        csv.append(",".join(csv_cells))
+    return "\n".join(md), "\n".join(csv) + "\n"
+
+
+# --------------------------------------------------------------------------- curriculum
+def curriculum_report(curriculum: Curriculum, out: str | Path) -> Path:
+    """report.md with a learning curve per stage, the final policy's flight and metrics."""
+    out = Path(out)
+    lines = ["# Curriculum report", "",
+             f"Seeds: {list(curriculum.seeds)}. Stages: "
+             + " -> ".join(f"{s.name} ({s.task}, {s.algo}, {s.episodes} episodes)"
+                           for s in curriculum.stages), ""]
+    offset = 0
+    for stage in curriculum.stages:
+        stage_dir = out / stage.name
+        curves = curves_by_label(stage_dir / "metrics.csv", "return")
+        png = plot_curves(
+            {f"{stage.name}: {k}": v for k, v in curves.items()}, out / f"curve_{stage.name}.png",
+            title=f"stage {stage.name}: task '{stage.task}' (episodes {offset}..."
+                  f"{offset + stage.episodes - 1} of the curriculum)")
+        offset += stage.episodes
+        policy = load_policy(stage_dir)
+        cfg = stage.world_config()
+        fig, _ = episode_figure(policy, cfg, policy.num_agents, out / f"episode_{stage.name}.png",
+                                title=f"{stage.name} policy on '{stage.task}'")
+        groups = _per_label(_agent_rows(stage_dir))
+        table = "\n".join(format_table(metrics_table(g)) for g in groups.values())
+        lines += [f"## Stage {stage.name}: task `{stage.task}`", "",
+                  f"![learning curve]({png.name})", "", f"![episode]({fig.name})", "",
+                  f"Final policy of the stage on {curriculum.eval_episodes} test episodes, "
+                  "across seeds (mean, 95% bootstrap CI, IQM):", "", table, ""]
+    return atomic_write_text(out / "report.md", "\n".join(lines))
+
+
+# --------------------------------------------------------------------------------- E1-E4
+def _ensure_curriculum(out: Path, num_seeds: int, scale: float, progress: bool,
+                       algo: str = "mn-ddpg") -> tuple[Curriculum, Path]:
+    curriculum = scaled_curriculum(num_seeds, scale, algo)
+    directory = out / f"curriculum-{algo}"
+    run_curriculum(curriculum, directory, progress=progress)
+    curriculum_report(curriculum, directory)
+    return curriculum, directory
+
+
+def _scratch_pair(out: Path, task: str, episodes: int, num_seeds: int, progress: bool,
+                  final_eval: int) -> Path:
+    """DDPG and MN-DDPG from scratch, trained side by side in one batch (shapes agree)."""
+    run_dir = out
+    if stage_done(run_dir):
+        return run_dir
+    seeds = list(range(num_seeds))
+    configs = [LearnerConfig(algo="ddpg")] * num_seeds + [LearnerConfig(algo="mn-ddpg")] * num_seeds
+    # Agent seeds must be distinct; DDPG agent i and MN-DDPG agent i use seeds i and 1000 + i.
+    settings = TrainSettings(episodes=episodes, seeds=tuple(seeds + [1000 + s for s in seeds]),
+                             labels=("ddpg",) * num_seeds + ("mn-ddpg",) * num_seeds,
+                             final_eval_episodes=final_eval, progress=progress)
+    resume = any((run_dir / "checkpoints").glob("ckpt-*.json"))
+    train(run_dir, world_config(task), configs, settings, resume=resume,
+          extra_config={"task": task, "experiment": "ddpg-vs-mn-ddpg"})
+    return run_dir
+
+
+def e1(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
+    curriculum, cdir = _ensure_curriculum(out.parent, num_seeds, scale, progress)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for stage in curriculum.stages:
+        policy = load_policy(cdir / stage.name)
+        path, _ = episode_figure(policy, stage.world_config(), policy.num_agents,
+                                 out / f"fig6-8_{stage.name}.png",
+                                 title=f"E1: {stage.name} policy on '{stage.task}'")
+        written.append(path)
+    return written
+
+
+def e2(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
+    episodes = max(1, round(300 * scale))
+    run_dir = _scratch_pair(out / "run", "cv", episodes, num_seeds, progress, E2_TEST_EPISODES)
+    curves = curves_by_label(run_dir / "metrics.csv", "return")
+    fig = plot_curves(curves, out / "fig9_training_return.png",
+                      title=f"E2: sub-task 1 (CV target), {num_seeds} seeds each")
+    groups = _per_label(_agent_rows(run_dir))
+    converged = {label: {"converged training return (last 10%)": _tail_mean(c)}
+                 for label, c in curves.items()}
+    md, csv = _summary_table(groups, ("return", "success", "tracking_ratio", "lost"), converged)
+    atomic_write_text(out / "table.csv", csv)
+    table = atomic_write_text(out / "table.md", (
+        f"# E2: DDPG vs MN-DDPG on sub-task 1\n\n{E2_TEST_EPISODES} deterministic test episodes "
+        f"per seed; mean and 95% bootstrap CI across seeds.\n\n{md}\n"))
+    return [fig, table]
+
+
+def _tail_mean(curve: np.ndarray) -> str:
+    n = max(1, curve.shape[1] // 10)
+    per_seed = curve[:, -n:].mean(axis=1)
+    s = summarize(per_seed)
+    return f"{s['mean']:.1f} [{s['ci_low']:.1f}, {s['ci_high']:.1f}]"
+
+
+def e3(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
+    curriculum, cdir = _ensure_curriculum(out.parent, num_seeds, scale, progress)
+    out.mkdir(parents=True, exist_ok=True)
+    n1, n2 = curriculum.stages[0], curriculum.stages[1]
+    cfg = n2.world_config()
+    seeds = test_seeds(FINAL_TEST_EPISODES)
+    groups, results, written = {}, {}, []
+    for stage, label in ((n1, "N1, no fine-tuning"), (n2, "N2 (fine-tuned)")):
+        policy = load_policy(cdir / stage.name)
+        results[stage.name] = evaluate(policy, cfg, policy.num_agents, seeds)
+        groups[label] = results[stage.name].agent_means()
+    # Draw the test episode on which N1 does worst: it shows what N1 misses.
+    worst = int(np.argmin(results[n1.name].metrics["return"].mean(axis=0)))
+    for stage, label in ((n1, "N1"), (n2, "N2")):
+        policy = load_policy(cdir / stage.name)
+        path, _ = episode_figure(policy, cfg, policy.num_agents, out / f"fig11_{label}.png",
+                                 title=f"E3: {label} on sub-task 2", seed=seeds[worst])
+        written.append(path)
+    md, csv = _summary_table(groups, ("return", "success", "tracking_ratio", "lost"))
+    atomic_write_text(out / "table.csv", csv)
+    written.append(atomic_write_text(out / "table.md", (
+        f"# E3: N1 on sub-task 2 without fine-tuning\n\n{FINAL_TEST_EPISODES} test episodes of "
+        f"sub-task 2 (random CV/CT target) per seed.\n\n{md}\n")))
+    return written
+
+
+def e4(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
+    episodes = max(1, round(800 * scale))
+    scratch = _scratch_pair(out / "scratch", "obstacles", episodes, num_seeds, progress,
+                            FINAL_TEST_EPISODES)
+    transfer_runs = {}
+    pretrain = {}
+    for algo in ("mn-ddpg", "td3"):
+        curriculum, cdir = _ensure_curriculum(out.parent, num_seeds, scale, progress, algo)
+        final = curriculum.stages[-1]
+        transfer_runs[f"{algo} + transfer"] = cdir / final.name
+        pretrain[f"{algo} + transfer"] = sum(s.episodes for s in curriculum.stages[:-1])
+    out.mkdir(parents=True, exist_ok=True)
+    curves = curves_by_label(scratch / "metrics.csv", "return")
+    groups = _per_label(_agent_rows(scratch))
+    evals = {label: _eval_curve(scratch / "eval.csv", label) for label in curves}
+    offsets = {label: 0 for label in curves}
+    for label, run_dir in transfer_runs.items():
+        curves[label] = next(iter(curves_by_label(run_dir / "metrics.csv", "return").values()))
+        groups[label] = next(iter(_per_label(_agent_rows(run_dir)).values()))
+        evals[label] = _eval_curve(run_dir / "eval.csv", None)
+        offsets[label] = pretrain[label]
+    fig = plot_curves(curves, out / "fig12_training_return.png",
+                      title=f"E4: final task, {episodes} episodes ({num_seeds} seeds each; "
+                            "transfer curves start after pre-training)")
+    extra = {}
+    for label, (episode_idx, returns) in evals.items():
+        firsts = [first_sustained_episode(r, E4_THRESHOLD, episodes=e)
+                  for e, r in zip(episode_idx, returns, strict=True)]
+        reached = [f + offsets[label] for f in firsts if f is not None]
+        extra[label] = {
+            f"episodes to eval return >= {E4_THRESHOLD:g} (incl. pre-training)": (
+                f"{np.median(reached):.0f} (median; {len(reached)}/{len(firsts)} seeds reached)"
+                if reached else f"never (0/{len(firsts)})"),
+            "pre-training episodes": str(offsets[label]),
+        }
+    md, csv = _summary_table(groups, ("success", "tracking_ratio", "collided", "return"), extra)
+    atomic_write_text(out / "table.csv", csv)
+    table = atomic_write_text(out / "table.md", (
+        f"# E4: the final task\n\nFinal policies on {FINAL_TEST_EPISODES} test episodes per "
+        f"seed; mean and 95% bootstrap CI across seeds. 'Episodes to threshold': the first "
+        f"training episode from which the periodic evaluation return (20 test episodes) stays "
+        f">= {E4_THRESHOLD:g} to the end, counting the pre-training episodes of the transfer "
+        f"runs.\n\n{md}\n"))
+    return [fig, table]
+
+
+def _eval_curve(path: Path, label: str | None) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per agent: (episode index at each evaluation, evaluation return)."""
+    header, rows = read_csv(path)
+    col = {n: header.index(n) for n in ("agent", "algo", "episode", "eval_return")}
+    agents: dict[int, list[tuple[float, float]]] = {}
+    for row in rows:
+        if label is None or row[col["algo"]] == label:
+            agents.setdefault(int(row[col["agent"]]), []).append(
+                (float(row[col["episode"]]), float(row[col["eval_return"]])))
+    episodes = [np.array([e for e, _ in v]) for v in agents.values()]
+    returns = [np.array([r for _, r in v]) for v in agents.values()]
+    return episodes, returns
+
+
+EXPERIMENTS = {"e1": e1, "e2": e2, "e3": e3, "e4": e4}
+
+
+def run_experiments(which: str, out: str | Path, num_seeds: int = 5, scale: float = 1.0,
+                    progress: bool = True) -> list[Path]:
+    out = Path(out)
+    names = list(EXPERIMENTS) if which == "all" else [which]
+    written: list[Path] = []
+    for name in names:
+        written += EXPERIMENTS[name](out / name, num_seeds, scale, progress)
+    return written
+

@@ -1,0 +1,100 @@
+"""Pictures and summaries of finished runs: what ``uavtrack plot`` and the curriculum report use."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavtrack.config import WorldConfig
+from uavtrack.evaluation import METRICS, EvalResult, evaluate, test_seeds
+from uavtrack.io import read_csv
+from uavtrack.plots import plot_curves, plot_episode
+from uavtrack.policy import load_policy
+from uavtrack.stats import iqm, summarize
+
+
+def read_run_config(run_dir: Path) -> dict[str, Any]:
+    path = run_dir / "config.json"
+    if not path.exists():
+        raise ValueError(f"{run_dir} is not a uavtrack run directory (no config.json)")
+    return json.loads(path.read_text())
+
+
+def curves_by_label(path: Path, value: str, x: str = "episode") -> dict[str, np.ndarray]:
+    """{label: (agents, points)} from a metrics or eval CSV, agents in file order."""
+    header, rows = read_csv(path)
+    col = {name: header.index(name) for name in ("agent", "algo", x, value)}
+    per_agent: dict[tuple[str, int], list[tuple[float, float]]] = defaultdict(list)
+    for row in rows:
+        key = (row[col["algo"]], int(row[col["agent"]]))
+        per_agent[key].append((float(row[col[x]]), float(row[col[value]])))
+    grouped: dict[str, list[np.ndarray]] = defaultdict(list)
+    for (label, _), points in sorted(per_agent.items(), key=lambda kv: kv[0][1]):
+        points.sort()
+        grouped[label].append(np.array([v for _, v in points]))
+    out = {}
+    for label, series in grouped.items():
+        n = min(len(s) for s in series)
+        out[label] = np.stack([s[:n] for s in series])
+    return out
+
+
+def episode_figure(policy: Any, cfg: WorldConfig, num_agents: int, path: Path, title: str,
+                   seed: int | None = None) -> tuple[Path, EvalResult]:
+    """Fly one test episode with every agent; draw the agent with the median return."""
+    seeds = [seed if seed is not None else test_seeds(1)[0]]
+    result = evaluate(policy, cfg, num_agents, seeds, record=True)
+    returns = result.metrics["return"][:, 0]
+    k = int(np.argsort(returns)[len(returns) // 2])
+    traj = result.trajectories
+    n = int(traj["length"][k, 0]) + 1
+    plot_episode(traj["uav"][k, 0, :n], traj["target"][k, 0, :n], traj["obstacles"][k, 0], cfg,
+                 path, title=f"{title} (agent {k}, return {returns[k]:.1f}, seed {seeds[0]})")
+    return path, result
+
+
+def plot_run(run_dir: str | Path, window: int = 20) -> list[Path]:
+    """Learning curves, evaluation curves and a test episode of the final policy of a run."""
+    run_dir = Path(run_dir)
+    config = read_run_config(run_dir)
+    written = []
+    if (run_dir / "metrics.csv").exists():
+        written.append(plot_curves(
+            curves_by_label(run_dir / "metrics.csv", "return"), run_dir / "learning_curve.png",
+            title=f"training: {run_dir.name}", window=window))
+    if (run_dir / "eval.csv").exists():
+        written.append(plot_curves(
+            curves_by_label(run_dir / "eval.csv", "eval_return", x="env_step"),
+            run_dir / "eval_curve.png", ylabel="evaluation return", xlabel="evaluation",
+            title=f"deterministic evaluation: {run_dir.name}", window=1))
+    if (run_dir / "policy.json").exists():
+        policy = load_policy(run_dir)
+        cfg = WorldConfig(**config["world"])
+        path, _ = episode_figure(policy, cfg, policy.num_agents, run_dir / "episode.png",
+                                 title=f"final policy: {run_dir.name}")
+        written.append(path)
+    if not written:
+        raise ValueError(f"{run_dir} holds no metrics.csv, eval.csv or policy to plot")
+    return written
+
+
+def metrics_table(per_agent: dict[str, np.ndarray], metrics: tuple[str, ...] = METRICS
+                  ) -> list[dict[str, Any]]:
+    """One row per metric: mean, 95% bootstrap CI and IQM across agents (seeds)."""
+    rows = []
+    for m in metrics:
+        s = summarize(per_agent[m])
+        rows.append({"metric": m, **s, "iqm": float(iqm(per_agent[m]))})
+    return rows
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    lines = ["| metric | mean | 95% CI | IQM | n |", "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['metric']} | {r['mean']:.3f} | [{r['ci_low']:.3f}, {r['ci_high']:.3f}]"
+                     f" | {r['iqm']:.3f} | {r['n']} |")
+    return "\n".join(lines)

@@ -1,0 +1,436 @@
+"""Training K agents side by side on K worlds, with evaluation, metrics and checkpoints.
+
+Agent k is trained on world k; both are seeded with ``seeds[k]`` (the learner derives its own
+streams from it), so agent k's run is the same whether it trains alone or in a batch. Every
+iteration steps all K worlds once and gives every agent one gradient step (SPEC 4.1). An agent
+stops when it has finished its episode budget; the others go on.
+
+Run directory::
+
+    config.json          resolved world, learner and training settings, versions, seeds
+    metrics.csv          one row per training episode and agent
+    eval.csv             periodic deterministic evaluation on fixed test seeds
+    checkpoints/         ckpt-<step>: everything needed to resume (weights, optimiser,
+                         replay buffers, noise, every random generator, world state)
+    policy.json/.safetensors   final actor, critic and targets of every agent
+    final_eval.json      SPEC 5 metrics of the final policy on the test seeds
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import signal
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from uavtrack.agents.actor_critic import OPTIM_PARTS, PARTS, ActorCritic, LearnerConfig
+from uavtrack.config import WorldConfig
+from uavtrack.env.vector_env import UAVTrackingVectorEnv
+from uavtrack.errors import TrainingError
+from uavtrack.evaluation import METRICS, EvalResult, evaluate, test_seeds
+from uavtrack.io import AtomicCsvWriter, atomic_write_json
+from uavtrack.train import checkpoint as ckpt
+
+EPISODE_COLUMNS = ["agent", "seed", "algo", "episode", "env_step", "return", "length", "success",
+                   "tracking_ratio", "mean_distance", "collided", "lost", "mean_abs_accel",
+                   "wall_time"]
+EVAL_COLUMNS = ["agent", "seed", "algo", "env_step", "episode"] + [f"eval_{m}" for m in METRICS]
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """How long to train and how often to look. [R] values are ours."""
+
+    episodes: int = 300
+    """Episodes per agent."""
+    seeds: tuple[int, ...] = (0,)
+    """One agent per seed; seeds the agent's world and its learner."""
+    eval_interval: int = 10_000
+    """Environment steps between evaluations during training."""
+    eval_episodes: int = 20
+    """Test episodes per periodic evaluation."""
+    final_eval_episodes: int = 100
+    """Test episodes of the final evaluation."""
+    checkpoint_interval: int = 20_000
+    """Environment steps between resumable checkpoints."""
+    keep_checkpoints: int = 2
+    """Resumable checkpoints kept (older ones are deleted)."""
+    device: str = "cpu"
+    progress: bool = True
+    """Show a progress bar."""
+    labels: tuple[str, ...] = field(default=())
+    """Optional name per agent for the metrics (default: its algo)."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
+        for name in ("episodes", "eval_interval", "eval_episodes", "final_eval_episodes",
+                     "checkpoint_interval", "keep_checkpoints"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"TrainSettings.{name} must be a positive integer, got {value!r}")
+        if not self.seeds:
+            raise ValueError("TrainSettings.seeds must hold at least one seed")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"TrainSettings.seeds must be distinct, got {list(self.seeds)}")
+        if self.labels and len(self.labels) != len(self.seeds):
+            raise ValueError(f"TrainSettings.labels needs one label per seed, got {self.labels}")
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    returns: np.ndarray
+    """(K, episodes) training return of every episode."""
+    final: EvalResult
+    learner: ActorCritic
+
+
+def resolved_config(world: WorldConfig, learners: Sequence[LearnerConfig],
+                    settings: TrainSettings, extra: dict | None = None) -> dict[str, Any]:
+    """Everything that determines a run, as written to ``config.json``."""
+    return {
+        "world": world.to_dict(),
+        "learners": [dataclasses.asdict(c) for c in learners],
+        "train": dataclasses.asdict(settings),
+        **(extra or {}),
+    }
+
+
+class Trainer:
+    """Owns the worlds, the learner, the metric files and the checkpoints of one run."""
+
+    def __init__(
+        self,
+        run_dir: str | Path,
+        world: WorldConfig,
+        learners: LearnerConfig | Sequence[LearnerConfig],
+        settings: TrainSettings,
+        init: ckpt.Checkpoint | None = None,
+        init_parts: Sequence[str] = PARTS,
+        extra_config: dict | None = None,
+    ) -> None:
+        k = len(settings.seeds)
+        self.cfgs = [learners] * k if isinstance(learners, LearnerConfig) else list(learners)
+        if len(self.cfgs) != k:
+            raise ValueError(f"got {len(self.cfgs)} learner configs for {k} seeds")
+        self.run_dir = Path(run_dir)
+        self.world_cfg = world
+        self.settings = settings
+        self.k = k
+        self.labels = list(settings.labels) or [c.algo for c in self.cfgs]
+        self.config = resolved_config(world, self.cfgs, settings, extra_config)
+        self.env = UAVTrackingVectorEnv(k, config=world, autoreset_mode="SameStep")
+        self.learner = ActorCritic(world.obs_dim, 2, self.cfgs, settings.seeds,
+                                   device=settings.device)
+        if init is not None:
+            load_init(self.learner, init, init_parts, world)
+        # Counters and per-episode accumulators (all part of the resumable state).
+        self.step = 0
+        self.episodes = np.zeros(k, dtype=np.int64)
+        self.active = np.ones(k, dtype=bool)
+        self.acc = {name: np.zeros(k) for name in ("return", "length", "tracked", "distance",
+                                                    "accel")}
+        self.wall = 0.0
+        self.obs = np.zeros((k, world.obs_dim), dtype=np.float32)
+        self.metrics = AtomicCsvWriter(self.run_dir / "metrics.csv", EPISODE_COLUMNS)
+        self.evals = AtomicCsvWriter(self.run_dir / "eval.csv", EVAL_COLUMNS)
+        self.returns = np.full((k, settings.episodes), np.nan)
+        self._stop_requested = False
+        self._flushed_at = 0.0
+        self._outcome: dict[str, np.ndarray] = {}
+
+    # ------------------------------------------------------------------ public
+    def start(self) -> None:
+        """A fresh run: write the config, reset the worlds."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(self.run_dir / "config.json", self.config)
+        self.obs, _ = self.env.reset(seed=list(self.settings.seeds))
+        self.learner.episode_start(self.active, self.episodes)
+        self._evaluate()
+
+    def run(self) -> TrainResult:
+        """Train until every agent has finished its episodes; then the final evaluation."""
+        s = self.settings
+        bar = _progress(s.episodes * self.k, self.episodes.sum(), s.progress)
+        last_ckpt = self.step
+        t0 = time.perf_counter() - self.wall
+        previous = signal.getsignal(signal.SIGINT)
+        signal.signal(signal.SIGINT, self._on_sigint)
+        try:
+            while self.active.any():
+                finished = self._iteration()
+                self.wall = time.perf_counter() - t0
+                if finished.any():
+                    self._record_episodes(finished, bar)
+                if self.step % s.eval_interval == 0:
+                    self._evaluate()
+                if self.step - last_ckpt >= s.checkpoint_interval:
+                    self.save_checkpoint()
+                    last_ckpt = self.step
+                if self._stop_requested:
+                    self.save_checkpoint()
+                    raise KeyboardInterrupt
+        finally:
+            signal.signal(signal.SIGINT, previous)
+            bar.close()
+        self.metrics.flush()
+        self.evals.flush()
+        self.save_checkpoint()
+        return self.finish()
+
+    def finish(self) -> TrainResult:
+        """Save the final policy and evaluate it on the test seeds."""
+        s = self.settings
+        save_policy(self.run_dir / "policy", self.learner, self.config)
+        final = evaluate(self.learner.policy_numpy, self.world_cfg, self.k,
+                         test_seeds(s.final_eval_episodes), record=True)
+        per_agent = final.agent_means()
+        atomic_write_json(self.run_dir / "final_eval.json", {
+            "test_seeds": {"first": test_seeds(1)[0], "count": s.final_eval_episodes},
+            "agents": [{"seed": seed, "label": self.labels[i],
+                        **{m: float(per_agent[m][i]) for m in METRICS}}
+                       for i, seed in enumerate(s.seeds)],
+        })
+        return TrainResult(self.run_dir, self.returns.copy(), final, self.learner)
+
+    # --------------------------------------------------------------- the loop
+    def _iteration(self) -> np.ndarray:
+        """One environment step and one gradient step for every active agent."""
+        active = self.active
+        action = self.learner.act(self.obs, explore=True, active=active)
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        done = terminated | truncated
+        real_next = next_obs
+        if done.any():
+            # SameStep autoreset: next_obs of a finished world is already the next episode's.
+            real_next = next_obs.copy()
+            real_next[done] = np.stack(info["final_obs"][done])
+        self.learner.observe(self.obs, action, reward, real_next, terminated, active)
+        losses = self.learner.update(active)
+        self.step += 1
+        self._guard(action, losses)
+
+        src = info["final_info"] if done.any() else info
+        distance = np.where(done, src["distance"], info["distance"])
+        a = self.acc
+        a["return"] += np.where(active, reward, 0.0)
+        a["length"] += active
+        a["tracked"] += active & (distance <= self.world_cfg.eligible_distance)
+        a["distance"] += np.where(active, distance, 0.0)
+        a["accel"] += np.where(active, np.abs(action[:, 0]) * self.world_cfg.a_max, 0.0)
+        if done.any():
+            self._outcome = {"collided": src["collided"] & done, "lost": src["lost"] & done,
+                             "truncated": truncated}
+        self.obs = next_obs
+        return done & active
+
+    def _record_episodes(self, finished: np.ndarray, bar: Any) -> None:
+        a, out = self.acc, self._outcome
+        for i in np.flatnonzero(finished):
+            length = a["length"][i]
+            ep = int(self.episodes[i])
+            self.returns[i, ep] = a["return"][i]
+            self.metrics.append([
+                i, self.settings.seeds[i], self.labels[i], ep, self.step, a["return"][i],
+                int(length), int(out["truncated"][i]), a["tracked"][i] / length,
+                a["distance"][i] / length, int(out["collided"][i]), int(out["lost"][i]),
+                a["accel"][i] / length, round(self.wall, 3),
+            ])
+            for v in a.values():
+                v[i] = 0.0
+        self.episodes += finished
+        self.active &= self.episodes < self.settings.episodes
+        self.learner.episode_start(finished & self.active, self.episodes)
+        if self.wall - self._flushed_at > 10.0:  # live metrics for watchers, cheaply
+            self.metrics.flush()
+            self._flushed_at = self.wall
+        bar.update(int(finished.sum()))
+        recent = self.metrics.tail(20 * self.k)
+        ret, succ = (np.mean([float(r[EPISODE_COLUMNS.index(c)]) for r in recent])
+                     for c in ("return", "success"))
+        bar.set_postfix_str(f"return {ret:.1f} success {succ:.2f} "
+                            f"{self.step * self.k / max(self.wall, 1e-9):.0f} agent-steps/s",
+                            refresh=False)
+
+    def _evaluate(self) -> None:
+        s = self.settings
+        result = evaluate(self.learner.policy_numpy, self.world_cfg, self.k,
+                          test_seeds(s.eval_episodes))
+        means = result.agent_means()
+        for i in range(self.k):
+            self.evals.append([i, s.seeds[i], self.labels[i], self.step, int(self.episodes[i])]
+                              + [float(means[m][i]) for m in METRICS])
+        self.evals.flush()
+
+    def _guard(self, action: np.ndarray, losses: dict[str, np.ndarray]) -> None:
+        """Stop on the first non-finite action or loss, naming the step and the quantity."""
+        if not np.all(np.isfinite(action)):
+            bad = np.flatnonzero(~np.isfinite(action).all(axis=1))
+            raise TrainingError(f"non-finite action at env step {self.step} for agents "
+                                f"{bad.tolist()}; the last good checkpoint is kept")
+        for name, values in losses.items():
+            taken = ~np.isnan(values)
+            if taken.any() and not np.all(np.isfinite(values[taken])):
+                bad = np.flatnonzero(taken & ~np.isfinite(values))
+                raise TrainingError(f"non-finite {name} at env step {self.step} for agents "
+                                    f"{bad.tolist()}; the last good checkpoint is kept")
+
+    def _on_sigint(self, signum: int, frame: Any) -> None:
+        if self._stop_requested:  # second Ctrl-C: stop now
+            raise KeyboardInterrupt
+        self._stop_requested = True
+
+    # ------------------------------------------------------------ checkpoints
+    def save_checkpoint(self) -> Path:
+        """Everything needed to continue this run exactly; written atomically."""
+        learner = self.learner
+        for name, t in learner.state_dict(PARTS).items():
+            if not torch.isfinite(t).all():
+                raise TrainingError(f"non-finite parameter {name} at env step {self.step}; "
+                                    "the last good checkpoint is kept")
+        tensors = learner.state_dict(PARTS + OPTIM_PARTS)
+        arrays, rng_states = learner.training_state()
+        world = self.env.world
+        for name in WORLD_ARRAYS:
+            arrays[f"world.{name}"] = np.ascontiguousarray(getattr(world, name))
+        arrays["trainer.obs"] = self.obs
+        arrays["trainer.episodes"] = self.episodes
+        arrays["trainer.active"] = self.active
+        for name, v in self.acc.items():
+            arrays[f"trainer.acc.{name}"] = v
+        meta = {
+            "kind": "training-state",
+            "step": self.step,
+            "wall": self.wall,
+            "metrics_rows": len(self.metrics),
+            "eval_rows": len(self.evals),
+            "env_rngs": [ckpt.numpy_rng_state(g) for g in self.env.np_random_list],
+            "learner_rngs": rng_states,
+            **policy_meta(learner, self.config),
+        }
+        self.metrics.flush()
+        self.evals.flush()
+        directory = self.run_dir / "checkpoints"
+        path = ckpt.save_checkpoint(directory / f"ckpt-{self.step:09d}", tensors, meta, arrays)
+        self._prune(directory)
+        return path
+
+    def _prune(self, directory: Path) -> None:
+        manifests = sorted(directory.glob("ckpt-*.json"))
+        for old in manifests[: -self.settings.keep_checkpoints]:
+            stem = ckpt.checkpoint_stem(old)
+            for suffix in (".json", ".safetensors", ".state.safetensors"):
+                stem.with_name(stem.name + suffix).unlink(missing_ok=True)
+
+    def restore(self, state: ckpt.Checkpoint) -> None:
+        """Continue from a training-state checkpoint written by :meth:`save_checkpoint`."""
+        meta, arrays = state.meta, state.arrays or {}
+        if meta.get("kind") != "training-state":
+            raise ckpt.CheckpointError(f"{state.path} is not a resumable training checkpoint")
+        self.learner.load_state_dict(state.tensors, PARTS + OPTIM_PARTS)
+        self.learner.load_training_state(
+            {k: v for k, v in arrays.items() if not k.startswith(("world.", "trainer."))},
+            meta["learner_rngs"])
+        world = self.env.world
+        for name in WORLD_ARRAYS:
+            getattr(world, name)[...] = arrays[f"world.{name}"]
+        self.env._rngs = [ckpt.restore_numpy_rng(s) for s in meta["env_rngs"]]
+        self.obs = arrays["trainer.obs"].copy()
+        self.episodes = arrays["trainer.episodes"].copy()
+        self.active = arrays["trainer.active"].copy()
+        for name in self.acc:
+            self.acc[name] = arrays[f"trainer.acc.{name}"].copy()
+        self.step = int(meta["step"])
+        self.wall = float(meta["wall"])
+        # Metric rows written after this checkpoint are dropped: they will be produced again.
+        self.metrics = AtomicCsvWriter(self.run_dir / "metrics.csv", EPISODE_COLUMNS, resume=True)
+        self.evals = AtomicCsvWriter(self.run_dir / "eval.csv", EVAL_COLUMNS, resume=True)
+        self.metrics.truncate(int(meta["metrics_rows"]))
+        self.evals.truncate(int(meta["eval_rows"]))
+        col = {name: EPISODE_COLUMNS.index(name) for name in ("agent", "episode", "return")}
+        for row in self.metrics.rows:
+            agent, episode = int(row[col["agent"]]), int(row[col["episode"]])
+            self.returns[agent, episode] = float(row[col["return"]])
+
+
+WORLD_ARRAYS = ("uav", "target", "obstacles", "wind", "seg_end", "turn_rates", "obs_noise",
+                "steps", "distance", "phi_rel", "readings", "collided", "lost")
+
+
+def policy_meta(learner: ActorCritic, config: dict) -> dict[str, Any]:
+    """What a loader needs to rebuild and check the networks."""
+    return {
+        "obs_dim": learner.obs_dim,
+        "act_dim": learner.act_dim,
+        "observation": config["world"]["observation"],
+        "hidden": list(learner.configs[0].hidden),
+        "twin_critics": bool(learner.configs[0].twin_critics),
+        "num_agents": learner.num_agents,
+        "seeds": list(learner.seeds),
+        "algos": [c.algo for c in learner.configs],
+        "config": config,
+    }
+
+
+def save_policy(path: str | Path, learner: ActorCritic, config: dict) -> Path:
+    """Actor, critic and targets of every agent, as safetensors + JSON (no pickle)."""
+    meta = {"kind": "policy", **policy_meta(learner, config)}
+    return ckpt.save_checkpoint(path, learner.state_dict(PARTS), meta)
+
+
+def load_init(learner: ActorCritic, init: ckpt.Checkpoint, parts: Sequence[str],
+              world: WorldConfig) -> None:
+    """Start ``learner`` from a saved policy: agent k from agent k, or all from a single one."""
+    meta = init.meta
+    ckpt.check_compatible(meta, {"obs_dim": world.obs_dim, "act_dim": 2,
+                                 "observation": world.observation,
+                                 "hidden": list(learner.configs[0].hidden),
+                                 "twin_critics": bool(learner.configs[0].twin_critics)},
+                          checkpoint=init.path)
+    tensors = init.tensors
+    n = int(meta.get("num_agents", 1))
+    if n != learner.num_agents:
+        if n != 1:
+            raise ckpt.CheckpointError(
+                f"checkpoint {init.path} holds {n} agents but this run trains "
+                f"{learner.num_agents}: use as many seeds, or a single-agent checkpoint")
+        tensors = {name: t.expand(learner.num_agents, *t.shape[1:]).contiguous()
+                   for name, t in tensors.items()}
+    learner.load_state_dict(tensors, parts)
+
+
+def _progress(total: int, done: int, enabled: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=int(done), disable=not enabled, unit="ep",
+                dynamic_ncols=True, mininterval=1.0)
+
+
+def train(
+    run_dir: str | Path,
+    world: WorldConfig,
+    learners: LearnerConfig | Sequence[LearnerConfig],
+    settings: TrainSettings,
+    init: ckpt.Checkpoint | None = None,
+    init_parts: Sequence[str] = PARTS,
+    resume: bool = False,
+    extra_config: dict | None = None,
+) -> TrainResult:
+    """Train (or, with ``resume``, continue) a run in ``run_dir``."""
+    trainer = Trainer(run_dir, world, learners, settings, init, init_parts, extra_config)
+    if resume:
+        state = ckpt.latest_good_checkpoint(Path(run_dir) / "checkpoints", "ckpt-*")
+        if state is None:
+            raise ckpt.CheckpointError(f"no usable checkpoint in {Path(run_dir) / 'checkpoints'}")
+        trainer.restore(state)
+    else:
+        trainer.start()
+    return trainer.run()
+
+
