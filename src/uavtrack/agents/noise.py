@@ -130,17 +130,22 @@ class OrnsteinUhlenbeckNoise:
         self.state = np.zeros((num_agents, action_dim))
 
     def sample(self, mask: np.ndarray | None = None) -> np.ndarray:
+        eps = np.empty((self.num_agents, self.action_dim))
         if mask is None:  # fast path: every agent steps
-            eps = np.stack([r.standard_normal(self.action_dim) for r in self.rngs])
+            for r, e in zip(self.rngs, eps, strict=True):
+                r.standard_normal(out=e)
             n = self.state
             self.state = n + self.beta * (self.mean - n) + self.sigma * eps
             return self.state.copy()
         idx = _agents(mask, self.num_agents)
         out = np.zeros_like(self.state)
         if idx.size:
-            eps = np.stack([self.rngs[k].standard_normal(self.action_dim) for k in idx])
+            for k in idx:
+                self.rngs[k].standard_normal(out=eps[k])
             n = self.state[idx]
-            self.state[idx] = n + self.beta[idx] * (self.mean[idx] - n) + self.sigma[idx] * eps
+            self.state[idx] = (
+                n + self.beta[idx] * (self.mean[idx] - n) + self.sigma[idx] * eps[idx]
+            )
             out[idx] = self.state[idx]
         return out
 
@@ -193,9 +198,9 @@ class GaussianDecayNoise:
 
     def sample(self, mask: np.ndarray | None = None) -> np.ndarray:
         out = np.zeros((self.num_agents, self.action_dim))
-        for k in _agents(mask, self.num_agents):
-            out[k] = self._std[k] * self.rngs[k].standard_normal(self.action_dim)
-        return out
+        for k in range(self.num_agents) if mask is None else _agents(mask, self.num_agents):
+            self.rngs[k].standard_normal(out=out[k])
+        return out * self._std[:, None]
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         pass

@@ -1,0 +1,166 @@
+"""Replay buffers of K agents in one preallocated numpy block.
+
+Agent k owns row k of every array (shape (K, capacity, dim)), its own write pointer and size;
+rows never mix. One transition is stored per field as float32. All fields sit side by side in a
+single (K, capacity, D) array, so one gather fetches a whole batch; ``obs``, ``action``, ... are
+views of it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import torch
+
+FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
+
+
+class ReplayBuffer:
+    """Uniform replay, with replacement over each agent's filled part (as SB3's ReplayBuffer)."""
+
+    def __init__(
+        self,
+        num_agents: int,
+        capacity: int,
+        obs_dim: int,
+        act_dim: int,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        if min(num_agents, capacity, obs_dim, act_dim) < 1:
+            raise ValueError(
+                f"num_agents, capacity, obs_dim, act_dim must be >= 1, "
+                f"got {num_agents}, {capacity}, {obs_dim}, {act_dim}"
+            )
+        self.num_agents = num_agents
+        self.capacity = capacity
+        self.obs_dim = obs_dim
+        self.act_dim = act_dim
+        self.device = torch.device(device)
+        dims = {"obs": obs_dim, "action": act_dim, "reward": 1, "next_obs": obs_dim,
+                "terminated": 1}
+        self.slices: dict[str, slice] = {}
+        start = 0
+        for name in FIELDS:
+            self.slices[name] = slice(start, start + dims[name])
+            start += dims[name]
+        self.data = np.zeros((num_agents, capacity, start), dtype=np.float32)
+        self.pos = np.zeros(num_agents, dtype=np.int64)  # next write index per agent
+        self.size = np.zeros(num_agents, dtype=np.int64)  # filled entries per agent
+        self._rows = np.arange(num_agents)[:, None] * capacity  # row offsets in the flat view
+
+    # Field views, (K, capacity, dim), of the one `data` array.
+    @property
+    def obs(self) -> np.ndarray:
+        return self.data[:, :, self.slices["obs"]]
+
+    @property
+    def action(self) -> np.ndarray:
+        return self.data[:, :, self.slices["action"]]
+
+    @property
+    def reward(self) -> np.ndarray:
+        return self.data[:, :, self.slices["reward"]]
+
+    @property
+    def next_obs(self) -> np.ndarray:
+        return self.data[:, :, self.slices["next_obs"]]
+
+    @property
+    def terminated(self) -> np.ndarray:
+        return self.data[:, :, self.slices["terminated"]]
+
+    @property
+    def full(self) -> np.ndarray:
+        """(K,) bool: the agent's buffer holds ``capacity`` transitions."""
+        return self.size >= self.capacity
+
+    def add(
+        self,
+        obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+        active_mask: np.ndarray | None = None,
+    ) -> None:
+        """Store one transition for each active agent (inputs have a leading K dimension)."""
+        k = self.num_agents
+        idx = np.arange(k) if active_mask is None else np.flatnonzero(active_mask)
+        if idx.size == 0:
+            return
+        row = np.concatenate(
+            [
+                np.asarray(obs, dtype=np.float32).reshape(k, self.obs_dim),
+                np.asarray(action, dtype=np.float32).reshape(k, self.act_dim),
+                np.asarray(reward, dtype=np.float32).reshape(k, 1),
+                np.asarray(next_obs, dtype=np.float32).reshape(k, self.obs_dim),
+                np.asarray(terminated, dtype=np.float32).reshape(k, 1),
+            ],
+            axis=1,
+        )
+        self.data[idx, self.pos[idx]] = row[idx]
+        self.pos[idx] = (self.pos[idx] + 1) % self.capacity
+        self.size[idx] = np.minimum(self.size[idx] + 1, self.capacity)
+
+    def sample_indices(
+        self,
+        batch_size: int,
+        rngs: Sequence[np.random.Generator],
+        mask: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """(K, B) indices, agent k's drawn from rngs[k] over its filled part.
+
+        Agents outside ``mask`` (and agents with an empty buffer) draw nothing and get index 0,
+        so their generators do not move.
+        """
+        idx = np.zeros((self.num_agents, batch_size), dtype=np.int64)
+        agents = range(self.num_agents) if mask is None else np.flatnonzero(mask)
+        for k in agents:
+            if self.size[k] > 0:
+                idx[k] = rngs[k].integers(0, self.size[k], size=batch_size)
+        return idx
+
+    def sample(
+        self,
+        batch_size: int,
+        rngs: Sequence[np.random.Generator],
+        mask: np.ndarray | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """A batch of (K, B, dim) float32 tensors per field, on the buffer's device."""
+        idx = self.sample_indices(batch_size, rngs, mask)
+        flat = self.data.reshape(-1, self.data.shape[2])
+        batch = torch.from_numpy(flat.take((idx + self._rows).ravel(), axis=0))
+        batch = batch.view(self.num_agents, batch_size, -1).to(self.device, non_blocking=True)
+        return {name: batch[..., s] for name, s in self.slices.items()}
+
+    # --- checkpointing ------------------------------------------------------------------
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Copies of every field (K, capacity, dim) plus ``pos`` and ``size`` (K,)."""
+        state = {name: self.data[:, :, s].copy() for name, s in self.slices.items()}
+        state["pos"] = self.pos.copy()
+        state["size"] = self.size.copy()
+        return state
+
+    def load_state_dict(self, state: Mapping[str, np.ndarray]) -> None:
+        expected = {name: (self.num_agents, self.capacity, s.stop - s.start)
+                    for name, s in self.slices.items()}
+        expected["pos"] = expected["size"] = (self.num_agents,)
+        for name, shape in expected.items():
+            if name not in state:
+                raise ValueError(f"ReplayBuffer state: missing array {name!r}")
+            got = tuple(np.shape(state[name]))
+            if got != shape:
+                raise ValueError(
+                    f"ReplayBuffer state: array {name!r} has shape {got}, expected {shape}"
+                )
+        pos = np.asarray(state["pos"], dtype=np.int64)
+        size = np.asarray(state["size"], dtype=np.int64)
+        if np.any(pos < 0) or np.any(pos >= self.capacity) or np.any(size < 0) or np.any(
+            size > self.capacity
+        ):
+            raise ValueError(f"ReplayBuffer state: pos {pos} / size {size} out of range")
+        for name, s in self.slices.items():
+            self.data[:, :, s] = state[name]
+        self.pos[:] = pos
+        self.size[:] = size

@@ -1,0 +1,512 @@
+"""The batched learner: config, replay, Adam, SB3-equivalent updates, independence, learning."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+import safetensors.numpy
+import safetensors.torch
+import torch
+from torch import nn
+
+from uavtrack.agents import (
+    ALGO_DEFAULTS,
+    ALL_PARTS,
+    PARTS,
+    ActorCritic,
+    BatchedAdam,
+    EnsembleMLP,
+    LearnerConfig,
+    ReplayBuffer,
+    stack_agent_states,
+    td_target,
+)
+
+OBS, ACT = 12, 2
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    # These networks are far too small to gain from intra-op threads, and on a shared machine a
+    # second OpenMP thread that loses its core stalls every op: one thread keeps tests fast.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+# --- config -----------------------------------------------------------------------------------
+def test_algo_defaults():
+    ddpg, mn, td3 = (LearnerConfig(algo=a) for a in ("ddpg", "mn-ddpg", "td3"))
+    assert (ddpg.noise, ddpg.twin_critics, ddpg.policy_delay, ddpg.target_policy_noise) == (
+        "ou", False, 1, 0.0)
+    assert (mn.noise, mn.gauss_sigma0_sq, mn.gauss_delta, mn.twin_critics) == (
+        "mixed", 0.5, 0.001, False)
+    assert (td3.noise, td3.twin_critics, td3.policy_delay) == ("gaussian", True, 2)
+    assert (td3.target_policy_noise, td3.target_noise_clip, td3.gauss_sigma0_sq) == (0.2, 0.5, 0.01)
+    assert (mn.actor_lr, mn.critic_lr, mn.gamma, mn.tau, mn.batch_size, mn.buffer_size,
+            mn.learning_starts, mn.hidden, mn.ou_beta, mn.ou_sigma) == (
+        1e-4, 1e-3, 0.99, 0.005, 128, 100_000, 2000, (64, 64), 0.1, 0.2)
+    assert LearnerConfig(algo="td3", policy_delay=3, noise="mixed").policy_delay == 3
+    assert set(ALGO_DEFAULTS) == {"ddpg", "mn-ddpg", "td3"}
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("algo", "sac"), ("gamma", 1.5), ("gamma", 0.0), ("tau", 0.0), ("actor_lr", -1e-4),
+    ("critic_lr", float("nan")), ("batch_size", 0), ("batch_size", 12.5), ("buffer_size", True),
+    ("learning_starts", -1), ("noise", "pink"), ("ou_beta", 0.0), ("ou_sigma", -0.1),
+    ("gauss_sigma0_sq", -1.0), ("gauss_delta", -0.1), ("policy_delay", 0),
+    ("target_policy_noise", -0.2), ("target_noise_clip", float("inf")), ("hidden", ()),
+    ("hidden", (64, 0)), ("twin_critics", 1), ("start_when_full", "yes"),
+])
+def test_config_errors_name_the_field(field, value):
+    with pytest.raises(ValueError, match=rf"LearnerConfig\.{field} must be .*, got"):
+        LearnerConfig(**{field: value})
+
+
+def test_config_error_message():
+    with pytest.raises(ValueError, match=r"^LearnerConfig\.gamma must be in \(0, 1\], got 1\.5$"):
+        LearnerConfig(gamma=1.5)
+
+
+def test_learner_rejects_mismatched_shapes():
+    with pytest.raises(ValueError, match="twin_critics.*separate learners"):
+        ActorCritic(OBS, ACT, [LearnerConfig(algo="ddpg"), LearnerConfig(algo="td3")], [0, 1])
+    with pytest.raises(ValueError, match="hidden"):
+        ActorCritic(OBS, ACT, [LearnerConfig(), LearnerConfig(hidden=(32, 32))], [0, 1])
+    with pytest.raises(ValueError, match="2 configs for 3 seeds"):
+        ActorCritic(OBS, ACT, [LearnerConfig()] * 2, [0, 1, 2])
+
+
+# --- replay -----------------------------------------------------------------------------------
+def _transition(k, t):
+    obs = np.full((k, OBS), t, np.float32) + np.arange(k)[:, None] * 1000
+    return obs, np.full((k, ACT), -t), np.full(k, 0.5 * t), obs + 1, np.full(k, t % 2)
+
+
+def test_replay_per_agent_pointers_and_wrap():
+    buf = ReplayBuffer(3, 4, OBS, ACT)
+    for t in range(6):
+        buf.add(*_transition(3, t), active_mask=np.array([True, t < 2, t % 2 == 0]))
+    np.testing.assert_array_equal(buf.size, [4, 2, 3])
+    np.testing.assert_array_equal(buf.pos, [2, 2, 3])
+    np.testing.assert_array_equal(buf.obs[0, :, 0], [4, 5, 2, 3])  # wrapped: 4, 5 overwrote 0, 1
+    np.testing.assert_array_equal(buf.obs[1, :2, 0], [1000, 1001])
+    np.testing.assert_array_equal(buf.obs[2, :3, 0], [2000, 2002, 2004])
+    np.testing.assert_array_equal(buf.next_obs[2, :3, 0], [2001, 2003, 2005])
+    np.testing.assert_array_equal(buf.terminated[0, :, 0], [0, 1, 0, 1])
+    np.testing.assert_array_equal(buf.reward[2, :3, 0], [0, 1, 2])
+    np.testing.assert_array_equal(buf.action[0, :, 0], [-4, -5, -2, -3])
+    np.testing.assert_array_equal(buf.full, [True, False, False])
+
+
+def test_replay_sample_uniform_over_own_part_and_own_rng():
+    buf = ReplayBuffer(2, 100, OBS, ACT)
+    for t in range(30):
+        buf.add(*_transition(2, t), active_mask=np.array([True, t < 10]))
+    rngs = [np.random.default_rng(0), np.random.default_rng(1)]
+    ref = copy.deepcopy(rngs)
+    b = buf.sample(5000, rngs)
+    assert b["obs"].shape == (2, 5000, OBS) and b["reward"].shape == (2, 5000, 1)
+    assert b["obs"].dtype == torch.float32
+    counts0 = np.bincount(b["obs"][0, :, 0].numpy().astype(int), minlength=30)
+    assert counts0.min() > 100 and counts0.max() < 240  # ~167 each of 30
+    assert set(np.unique(b["obs"][1, :, 0].numpy())) == set(range(1000, 1010))
+    idx = ref[1].integers(0, 10, size=5000)
+    np.testing.assert_array_equal(b["obs"][1, :, 0].numpy(), 1000 + idx)
+    # masked-out agents draw nothing
+    state = rngs[0].bit_generator.state
+    buf.sample(8, rngs, mask=np.array([False, True]))
+    assert rngs[0].bit_generator.state == state
+
+
+def test_replay_state_dict_round_trip():
+    buf = ReplayBuffer(2, 5, OBS, ACT)
+    for t in range(7):
+        buf.add(*_transition(2, t))
+    other = ReplayBuffer(2, 5, OBS, ACT)
+    other.load_state_dict(buf.state_dict())
+    np.testing.assert_array_equal(other.data, buf.data)
+    np.testing.assert_array_equal(other.pos, buf.pos)
+    with pytest.raises(ValueError, match=r"'obs' has shape \(2, 5, 12\), expected \(2, 6, 12\)"):
+        ReplayBuffer(2, 6, OBS, ACT).load_state_dict(buf.state_dict())
+
+
+# --- Adam -------------------------------------------------------------------------------------
+def test_batched_adam_matches_torch_and_masks_exactly():
+    g = torch.Generator().manual_seed(0)
+    target = torch.randn(3, 50, generator=g)
+    params = torch.randn(3, 50, generator=g)
+    opt = BatchedAdam(params, np.array([1e-2, 3e-3, 1e-1]))
+    refs = [params[k].clone().requires_grad_(True) for k in range(3)]
+    ref_opts = [torch.optim.Adam([r], lr=lr) for r, lr in zip(refs, opt.lr, strict=True)]
+    frozen = None
+    for t in range(200):
+        mask = np.array([True, True, t < 50])  # agent 2 finishes after 50 steps
+        if t == 50:
+            frozen = (params[2].clone(), opt.exp_avg[2].clone(), opt.exp_avg_sq[2].clone())
+        grad = 2 * (params - target) * torch.linspace(0.1, 10, 50)
+        opt.step(grad, mask)
+        for k in np.flatnonzero(mask):
+            ref_opts[k].zero_grad()
+            ((refs[k] - target[k]) ** 2 * torch.linspace(0.1, 10, 50)).sum().backward()
+            ref_opts[k].step()
+    for k in range(3):
+        torch.testing.assert_close(params[k], refs[k].detach(), atol=1e-6, rtol=1e-5)
+    assert torch.equal(params[2], frozen[0]) and torch.equal(opt.exp_avg[2], frozen[1])
+    assert torch.equal(opt.exp_avg_sq[2], frozen[2])
+    np.testing.assert_array_equal(opt.steps, [200, 200, 50])
+
+
+# --- TD target --------------------------------------------------------------------------------
+def test_td_target_hand_batch():
+    r = torch.tensor([[[1.0], [2.0], [-3.0]]])
+    d = torch.tensor([[[1.0], [0.0], [0.0]]])
+    nq = torch.tensor([[[100.0], [10.0], [-5.0]]])
+    y = td_target(r, d, nq, 0.9)
+    assert y[0, 0, 0].item() == 1.0  # terminated: no bootstrap, exactly r
+    torch.testing.assert_close(y[0, 1:, 0], torch.tensor([2.0 + 9.0, -3.0 - 4.5]))
+    gamma = torch.tensor([0.5, 1.0]).view(2, 1, 1)  # per-agent gamma broadcasts
+    y2 = td_target(r.expand(2, 3, 1), d.expand(2, 3, 1), nq.expand(2, 3, 1), gamma)
+    torch.testing.assert_close(y2[:, 2, 0], torch.tensor([-5.5, -8.0]))
+
+
+def _module(net: EnsembleMLP, member: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    w = net.weights
+    for i in range(len(w) // 2):
+        lin = nn.Linear(*w[2 * i].shape[1:])
+        with torch.no_grad():
+            lin.weight.copy_(w[2 * i][member].T)
+            lin.bias.copy_(w[2 * i + 1][member, 0])
+        layers += [lin, nn.ReLU()]
+    layers[-1] = nn.Tanh() if net.output == "tanh" else nn.Identity()
+    return nn.Sequential(*layers)
+
+
+@pytest.mark.parametrize("algo", ["mn-ddpg", "td3"])
+def test_target_values_terminal_and_bootstrap(algo):
+    cfg = LearnerConfig(algo=algo, batch_size=3, gamma=0.9)
+    ac = ActorCritic(OBS, ACT, cfg, [4, 5])
+    ac.target_policy_noise[:] = 0.0  # deterministic target for the hand check
+    g = torch.Generator().manual_seed(0)
+    nobs = torch.randn(2, 3, OBS, generator=g)
+    r = torch.tensor([1.5, -2.0, 0.25]).expand(2, 3).reshape(2, 3, 1).clone()
+    d = torch.tensor([1.0, 0.0, 0.0]).expand(2, 3).reshape(2, 3, 1).clone()
+    y = ac.target_values(r, d, nobs)
+    assert torch.equal(y[:, 0], r[:, 0])  # terminated: exactly r
+    for k in range(2):
+        a = _module(ac.actor_target, k)(nobs[k])
+        qs = [_module(ac.critic_target, k * ac.copies + j)(torch.cat([nobs[k], a], -1))
+              for j in range(ac.copies)]
+        expect = r[k, 1:] + 0.9 * torch.min(torch.stack(qs), 0).values[1:]
+        torch.testing.assert_close(y[k, 1:], expect, atol=1e-6, rtol=1e-6)
+
+
+# --- updates equal SB3's algorithm, written with autograd and torch.optim ---------------------
+def _fill(ac: ActorCritic, n: int, seed: int = 0) -> None:
+    rng = np.random.default_rng(seed)
+    k = ac.num_agents
+    for _ in range(n):
+        ac.observe(rng.normal(size=(k, OBS)), rng.uniform(-1, 1, (k, ACT)), rng.normal(size=k),
+                   rng.normal(size=(k, OBS)), rng.random(k) < 0.1)
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_updates_equal_reference_sb3_step(algo):
+    cfg = LearnerConfig(algo=algo, batch_size=32, learning_starts=0, actor_lr=1e-3, tau=0.05)
+    ac = ActorCritic(OBS, ACT, cfg, [3])
+    _fill(ac, 200)
+    actor, actor_t = _module(ac.actor, 0), _module(ac.actor_target, 0)
+    critics = [_module(ac.critic, j) for j in range(ac.copies)]
+    critics_t = [_module(ac.critic_target, j) for j in range(ac.copies)]
+    a_opt = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
+    c_opt = torch.optim.Adam([p for c in critics for p in c.parameters()], lr=cfg.critic_lr)
+    buf = ac.buffer
+    for step in range(1, 31):
+        idx = copy.deepcopy(ac.replay_rngs[0]).integers(0, buf.size[0], size=cfg.batch_size)
+        smooth_rng = copy.deepcopy(ac.smoothing_rngs[0])
+        out = ac.update()
+
+        obs, act, nobs = (torch.from_numpy(a[0, idx]) for a in (buf.obs, buf.action, buf.next_obs))
+        r, d = torch.from_numpy(buf.reward[0, idx]), torch.from_numpy(buf.terminated[0, idx])
+        with torch.no_grad():
+            na = actor_t(nobs)
+            if cfg.target_policy_noise > 0:
+                eps = smooth_rng.standard_normal((cfg.batch_size, ACT))
+                noise = np.clip(cfg.target_policy_noise * eps, -cfg.target_noise_clip,
+                                cfg.target_noise_clip).astype(np.float32)
+                na = (na + torch.from_numpy(noise)).clamp(-1, 1)
+            nq = torch.min(torch.stack([c(torch.cat([nobs, na], -1)) for c in critics_t]), 0)
+            y = r + (1 - d) * cfg.gamma * nq.values
+        c_loss = sum(nn.functional.mse_loss(c(torch.cat([obs, act], -1)), y) for c in critics)
+        c_opt.zero_grad()
+        c_loss.backward()
+        c_opt.step()
+        assert out["critic_loss"][0] == pytest.approx(c_loss.item(), rel=1e-4)
+        if step % cfg.policy_delay == 0:
+            a_loss = -critics[0](torch.cat([obs, actor(obs)], -1)).mean()
+            a_opt.zero_grad()
+            a_loss.backward()
+            a_opt.step()
+            assert out["actor_loss"][0] == pytest.approx(a_loss.item(), rel=1e-4)
+            with torch.no_grad():
+                for net, tgt in [(actor, actor_t), *zip(critics, critics_t, strict=True)]:
+                    for p, pt in zip(net.parameters(), tgt.parameters(), strict=True):
+                        pt.mul_(1 - cfg.tau).add_(cfg.tau * p)
+        else:
+            assert np.isnan(out["actor_loss"][0])
+    pairs = [(ac.actor, actor, 0), (ac.actor_target, actor_t, 0)]
+    pairs += [(ac.critic, c, j) for j, c in enumerate(critics)]
+    pairs += [(ac.critic_target, c, j) for j, c in enumerate(critics_t)]
+    for net, ref, member in pairs:
+        got = _module(net, member)
+        for p, q in zip(got.parameters(), ref.parameters(), strict=True):
+            torch.testing.assert_close(p, q, atol=2e-5, rtol=1e-4)
+
+
+# --- independence -----------------------------------------------------------------------------
+def _linear_system(seed: int = 0):
+    rng = np.random.default_rng(seed)
+    a = 0.9 * np.eye(OBS) + 0.02 * rng.normal(size=(OBS, OBS))
+    b = 0.3 * rng.normal(size=(OBS, ACT))
+    return a.astype(np.float32), b.astype(np.float32)
+
+
+def _train(ac: ActorCritic, steps: int, active_until: np.ndarray, snapshot_at: int | None = None):
+    """Closed loop on independent copies of a linear system; returns a snapshot if asked."""
+    a_mat, b_mat = _linear_system()
+    k = ac.num_agents
+    obs = np.tile(np.linspace(-1, 1, OBS, dtype=np.float32), (k, 1))
+    snap = None
+    ac.episode_start()
+    for t in range(steps):
+        active = t < active_until
+        if t == snapshot_at:
+            snap = ac.state_dict(ALL_PARTS)
+        act = ac.act(obs, active=active)
+        # Row by row (not a matmul, whose rounding depends on the number of rows), so each
+        # agent's system evolves exactly as it would alone.
+        nxt = ((obs[:, None] * a_mat).sum(-1) + (act[:, None] * b_mat).sum(-1)).astype(np.float32)
+        rew = -(obs**2).sum(1)
+        ac.observe(obs, act, rew, nxt, np.zeros(k), active)
+        ac.update(active)
+        obs = nxt
+        if t % 100 == 99:  # new episode: OU reset, Gaussian schedule advances
+            obs = np.tile(np.linspace(-1, 1, OBS, dtype=np.float32), (k, 1))
+            ac.episode_start(active)
+    return snap
+
+
+def _cfg(algo, **kw):
+    return LearnerConfig(**{"algo": algo, "batch_size": 64, "buffer_size": 5000,
+                            "learning_starts": 64, **kw})
+
+
+def test_agent_independent_of_batch_and_inactive_agents_frozen():
+    steps = 1000
+    configs = [_cfg("ddpg", actor_lr=3e-4), _cfg("mn-ddpg"), _cfg("ddpg", critic_lr=3e-3, tau=0.01)]
+    batch = ActorCritic(OBS, ACT, configs, [10, 11, 12])
+    snap = _train(batch, steps, np.array([steps, steps, 400]), snapshot_at=400)
+    alone = ActorCritic(OBS, ACT, configs[1], [11])
+    _train(alone, steps, np.array([steps]))
+
+    got, ref = batch.agent_state(1, ALL_PARTS), alone.state_dict(ALL_PARTS)
+    assert got.keys() == ref.keys()
+    moved = False
+    for name in ref:
+        torch.testing.assert_close(got[name], ref[name], atol=1e-5, rtol=0, msg=name)
+        moved |= name.startswith("actor.") and not torch.equal(ref[name], snap[name][1:2])
+    assert moved  # agent 1 did learn
+    # Agent 2 stopped at step 400: its weights, targets and Adam state are bit for bit frozen.
+    final = batch.state_dict(ALL_PARTS)
+    for name in final:
+        assert torch.equal(final[name][2], snap[name][2]), name
+    assert batch.n_updates[2] == 400 - 64 and batch.n_updates[1] == steps - 64
+
+
+def test_td3_agent_independent_of_batch():
+    steps = 300
+    configs = [_cfg("td3", critic_lr=2e-3), _cfg("td3", actor_lr=1e-3, policy_delay=3)]
+    batch = ActorCritic(OBS, ACT, configs, [20, 21])
+    _train(batch, steps, np.array([steps, steps]))
+    alone = ActorCritic(OBS, ACT, configs[1], [21])
+    _train(alone, steps, np.array([steps]))
+    got, ref = batch.agent_state(1, ALL_PARTS), alone.state_dict(ALL_PARTS)
+    for name in ref:
+        torch.testing.assert_close(got[name], ref[name], atol=1e-5, rtol=0, msg=name)
+
+
+# --- acting, readiness, checkpoints -----------------------------------------------------------
+def test_learning_starts_and_start_when_full():
+    ac = ActorCritic(OBS, ACT, [_cfg("ddpg"), _cfg("ddpg", start_when_full=True)], [0, 1])
+    _fill(ac, 64)
+    assert not ac.ready().any() and np.isnan(ac.update()["critic_loss"]).all()
+    _fill(ac, 1)  # SB3: updates once more than learning_starts transitions are stored
+    np.testing.assert_array_equal(ac.ready(), [True, False])
+    out = ac.update()
+    assert np.isfinite(out["critic_loss"][0]) and np.isnan(out["critic_loss"][1])
+    _fill(ac, 5000 - 65)
+    assert ac.ready().all()
+
+
+def test_act_policy_and_noise():
+    ac = ActorCritic(OBS, ACT, LearnerConfig(algo="mn-ddpg"), [0, 1, 2])
+    obs = np.random.default_rng(0).normal(size=(3, OBS)).astype(np.float32)
+    mu = ac.act(obs, explore=False)
+    np.testing.assert_array_equal(mu, ac.policy_numpy(obs))
+    assert mu.shape == (3, ACT) and np.all(np.abs(mu) < 1)
+    ac.episode_start()
+    noisy = np.stack([ac.act(obs) for _ in range(200)])
+    assert noisy.dtype == np.float32 and np.all(np.abs(noisy) <= 1)
+    assert noisy.std(0).min() > 0.2  # sigma2(0)^2 = 0.5 plus OU
+    masked = ac.act(obs, active=np.array([True, False, True]))
+    np.testing.assert_array_equal(masked[1], mu[1])
+    many = np.repeat(obs[:, None], 5, axis=1)  # (K, E, obs) for evaluation
+    np.testing.assert_allclose(ac.policy_numpy(many), np.repeat(mu[:, None], 5, 1), atol=1e-6)
+
+
+def test_episode_start_sets_gaussian_schedule():
+    ac = ActorCritic(OBS, ACT, LearnerConfig(algo="mn-ddpg"), [0, 1])
+    ac.episode_start()
+    ac.episode_start(np.array([True, False]))
+    np.testing.assert_array_equal(ac.noise.gaussian.episode, [1, 0])
+    ac.episode_start(episode_index=np.array([500, 700]))
+    np.testing.assert_allclose(ac.noise.gaussian.variance(), 0.5 * np.exp(-0.001 * np.array(
+        [500, 700])))
+
+
+def test_state_dict_round_trip_and_agent_states(tmp_path):
+    ac = ActorCritic(OBS, ACT, _cfg("td3"), [0, 1, 2])
+    _fill(ac, 100)
+    for _ in range(5):
+        ac.update()
+    state = ac.state_dict(ALL_PARTS)
+    assert state["critic.q1.l0.weight"].shape == (3, 14, 64)
+    assert state["actor_optim.step"].tolist() == [2, 2, 2]
+    assert state["critic_optim.step"].tolist() == [5, 5, 5]
+    assert state["counters.n_updates"].tolist() == [5, 5, 5]
+    assert state["counters.n_observed"].tolist() == [100, 100, 100]
+    # the default parts are the networks, the ones transfer learning carries (SPEC 4.3)
+    assert PARTS == ("actor", "critic", "actor_target", "critic_target")
+    assert set(ac.state_dict()) == {n for n in state if n.split(".")[0] in PARTS}
+    safetensors.torch.save_file(state, tmp_path / "s.safetensors")  # no shared memory
+    loaded = safetensors.torch.load_file(tmp_path / "s.safetensors")
+    other = ActorCritic(OBS, ACT, _cfg("td3"), [7, 8, 9])
+    other.load_state_dict(loaded, ALL_PARTS)
+    for name, t in other.state_dict(ALL_PARTS).items():
+        assert torch.equal(t, state[name]), name
+
+    # agents as K=1 dicts, restacked in another order
+    singles = [ac.agent_state(k) for k in (2, 0)]
+    assert singles[0]["actor.l0.weight"].shape == (1, 12, 64)
+    two = ActorCritic.from_agent_states(OBS, ACT, _cfg("td3"), [0, 1], singles)
+    assert torch.equal(two.state_dict()["critic_target.q0.l2.bias"],
+                       state["critic_target.q0.l2.bias"][[2, 0]])
+    assert torch.equal(stack_agent_states(singles)["actor.l1.weight"],
+                       state["actor.l1.weight"][[2, 0]])
+
+    # only the requested parts are loaded; shape errors name the tensor and both shapes
+    fresh = ActorCritic(OBS, ACT, _cfg("td3"), [7, 8, 9])
+    before = fresh.state_dict(["critic"])
+    fresh.load_state_dict(state, ["actor"])
+    assert torch.equal(fresh.state_dict(["actor"])["actor.l0.weight"], state["actor.l0.weight"])
+    assert torch.equal(fresh.state_dict(["critic"])["critic.q0.l0.weight"],
+                       before["critic.q0.l0.weight"])
+    with pytest.raises(ValueError, match=r"'actor\.l0\.weight' has shape \(1, 12, 64\), "
+                                         r"expected \(3, 12, 64\)"):
+        fresh.load_state_dict(singles[0], ["actor"])
+    with pytest.raises(ValueError, match="missing"):
+        fresh.load_state_dict({}, ["critic_target"])
+    with pytest.raises(ValueError, match="unknown state part"):
+        fresh.state_dict(["replay"])
+
+
+def test_resume_from_checkpoint_continues_exactly(tmp_path):
+    a_mat, b_mat = _linear_system()
+    cfgs = [_cfg("mn-ddpg"), _cfg("ddpg", tau=0.01)]
+
+    def run(ac, obs, steps):
+        for t in range(steps):
+            act = ac.act(obs)
+            nxt = ((obs[:, None] * a_mat).sum(-1) + (act[:, None] * b_mat).sum(-1))
+            ac.observe(obs, act, -(obs**2).sum(1), nxt.astype(np.float32), np.zeros(2))
+            ac.update()
+            obs = nxt.astype(np.float32)
+            if t % 50 == 49:
+                ac.episode_start()
+        return obs
+
+    a = ActorCritic(OBS, ACT, cfgs, [1, 2])
+    a.episode_start()
+    obs = run(a, np.tile(np.linspace(-1, 1, OBS, dtype=np.float32), (2, 1)), 120)
+    tensors = a.state_dict(ALL_PARTS)
+    arrays, rngs = a.training_state()
+    safetensors.torch.save_file(tensors, tmp_path / "t.safetensors")
+    safetensors.numpy.save_file(arrays, tmp_path / "a.safetensors")
+    rngs = json.loads(json.dumps(rngs))
+
+    b = ActorCritic(OBS, ACT, cfgs, [7, 8])  # other seeds: everything must come from the files
+    b.load_state_dict(safetensors.torch.load_file(tmp_path / "t.safetensors"), ALL_PARTS)
+    b.load_training_state(safetensors.numpy.load_file(tmp_path / "a.safetensors"), rngs)
+    run(a, obs, 80)
+    run(b, obs, 80)
+    for name, t in a.state_dict(ALL_PARTS).items():
+        assert torch.equal(t, b.state_dict(ALL_PARTS)[name]), name
+    with pytest.raises(ValueError, match="generator streams"):
+        b.load_training_state(arrays, {"replay": rngs["replay"]})
+
+
+# --- learning sanity --------------------------------------------------------------------------
+def _final_distance(ac: ActorCritic) -> np.ndarray:
+    s = np.tile(np.linspace(-1, 1, 9, dtype=np.float32), (ac.num_agents, 1))[..., None]
+    for _ in range(20):
+        s = np.clip(s + 0.2 * ac.policy_numpy(s), -2, 2)
+    return np.abs(s).mean(axis=(1, 2))
+
+
+def test_learns_to_drive_a_1d_state_to_zero():
+    # s' = clip(s + 0.2 a, -2, 2), r = -s'^2, episodes of 50 steps from s0 ~ U(-1, 1).
+    # Measured over 48 agent runs (3 algos x 16 seeds): after 3000 steps the policy leaves
+    # |s| ~ 0.07 on average (max 0.22) from starts in [-1, 1], untrained 0.5-0.9; the critic
+    # loss falls ~50x.
+    k, steps = 4, 3000
+    cfg = LearnerConfig(algo="mn-ddpg", hidden=(32, 32), batch_size=64, buffer_size=20_000,
+                        learning_starts=500, actor_lr=1e-3, gamma=0.9, tau=0.01)
+    ac = ActorCritic(1, 1, cfg, [0, 1, 2, 3])
+    untrained = _final_distance(ac)
+    rng = np.random.default_rng(123)
+    s = rng.uniform(-1, 1, (k, 1))
+    losses = []
+    ac.episode_start()
+    for t in range(1, steps + 1):
+        a = ac.act(s)
+        s2 = np.clip(s + 0.2 * a, -2, 2)
+        ac.observe(s, a, -(s2[:, 0] ** 2), s2, np.zeros(k))
+        losses.append(ac.update()["critic_loss"])
+        s = s2
+        if t % 50 == 0:
+            s = rng.uniform(-1, 1, (k, 1))
+            ac.episode_start()
+    losses = np.array(losses)
+    early, late = np.mean(losses[500:1000]), np.mean(losses[-500:])
+    final = _final_distance(ac)
+    assert untrained.mean() > 0.4
+    assert final.max() < 0.3 and final.mean() < 0.15, final
+    assert late < 0.1 * early, (early, late)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_matches_cpu():
+    cpu = ActorCritic(OBS, ACT, _cfg("td3"), [0, 1])
+    gpu = ActorCritic(OBS, ACT, _cfg("td3"), [0, 1], device="cuda")
+    _fill(cpu, 100)
+    _fill(gpu, 100)
+    for _ in range(20):
+        cpu.update()
+        gpu.update()
+    for name, t in cpu.state_dict().items():
+        torch.testing.assert_close(gpu.state_dict()[name], t, atol=1e-4, rtol=1e-3)
