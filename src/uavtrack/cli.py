@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import json
 import os
+import shutil
 import sys
 import tomllib
 from collections.abc import Sequence
@@ -70,6 +71,11 @@ def _existing_path(text: str) -> Path:
     return path
 
 
+def _policy_source(text: str) -> Path:
+    """An existing run or checkpoint path, or the word 'pursuit' (the guidance baseline)."""
+    return Path(text) if text == "pursuit" else _existing_path(text)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="uavtrack",
@@ -120,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     p = sub.add_parser("evaluate", help="evaluate a saved policy on the fixed test seeds")
-    p.add_argument("checkpoint", type=_existing_path,
+    p.add_argument("checkpoint", type=_policy_source,
                    help="a run directory, its policy.json, or 'pursuit' for the classical "
                         "guidance baseline")
     p.add_argument("--task", choices=tasks, default=None,
@@ -210,10 +216,15 @@ def _check_out(out: Path, force: bool) -> None:
 
 
 def _set_threads(threads: int | None) -> None:
-    if threads is not None:
-        import torch
+    """Torch settings for training: thread count, and two speed-ups that keep results exact."""
+    import torch
 
+    if threads is not None:
         torch.set_num_threads(threads)
+    # oneDNN is slower than the default kernels for these tiny layers (about 9% per update),
+    # and flushing denormals keeps Adam's decaying moments from hitting slow arithmetic.
+    torch.backends.mkldnn.enabled = False
+    torch.set_flush_denormal(True)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -350,6 +361,10 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
         name = "custom" if args.config else args.preset
         out = args.out or Path("runs") / f"curriculum-{name}"
         _check_out(out, args.force)
+        if args.force:  # finished stages of the earlier run would be skipped, not redone
+            for stage in curriculum.stages:
+                if (out / stage.name).is_dir():
+                    shutil.rmtree(out / stage.name)
         out.mkdir(parents=True, exist_ok=True)
         from uavtrack.io import atomic_write_json
 

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from uavtrack.agents.actor_critic import LearnerConfig
+from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import world_config
 from uavtrack.evaluation import METRICS, evaluate, test_seeds
 from uavtrack.io import atomic_write_text, read_csv
@@ -102,10 +103,27 @@ def _summary_table(groups: dict[str, dict[str, np.ndarray]], metrics: Sequence[s
 def curriculum_report(curriculum: Curriculum, out: str | Path) -> Path:
     """report.md with a learning curve per stage, the final policy's flight and metrics."""
     out = Path(out)
+    last = curriculum.stages[-1]
+    final = _per_label(_agent_rows(out / last.name))
+    final_means = {m: float(np.mean(np.concatenate([g[m] for g in final.values()])))
+                   for m in METRICS}
+    cfg = last.world_config()
+    baseline = evaluate(PursuitGuidance(cfg), cfg, 1,
+                        test_seeds(curriculum.eval_episodes)).agent_means()
     lines = ["# Curriculum report", "",
              f"Seeds: {list(curriculum.seeds)}. Stages: "
              + " -> ".join(f"{s.name} ({s.task}, {s.algo}, {s.episodes} episodes)"
-                           for s in curriculum.stages), ""]
+                           for s in curriculum.stages), "",
+             f"## Final policy on task `{last.task}`", "",
+             f"Mean over {len(curriculum.seeds)} seeds x {curriculum.eval_episodes} test episodes"
+             " (deterministic policy, test seeds disjoint from training), next to the classical "
+             "pursuit guidance on the same episodes and the project's quality targets:", "",
+             "| metric | final policy | pursuit guidance | target |", "|---|---|---|---|"]
+    targets = {"success": ">= 0.95", "tracking_ratio": ">= 0.85", "collided": "<= 0.02"}
+    for m in ("return", "success", "tracking_ratio", "collided", "lost", "mean_distance"):
+        lines.append(f"| {m} | {final_means[m]:.3f} | {float(baseline[m][0]):.3f} | "
+                     f"{targets.get(m, '')} |")
+    lines.append("")
     offset = 0
     for stage in curriculum.stages:
         stage_dir = out / stage.name

@@ -68,7 +68,20 @@ class TrainSettings:
     """Optional name per agent for the metrics (default: its algo)."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
+        seeds = self.seeds
+        if isinstance(seeds, str | bytes) or not hasattr(seeds, "__iter__") or not all(
+                isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+            raise ValueError(f"TrainSettings.seeds must be a list of integers, got {seeds!r}")
+        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        if not isinstance(self.labels, tuple | list) or not all(
+                isinstance(x, str) for x in self.labels):
+            raise ValueError(f"TrainSettings.labels must be a list of names, got {self.labels!r}")
+        object.__setattr__(self, "labels", tuple(self.labels))
+        if not isinstance(self.device, str):
+            raise ValueError(f"TrainSettings.device must be a string, got {self.device!r}")
+        if not isinstance(self.progress, bool):
+            raise ValueError(f"TrainSettings.progress must be true or false, got "
+                             f"{self.progress!r}")
         for name in ("episodes", "eval_interval", "eval_episodes", "final_eval_episodes",
                      "checkpoint_interval", "keep_checkpoints"):
             value = getattr(self, name)
@@ -143,15 +156,25 @@ class Trainer:
         self.returns = np.full((k, settings.episodes), np.nan)
         self._stop_requested = False
         self._flushed_at = 0.0
+        self.noise_offset = 0  # Gaussian schedule index of episode 0 (a continued schedule)
         self._outcome: dict[str, np.ndarray] = {}
 
     # ------------------------------------------------------------------ public
     def start(self) -> None:
-        """A fresh run: write the config, reset the worlds."""
+        """A fresh run: write the config, reset the worlds.
+
+        Checkpoints, policy and final evaluation an earlier run left in ``run_dir`` are removed
+        first: resuming or pruning would otherwise take the old checkpoints for this run's.
+        """
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        stale = [*(self.run_dir / "checkpoints").glob("ckpt-*"),
+                 *(self.run_dir / n for n in ("policy.json", "policy.safetensors",
+                                              "final_eval.json"))]
+        for path in stale:
+            path.unlink(missing_ok=True)
         atomic_write_json(self.run_dir / "config.json", self.config)
         self.obs, _ = self.env.reset(seed=list(self.settings.seeds))
-        self.learner.episode_start(self.active, self.episodes)
+        self.learner.episode_start(self.active, self.episodes + self.noise_offset)
         self._evaluate()
 
     def run(self) -> TrainResult:
@@ -204,6 +227,7 @@ class Trainer:
         """One environment step and one gradient step for every active agent."""
         active = self.active
         action = self.learner.act(self.obs, explore=True, active=active)
+        self._guard_action(action)
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         done = terminated | truncated
         real_next = next_obs
@@ -214,7 +238,7 @@ class Trainer:
         self.learner.observe(self.obs, action, reward, real_next, terminated, active)
         losses = self.learner.update(active)
         self.step += 1
-        self._guard(action, losses)
+        self._guard(losses, active & self.learner.ready())
 
         src = info["final_info"] if done.any() else info
         distance = np.where(done, src["distance"], info["distance"])
@@ -246,7 +270,7 @@ class Trainer:
                 v[i] = 0.0
         self.episodes += finished
         self.active &= self.episodes < self.settings.episodes
-        self.learner.episode_start(finished & self.active, self.episodes)
+        self.learner.episode_start(finished & self.active, self.episodes + self.noise_offset)
         if self.wall - self._flushed_at > 10.0:  # live metrics for watchers, cheaply
             self.metrics.flush()
             self._flushed_at = self.wall
@@ -268,16 +292,26 @@ class Trainer:
                               + [float(means[m][i]) for m in METRICS])
         self.evals.flush()
 
-    def _guard(self, action: np.ndarray, losses: dict[str, np.ndarray]) -> None:
-        """Stop on the first non-finite action or loss, naming the step and the quantity."""
+    def _guard_action(self, action: np.ndarray) -> None:
+        """Stop on a non-finite action before the worlds see it (they would raise ValueError)."""
         if not np.all(np.isfinite(action)):
             bad = np.flatnonzero(~np.isfinite(action).all(axis=1))
-            raise TrainingError(f"non-finite action at env step {self.step} for agents "
+            raise TrainingError(f"non-finite action at env step {self.step + 1} for agents "
                                 f"{bad.tolist()}; the last good checkpoint is kept")
+
+    def _guard(self, losses: dict[str, np.ndarray], learned: np.ndarray) -> None:
+        """Stop on the first non-finite loss, naming the step and the quantity.
+
+        ``learned`` (K,) marks the agents that took a gradient step: the learner reports NaN
+        for a loss it did not compute, so NaN counts as a failure only where the step was taken
+        (an actor step also needs the agent's policy delay to have come round).
+        """
+        taken = {"critic_loss": learned,
+                 "actor_loss": learned & (self.learner.n_updates % self.learner.policy_delay == 0)}
         for name, values in losses.items():
-            taken = ~np.isnan(values)
-            if taken.any() and not np.all(np.isfinite(values[taken])):
-                bad = np.flatnonzero(taken & ~np.isfinite(values))
+            mask = taken.get(name, ~np.isnan(values))
+            if not np.all(np.isfinite(values[mask])):
+                bad = np.flatnonzero(mask & ~np.isfinite(values))
                 raise TrainingError(f"non-finite {name} at env step {self.step} for agents "
                                     f"{bad.tolist()}; the last good checkpoint is kept")
 
@@ -309,6 +343,7 @@ class Trainer:
             "step": self.step,
             "wall": self.wall,
             "metrics_rows": len(self.metrics),
+            "noise_offset": self.noise_offset,
             "eval_rows": len(self.evals),
             "env_rngs": [ckpt.numpy_rng_state(g) for g in self.env.np_random_list],
             "learner_rngs": rng_states,
@@ -347,6 +382,7 @@ class Trainer:
         for name in self.acc:
             self.acc[name] = arrays[f"trainer.acc.{name}"].copy()
         self.step = int(meta["step"])
+        self.noise_offset = int(meta.get("noise_offset", 0))
         self.wall = float(meta["wall"])
         # Metric rows written after this checkpoint are dropped: they will be produced again.
         self.metrics = AtomicCsvWriter(self.run_dir / "metrics.csv", EPISODE_COLUMNS, resume=True)
@@ -412,6 +448,26 @@ def _progress(total: int, done: int, enabled: bool) -> Any:
                 dynamic_ncols=True, mininterval=1.0)
 
 
+def carry_over(trainer: Trainer, previous: ckpt.Checkpoint, keep: Sequence[str]) -> None:
+    """Continue what ``keep`` names from a previous run's last training checkpoint:
+    "optimizer" (Adam moments and steps), "replay" (the buffers), "noise_schedule" (the
+    Gaussian episode index goes on from the previous run's episode count)."""
+    if previous.meta.get("kind") != "training-state":
+        raise ckpt.CheckpointError(f"{previous.path} is not a training checkpoint")
+    if int(previous.meta.get("num_agents", -1)) != trainer.k:
+        raise ckpt.CheckpointError(f"{previous.path} holds {previous.meta.get('num_agents')} "
+                                   f"agents, this run has {trainer.k}")
+    if "optimizer" in keep:
+        trainer.learner.load_state_dict(previous.tensors, OPTIM_PARTS)
+    if "replay" in keep:
+        arrays = previous.arrays or {}
+        trainer.learner.buffer.load_state_dict(
+            {n.removeprefix("replay."): a for n, a in arrays.items() if n.startswith("replay.")})
+    if "noise_schedule" in keep:
+        episodes = (previous.arrays or {})["trainer.episodes"]
+        trainer.noise_offset = int(previous.meta.get("noise_offset", 0)) + int(episodes.max())
+
+
 def train(
     run_dir: str | Path,
     world: WorldConfig,
@@ -421,8 +477,14 @@ def train(
     init_parts: Sequence[str] = PARTS,
     resume: bool = False,
     extra_config: dict | None = None,
+    carry: ckpt.Checkpoint | None = None,
+    keep: Sequence[str] = (),
 ) -> TrainResult:
-    """Train (or, with ``resume``, continue) a run in ``run_dir``."""
+    """Train (or, with ``resume``, continue) a run in ``run_dir``.
+
+    ``init``: a policy to start from (``init_parts`` of it); ``carry`` + ``keep``: see
+    :func:`carry_over`.
+    """
     trainer = Trainer(run_dir, world, learners, settings, init, init_parts, extra_config)
     if resume:
         state = ckpt.latest_good_checkpoint(Path(run_dir) / "checkpoints", "ckpt-*")
@@ -430,7 +492,7 @@ def train(
             raise ckpt.CheckpointError(f"no usable checkpoint in {Path(run_dir) / 'checkpoints'}")
         trainer.restore(state)
     else:
+        if carry is not None and keep:
+            carry_over(trainer, carry, keep)
         trainer.start()
     return trainer.run()
-
-

@@ -1,0 +1,128 @@
+"""Killed runs resume exactly: SIGKILL mid-run, corrupted checkpoints, Ctrl-C."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+TINY = """
+[world]
+max_steps = 40
+[learner]
+learning_starts = 50
+buffer_size = 3000
+batch_size = 16
+[train]
+eval_interval = 150
+eval_episodes = 3
+final_eval_episodes = 3
+checkpoint_interval = 100
+"""
+
+
+def _cli(*args: str, **kw) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", "uavtrack.cli", *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _train_args(out: Path, config: Path, episodes: int) -> list[str]:
+    return ["train", "--task", "cv", "--algo", "mn-ddpg", "--episodes", str(episodes),
+            "--seeds", "3,4", "--out", str(out), "--config", str(config), "--no-progress",
+            "--threads", "1"]
+
+
+def _rows(path: Path, drop: tuple[str, ...] = ("wall_time",)) -> list[dict[str, str]]:
+    with path.open() as f:
+        return [{k: v for k, v in row.items() if k not in drop} for row in csv.DictReader(f)]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """An uninterrupted run of 30 episodes per agent."""
+    root = tmp_path_factory.mktemp("resume")
+    config = root / "tiny.toml"
+    config.write_text(TINY)
+    out = root / "straight"
+    proc = _cli(*_train_args(out, config, 30))
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    return out, config
+
+
+def _wait_for_checkpoints(run_dir: Path, count: int, proc: subprocess.Popen) -> None:
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline:
+        if len(list((run_dir / "checkpoints").glob("ckpt-*.json"))) >= count:
+            return
+        if proc.poll() is not None:
+            pytest.fail(f"training ended before {count} checkpoints: {proc.stderr.read()}")
+        time.sleep(0.05)
+    pytest.fail("no checkpoint appeared in time")
+
+
+def test_sigkill_and_resume_gives_the_same_metrics(reference, tmp_path: Path) -> None:
+    straight, config = reference
+    out = tmp_path / "killed"
+    proc = _cli(*_train_args(out, config, 30))
+    _wait_for_checkpoints(out, 2, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    assert not (out / "policy.json").exists(), "the run finished before it was killed"
+
+    resumed = _cli("train", "--resume", str(out), "--no-progress", "--threads", "1")
+    _, err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, err
+    assert _rows(out / "metrics.csv") == _rows(straight / "metrics.csv")
+    assert _rows(out / "eval.csv") == _rows(straight / "eval.csv")
+    assert (out / "policy.safetensors").read_bytes() == (
+        straight / "policy.safetensors").read_bytes()
+
+
+def test_corrupted_newest_checkpoint_falls_back_to_the_previous_one(reference, tmp_path: Path
+                                                                    ) -> None:
+    straight, config = reference
+    out = tmp_path / "corrupt"
+    proc = _cli(*_train_args(out, config, 30))
+    _wait_for_checkpoints(out, 3, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    newest = sorted((out / "checkpoints").glob("ckpt-*.state.safetensors"))[-1]
+    data = bytearray(newest.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    newest.write_bytes(bytes(data))
+
+    resumed = _cli("train", "--resume", str(out), "--no-progress", "--threads", "1")
+    _, err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, err
+    assert newest.name.removesuffix(".state.safetensors") in err  # the warning names the file
+    assert _rows(out / "metrics.csv") == _rows(straight / "metrics.csv")
+
+
+def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(reference, tmp_path: Path) -> None:
+    _, config = reference
+    out = tmp_path / "interrupted"
+    proc = _cli(*_train_args(out, config, 200))
+    _wait_for_checkpoints(out, 1, proc)
+    before = {p.name for p in (out / "checkpoints").glob("ckpt-*.json")}
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert "interrupted" in err and "Traceback" not in err
+    after = {p.name for p in (out / "checkpoints").glob("ckpt-*.json")}
+    assert after - before, "Ctrl-C did not write a fresh checkpoint"
+
+
+def test_resume_of_a_directory_without_checkpoints_is_a_clear_error(tmp_path: Path) -> None:
+    proc = _cli("train", "--resume", str(tmp_path), "--no-progress")
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    assert "config.json" in err and "Traceback" not in err
