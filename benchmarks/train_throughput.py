@@ -1,0 +1,461 @@
+"""Training steps per second: our batched learner at K = 1, 4, 16 vs Stable-Baselines3 DDPG/TD3.
+
+A training step is one environment step plus one gradient update at batch 128, measured after
+``learning_starts`` (the buffers are prefilled, so every timed step really updates):
+
+- ours: ``ActorCritic`` with K agents on K worlds of ``UAVTrackingVectorEnv(K, "cv",
+  autoreset_mode="SameStep")``, the loop of ``Trainer._iteration`` (act, env step, final_obs
+  fix-up, observe, update, episode_start); K agent-steps per iteration.
+- SB3: ``DDPG`` / ``TD3`` on ``gymnasium.make("uavtrack/CV-v0")``, net_arch [64, 64] for actor
+  and critic, batch 128, buffer 100,000, train_freq 1, gradient_steps 1, OU noise (DDPG) /
+  normal noise 0.1 (TD3), device cpu; the timed ``model.learn`` call follows a warm-up call
+  (reset_num_timesteps=False) and is end-to-end: nothing is subtracted; a step counts once its
+  gradient update has run.
+
+Rows are measured in interleaved rounds (``--rounds``, each row ``--seconds / --rounds`` per
+round) so that load from other processes on a shared machine falls on all rows alike; a row's
+rate is its steps over its time, summed over the rounds.
+
+Baseline: "SB3 DDPG", measured in the same run. Targets: ours (ddpg) K=1 >= 2.5x and K=16 >= 7x
+the baseline in total agent-steps/s. The matrix-multiply rate of the machine is measured in the
+same run too (best short window, in every round): batched float32 products shaped like our
+layers ((16, 128, 64) x (16, 64, 64), the "practical ceiling") and one large 1024 x 1024
+product ("peak").
+
+Shared machine: with 2 torch threads and other processes busy on the cores, OpenMP's default
+spin-waiting makes every parallel op wait for a scheduler slice, and all rows (SB3's too) drop
+10-100x; run with ``OMP_WAIT_POLICY=PASSIVE`` in the environment (or ``--threads 1``) there.
+The header prints the load average and the policy.
+
+The process exits with status 1 when a target fails (not with --quick); a failure, or
+--profile, adds a cProfile of our K=1 and K=16 loops.
+
+    python benchmarks/train_throughput.py [--seconds 5] [--rounds 5] [--quick] [--skip-sb3]
+                                          [--threads 2] [--profile]
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import os
+import pstats
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import uavtrack
+from uavtrack.agents.actor_critic import ActorCritic, LearnerConfig
+from uavtrack.agents.networks import actor_sizes, critic_sizes
+from uavtrack.env.vector_env import UAVTrackingVectorEnv
+
+TASK, ENV_ID = "cv", "uavtrack/CV-v0"
+BATCH, BUFFER, HIDDEN = 128, 100_000, (64, 64)
+LEARNING_STARTS = BATCH  # small: the warm-up fills past it, then every step updates
+WARMUP_UPDATES, WARMUP_SECONDS = 100, 2.0  # untimed updates after learning_starts, whichever
+# ends first (allocator, caches, Adam state; the time cap bounds the run on a loaded machine)
+BASELINE = "SB3 DDPG"
+TARGETS = {1: 2.5, 16: 7.0}  # K -> minimum ratio of our ddpg agent-steps/s to the baseline's
+OURS = [("ddpg", 1), ("ddpg", 4), ("ddpg", 16), ("td3", 1), ("td3", 16)]
+
+
+# --------------------------------------------------------------------------- arithmetic count
+def _macs(sizes: Sequence[int]) -> list[int]:
+    """Multiply-adds per batch row of each layer of an MLP with layer sizes ``sizes``."""
+    return [a * b for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
+
+
+def flop_per_row(obs_dim: int, act_dim: int, hidden: Sequence[int], algo: str) -> float:
+    """Matrix-multiply flop (2 per multiply-add) per batch row of one update, averaged per step.
+
+    Only the products are counted (biases, ReLU, tanh, the loss and Adam are O(P) or O(B*h) and
+    left out). Per layer in -> out a forward is 2*in*out per row; a backward is 2*in*out for the
+    weight gradient (h^T dz) plus 2*in*out for the input gradient (dz W^T), the latter skipped
+    where nobody needs it. With A = actor layers, C = critic layers, c = critics per agent (2 for
+    TD3), d = policy delay (2 for TD3):
+
+    critic step, every update:
+      target actor forward on s'                    sum_A 2*in*out
+      critic forward on (s, a), c copies            c * sum_C 2*in*out
+      target critic forward on (s', a'), c copies   c * sum_C 2*in*out
+      critic backward, c copies: weight grads       c * sum_C 2*in*out
+                                 input grads        c * sum_C[1:] 2*in*out (not of layer 0)
+    actor step, every d-th update (so / d per step):
+      actor forward on s                            sum_A 2*in*out
+      Q1 forward on (s, mu(s))                      sum_C 2*in*out
+      Q1 backward to the action (no weight grads)   sum_C[1:] 2*in*out + 2*act_dim*h1
+      actor backward: weight grads                  sum_A 2*in*out
+                      input grads                   sum_A[1:] 2*in*out
+
+    With 12-64-64-2 / 14-64-64-1 networks this is 95,744 flop per row for DDPG and 110,848 for
+    TD3 (the rough "110e3 per row" figure). Acting (one row per step) is not counted: < 0.1%.
+    """
+    a = _macs(actor_sizes(obs_dim, act_dim, hidden))
+    c = _macs(critic_sizes(obs_dim, act_dim, hidden))
+    copies, delay = (2, 2) if algo == "td3" else (1, 1)
+    fwd_a, fwd_c = 2 * sum(a), 2 * sum(c)
+    critic_step = fwd_a + copies * (2 * fwd_c + fwd_c + 2 * sum(c[1:]))
+    actor_step = (fwd_a + fwd_c + (2 * sum(c[1:]) + 2 * act_dim * hidden[0])
+                  + fwd_a + 2 * sum(a[1:]))
+    return critic_step + actor_step / delay
+
+
+# --------------------------------------------------------------------------- measurements
+class Bench:
+    """One row of the table: ``run(seconds)`` trains for about ``seconds`` and returns
+    (agent-steps done, seconds taken); rows are measured in interleaved rounds."""
+
+    name: str
+    k: int
+    algo: str
+
+    def run(self, seconds: float) -> tuple[float, float]:
+        raise NotImplementedError
+
+
+class MatmulBench:
+    """GFLOP/s of one float32 product, best window of a round (a ceiling, not an average)."""
+
+    def __init__(self, name: str, fn: Callable[[], object], flop: float) -> None:
+        self.name, self.fn, self.flop = name, fn, flop
+        self.best = 0.0
+        for _ in range(3):
+            fn()
+
+    def run(self, seconds: float, windows: int = 10) -> None:
+        for _ in range(windows):
+            calls, start = 0, time.perf_counter()
+            deadline = start + seconds / windows
+            while True:
+                self.fn()
+                calls += 1
+                now = time.perf_counter()
+                if now >= deadline:
+                    break
+            self.best = max(self.best, calls * self.flop / (now - start) / 1e9)
+
+
+def matmul_benches() -> list[MatmulBench]:
+    """Our layers' shape (batched, the practical ceiling), then a large square one (peak)."""
+    g = torch.Generator().manual_seed(0)
+    k, b, h, big = 16, BATCH, HIDDEN[0], 1024
+    x, w = torch.randn(k, b, h, generator=g), torch.randn(k, h, h, generator=g)
+    out = torch.empty(k, b, h)
+    p, q = torch.randn(big, big, generator=g), torch.randn(big, big, generator=g)
+    r = torch.empty(big, big)
+    return [
+        MatmulBench(f"torch.bmm ({k},{b},{h})x({k},{h},{h})",
+                    lambda: torch.bmm(x, w, out=out), 2.0 * k * b * h * h),
+        MatmulBench(f"torch.mm ({big}x{big})x({big}x{big})",
+                    lambda: torch.mm(p, q, out=r), 2.0 * big**3),
+    ]
+
+
+@dataclass
+class Loop:
+    """Our training loop, as ``Trainer._iteration`` composes it (without metric bookkeeping)."""
+
+    env: UAVTrackingVectorEnv
+    learner: ActorCritic
+    obs: np.ndarray
+    active: np.ndarray
+    episodes: np.ndarray
+
+    @classmethod
+    def make(cls, algo: str, k: int, seed: int = 0) -> Loop:
+        env = UAVTrackingVectorEnv(num_envs=k, task=TASK, autoreset_mode="SameStep")
+        obs_dim = env.single_observation_space.shape[0]
+        cfg = LearnerConfig(algo=algo, batch_size=BATCH, buffer_size=BUFFER,
+                            learning_starts=LEARNING_STARTS, hidden=HIDDEN)
+        seeds = list(range(seed, seed + k))
+        learner = ActorCritic(obs_dim, 2, cfg, seeds, device="cpu")
+        obs, _ = env.reset(seed=seeds)
+        active = np.ones(k, dtype=bool)
+        episodes = np.zeros(k, dtype=np.int64)
+        learner.episode_start(active, episodes)
+        return cls(env, learner, obs, active, episodes)
+
+    def step(self) -> None:
+        learner, active = self.learner, self.active
+        action = learner.act(self.obs, explore=True, active=active)
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        done = terminated | truncated
+        real_next = next_obs
+        if done.any():
+            real_next = next_obs.copy()
+            real_next[done] = np.stack(info["final_obs"][done])
+        learner.observe(self.obs, action, reward, real_next, terminated, active)
+        learner.update(active)
+        if done.any():
+            self.episodes += done
+            learner.episode_start(done, self.episodes)
+        self.obs = next_obs
+
+    def warm_up(self) -> None:
+        """Fill the buffers past learning_starts (no updates yet), then a few untimed updates."""
+        for _ in range(LEARNING_STARTS + 1):
+            self.step()
+        assert self.learner.ready().all(), "warm-up did not reach learning_starts"
+        deadline = time.perf_counter() + WARMUP_SECONDS
+        for _ in range(WARMUP_UPDATES):
+            self.step()
+            if time.perf_counter() >= deadline:
+                break
+
+
+class OursBench(Bench):
+    """Our learner: K agents on K worlds; agent-steps = iterations * K."""
+
+    def __init__(self, algo: str, k: int) -> None:
+        self.name, self.k, self.algo = f"ours {algo}", k, algo
+        self.loop = Loop.make(algo, k)
+        self.loop.warm_up()
+
+    def run(self, seconds: float) -> tuple[float, float]:
+        loop = self.loop
+        updates0 = loop.learner.n_updates.copy()
+        iters = 0
+        start = time.perf_counter()
+        deadline = start + seconds
+        while True:
+            loop.step()
+            iters += 1
+            now = time.perf_counter()
+            if now >= deadline:
+                break
+        assert np.all(loop.learner.n_updates - updates0 == iters), "a timed step did not update"
+        return iters * self.k, now - start
+
+
+def _deadline(seconds: float) -> object:
+    """An SB3 callback that stops ``learn`` ``seconds`` after the call started training."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Deadline(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.deadline = float("inf")
+
+        def _on_training_start(self) -> None:
+            self.deadline = time.perf_counter() + seconds
+
+        def _on_step(self) -> bool:
+            return time.perf_counter() < self.deadline
+
+    return Deadline()
+
+
+class SB3Bench(Bench):
+    """SB3 DDPG / TD3 on one gymnasium.make env; a step counts once its gradient update ran.
+
+    Each round is one ``model.learn`` call (reset_num_timesteps=False) stopped by a callback
+    after ``seconds``; the call is timed end to end.
+    """
+
+    def __init__(self, algo: str, seed: int = 0) -> None:
+        from stable_baselines3 import DDPG, TD3
+        from stable_baselines3.common.noise import (
+            NormalActionNoise,
+            OrnsteinUhlenbeckActionNoise,
+        )
+
+        self.name, self.k, self.algo = ("SB3 DDPG" if algo == "ddpg" else "SB3 TD3"), 1, algo
+        self.env = gym.make(ENV_ID)
+        zeros, ones = np.zeros(2), np.ones(2)
+        if algo == "ddpg":
+            cls, noise = DDPG, OrnsteinUhlenbeckActionNoise(zeros, 0.2 * ones)
+        else:
+            cls, noise = TD3, NormalActionNoise(zeros, 0.1 * ones)
+        self.model = cls("MlpPolicy", self.env, buffer_size=BUFFER,
+                         learning_starts=LEARNING_STARTS, batch_size=BATCH, train_freq=1,
+                         gradient_steps=1, action_noise=noise,
+                         policy_kwargs={"net_arch": list(HIDDEN)}, device="cpu", seed=seed,
+                         verbose=0)
+        self.model.learn(total_timesteps=LEARNING_STARTS + 1)  # prefill: random actions
+        self.model.learn(total_timesteps=WARMUP_UPDATES, callback=_deadline(WARMUP_SECONDS),
+                         reset_num_timesteps=False)
+        assert self.model._n_updates > 0, "SB3 warm-up did not reach learning_starts"
+
+    def run(self, seconds: float) -> tuple[float, float]:
+        model = self.model
+        updates0 = model._n_updates
+        start = time.perf_counter()
+        model.learn(total_timesteps=10**9, callback=_deadline(seconds), reset_num_timesteps=False)
+        elapsed = time.perf_counter() - start
+        # The stopping step's update is skipped by learn(): count completed updates only.
+        return model._n_updates - updates0, elapsed
+
+
+# --------------------------------------------------------------------------- profile
+PHASES = [  # (label, file suffix, function name) of the cumulative times reported
+    ("loop step (total)", "train_throughput.py", "step"),
+    ("  learner.act", "actor_critic.py", "act"),
+    ("    noise.sample", "noise.py", "sample"),
+    ("  env.step", "vector_env.py", "step"),
+    ("  learner.observe (replay add)", "actor_critic.py", "observe"),
+    ("  learner.update", "actor_critic.py", "update"),
+    ("    replay sample", "replay.py", "sample"),
+    ("    forward_keep (all nets)", "networks.py", "forward_keep"),
+    ("    backward (all nets)", "networks.py", "backward"),
+    ("    BatchedAdam.step", "actor_critic.py", "step"),
+    ("    TD3 smoothing", "actor_critic.py", "_smooth"),
+    ("  learner.episode_start", "actor_critic.py", "episode_start"),
+]
+
+
+def profile_loop(algo: str, k: int, seconds: float, top: int = 18) -> str:
+    """cProfile of our loop for about ``seconds``: a phase table, then the top functions."""
+    loop = Loop.make(algo, k)
+    loop.warm_up()
+    profiler = cProfile.Profile()
+    steps, deadline = 0, time.perf_counter() + seconds
+    profiler.enable()
+    while time.perf_counter() < deadline:
+        loop.step()
+        steps += 1
+    profiler.disable()
+    stats = pstats.Stats(profiler)
+    cum: dict[str, float] = {}
+    for (path, _, name), (_, _, _, ct, _) in stats.stats.items():  # type: ignore[attr-defined]
+        for label, suffix, fn in PHASES:
+            if name == fn and path.endswith(suffix):
+                cum[label] = cum.get(label, 0.0) + ct
+    total = cum.get(PHASES[0][0], 0.0)
+    lines = [f"## cProfile, ours {algo} K={k}, {steps} steps (the profiler inflates "
+             "Python-heavy parts)",
+             f"| {'phase (cumulative time)':<32} | {'us/step':>8} | {'share':>6} |",
+             f"|{'-' * 34}|{'-' * 10}|{'-' * 8}|"]
+    for label, _, _ in PHASES:
+        if label in cum:
+            lines.append(f"| {label:<32} | {cum[label] / steps * 1e6:>8.1f} | "
+                         f"{cum[label] / max(total, 1e-12):>6.1%} |")
+    out = io.StringIO()
+    pstats.Stats(profiler, stream=out).sort_stats("tottime").print_stats(top)
+    body = out.getvalue()
+    body = body[body.find("   ncalls"):] if "   ncalls" in body else body
+    return "\n".join(lines) + "\n\n" + body
+
+
+# --------------------------------------------------------------------------- main
+def _load() -> str:
+    try:
+        return "/".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "unknown"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=5.0,
+                        help="timed seconds per row, split over the rounds (default 5)")
+    parser.add_argument("--rounds", type=int, default=5,
+                        help="interleaved rounds: every row gets seconds/rounds per round, so "
+                             "load from other processes hits all rows alike (default 5)")
+    parser.add_argument("--quick", action="store_true",
+                        help="fast smoke run (0.5 s per row, 1 round; exit 0 on a miss)")
+    parser.add_argument("--skip-sb3", action="store_true", help="leave out the SB3 rows")
+    parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (2)")
+    parser.add_argument("--profile", action="store_true",
+                        help="also cProfile our K=1 and K=16 loops (done anyway on a miss)")
+    args = parser.parse_args(argv)
+    seconds, rounds = (0.5, 1) if args.quick else (args.seconds, args.rounds)
+    if seconds <= 0:
+        parser.error("--seconds must be > 0")
+    if rounds < 1:
+        parser.error("--rounds must be >= 1")
+    if args.threads < 1:
+        parser.error("--threads must be >= 1")
+    torch.set_num_threads(args.threads)
+    skip_sb3 = args.skip_sb3
+    sb3_version = "skipped (--skip-sb3)"
+    if not skip_sb3:
+        try:
+            import stable_baselines3
+
+            sb3_version = stable_baselines3.__version__
+        except ImportError:
+            print("# note: stable-baselines3 is not installed: its rows (and the ratios and "
+                  "targets, which need the SB3 DDPG baseline) are skipped")
+            skip_sb3, sb3_version = True, "not installed"
+    uavtrack.register_envs()
+    obs_dim = UAVTrackingVectorEnv(1, task=TASK).single_observation_space.shape[0]
+    flops = {algo: flop_per_row(obs_dim, 2, HIDDEN, algo) for algo in ("ddpg", "td3")}
+
+    print(f"# {ENV_ID}, {seconds:g} s per row in {rounds} interleaved round(s), batch {BATCH}, "
+          f"buffer {BUFFER:,}, hidden {list(HIDDEN)}, learning_starts {LEARNING_STARTS} + "
+          f"<= {WARMUP_UPDATES} untimed updates")
+    print(f"# torch {torch.__version__}, torch.get_num_threads() = {torch.get_num_threads()}, "
+          f"numpy {np.__version__}, gymnasium {gym.__version__}, stable-baselines3 "
+          f"{sb3_version}")
+    wait_policy = os.environ.get("OMP_WAIT_POLICY", "not set")
+    print(f"# load average {_load()} on {os.cpu_count()} cores before the run; "
+          f"OMP_WAIT_POLICY {wait_policy}")
+    busy = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+    if args.threads > 1 and busy > 1.0 and wait_policy.lower() != "passive":
+        print("# warning: other processes are running. With several torch threads and OpenMP's "
+              "default spin-waiting, every parallel op can stall for a scheduler slice: "
+              "numbers may be 10-100x low. OMP_WAIT_POLICY=PASSIVE (set before the run) or "
+              "--threads 1 avoids it.")
+    print("# matmul flop per batch row per update (flop_per_row): "
+          + ", ".join(f"{a} {f:,.0f}" for a, f in flops.items()))
+
+    t0 = time.perf_counter()
+    benches: list[Bench] = []
+    if not skip_sb3:
+        benches += [SB3Bench("ddpg"), SB3Bench("td3")]
+    benches += [OursBench(algo, k) for algo, k in OURS]
+    matmuls = matmul_benches()
+    print(f"# set-up and warm-up: {time.perf_counter() - t0:.1f} s")
+    done = {id(b): [0.0, 0.0] for b in benches}
+    for _ in range(rounds):
+        for m in matmuls:
+            m.run(min(0.5, seconds) / rounds)
+        for b in benches:
+            steps, elapsed = b.run(seconds / rounds)
+            done[id(b)][0] += steps
+            done[id(b)][1] += elapsed
+    rate = {id(b): done[id(b)][0] / done[id(b)][1] for b in benches}
+    ceiling, peak = (m.best for m in matmuls)
+    print(f"# matrix-multiply rate (best window): {matmuls[0].name}: {ceiling:.1f} GFLOP/s "
+          f"(practical ceiling); {matmuls[1].name}: {peak:.1f} GFLOP/s (peak)")
+
+    base = next((rate[id(b)] for b in benches if b.name == BASELINE), None)
+    print(f"| {'learner':<10} | {'K':>3} | {'batch':>5} | {'agent-steps/s':>13} | "
+          f"{'x ' + BASELINE:>11} | {'GFLOP/s':>7} | {'% ceiling':>9} | {'% peak':>6} |")
+    print(f"|{'-' * 12}|{'-' * 5}|{'-' * 7}|{'-' * 15}|{'-' * 13}|{'-' * 9}|{'-' * 11}|"
+          f"{'-' * 8}|")
+    for b in benches:
+        r = rate[id(b)]
+        gflops = r * BATCH * flops[b.algo] / 1e9
+        ratio = f"{r / base:.2f}" if base else "-"
+        print(f"| {b.name:<10} | {b.k:>3} | {BATCH:>5} | {r:>13,.0f} | {ratio:>11} | "
+              f"{gflops:>7.2f} | {gflops / ceiling:>9.1%} | {gflops / peak:>6.1%} |")
+
+    ok = True
+    ours_rate = {(b.algo, b.k): rate[id(b)] for b in benches if isinstance(b, OursBench)}
+    for k, target in TARGETS.items():
+        what = f"ours ddpg K={k} >= {target:g}x {BASELINE} in agent-steps/s"
+        if base is None or ("ddpg", k) not in ours_rate:
+            print(f"SKIP: {what} (not measured)")
+            continue
+        ratio = ours_rate["ddpg", k] / base
+        passed = ratio >= target
+        ok &= passed
+        print(f"{'PASS' if passed else 'FAIL'}: {what}: {ratio:.2f}x (batch {BATCH}, "
+              f"{torch.get_num_threads()} threads)")
+    if args.profile or (not ok and not args.quick):
+        for k in (1, 16):
+            print()
+            print(profile_loop("ddpg", k, min(seconds, 5.0)))
+    print(f"# total {time.perf_counter() - t0:.0f} s, load average {_load()} after the run")
+    return 0 if ok or args.quick else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
