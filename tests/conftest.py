@@ -8,8 +8,13 @@ vectorised NumPy code against it. Reach it through the ``ref`` fixture.
 from __future__ import annotations
 
 import math
+import os
 
 import pytest
+
+# Before torch is imported: idle OpenMP threads sleep rather than spin, so a loaded machine does
+# not stall every tiny tensor op (the CLI sets the same).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 TWO_PI = 2.0 * math.pi
 

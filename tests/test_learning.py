@@ -23,7 +23,7 @@ MIN_SUCCESS_GAIN = 0.4  # over the random policy's success rate
 
 
 def test_mn_ddpg_learns_to_track_a_straight_line_target(tmp_path) -> None:
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)  # measured fastest for two agents; robust on a busy machine
     cfg = world_config("cv")
     settings = TrainSettings(episodes=EPISODES, seeds=(0, 1), eval_interval=10_000,
                              eval_episodes=5, final_eval_episodes=20, progress=False)
