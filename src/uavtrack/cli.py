@@ -174,6 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scale", type=float, default=1.0,
                    help="multiply every episode budget (e.g. 0.1 for a quick look; "
                         "default: %(default)s)")
+    p.add_argument("--transfer-algos", default="mn-ddpg,td3",
+                   help="learners that E4 trains through the whole curriculum "
+                        "(default: %(default)s)")
     p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -391,8 +394,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     _set_threads(args.threads)
     if not 0 < args.scale <= 10:
         raise UsageError(f"--scale must be in (0, 10], got {args.scale}")
+    algos = [a.strip() for a in args.transfer_algos.split(",") if a.strip()]
+    bad = [a for a in algos if a not in ALGO_CHOICES]
+    if bad or not algos:
+        raise UsageError(f"--transfer-algos must list some of {list(ALGO_CHOICES)}, "
+                         f"got {args.transfer_algos!r}")
     for path in run_experiments(args.experiment, args.out, num_seeds=args.seeds,
-                                scale=args.scale, progress=not args.no_progress):
+                                scale=args.scale, progress=not args.no_progress,
+                                transfer_algos=algos):
         print(f"wrote {path}")
     return 0
 

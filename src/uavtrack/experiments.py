@@ -237,13 +237,14 @@ def e3(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
     return written
 
 
-def e4(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
+def e4(out: Path, num_seeds: int, scale: float, progress: bool,
+       transfer_algos: Sequence[str] = ("mn-ddpg", "td3")) -> list[Path]:
     episodes = max(1, round(800 * scale))
     scratch = _scratch_pair(out / "scratch", "obstacles", episodes, num_seeds, progress,
                             FINAL_TEST_EPISODES)
     transfer_runs = {}
     pretrain = {}
-    for algo in ("mn-ddpg", "td3"):
+    for algo in transfer_algos:
         curriculum, cdir = _ensure_curriculum(out.parent, num_seeds, scale, progress, algo)
         final = curriculum.stages[-1]
         transfer_runs[f"{algo} + transfer"] = cdir / final.name
@@ -301,11 +302,17 @@ EXPERIMENTS = {"e1": e1, "e2": e2, "e3": e3, "e4": e4}
 
 
 def run_experiments(which: str, out: str | Path, num_seeds: int = 5, scale: float = 1.0,
-                    progress: bool = True) -> list[Path]:
+                    progress: bool = True,
+                    transfer_algos: Sequence[str] = ("mn-ddpg", "td3")) -> list[Path]:
+    """Run E1-E4 (``which`` = "e1" ... "e4" or "all") into ``out``; returns the files written.
+
+    ``transfer_algos``: the learners E4 runs through the whole curriculum.
+    """
     out = Path(out)
     names = list(EXPERIMENTS) if which == "all" else [which]
     written: list[Path] = []
     for name in names:
-        written += EXPERIMENTS[name](out / name, num_seeds, scale, progress)
+        extra = {"transfer_algos": tuple(transfer_algos)} if name == "e4" else {}
+        written += EXPERIMENTS[name](out / name, num_seeds, scale, progress, **extra)
     return written
 
