@@ -11,6 +11,13 @@ import math
 import os
 
 import pytest
+from hypothesis import settings
+
+# CI explores the same examples every run (a failure there is reproducible, never flaky);
+# local runs draw new examples each time.
+settings.register_profile("ci", derandomize=True, deadline=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 # Before torch is imported: idle OpenMP threads sleep rather than spin, so a loaded machine does
 # not stall every tiny tensor op (the CLI sets the same).

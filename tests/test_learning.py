@@ -14,7 +14,8 @@ import torch
 
 from uavtrack.agents.actor_critic import LearnerConfig
 from uavtrack.config import world_config
-from uavtrack.evaluation import evaluate, test_seeds
+from uavtrack.evaluation import evaluate
+from uavtrack.evaluation import test_seeds as eval_seeds
 from uavtrack.train.trainer import TrainSettings, train
 
 EPISODES = 80
@@ -31,7 +32,7 @@ def test_mn_ddpg_learns_to_track_a_straight_line_target(tmp_path) -> None:
     learned = result.final.agent_means()
 
     rng = np.random.default_rng(0)
-    random = evaluate(lambda o: rng.uniform(-1, 1, (*o.shape[:-1], 2)), cfg, 1, test_seeds(20))
+    random = evaluate(lambda o: rng.uniform(-1, 1, (*o.shape[:-1], 2)), cfg, 1, eval_seeds(20))
     random_success = float(random.agent_means()["success"][0])
 
     assert learned["return"].mean() >= MIN_EVAL_RETURN, learned["return"]

@@ -92,10 +92,12 @@ def test_corrupted_newest_checkpoint_falls_back_to_the_previous_one(reference, t
     straight, config = reference
     out = tmp_path / "corrupt"
     proc = _cli(*_train_args(out, config, 30))
-    _wait_for_checkpoints(out, 3, proc)
+    _wait_for_checkpoints(out, 2, proc)  # two are kept: the newest and one to fall back on
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
-    newest = sorted((out / "checkpoints").glob("ckpt-*.state.safetensors"))[-1]
+    complete = sorted((out / "checkpoints").glob("ckpt-*.json"))
+    assert len(complete) >= 2
+    newest = complete[-1].with_name(complete[-1].stem + ".state.safetensors")
     data = bytearray(newest.read_bytes())
     data[len(data) // 2] ^= 0xFF
     newest.write_bytes(bytes(data))

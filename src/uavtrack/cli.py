@@ -80,13 +80,21 @@ def _policy_source(text: str) -> Path:
     return Path(text) if text == "pursuit" else _existing_path(text)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage block): ``uavtrack train: error: ...``."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="uavtrack",
         description="UAV maneuvering-target tracking with DDPG, MN-DDPG, TD3 and transfer "
                     "learning by task decomposition.",
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=_Parser)
     tasks = sorted(TASKS)
 
     p = sub.add_parser("demo", help="fly the classical pursuit policy; write a trajectory PNG")
@@ -103,11 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: %(default)s)")
     p.add_argument("--algo", choices=ALGO_CHOICES, default="mn-ddpg",
                    help="learner (default: %(default)s)")
-    p.add_argument("--episodes", type=_positive_int, default=300,
-                   help="training episodes per agent (default: %(default)s)")
-    p.add_argument("--seeds", type=_seed_list, default=[0],
+    p.add_argument("--episodes", type=_positive_int, default=None,
+                   help="training episodes per agent (default: [train] episodes of --config, "
+                        "else 300)")
+    p.add_argument("--seeds", type=_seed_list, default=None,
                    help="one agent per seed, trained side by side: '0,1,2' or '0-4' "
-                        "(default: 0)")
+                        "(default: [train] seeds of --config, else 0)")
     p.add_argument("--out", type=Path, default=None,
                    help="run directory (default: runs/<task>-<algo>)")
     p.add_argument("--init", type=_existing_path, default=None,
@@ -223,15 +232,13 @@ def _check_out(out: Path, force: bool) -> None:
 
 
 def _set_threads(threads: int | None) -> None:
-    """Torch settings for training: thread count, and two speed-ups that keep results exact."""
+    """Torch settings for training: the thread count and a speed-up that keeps results exact."""
     import torch
 
     if threads is not None:
         torch.set_num_threads(threads)
-    # oneDNN is slower than the default kernels for these tiny layers (about 9% per update),
-    # and flushing denormals keeps Adam's decaying moments from hitting slow arithmetic.
+    # oneDNN is slower than the default kernels for these tiny layers (about 9% per update).
     torch.backends.mkldnn.enabled = False
-    torch.set_flush_denormal(True)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -259,13 +266,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     world = world_config(args.task, **overrides.get("world", {}))
     learner = make_config(LearnerConfig, {"algo": args.algo, **overrides.get("learner", {})},
                           str(args.config))
-    train_over = dict(overrides.get("train", {}))
-    for opt, key in (("eval_interval", "eval_interval"),
-                     ("checkpoint_interval", "checkpoint_interval"), ("device", "device")):
-        if getattr(args, opt) is not None:
-            train_over[key] = getattr(args, opt)
-    settings = make_config(TrainSettings, {"episodes": args.episodes, "seeds": tuple(args.seeds),
-                                           "progress": not args.no_progress, **train_over},
+    # Precedence: command-line option, then the --config [train] table, then the default.
+    train_over = {"episodes": 300, "seeds": [0], **overrides.get("train", {})}
+    for key in ("episodes", "seeds", "eval_interval", "checkpoint_interval", "device"):
+        if getattr(args, key) is not None:
+            train_over[key] = getattr(args, key)
+    settings = make_config(TrainSettings, {**train_over, "progress": not args.no_progress},
                            str(args.config))
     out = args.out or Path("runs") / f"{args.task}-{args.algo}"
     _check_out(out, args.force)
@@ -273,8 +279,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.init is not None:
         init = ckpt.load_checkpoint(resolve_policy_path(args.init))
     extra = {"task": args.task, "init": str(args.init) if args.init else None,
-             "command": sys.argv}
-    print(f"training {len(args.seeds)} x {args.algo} on '{args.task}' for {args.episodes} "
+             "command": ["uavtrack", *args.argv]}
+    print(f"training {len(settings.seeds)} x {args.algo} on '{args.task}' for {settings.episodes} "
           f"episodes -> {out}")
     result = train(out, world, learner, settings, init=init, extra_config=extra)
     _print_final(result)
@@ -435,7 +441,9 @@ def _run(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    args.argv = argv
     try:
         return _run(args)
     except TrainingError as e:

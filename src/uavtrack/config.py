@@ -180,6 +180,8 @@ def _validate(c: WorldConfig) -> None:
             fail(f.name, f"must be a number ({f.type})")
         if f.type == "int" and not isinstance(value, int):
             fail(f.name, "must be an integer")
+        if f.type == "str" and not isinstance(value, str):
+            fail(f.name, "must be a string")
         if isinstance(value, float) and not math.isfinite(value):
             fail(f.name, "must be finite")
 

@@ -111,31 +111,32 @@ def parse_curriculum(data: dict[str, Any], where: str = "curriculum",
         if any(s.name == name for s in stages):
             fail(f"{label}: duplicate stage name {name!r}")
         task = raw.get("task")
-        if task not in TASKS:
+        if not isinstance(task, str) or task not in TASKS:
             fail(f"{label}: task must be one of {sorted(TASKS)}, got {task!r}")
         episodes = raw.get("episodes")
         if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
             fail(f"{label}: episodes must be a positive integer, got {episodes!r}")
         algo = raw.get("algo", default_algo)
-        if algo not in ALGOS:
+        if not isinstance(algo, str) or algo not in ALGOS:
             fail(f"{label}: algo must be one of {list(ALGOS)}, got {algo!r}")
         init_from = raw.get("init_from")
-        if init_from is not None and all(s.name != init_from for s in stages):
+        if init_from is not None and (not isinstance(init_from, str)
+                                      or all(s.name != init_from for s in stages)):
             fail(f"{label}: init_from {init_from!r} is not an earlier stage "
                  f"(earlier: {[s.name for s in stages]})")
-        transfer = tuple(raw.get("transfer", PARTS if init_from else ()))
+        transfer = _names(raw.get("transfer", PARTS if init_from else ()), "transfer", label,
+                          fail)
         bad = set(transfer) - set(PARTS)
         if bad:
             fail(f"{label}: transfer may list {list(PARTS)}, got {sorted(bad)}")
         if transfer and init_from is None:
             fail(f"{label}: transfer needs init_from")
-        keep = tuple(raw.get("keep", ()))
+        keep = _names(raw.get("keep", ()), "keep", label, fail)
         bad = set(keep) - set(KEEPABLE)
         if bad:
             fail(f"{label}: keep may list {list(KEEPABLE)}, got {sorted(bad)}")
-        if keep:
-            fail(f"{label}: keep = {list(keep)} is declared but not supported yet: every stage "
-                 "restarts replay buffer, optimiser and noise schedule")
+        if keep and init_from is None:
+            fail(f"{label}: keep needs init_from")
         stage = Stage(name, task, episodes, algo, init_from, transfer, keep,
                       {**shared_learner, **_table(raw, "learner", fail)},
                       {**shared_world, **_table(raw, "world", fail)})
@@ -144,9 +145,19 @@ def parse_curriculum(data: dict[str, Any], where: str = "curriculum",
             stage.world_config()
         except (TypeError, ValueError) as e:
             fail(f"{label}: {e}")
+        if init_from is not None:  # the networks must fit: else it fails after the earlier stage
+            source = next(s for s in stages if s.name == init_from)
+            for what, get in (("obs_dim", lambda s: s.world_config().obs_dim),
+                              ("observation", lambda s: s.world_config().observation),
+                              ("hidden", lambda s: s.learner_config().hidden),
+                              ("twin_critics", lambda s: s.learner_config().twin_critics)):
+                if get(stage) != get(source):
+                    fail(f"{label}: cannot start from {init_from!r}: its {what} is "
+                         f"{get(source)!r}, this stage's is {get(stage)!r}")
         stages.append(stage)
-    seeds = list(seeds if seeds is not None else data.get("seeds", [0, 1, 2, 3, 4]))
-    if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+    seeds = seeds if seeds is not None else data.get("seeds", [0, 1, 2, 3, 4])
+    if not isinstance(seeds, list | tuple) or not seeds or not all(
+            isinstance(s, int) and not isinstance(s, bool) for s in seeds):
         fail(f"seeds must be a non-empty list of integers, got {seeds!r}")
     eval_episodes = data.get("eval_episodes", 200)
     if isinstance(eval_episodes, bool) or not isinstance(eval_episodes, int) or eval_episodes < 1:
@@ -157,6 +168,12 @@ def parse_curriculum(data: dict[str, Any], where: str = "curriculum",
     except (TypeError, ValueError) as e:
         fail(f"[train]: {e}")
     return curriculum
+
+
+def _names(value: Any, key: str, label: str, fail: Any) -> tuple[str, ...]:
+    if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+        fail(f"{label}: {key} must be a list of names, got {value!r}")
+    return tuple(value)
 
 
 def _table(data: dict[str, Any], key: str, fail: Any) -> dict[str, Any]:
@@ -188,9 +205,14 @@ def run_curriculum(
         if stage_done(stage_dir):
             log(f"[{stage.name}] finished earlier: skipped")
             continue
-        init = None
+        init = carry = None
         if stage.init_from is not None:
             init = ckpt.load_checkpoint(dirs[stage.init_from] / "policy")
+            if stage.keep:
+                carry = ckpt.latest_good_checkpoint(dirs[stage.init_from] / "checkpoints")
+                if carry is None:
+                    raise CurriculumError(f"stage {stage.name}: keep = {list(stage.keep)} needs "
+                                          f"a training checkpoint of {stage.init_from}")
         resume = any((stage_dir / "checkpoints").glob("ckpt-*.json"))
         log(f"[{stage.name}] task {stage.task}, {stage.algo}, {stage.episodes} episodes x "
             f"{len(curriculum.seeds)} seeds" + (f", from {stage.init_from}" if init else "")
@@ -198,7 +220,7 @@ def run_curriculum(
         result: TrainResult = train(
             stage_dir, stage.world_config(), stage.learner_config(),
             _settings(curriculum, stage, progress), init=init,
-            init_parts=stage.transfer, resume=resume,
+            init_parts=stage.transfer, resume=resume, carry=carry, keep=stage.keep,
             extra_config={"stage": dataclasses.asdict(stage),
                           "curriculum": curriculum.to_dict()})
         means = result.final.agent_means()

@@ -1,0 +1,298 @@
+"""The trainer: run files, reproducibility, batch = alone, episode ends, init, guards, resume."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from uavtrack.agents.actor_critic import PARTS, ActorCritic, LearnerConfig
+from uavtrack.config import world_config
+from uavtrack.errors import TrainingError
+from uavtrack.evaluation import METRICS, TEST_SEED_OFFSET, evaluate
+from uavtrack.evaluation import test_seeds as eval_seeds
+from uavtrack.io import read_csv
+from uavtrack.policy import load_policy
+from uavtrack.train import checkpoint as ckpt
+from uavtrack.train.trainer import (
+    EPISODE_COLUMNS,
+    EVAL_COLUMNS,
+    Trainer,
+    TrainSettings,
+    train,
+)
+
+SMALL = dict(batch_size=16, buffer_size=400, learning_starts=20)
+WORLD = world_config("cv", max_steps=25)
+LEARNER = LearnerConfig(algo="mn-ddpg", **SMALL)
+
+
+def settings(seeds=(0, 1), episodes=3, **kw) -> TrainSettings:
+    base = dict(episodes=episodes, seeds=seeds, eval_interval=30, eval_episodes=2,
+                final_eval_episodes=5, checkpoint_interval=10_000, progress=False)
+    return TrainSettings(**{**base, **kw})
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    # Tiny networks: a second OpenMP thread on a shared machine only stalls every op.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """A finished K=2 run of 3 episodes each."""
+    run_dir = tmp_path_factory.mktemp("trainer") / "run"
+    return train(run_dir, WORLD, LEARNER, settings())
+
+
+def _without_wall_time(path) -> tuple[list[str], list[list[str]]]:
+    header, rows = read_csv(path)
+    keep = [i for i, name in enumerate(header) if name != "wall_time"]
+    return [header[i] for i in keep], [[r[i] for i in keep] for r in rows]
+
+
+# ------------------------------------------------------------------------------- run files
+def test_run_writes_config_metrics_eval_policy_and_final_eval(run):
+    d = run.run_dir
+    config = json.loads((d / "config.json").read_text())
+    assert config["world"]["max_steps"] == 25 and config["world"]["target_motion"] == "cv"
+    assert [c["algo"] for c in config["learners"]] == ["mn-ddpg", "mn-ddpg"]
+    assert config["learners"][0]["batch_size"] == 16
+    assert config["train"]["seeds"] == [0, 1] and config["train"]["episodes"] == 3
+
+    header, rows = read_csv(d / "metrics.csv")
+    assert header == EPISODE_COLUMNS
+    col = {name: header.index(name) for name in header}
+    pairs = sorted((int(r[col["agent"]]), int(r[col["episode"]])) for r in rows)
+    assert pairs == [(k, e) for k in range(2) for e in range(3)]  # one row per (agent, episode)
+    for r in rows:
+        agent, episode = int(r[col["agent"]]), int(r[col["episode"]])
+        assert int(r[col["seed"]]) == agent and r[col["algo"]] == "mn-ddpg"
+        assert 1 <= int(r[col["length"]]) <= 25
+        assert float(r[col["return"]]) == run.returns[agent, episode]
+        assert 0.0 <= float(r[col["tracking_ratio"]]) <= 1.0
+        # success = reached the step limit without termination
+        ended = int(r[col["collided"]]) or int(r[col["lost"]])
+        assert int(r[col["success"]]) == (not ended) == (int(r[col["length"]]) == 25)
+    assert np.isfinite(run.returns).all()
+    # env_step counts the batch's steps: each agent's episodes end at increasing steps
+    for k in range(2):
+        steps = [int(r[col["env_step"]]) for r in rows if int(r[col["agent"]]) == k]
+        lengths = [int(r[col["length"]]) for r in rows if int(r[col["agent"]]) == k]
+        assert steps == list(np.cumsum(lengths))
+
+    header, rows = read_csv(d / "eval.csv")
+    assert header == EVAL_COLUMNS
+    total_steps = max(int(r[col["env_step"]]) for r in read_csv(d / "metrics.csv")[1])
+    evals_at = sorted({int(r[header.index("env_step")]) for r in rows})
+    assert evals_at == list(range(0, total_steps + 1, 30))
+    assert len(rows) == 2 * len(evals_at)
+
+    policy = ckpt.load_checkpoint(d / "policy")
+    assert (d / "policy.safetensors").is_file()
+    assert policy.meta["kind"] == "policy" and policy.meta["num_agents"] == 2
+    assert policy.meta["obs_dim"] == 12 and policy.meta["seeds"] == [0, 1]
+    final_state = run.learner.state_dict(PARTS)
+    assert set(policy.tensors) == set(final_state)
+    for name, t in final_state.items():
+        assert torch.equal(policy.tensors[name], t), name
+
+    final = json.loads((d / "final_eval.json").read_text())
+    assert final["test_seeds"] == {"first": TEST_SEED_OFFSET, "count": 5}
+    assert [a["seed"] for a in final["agents"]] == [0, 1]
+    again = evaluate(load_policy(d), WORLD, 2, eval_seeds(5)).agent_means()
+    for i, agent in enumerate(final["agents"]):
+        assert set(METRICS) <= set(agent)
+        for m in METRICS:
+            assert agent[m] == pytest.approx(float(again[m][i]), abs=1e-9), m
+
+
+def test_same_seed_twice_gives_identical_files(run, tmp_path):
+    again = train(tmp_path / "again", WORLD, LEARNER, settings())
+    # wall_time is the only column that may differ
+    assert _without_wall_time(again.run_dir / "metrics.csv") == _without_wall_time(
+        run.run_dir / "metrics.csv")
+    assert (again.run_dir / "eval.csv").read_bytes() == (run.run_dir / "eval.csv").read_bytes()
+    assert (again.run_dir / "policy.safetensors").read_bytes() == (
+        run.run_dir / "policy.safetensors").read_bytes()
+    other = train(tmp_path / "other", WORLD, LEARNER, settings(seeds=(2, 3)))
+    assert not np.array_equal(other.returns, run.returns)
+
+
+def test_agent_in_a_batch_follows_its_solo_run(tmp_path):
+    """Acceptance criterion: agent k in a K=3 batch (other seeds, another algo, another lr)
+    has the per-episode returns it has when trained alone."""
+    batch_cfgs = [LearnerConfig(algo="ddpg", **SMALL), LEARNER,
+                  LearnerConfig(algo="mn-ddpg", actor_lr=3e-4, **SMALL)]
+    batch = train(tmp_path / "batch", WORLD, batch_cfgs, settings(seeds=(3, 5, 7), episodes=4))
+    alone = train(tmp_path / "alone", WORLD, LEARNER, settings(seeds=(5,), episodes=4))
+    assert (batch.learner.n_updates > 0).all()  # it did learn
+    np.testing.assert_allclose(batch.returns[1], alone.returns[0], rtol=0, atol=1e-5)
+    assert not np.allclose(batch.returns[0], batch.returns[1])
+    labels = {r[2] for r in read_csv(tmp_path / "batch" / "metrics.csv")[1]}
+    assert labels == {"ddpg", "mn-ddpg"}
+
+
+def test_terminated_stored_for_loss_not_for_truncation(tmp_path):
+    """Losses (terminated) are stored with terminated = 1 and not bootstrapped; time-limit
+    truncations with terminated = 0 and bootstrapped; the last next_obs is the real one."""
+    world = world_config("cv", max_steps=40, detection_range=45.0, target_distance_min=30.0,
+                         target_distance_max=40.0)
+    result = train(tmp_path / "ends", world, LearnerConfig(**{**SMALL, "buffer_size": 1000}),
+                   settings(episodes=8, eval_interval=1000))
+    header, rows = read_csv(tmp_path / "ends" / "metrics.csv")
+    col = {name: header.index(name) for name in header}
+    buf = result.learner.buffer
+    seen = {"lost": 0, "truncated": 0}
+    for k in range(2):
+        mine = sorted((r for r in rows if int(r[col["agent"]]) == k),
+                      key=lambda r: int(r[col["episode"]]))
+        lengths = np.array([int(r[col["length"]]) for r in mine])
+        assert buf.size[k] == lengths.sum() <= buf.capacity
+        ends = np.cumsum(lengths) - 1
+        term = buf.terminated[k, : buf.size[k], 0]
+        expected = np.zeros_like(term)
+        for r, end in zip(mine, ends, strict=True):
+            lost, truncated = int(r[col["lost"]]), int(r[col["success"]])
+            assert lost + truncated == 1  # no obstacles here: every episode ends one of the two
+            expected[end] = lost
+            seen["lost" if lost else "truncated"] += 1
+            if lost:  # the stored next observation is the final one: D beyond L_T
+                assert buf.next_obs[k, end, 4] > 1.0
+        np.testing.assert_array_equal(term, expected)
+        # Within an episode next_obs[t] is obs[t+1]; across an end it is not (autoreset).
+        inside = np.setdiff1d(np.arange(buf.size[k] - 1), ends)
+        np.testing.assert_array_equal(buf.next_obs[k, inside], buf.obs[k, inside + 1])
+        for end in ends[:-1]:
+            assert not np.array_equal(buf.next_obs[k, end], buf.obs[k, end + 1])
+    assert seen["lost"] > 0 and seen["truncated"] > 0  # the run shows both kinds of end
+
+    # The critic targets built from these flags: y = r at a loss, r + gamma Q' at a truncation.
+    n = int(buf.size.min())
+    as_t = {f: torch.from_numpy(getattr(buf, f)[:, :n].copy())
+            for f in ("reward", "terminated", "next_obs")}
+    y = result.learner.target_values(as_t["reward"], as_t["terminated"], as_t["next_obs"])
+    term = as_t["terminated"].bool()
+    assert term.any() and (~term).any()
+    assert torch.equal(y[term], as_t["reward"][term])
+    assert (y[~term] != as_t["reward"][~term]).all()
+
+
+# ------------------------------------------------------------------------------------ init
+def test_init_starts_from_the_saved_networks(run, tmp_path):
+    init = ckpt.load_checkpoint(run.run_dir / "policy")
+    trainer = Trainer(tmp_path / "t", WORLD, LEARNER, settings(), init=init)
+    state = trainer.learner.state_dict(PARTS)
+    for name, t in init.tensors.items():
+        assert torch.equal(state[name], t), name
+    fresh = ActorCritic(12, 2, LEARNER, [0, 1]).state_dict(PARTS)
+    assert not torch.equal(state["actor.l0.weight"], fresh["actor.l0.weight"])
+
+    # Only the actor: the critic keeps its fresh initialisation.
+    trainer = Trainer(tmp_path / "t", WORLD, LEARNER, settings(), init=init, init_parts=("actor",))
+    state = trainer.learner.state_dict(PARTS)
+    assert torch.equal(state["actor.l0.weight"], init.tensors["actor.l0.weight"])
+    assert torch.equal(state["critic.l0.weight"], fresh["critic.l0.weight"])
+
+    # A single-agent policy starts every agent; another agent count is refused.
+    single = train(tmp_path / "one", WORLD, LEARNER, settings(seeds=(9,), episodes=1))
+    one = ckpt.load_checkpoint(single.run_dir / "policy")
+    state = Trainer(tmp_path / "t", WORLD, LEARNER, settings(), init=one).learner.state_dict()
+    for k in range(2):
+        assert torch.equal(state["actor.l1.bias"][k], one.tensors["actor.l1.bias"][0])
+    with pytest.raises(ckpt.CheckpointError, match="holds 2 agents but this run trains 3"):
+        Trainer(tmp_path / "t", WORLD, LEARNER, settings(seeds=(0, 1, 2)), init=init)
+
+
+def test_init_with_another_observation_size_names_both(tmp_path):
+    relative = world_config("cv", max_steps=10, observation="relative")
+    src = train(tmp_path / "rel", relative, LEARNER, settings(seeds=(0,), episodes=1))
+    init = ckpt.load_checkpoint(src.run_dir / "policy")
+    with pytest.raises(ckpt.CheckpointError, match=r"obs_dim 14 but the environment has 12"):
+        Trainer(tmp_path / "t", WORLD, LEARNER, settings(seeds=(0,)), init=init)
+
+
+# ---------------------------------------------------------------------------------- guards
+def test_nan_loss_stops_training_naming_the_step(monkeypatch, tmp_path):
+    original = ActorCritic.update
+
+    def diverged(self, active=None):
+        out = original(self, active)
+        out["critic_loss"][~np.isnan(out["critic_loss"])] = np.nan
+        return out
+
+    monkeypatch.setattr(ActorCritic, "update", diverged)
+    # learning_starts = 20: the first gradient step is taken at env step 21
+    with pytest.raises(TrainingError, match=r"non-finite critic_loss at env step 21 for agents "
+                                            r"\[0, 1\]"):
+        train(tmp_path / "nan", WORLD, LEARNER, settings())
+
+
+def test_nan_action_stops_training(monkeypatch, tmp_path):
+    original = ActorCritic.act
+
+    def broken(self, obs, explore=True, active=None):
+        action = original(self, obs, explore, active)
+        action[1] = np.nan
+        return action
+
+    monkeypatch.setattr(ActorCritic, "act", broken)
+    with pytest.raises(TrainingError, match=r"non-finite action at env step 1 for agents \[1\]"):
+        train(tmp_path / "nan", WORLD, LEARNER, settings())
+
+
+def test_td3_skipped_actor_steps_are_not_failures(tmp_path):
+    # TD3 reports NaN actor_loss on the critic-only steps of its policy delay: not an error.
+    result = train(tmp_path / "td3", WORLD, LearnerConfig(algo="td3", **SMALL),
+                   settings(episodes=2))
+    assert (result.learner.n_updates > 1).all() and np.isfinite(result.returns).all()
+
+
+# --------------------------------------------------------------------------- checkpoints
+needs_training_state = pytest.mark.skipif(
+    not hasattr(ActorCritic, "training_state"),
+    reason="ActorCritic.training_state is not there yet")
+
+
+@needs_training_state
+def test_interrupted_run_resumes_exactly(run, monkeypatch, tmp_path):
+    original = Trainer._iteration
+
+    def stop_at_37(self):
+        finished = original(self)
+        if self.step == 37:  # mid-episode, as Ctrl-C would
+            self._stop_requested = True
+        return finished
+
+    monkeypatch.setattr(Trainer, "_iteration", stop_at_37)
+    with pytest.raises(KeyboardInterrupt):
+        train(tmp_path / "r", WORLD, LEARNER, settings())
+    monkeypatch.setattr(Trainer, "_iteration", original)
+    assert (tmp_path / "r" / "checkpoints" / "ckpt-000000037.json").is_file()
+    assert not (tmp_path / "r" / "policy.json").exists()
+    resumed = train(tmp_path / "r", WORLD, LEARNER, settings(), resume=True)
+    np.testing.assert_array_equal(resumed.returns, run.returns)
+    assert _without_wall_time(tmp_path / "r" / "metrics.csv") == _without_wall_time(
+        run.run_dir / "metrics.csv")
+    assert (tmp_path / "r" / "eval.csv").read_bytes() == (run.run_dir / "eval.csv").read_bytes()
+    assert (tmp_path / "r" / "policy.safetensors").read_bytes() == (
+        run.run_dir / "policy.safetensors").read_bytes()
+
+
+@needs_training_state
+def test_fresh_run_removes_an_earlier_runs_checkpoints(tmp_path):
+    d = tmp_path / "r"
+    train(d, WORLD, LEARNER, settings(episodes=3, checkpoint_interval=30))
+    old = sorted(p.name for p in (d / "checkpoints").glob("*.json"))
+    train(d, WORLD, LEARNER, settings(episodes=1, checkpoint_interval=10))
+    new = sorted(p.name for p in (d / "checkpoints").glob("*.json"))
+    assert not set(old) & set(new)
+    # the kept checkpoints are this run's last ones, not the earlier run's later steps
+    latest = ckpt.latest_good_checkpoint(d / "checkpoints")
+    assert latest.meta["step"] == max(int(r[4]) for r in read_csv(d / "metrics.csv")[1])
