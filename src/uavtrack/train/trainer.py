@@ -212,7 +212,7 @@ class Trainer:
         s = self.settings
         save_policy(self.run_dir / "policy", self.learner, self.config)
         final = evaluate(self.learner.policy_numpy, self.world_cfg, self.k,
-                         test_seeds(s.final_eval_episodes), record=True)
+                         test_seeds(s.final_eval_episodes))
         per_agent = final.agent_means()
         atomic_write_json(self.run_dir / "final_eval.json", {
             "test_seeds": {"first": test_seeds(1)[0], "count": s.final_eval_episodes},
