@@ -12,7 +12,6 @@ import json
 import os
 import shutil
 import sys
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -201,10 +200,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _read_overrides(path: Path | None) -> dict[str, dict[str, Any]]:
     if path is None:
         return {}
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise UsageError(f"{path}: not valid TOML: {e}") from None
+    from uavtrack.io import read_toml
+
+    data = read_toml(path)
     unknown = set(data) - _CONFIG_TABLES
     if unknown:
         raise UsageError(f"{path}: unknown tables {sorted(unknown)}; allowed: "
@@ -379,9 +377,9 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
                 if (out / stage.name).is_dir():
                     shutil.rmtree(out / stage.name)
         out.mkdir(parents=True, exist_ok=True)
-        from uavtrack.io import atomic_write_json
+        from uavtrack.io import atomic_write_json, read_toml
 
-        data = tomllib.loads(Path(source).read_text())
+        data = read_toml(source)
         if args.seeds is not None:
             data["seeds"] = args.seeds
         atomic_write_json(out / "curriculum.json", {"file": str(source), "source": data,

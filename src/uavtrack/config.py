@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -246,12 +245,8 @@ def world_config(task: str | None = None, **overrides: Any) -> WorldConfig:
 
 def load_world_config(path: str | Path, task: str | None = None) -> WorldConfig:
     """Read a TOML file of WorldConfig fields (a top-level table ``[world]`` or bare keys)."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"config file {str(path)!r} does not exist") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"config file {str(path)!r} is not valid TOML: {e}") from None
+    from uavtrack.io import read_toml
+
+    data = read_toml(path)
     data = data.get("world", data)
     return world_config(task, **data)

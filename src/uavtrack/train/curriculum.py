@@ -11,7 +11,6 @@ so an interrupted curriculum continues where it stopped.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Any
 
 from uavtrack.agents.actor_critic import ALGOS, PARTS, LearnerConfig
 from uavtrack.config import TASKS, WorldConfig, world_config
+from uavtrack.io import read_toml
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.trainer import TrainResult, TrainSettings, train
 
@@ -72,13 +72,10 @@ def preset_path(name: str) -> Path:
 
 def load_curriculum(path: str | Path, seeds: list[int] | None = None) -> Curriculum:
     """Read and validate a curriculum file; ``seeds`` overrides the file's seeds."""
-    path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise CurriculumError(f"curriculum file {str(path)!r} does not exist") from None
-    except tomllib.TOMLDecodeError as e:
-        raise CurriculumError(f"{path}: not valid TOML: {e}") from None
+        data = read_toml(path)
+    except ValueError as e:
+        raise CurriculumError(str(e)) from None
     return parse_curriculum(data, str(path), seeds)
 
 
