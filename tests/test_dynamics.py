@@ -12,7 +12,6 @@ from uavtrack.env.dynamics import (
     sample_turn_schedule,
     scheduled_turn_rate,
     target_path,
-    target_state_at,
     target_step,
     uav_step,
     wrap_angle,
@@ -20,6 +19,28 @@ from uavtrack.env.dynamics import (
 
 CFG = world_config("cv")
 NO_WIND = np.zeros((1, 2))
+
+
+# A segment-by-segment reference for target_path (one exact arc per segment).
+def target_state_at(
+    target0: np.ndarray, seg_end: np.ndarray, rates: np.ndarray, step: int, dt: float
+) -> np.ndarray:
+    """State (4,) of one target after ``step`` steps of its turn schedule, segment by segment.
+
+    Each segment is one exact arc, so this equals ``step`` calls of :func:`target_step`. As in
+    :func:`scheduled_turn_rate`, the last segment goes on past the schedule's end.
+    """
+    state = target0[None, :].copy()
+    start = 0
+    last = len(seg_end) - 1
+    for k, (end, rate) in enumerate(zip(seg_end, rates, strict=True)):
+        n = (step if k == last else min(int(end), step)) - start
+        if n <= 0:
+            break
+        state = target_step(state, np.array([rate]), n * dt)
+        start += n
+    return state[0]
+
 
 
 def step1(state, accel, yaw_rate, cfg=CFG):

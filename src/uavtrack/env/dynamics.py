@@ -89,33 +89,14 @@ def scheduled_turn_rate(seg_end: np.ndarray, rates: np.ndarray, step: np.ndarray
     return np.take_along_axis(rates, segment[:, None], axis=1)[:, 0]
 
 
-def target_state_at(
-    target0: np.ndarray, seg_end: np.ndarray, rates: np.ndarray, step: int, dt: float
-) -> np.ndarray:
-    """State (4,) of one target after ``step`` steps of its turn schedule, segment by segment.
-
-    Each segment is one exact arc, so this equals ``step`` calls of :func:`target_step`. As in
-    :func:`scheduled_turn_rate`, the last segment goes on past the schedule's end.
-    """
-    state = target0[None, :].copy()
-    start = 0
-    last = len(seg_end) - 1
-    for k, (end, rate) in enumerate(zip(seg_end, rates, strict=True)):
-        n = (step if k == last else min(int(end), step)) - start
-        if n <= 0:
-            break
-        state = target_step(state, np.array([rate]), n * dt)
-        start += n
-    return state[0]
-
-
 def target_path(
     target0: np.ndarray, seg_end: np.ndarray, rates: np.ndarray, steps: int, dt: float
 ) -> np.ndarray:
     """States (steps + 1, 4) of one target after 0, 1, ..., ``steps`` steps of its schedule.
 
-    The vectorised form of :func:`target_state_at` for every step at once (one exact arc per
-    step, summed in order); equal to it up to rounding. Used to place obstacles along the path.
+    One exact arc per step, summed in order: equal to ``steps`` calls of :func:`target_step`
+    up to rounding; the last segment goes on past the schedule's end, as in the env.
+    Used to place obstacles along the path.
     """
     k = np.arange(steps)
     rate = rates[np.minimum(np.searchsorted(seg_end, k, side="right"), len(seg_end) - 1)]
