@@ -329,17 +329,28 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         k, source = policy.num_agents, str(policy.path)
     seeds = test_seeds(args.episodes)
     result = evaluate(policy, cfg, k, seeds)
+    import numpy as np
+
     per_agent = result.agent_means()
-    rows = metrics_table(per_agent)
+    # One summary per learner when a run trained several side by side (e.g. DDPG and MN-DDPG).
+    algos = getattr(policy, "meta", {}).get("algos") or ["pursuit"] * k
+    groups = {a: np.array([i for i, b in enumerate(algos) if b == a]) for a in dict.fromkeys(algos)}
+    summaries = {a: metrics_table({m: v[idx] for m, v in per_agent.items()})
+                 for a, idx in groups.items()}
     if args.json:
         print(json.dumps({"policy": source, "task_config": cfg.to_dict(),
                           "test_seeds": {"first": seeds[0], "count": len(seeds)},
+                          "agents": algos,
                           "per_agent": {m: v.tolist() for m, v in per_agent.items()},
-                          "summary": rows}, indent=2))
+                          "summary": summaries[algos[0]] if len(groups) == 1 else summaries},
+                         indent=2))
     else:
         print(f"{source}: {k} agent(s) x {len(seeds)} test episodes "
               f"(seeds {seeds[0]}..{seeds[-1]}); across agents: mean, 95% bootstrap CI, IQM")
-        print(format_table(rows))
+        for algo, rows in summaries.items():
+            if len(groups) > 1:
+                print(f"\n{algo} ({len(groups[algo])} agents):")
+            print(format_table(rows))
     return 0
 
 
