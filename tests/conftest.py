@@ -118,3 +118,14 @@ class Ref:
 @pytest.fixture(scope="session")
 def ref() -> type[Ref]:
     return Ref
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """Tiny networks: a second OpenMP thread on a shared machine only stalls every op."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

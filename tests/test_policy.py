@@ -20,12 +20,7 @@ WORLD = world_config("maneuver", max_steps=20, sensor_range=60.0)
 LEARNER = LearnerConfig(hidden=(32, 16), batch_size=16, buffer_size=200, learning_starts=10)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

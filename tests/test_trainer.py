@@ -35,13 +35,7 @@ def settings(seeds=(0, 1), episodes=3, **kw) -> TrainSettings:
     return TrainSettings(**{**base, **kw})
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    # Tiny networks: a second OpenMP thread on a shared machine only stalls every op.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
