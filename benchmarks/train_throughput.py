@@ -371,7 +371,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--rounds must be >= 1")
     if args.threads < 1:
         parser.error("--threads must be >= 1")
-    torch.set_num_threads(args.threads)
+    # The training settings of the CLI (oneDNN off), for all rows. OMP_WAIT_POLICY is left to
+    # the caller: on an idle machine PASSIVE made every row ~3x slower (measured), on a loaded
+    # one the default spin-waiting made multi-threaded rows 10-100x slower.
+    wait_policy = os.environ.get("OMP_WAIT_POLICY", "not set")
+    from uavtrack.cli import _set_threads
+
+    _set_threads(args.threads)
     skip_sb3 = args.skip_sb3
     sb3_version = "skipped (--skip-sb3)"
     if not skip_sb3:
@@ -393,7 +399,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"# torch {torch.__version__}, torch.get_num_threads() = {torch.get_num_threads()}, "
           f"numpy {np.__version__}, gymnasium {gym.__version__}, stable-baselines3 "
           f"{sb3_version}")
-    wait_policy = os.environ.get("OMP_WAIT_POLICY", "not set")
+    print(f"# training settings of the CLI (uavtrack.cli._set_threads): "
+          f"torch.backends.mkldnn.enabled = {torch.backends.mkldnn.enabled}")
     print(f"# load average {_load()} on {os.cpu_count()} cores before the run; "
           f"OMP_WAIT_POLICY {wait_policy}")
     busy = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0

@@ -16,12 +16,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-# Idle OpenMP threads sleep instead of spinning: on a loaded laptop, spinning threads made every
-# tiny torch op wait for a time slice (10-100x slower training, measured). Must precede torch.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-from uavtrack.config import TASKS  # noqa: E402
-from uavtrack.errors import TrainingError  # noqa: E402
+from uavtrack.config import TASKS
+from uavtrack.errors import TrainingError
 
 ALGO_CHOICES = ("ddpg", "mn-ddpg", "td3")
 _CONFIG_TABLES = {"world", "learner", "train"}
