@@ -17,8 +17,13 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/uavtrack demo --out demo
 
+# A second `make curriculum` continues (or just re-reports) the first instead of refusing.
 curriculum: $(STAMP)
-	$(BIN)/uavtrack curriculum --preset quick --out runs/curriculum-quick
+	if [ -f runs/curriculum-quick/curriculum.json ]; then \
+		$(BIN)/uavtrack curriculum --resume runs/curriculum-quick; \
+	else \
+		$(BIN)/uavtrack curriculum --preset quick --out runs/curriculum-quick; \
+	fi
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
