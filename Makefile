@@ -29,9 +29,10 @@ test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/python -m pytest -q
 
+# Each benchmark prints PASS/FAIL lines for its targets (and exits 1 on a FAIL); run both anyway.
 bench: $(STAMP)
-	$(BIN)/python benchmarks/env_throughput.py
-	$(BIN)/python benchmarks/train_throughput.py
+	-$(BIN)/python benchmarks/env_throughput.py
+	-$(BIN)/python benchmarks/train_throughput.py
 
 clean:
 	rm -rf $(VENV) demo runs
