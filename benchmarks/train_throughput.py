@@ -53,7 +53,7 @@ import torch
 import uavtrack
 from uavtrack.agents.actor_critic import ActorCritic, LearnerConfig
 from uavtrack.agents.networks import actor_sizes, critic_sizes
-from uavtrack.env.vector_env import UAVTrackingVectorEnv
+from uavtrack.env.vector_env import UAVTrackingVectorEnv, final_next_obs
 
 TASK, ENV_ID = "cv", "uavtrack/CV-v0"
 BATCH, BUFFER, HIDDEN = 128, 100_000, (64, 64)
@@ -186,10 +186,7 @@ class Loop:
         action = learner.act(self.obs, explore=True, active=active)
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         done = terminated | truncated
-        real_next = next_obs
-        if done.any():
-            real_next = next_obs.copy()
-            real_next[done] = np.stack(info["final_obs"][done])
+        real_next = final_next_obs(next_obs, info, done)
         learner.observe(self.obs, action, reward, real_next, terminated, active)
         learner.update(active)
         if done.any():

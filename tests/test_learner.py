@@ -10,6 +10,7 @@ import pytest
 import safetensors.numpy
 import safetensors.torch
 import torch
+from _nets import as_sequential
 from torch import nn
 
 from uavtrack.agents import (
@@ -18,7 +19,6 @@ from uavtrack.agents import (
     PARTS,
     ActorCritic,
     BatchedAdam,
-    EnsembleMLP,
     LearnerConfig,
     ReplayBuffer,
     stack_agent_states,
@@ -174,19 +174,6 @@ def test_td_target_hand_batch():
     torch.testing.assert_close(y2[:, 2, 0], torch.tensor([-5.5, -8.0]))
 
 
-def _module(net: EnsembleMLP, member: int) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    w = net.weights
-    for i in range(len(w) // 2):
-        lin = nn.Linear(*w[2 * i].shape[1:])
-        with torch.no_grad():
-            lin.weight.copy_(w[2 * i][member].T)
-            lin.bias.copy_(w[2 * i + 1][member, 0])
-        layers += [lin, nn.ReLU()]
-    layers[-1] = nn.Tanh() if net.output == "tanh" else nn.Identity()
-    return nn.Sequential(*layers)
-
-
 @pytest.mark.parametrize("algo", ["mn-ddpg", "td3"])
 def test_target_values_terminal_and_bootstrap(algo):
     cfg = LearnerConfig(algo=algo, batch_size=3, gamma=0.9)
@@ -199,8 +186,8 @@ def test_target_values_terminal_and_bootstrap(algo):
     y = ac.target_values(r, d, nobs)
     assert torch.equal(y[:, 0], r[:, 0])  # terminated: exactly r
     for k in range(2):
-        a = _module(ac.actor_target, k)(nobs[k])
-        qs = [_module(ac.critic_target, k * ac.copies + j)(torch.cat([nobs[k], a], -1))
+        a = as_sequential(ac.actor_target, k)(nobs[k])
+        qs = [as_sequential(ac.critic_target, k * ac.copies + j)(torch.cat([nobs[k], a], -1))
               for j in range(ac.copies)]
         expect = r[k, 1:] + 0.9 * torch.min(torch.stack(qs), 0).values[1:]
         torch.testing.assert_close(y[k, 1:], expect, atol=1e-6, rtol=1e-6)
@@ -220,9 +207,9 @@ def test_updates_equal_reference_sb3_step(algo):
     cfg = LearnerConfig(algo=algo, batch_size=32, learning_starts=0, actor_lr=1e-3, tau=0.05)
     ac = ActorCritic(OBS, ACT, cfg, [3])
     _fill(ac, 200)
-    actor, actor_t = _module(ac.actor, 0), _module(ac.actor_target, 0)
-    critics = [_module(ac.critic, j) for j in range(ac.copies)]
-    critics_t = [_module(ac.critic_target, j) for j in range(ac.copies)]
+    actor, actor_t = as_sequential(ac.actor, 0), as_sequential(ac.actor_target, 0)
+    critics = [as_sequential(ac.critic, j) for j in range(ac.copies)]
+    critics_t = [as_sequential(ac.critic_target, j) for j in range(ac.copies)]
     a_opt = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
     c_opt = torch.optim.Adam([p for c in critics for p in c.parameters()], lr=cfg.critic_lr)
     buf = ac.buffer
@@ -263,7 +250,7 @@ def test_updates_equal_reference_sb3_step(algo):
     pairs += [(ac.critic, c, j) for j, c in enumerate(critics)]
     pairs += [(ac.critic_target, c, j) for j, c in enumerate(critics_t)]
     for net, ref, member in pairs:
-        got = _module(net, member)
+        got = as_sequential(net, member)
         for p, q in zip(got.parameters(), ref.parameters(), strict=True):
             torch.testing.assert_close(p, q, atol=2e-5, rtol=1e-4)
 

@@ -7,6 +7,7 @@ import math
 import pytest
 import safetensors.torch
 import torch
+from _nets import as_sequential
 from torch import nn
 
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes, critic_sizes, num_params
@@ -17,20 +18,6 @@ CRITIC = critic_sizes(12, 2, (64, 64))
 
 def _gens(seeds):
     return [torch.Generator().manual_seed(s) for s in seeds]
-
-
-def _sequential(net: EnsembleMLP, member: int) -> nn.Sequential:
-    """A plain nn.Sequential holding one member's weights (nn.Linear stores W transposed)."""
-    layers: list[nn.Module] = []
-    w = net.weights
-    for i in range(len(w) // 2):
-        lin = nn.Linear(*w[2 * i].shape[1:])
-        with torch.no_grad():
-            lin.weight.copy_(w[2 * i][member].T)
-            lin.bias.copy_(w[2 * i + 1][member, 0])
-        layers += [lin, nn.ReLU()]
-    layers[-1] = nn.Tanh() if net.output == "tanh" else nn.Identity()
-    return nn.Sequential(*layers)
 
 
 def test_sizes_match_spec():
@@ -48,7 +35,7 @@ def test_forward_equals_sequential_per_agent(sizes, output, copies):
     assert y.shape == ((3, 16, sizes[-1]) if copies == 1 else (3, copies, 16, sizes[-1]))
     for k in range(3):
         for j in range(copies):
-            ref = _sequential(net, k * copies + j)(x[k])
+            ref = as_sequential(net, k * copies + j)(x[k])
             got = y[k] if copies == 1 else y[k, j]
             torch.testing.assert_close(got, ref, atol=1e-6, rtol=0)
             torch.testing.assert_close(net(x, copy=j)[k], ref, atol=1e-6, rtol=0)
@@ -112,7 +99,7 @@ def test_backward_single_copy_input_grad():
     _, d_in = net.backward(inputs, out, torch.ones_like(out), weight_grad=False, copy=0,
                            input_cols=slice(12, None))
     # autograd reference on the copy-0 weights only
-    ref = _sequential(net, 0)(x[0]).sum() + _sequential(net, 2)(x[1]).sum()
+    ref = as_sequential(net, 0)(x[0]).sum() + as_sequential(net, 2)(x[1]).sum()
     (dx,) = torch.autograd.grad(ref, [x])
     torch.testing.assert_close(d_in, dx[..., 12:], atol=1e-5, rtol=1e-5)
     with pytest.raises(ValueError, match="all copies"):

@@ -172,3 +172,14 @@ class UAVTrackingVectorEnv(VectorEnv):
                        self.world.readings[i], self.config.eligible_distance)
             frames.append(figure_to_rgb(fig))
         return tuple(frames)
+
+
+def final_next_obs(next_obs: np.ndarray, info: dict[str, Any], done: np.ndarray) -> np.ndarray:
+    """The true next observation of every world after a SameStep step (for replay buffers):
+    where an episode ended, ``next_obs`` already starts the next episode, so take
+    ``info["final_obs"]`` there."""
+    if not done.any():
+        return next_obs
+    real = next_obs.copy()
+    real[done] = np.stack(info["final_obs"][done])
+    return real

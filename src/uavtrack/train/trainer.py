@@ -31,7 +31,7 @@ import torch
 
 from uavtrack.agents.actor_critic import OPTIM_PARTS, PARTS, ActorCritic, LearnerConfig
 from uavtrack.config import WorldConfig
-from uavtrack.env.vector_env import UAVTrackingVectorEnv
+from uavtrack.env.vector_env import UAVTrackingVectorEnv, final_next_obs
 from uavtrack.errors import TrainingError
 from uavtrack.evaluation import METRICS, EvalResult, evaluate, test_seeds
 from uavtrack.io import AtomicCsvWriter, atomic_write_json
@@ -230,11 +230,7 @@ class Trainer:
         self._guard_action(action)
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         done = terminated | truncated
-        real_next = next_obs
-        if done.any():
-            # SameStep autoreset: next_obs of a finished world is already the next episode's.
-            real_next = next_obs.copy()
-            real_next[done] = np.stack(info["final_obs"][done])
+        real_next = final_next_obs(next_obs, info, done)
         self.learner.observe(self.obs, action, reward, real_next, terminated, active)
         losses = self.learner.update(active)
         self.step += 1
