@@ -110,7 +110,7 @@ class Ref:
                 "steady": -abs(accel) / cfg.a_max, "safety": safety}
 
     @staticmethod
-    def total(terms, weights=(1.0, 0.3, 0.1, 1.0)):
+    def total(terms, weights=(1.0, 0.3, 0.1, 0.3)):  # our tuned lambda_4 [R]
         return (weights[0] * terms["track"] + weights[1] * terms["course"]
                 + weights[2] * terms["steady"] + weights[3] * terms["safety"])
 

@@ -22,8 +22,10 @@ def test_spec_defaults():
     assert c.sensor_angles_deg == (-90.0, -60.0, -30.0, 0.0, 30.0, 60.0, 90.0)
     assert c.sensor_range == 50.0
     assert (c.detection_range, c.eligible_distance, c.xi1, c.xi2) == (200.0, 20.0, 1.0, 0.5)
-    assert (c.lost_penalty, c.collision_penalty) == (-10.0, -10.0)
-    assert c.reward_weights == (1.0, 0.3, 0.1, 1.0)
+    # Tuned [R] values (docs/results): lambda_4 0.3 and a collision penalty of -33.3, so
+    # that a collision still costs lambda_4 * 33.3 = 10.
+    assert (c.lost_penalty, c.collision_penalty) == (-10.0, -33.3)
+    assert c.reward_weights == (1.0, 0.3, 0.1, 0.3)
     assert (c.v_mid, c.v_half, c.obs_dim) == (25.0, 15.0, 12)
     assert c.replace(observation="relative").obs_dim == 14
     assert c.sensor_angles == pytest.approx(tuple(math.radians(a) for a in c.sensor_angles_deg))

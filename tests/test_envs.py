@@ -83,7 +83,7 @@ def test_lost_target_terminates_with_minus_ten():
         assert reward == pytest.approx(total, abs=1e-12)
 
 
-def test_collision_terminates_with_minus_ten():
+def test_collision_terminates_with_the_collision_penalty():
     env = gym.make("uavtrack/ManeuverObstacles-v0", detection_range=1e4)
     cfg = env.unwrapped.config
     for seed in range(3):
@@ -94,7 +94,7 @@ def test_collision_terminates_with_minus_ten():
                 break
         assert terminated and not truncated and info["step"] < 400
         assert info["collided"] and not info["lost"]
-        assert info["reward_terms"]["safety"] == -10.0
+        assert info["reward_terms"]["safety"] == cfg.collision_penalty == -33.3
         np.testing.assert_array_equal(obs[5:12], np.zeros(7))  # inside: all beams read 0
         ux, uy = info["uav"][:2]
         assert any(math.hypot(ux - cx, uy - cy) < r for cx, cy, r in info["obstacles"])

@@ -137,3 +137,24 @@ def test_state_dict_safetensors_round_trip_and_shape_errors(tmp_path):
         other.load_state_dict({k: v for k, v in state.items() if k != "q0.l2.bias"})
     with pytest.raises(ValueError, match="unexpected"):
         other.load_state_dict(dict(state, extra=torch.zeros(1)))
+
+
+def test_products_equal_torch_bit_for_bit_alone_and_in_a_batch():
+    # _bmm/_baddbmm choose kernels by shape; each must give torch.bmm's batched numbers exactly,
+    # for a lone member as for the same member inside a batch (what keeps agents independent).
+    from uavtrack.agents.networks import _baddbmm, _bmm
+
+    g = torch.Generator().manual_seed(3)
+    shapes = [((128, 1), (1, 64)), ((128, 64), (64, 1)), ((64, 128), (128, 1)),
+              ((128, 64), (64, 64)), ((128, 14), (14, 64)), ((1, 12), (12, 64))]
+    for (r, c), (_, o) in shapes:
+        a, b = torch.randn(3, r, c, generator=g), torch.randn(3, c, o, generator=g)
+        bias = torch.randn(3, 1, o, generator=g)
+        batched = torch.bmm(a, b)
+        assert torch.equal(_bmm(a, b, single=False), batched)
+        assert torch.equal(_bmm(a[1:2], b[1:2], single=True), batched[1:2])
+        out = torch.empty(1, r, o)
+        assert torch.equal(_bmm(a[1:2], b[1:2], single=True, out=out), batched[1:2])
+        added = torch.baddbmm(bias, a, b)
+        assert torch.equal(_baddbmm(bias, a, b, single=False), added)
+        assert torch.equal(_baddbmm(bias[1:2], a[1:2], b[1:2], single=True), added[1:2])

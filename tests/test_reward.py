@@ -72,15 +72,17 @@ def test_safety_term():
     readings = [50.0, 40.0, 10.0, 50.0, 30.0, 50.0, 50.0]
     assert terms(50.0, readings=readings)["safety"] == pytest.approx(-(1 - 10 / 50))
     assert terms(50.0, readings=np.zeros(7))["safety"] == pytest.approx(-1.0)
-    assert terms(50.0, readings=np.zeros(7), hit=True)["safety"] == -10.0
-    assert terms(50.0, readings=readings, hit=True)["safety"] == -10.0
+    # Our tuned default [R]: -33.3 before lambda_4 = 0.3, so a collision costs 10 as in the SPEC.
+    assert terms(50.0, readings=np.zeros(7), hit=True)["safety"] == -33.3
+    assert terms(50.0, readings=readings, hit=True)["safety"] == -33.3
+    assert CFG.reward_weights[3] * -33.3 == pytest.approx(-10.0, abs=0.02)
 
 
 def test_total_with_weights():
     readings = [50.0, 50.0, 25.0, 50.0, 50.0, 50.0, 50.0]
     t = terms(98.0, 100.0, phi_rel=math.pi / 2, accel=2.5, readings=readings)
     track = 0.5 - 0.5 * 78.0 / 180.0
-    expected = 1.0 * track + 0.3 * (-0.5) + 0.1 * (-0.5) + 1.0 * (-0.5)
+    expected = 1.0 * track + 0.3 * (-0.5) + 0.1 * (-0.5) + 0.3 * (-0.5)
     total = total_reward({k: np.array([v]) for k, v in t.items()}, CFG)
     assert float(total[0]) == pytest.approx(expected, abs=1e-12)
     # Other weights are honoured term by term.

@@ -44,18 +44,24 @@ from uavtrack.train.curriculum import (
 )
 from uavtrack.train.trainer import TrainSettings, train
 
-# Evaluation return that counts as "solved" for E4's episodes-to-threshold column [R]: the
-# classical pursuit guidance scores about 175 on the final task, holding the target within D_e
-# the whole episode about 350.
-E4_THRESHOLD = 150.0
+# Evaluation return that counts as "solved" for E4's episodes-to-threshold column [R]: on the
+# final task N2 scores about 140 before fine-tuning, the classical pursuit guidance about 280,
+# and the fine-tuned policies level off near 290 (single evaluations dip when an episode ends
+# in a collision), so 200 lies clearly between the start and the plateau.
+E4_THRESHOLD = 200.0
 E2_TEST_EPISODES = 50  # [P]
 FINAL_TEST_EPISODES = 200
 
 
 def scaled_curriculum(num_seeds: int, scale: float, algo: str = "mn-ddpg") -> Curriculum:
-    """The shipped curriculum with ``num_seeds`` seeds and every stage's episodes scaled."""
+    """The shipped curriculum with ``num_seeds`` seeds and every stage's episodes scaled.
+
+    With another ``algo`` than a stage's, the stage drops its ``[learner]`` overrides: they
+    were tuned for the preset's learner (MN-DDPG's noise), so the other one keeps its defaults.
+    """
     base = load_curriculum(preset_path("curriculum"), list(range(num_seeds)))
-    stages = tuple(dataclasses.replace(s, episodes=max(1, round(s.episodes * scale)), algo=algo)
+    stages = tuple(dataclasses.replace(s, episodes=max(1, round(s.episodes * scale)), algo=algo,
+                                       learner=s.learner if algo == s.algo else {})
                    for s in base.stages)
     return dataclasses.replace(base, stages=stages)
 

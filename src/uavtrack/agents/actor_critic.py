@@ -353,6 +353,7 @@ class ActorCritic:
         self._soft_np = np.zeros((k + k * nc, 1), dtype=np.float32)
         self._soft_cpu = torch.from_numpy(self._soft_np)
         self._soft = self._soft_cpu if dev.type == "cpu" else self._soft_cpu.to(dev)
+        self._soft_actor, self._soft_critic = self._soft[:k], self._soft[k:]
         # Counters: transitions stored, critic updates, episodes started (-1: none yet).
         self.n_observed = np.zeros(k, dtype=np.int64)
         self.n_updates = np.zeros(k, dtype=np.int64)
@@ -477,42 +478,43 @@ class ActorCritic:
         actor_step = learn & (self.n_updates % self.policy_delay == 0)
 
         b = self.buffer.sample(n, self.replay_rngs, learn)
-        obs, next_obs = b["obs"], b["next_obs"]
-        # One pass of [actor; actor_target] over [s; s'], one of [critic; critic_target] over
-        # [(s, a); (s', mu'(s'))]: the online halves are kept for the backward passes.
-        a_out, a_in = self.actor_pair.forward_keep(torch.cat([obs, next_obs]))
-        mu, next_act = a_out[:k], self._smooth(a_out[k:], learn)
-        c_x = torch.cat([torch.cat([obs, b["action"]], -1), torch.cat([next_obs, next_act], -1)])
-        c_out, c_in = self.critic_pair.forward_keep(c_x)
+        # One pass of [actor; actor_target] over [s; s'], then one of [critic; critic_target]
+        # over [(s, a); (s', mu'(s'))]: the online halves are kept for the backward passes.
+        a_out, a_in = self.actor_pair.forward_keep(b["states"])
+        mu = a_out[:k]
+        b["next_action"].copy_(self._smooth(a_out[k:], learn))
+        c_out, c_in = self.critic_pair.forward_keep(b["critic_input"])
         q, y = c_out[:k], self._td_target(b["reward"], b["terminated"], c_out[k:])
 
         # Critic: per-agent batch-mean MSE (summed over twins, as SB3). Agents' losses are
         # independent, so each agent's gradient is the one it would get alone.
         diff = q - (y.unsqueeze(1) if self.copies > 1 else y)
-        critic_loss = diff.square().mean(dim=(-2, -1))
-        if self.copies > 1:
-            critic_loss = critic_loss.sum(dim=1)
         grad, _ = self.critic.backward([h[:m] for h in c_in], q, diff * (2.0 / n))
-        self.critic_optim.step(grad, np.repeat(learn, self.copies))
-        out["critic_loss"][learn] = critic_loss.cpu().numpy()[learn]
+        self.critic_optim.step(grad, learn if self.copies == 1 else np.repeat(learn, self.copies))
+        # The losses are only reported: numpy, in float64, is cheaper than more tensor ops.
+        sq = np.square(diff.cpu().numpy().reshape(k, self.copies, n), dtype=np.float64)
+        out["critic_loss"][learn] = sq.mean(axis=2).sum(axis=1)[learn]
 
         if actor_step.any():
             # Actor: -Q1(s, mu(s)) with the just-updated critic, whose weights stay fixed here:
             # only dQ1/da flows back, then through the actor.
-            q1, q1_in = self.critic.forward_keep(torch.cat([obs, mu], -1), copy=0)
+            # (s, mu(s)) into the batch's (s, a) half, which the critic backward is done with.
+            b["action"].copy_(mu)
+            q1, q1_in = self.critic.forward_keep(b["obs_action"], copy=0)
             _, d_mu = self.critic.backward(
                 q1_in, q1, self._dq1, weight_grad=False, copy=0,
                 input_cols=slice(self.obs_dim, None),
             )
             grad, _ = self.actor.backward([h[:k] for h in a_in], mu, d_mu)
             self.actor_optim.step(grad, actor_step)
-            out["actor_loss"][actor_step] = -q1.mean(dim=(1, 2)).cpu().numpy()[actor_step]
+            q1_mean = q1.cpu().numpy().reshape(k, n).mean(axis=1, dtype=np.float64)
+            out["actor_loss"][actor_step] = -q1_mean[actor_step]
             # Soft target update with the actor step (SB3's TD3; every step for DDPG).
             np.multiply(self._soft_tau, actor_step[self._soft_index], out=self._soft_np[:, 0])
             if self._soft is not self._soft_cpu:
                 self._soft.copy_(self._soft_cpu)
-            self.actor_target.flat.lerp_(self.actor.flat, self._soft[:k])
-            self.critic_target.flat.lerp_(self.critic.flat, self._soft[k:])
+            self.actor_target.flat.lerp_(self.actor.flat, self._soft_actor)
+            self.critic_target.flat.lerp_(self.critic.flat, self._soft_critic)
         return out
 
     # --- checkpoints ----------------------------------------------------------------------

@@ -104,6 +104,8 @@ class EnsembleMLP:
         self.flat = flat
         self.device = flat.device
         self.weights = self.views(flat)
+        self._grad: Tensor | None = None  # backward's weight-gradient buffer, made on first use
+        self._grad_views: list[Tensor] | None = None
         # What forward/backward use, per selection: all members (None) or copy j of every agent
         # (strided views over the members; TD3's Q1 is copy 0).
         self._sets = {None: self._weight_set(self.weights)}
@@ -181,18 +183,8 @@ class EnsembleMLP:
     # --- evaluation -----------------------------------------------------------------------
     @staticmethod
     def _weight_set(ws: list[Tensor]) -> tuple[list[Tensor], list[Tensor], bool]:
-        """(layer tensors, transposed weights for backward, single member?), all views.
-
-        PyTorch sends a matmul batch of one through its matrix path (MKL gemv for a single
-        output column), whose rounding differs from the batched kernel's. A lone member is
-        therefore evaluated as two identical ones (zero-copy expands): agent k's arithmetic is
-        then bit for bit the same whatever K is, and an agent trained in a batch follows its
-        solo trajectory exactly.
-        """
-        single = ws[0].shape[0] == 1
-        if single:
-            ws = [w.expand(2, -1, -1) for w in ws]
-        return ws, [w.transpose(1, 2) for w in ws[0::2]], single
+        """(layer tensors, transposed weights for backward, single member?), all views."""
+        return ws, [w.transpose(1, 2) for w in ws[0::2]], ws[0].shape[0] == 1
 
     def forward(self, x: Tensor, *, copy: int | None = None) -> Tensor:
         """Apply the ensemble to x of shape (K, B, in).
@@ -212,19 +204,15 @@ class EnsembleMLP:
         ws, _, single = self._sets[copy]
         if copy is None and self.copies > 1:
             x = x.repeat_interleave(self.copies, dim=0)
-        if single:
-            x = x.expand(2, -1, -1)
         inputs = []
         n_layers = len(ws) // 2
         for i in range(n_layers):
             inputs.append(x)
-            x = torch.baddbmm(ws[2 * i + 1], x, ws[2 * i])
+            x = _baddbmm(ws[2 * i + 1], x, ws[2 * i], single)
             if i < n_layers - 1:
                 x = x.relu_()
         if self.output == "tanh":
             x = x.tanh_()
-        if single:
-            x = x[:1]
         if self.copies > 1 and copy is None:
             return x.view(self.num_agents, self.copies, *x.shape[1:]), inputs
         return x, inputs
@@ -243,35 +231,36 @@ class EnsembleMLP:
 
         inputs, out: what ``forward_keep`` returned; grad_out has the shape of out.
         Returns (dL/d(weights) as an (M, P) tensor in the ``flat`` layout, or None without
-        ``weight_grad``; dL/d(x[..., input_cols]), or None without ``input_cols``).
+        ``weight_grad``; dL/d(x[..., input_cols]), or None without ``input_cols``). The weight
+        gradient lives in a buffer of the ensemble that the next ``backward`` overwrites: clone
+        it to keep it.
         """
         if weight_grad and copy is not None and self.copies > 1:
             raise ValueError("weight gradients need all copies (copy=None)")
         ws, wts, single = self._sets[copy]
-        out = out.reshape(-1, *out.shape[-2:])  # (K, copies, B, o) -> (M, B, o)
-        dz = grad_out.reshape(out.shape)
-        if single:  # as in forward_keep: one member runs as two identical ones
-            out, dz = out.expand(2, -1, -1), dz.expand(2, -1, -1)
-            inputs = [h.expand(2, -1, -1) for h in inputs]
+        if out.dim() != 3:
+            out = out.reshape(-1, *out.shape[-2:])  # (K, copies, B, o) -> (M, B, o)
+            grad_out = grad_out.reshape(out.shape)
+        dz = grad_out
         if self.output == "tanh":
             dz = torch.ops.aten.tanh_backward(dz, out)
-        grads: list[Tensor] = []
+        if weight_grad:
+            if self._grad_views is None:
+                self._grad = torch.empty_like(self.flat)
+                self._grad_views = self.views(self._grad)
+            grads = self._grad_views
         d_input = None
         for i in reversed(range(len(ws) // 2)):
             h = inputs[i]
-            if weight_grad:
-                grads += [dz.sum(dim=1), torch.bmm(h.transpose(1, 2), dz).flatten(1)]
+            if weight_grad:  # written straight into the flat layout
+                torch.sum(dz, dim=1, keepdim=True, out=grads[2 * i + 1])
+                _bmm(h.transpose(1, 2), dz, single, out=grads[2 * i])
             if i > 0:
                 # relu'(z) = [h > 0] with h = relu(z), this layer's input.
-                dz = torch.ops.aten.threshold_backward(torch.bmm(dz, wts[i]), h, 0)
+                dz = torch.ops.aten.threshold_backward(_bmm(dz, wts[i], single), h, 0)
             elif input_cols is not None:
-                d_input = torch.bmm(dz, wts[0][:, :, input_cols])
-        # One cat lays the gradients out like `flat` (grads were collected last layer first).
-        flat_grad = torch.cat(grads[::-1], dim=1) if weight_grad else None
-        if single:
-            flat_grad = None if flat_grad is None else flat_grad[:1]
-            d_input = None if d_input is None else d_input[:1]
-        return flat_grad, d_input
+                d_input = _bmm(dz, wts[0][:, :, input_cols], single)
+        return (self._grad if weight_grad else None), d_input
 
     # --- naming, checkpoints --------------------------------------------------------------
     def views(self, buf: Tensor) -> list[Tensor]:
@@ -302,6 +291,40 @@ class EnsembleMLP:
     def load_state_dict(self, state: Mapping[str, Tensor], what: str = "EnsembleMLP") -> None:
         """Copy weights in after checking names and shapes (ValueError on any mismatch)."""
         load_named(self.named_views(), state, what)
+
+
+def _bmm(a: Tensor, b: Tensor, single: bool, out: Tensor | None = None) -> Tensor:
+    """torch.bmm(a, b), the same for one member as for that member in a batch (``_baddbmm``).
+
+    A product over one shared column (the gradient through a critic's 1-unit output layer) is
+    an outer product: one rounded multiply per element, exactly what the broadcast ``a * b``
+    computes, at a fraction of bmm's cost.
+    """
+    if a.shape[-1] == 1:
+        return torch.mul(a, b, out=out)
+    if b.shape[-1] == 1:  # one output column: never through out=, which changes the kernel too
+        if single:
+            prod = torch.bmm(a.expand(2, -1, -1), b.expand(2, -1, -1))[:1]
+        else:
+            prod = torch.bmm(a, b)
+        return prod if out is None else out.copy_(prod)
+    return torch.bmm(a, b, out=out)
+
+
+def _baddbmm(bias: Tensor, x: Tensor, w: Tensor, single: bool) -> Tensor:
+    """torch.baddbmm(bias, x, w), the same for one member as for that member in a batch.
+
+    PyTorch sends a thin matmul of batch one (one output column, as the critic's output layer,
+    or one input column) through another kernel (MKL gemv) than the batched one, with other
+    rounding. Such a product of a lone member therefore runs as two identical ones (zero-copy
+    expands), so that agent k's arithmetic is bit for bit the same whatever K is and an agent
+    trained in a batch follows its solo trajectory exactly. All other shapes already agree
+    (tests/test_networks.py, tests/test_learner.py).
+    """
+    if single and 1 in w.shape[-2:]:
+        two = (t.expand(2, -1, -1) for t in (bias, x, w))
+        return torch.baddbmm(*two)[:1]
+    return torch.baddbmm(bias, x, w)
 
 
 def load_named(target: Mapping[str, Tensor], state: Mapping[str, Tensor], what: str) -> None:

@@ -61,6 +61,12 @@ def _agents(mask: np.ndarray | None, num_agents: int) -> np.ndarray:
     return np.flatnonzero(mask)
 
 
+def _all_agents(mask: np.ndarray, num_agents: int) -> bool:
+    """A (K,) mask that selects every agent (the common case, worth a shortcut)."""
+    mask = np.asarray(mask, dtype=bool)
+    return mask.shape == (num_agents,) and bool(mask.all())
+
+
 def _mean_array(mean: ArrayLike, num_agents: int, action_dim: int) -> np.ndarray:
     """OU mean as (K, action_dim) from a scalar, a (K,) per-agent value or a (K, A) array."""
     arr = np.asarray(mean, dtype=np.float64)
@@ -131,7 +137,7 @@ class OrnsteinUhlenbeckNoise:
 
     def sample(self, mask: np.ndarray | None = None) -> np.ndarray:
         eps = np.empty((self.num_agents, self.action_dim))
-        if mask is None:  # fast path: every agent steps
+        if mask is None or _all_agents(mask, self.num_agents):  # fast path: every agent steps
             for r, e in zip(self.rngs, eps, strict=True):
                 r.standard_normal(out=e)
             n = self.state
@@ -198,7 +204,8 @@ class GaussianDecayNoise:
 
     def sample(self, mask: np.ndarray | None = None) -> np.ndarray:
         out = np.zeros((self.num_agents, self.action_dim))
-        for k in range(self.num_agents) if mask is None else _agents(mask, self.num_agents):
+        every = mask is None or _all_agents(mask, self.num_agents)
+        for k in range(self.num_agents) if every else _agents(mask, self.num_agents):
             self.rngs[k].standard_normal(out=out[k])
         return out * self._std[:, None]
 

@@ -47,7 +47,11 @@ class ReplayBuffer:
         self.data = np.zeros((num_agents, capacity, start), dtype=np.float32)
         self.pos = np.zeros(num_agents, dtype=np.int64)  # next write index per agent
         self.size = np.zeros(num_agents, dtype=np.int64)  # filled entries per agent
-        self._rows = np.arange(num_agents)[:, None] * capacity  # row offsets in the flat view
+        self._agents = np.arange(num_agents)
+        self._rows = self._agents[:, None] * capacity  # row offsets in the flat view
+        # sample()'s output buffers and their tensor views, reused from call to call.
+        self._cached: tuple[int, np.ndarray, np.ndarray, dict[str, torch.Tensor]] | None = None
+        self._device_copy: tuple[torch.Tensor, ...] = ()
 
     # Field views, (K, capacity, dim), of the one `data` array.
     @property
@@ -86,7 +90,8 @@ class ReplayBuffer:
     ) -> None:
         """Store one transition for each active agent (inputs have a leading K dimension)."""
         k = self.num_agents
-        idx = np.arange(k) if active_mask is None else np.flatnonzero(active_mask)
+        every = active_mask is None or bool(np.all(active_mask))
+        idx = self._agents if every else np.flatnonzero(active_mask)
         if idx.size == 0:
             return
         row = np.concatenate(
@@ -99,6 +104,12 @@ class ReplayBuffer:
             ],
             axis=1,
         )
+        if every:  # the common case, without fancy indexing
+            self.data[idx, self.pos] = row
+            self.pos += 1
+            self.pos %= self.capacity
+            np.minimum(self.size + 1, self.capacity, out=self.size)
+            return
         self.data[idx, self.pos[idx]] = row[idx]
         self.pos[idx] = (self.pos[idx] + 1) % self.capacity
         self.size[idx] = np.minimum(self.size[idx] + 1, self.capacity)
@@ -127,12 +138,52 @@ class ReplayBuffer:
         rngs: Sequence[np.random.Generator],
         mask: np.ndarray | None = None,
     ) -> dict[str, torch.Tensor]:
-        """A batch of (K, B, dim) float32 tensors per field, on the buffer's device."""
+        """A batch of float32 tensors on the buffer's device, laid out for the learner.
+
+        "critic_input" (2K, B, obs_dim + act_dim): rows [:K] hold (s, a), rows [K:] hold
+        (s', 0), a slot for the target actor's action; "states" [s; s'], "obs_action" (s, a),
+        "obs", "action", "next_obs" and "next_action" (the slot) are views of it; "reward" and
+        "terminated" are (K, B, 1). The tensors are reused: the next call overwrites them.
+        """
         idx = self.sample_indices(batch_size, rngs, mask)
+        rows, pairs, batch = self._batch(batch_size)
         flat = self.data.reshape(-1, self.data.shape[2])
-        batch = torch.from_numpy(flat.take((idx + self._rows).ravel(), axis=0))
-        batch = batch.view(self.num_agents, batch_size, -1).to(self.device, non_blocking=True)
-        return {name: batch[..., s] for name, s in self.slices.items()}
+        np.take(flat, (idx + self._rows).ravel(), axis=0, out=rows)
+        oa = self.obs_dim + self.act_dim
+        pairs[0] = rows[:, :oa]  # obs then action: the first two fields
+        pairs[1, :, : self.obs_dim] = rows[:, self.slices["next_obs"]]
+        pairs[1, :, self.obs_dim :] = 0.0
+        if self.device.type != "cpu":
+            self._device_copy[0].copy_(self._device_copy[1], non_blocking=True)
+            self._device_copy[2].copy_(self._device_copy[3], non_blocking=True)
+        return batch
+
+    def _batch(self, batch_size: int) -> tuple[np.ndarray, np.ndarray, dict[str, torch.Tensor]]:
+        """(gathered rows, critic-input pairs, named tensor views) for ``batch_size``, made once."""
+        if self._cached is not None and self._cached[0] == batch_size:
+            return self._cached[1:]
+        k, o, d = self.num_agents, self.obs_dim, self.data.shape[2]
+        rows = np.empty((k * batch_size, d), dtype=np.float32)
+        pairs = np.empty((2, k * batch_size, o + self.act_dim), dtype=np.float32)
+        x_host = torch.from_numpy(pairs).view(2 * k, batch_size, -1)
+        rest_host = torch.from_numpy(rows).view(k, batch_size, d)
+        x, rest = x_host, rest_host
+        if self.device.type != "cpu":
+            x, rest = x_host.to(self.device), rest_host.to(self.device)
+            self._device_copy = (x, x_host, rest, rest_host)
+        batch = {
+            "critic_input": x,
+            "states": x[..., :o],
+            "obs_action": x[:k],
+            "obs": x[:k, :, :o],
+            "action": x[:k, :, o:],
+            "next_obs": x[k:, :, :o],
+            "next_action": x[k:, :, o:],
+            "reward": rest[..., self.slices["reward"]],
+            "terminated": rest[..., self.slices["terminated"]],
+        }
+        self._cached = (batch_size, rows, pairs, batch)
+        return rows, pairs, batch
 
     # --- checkpointing ------------------------------------------------------------------
     def state_dict(self) -> dict[str, np.ndarray]:

@@ -15,9 +15,11 @@ X, Y, HEADING, SPEED = 0, 1, 2, 3
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
     """Wrap to [-pi, pi)."""
-    wrapped = (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+    wrapped = np.add(angle, np.pi, out=np.empty(np.shape(angle)))  # in place from here on
+    np.remainder(wrapped, 2.0 * np.pi, out=wrapped)
+    wrapped -= np.pi
     # The float modulo of a tiny negative number rounds up to 2 pi, which would give +pi.
-    return wrapped - 2.0 * np.pi * (wrapped >= np.pi)
+    return np.subtract(wrapped, 2.0 * np.pi, out=wrapped, where=wrapped >= np.pi)
 
 
 def uav_step(
@@ -28,11 +30,12 @@ def uav_step(
     Speed and heading are updated first and the position moves with the new ones (SPEC 1.1).
     """
     dt = cfg.dt
-    speed = np.clip(uav[:, SPEED] + accel * dt, cfg.v_min, cfg.v_max)
-    heading = wrap_angle(uav[:, HEADING] + yaw_rate * dt)
-    x = uav[:, X] + (speed * np.cos(heading) + wind[:, 0]) * dt
-    y = uav[:, Y] + (speed * np.sin(heading) + wind[:, 1]) * dt
-    return np.stack([x, y, heading, speed], axis=1)
+    new = np.empty_like(uav)
+    speed = np.clip(uav[:, SPEED] + accel * dt, cfg.v_min, cfg.v_max, out=new[:, SPEED])
+    heading = new[:, HEADING] = wrap_angle(uav[:, HEADING] + yaw_rate * dt)
+    new[:, X] = uav[:, X] + (speed * np.cos(heading) + wind[:, 0]) * dt
+    new[:, Y] = uav[:, Y] + (speed * np.sin(heading) + wind[:, 1]) * dt
+    return new
 
 
 def target_step(target: np.ndarray, turn_rate: np.ndarray, dt: float) -> np.ndarray:
@@ -47,7 +50,9 @@ def target_step(target: np.ndarray, turn_rate: np.ndarray, dt: float) -> np.ndar
     safe_rate = np.where(turning, turn_rate, 1.0)
     dx = np.where(turning, v / safe_rate * (np.sin(h_new) - np.sin(h)), v * np.cos(h) * dt)
     dy = np.where(turning, v / safe_rate * (np.cos(h) - np.cos(h_new)), v * np.sin(h) * dt)
-    return np.stack([x + dx, y + dy, wrap_angle(h_new), v], axis=1)
+    new = np.empty_like(target)
+    new[:, X], new[:, Y], new[:, HEADING], new[:, SPEED] = x + dx, y + dy, wrap_angle(h_new), v
+    return new
 
 
 def sample_turn_schedule(

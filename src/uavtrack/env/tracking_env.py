@@ -51,17 +51,18 @@ class UAVTrackingEnv(gym.Env):
     (forward, left), / v_max: `Box(14,)`.
 
     ## Rewards
-    r = 1.0 track + 0.3 course + 0.1 steady + 1.0 safety, all after the step:
+    r = 1.0 track + 0.3 course + 0.1 steady + 0.3 safety, all after the step (lambda_4 = 0.3 and
+    the collision penalty -33.3 are our tuned [R] values; a collision costs 0.3 x 33.3 = 10):
 
     - track: -10 if D > L_T; +1 if D <= D_e (20 m); else
       xi1 (D_prev - D)/(v_max dt) - xi2 (D - D_e)/(L_T - D_e)
     - course: -|phi_rel| / pi; steady: -|a| / a_max
-    - safety: -10 on collision, else -max_n (1 - d_n / L_s)
+    - safety: -33.3 on collision, else -max_n (1 - d_n / L_s)
 
     ## Starting state
     UAV at the origin, heading uniform in +-30 deg around east, 20 m/s. Target 30-80 m away,
     bearing and heading each within +-45 deg of the UAV heading. Obstacles spread along the
-    target's nominal path 100-600 m ahead. All draws come from `self.np_random`.
+    target's path 100-600 m ahead, up to +-40 m sideways. All draws come from `self.np_random`.
 
     ## Episode end
     Terminated on collision (closer to an obstacle centre than its radius) or when the target is

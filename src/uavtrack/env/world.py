@@ -137,14 +137,13 @@ class TrackingWorld:
         noise = self.obs_noise[np.arange(self.n), np.minimum(self.steps, cfg.max_steps)]
         distance = np.maximum(self.distance + noise[:, 0], 0.0)
         phi_rel = wrap_angle(self.phi_rel + noise[:, 1])
-        columns = [
-            self.uav[:, 0] / cfg.position_scale,
-            self.uav[:, 1] / cfg.position_scale,
-            (self.uav[:, SPEED] - cfg.v_mid) / cfg.v_half,
-            phi_rel / np.pi,
-            distance / cfg.detection_range,
-        ]
-        columns += list((self.readings / cfg.sensor_range).T)
+        n_beams = self.readings.shape[1]
+        obs = np.empty((self.n, self.obs_high.shape[0]))  # float64 first, then one cast
+        np.divide(self.uav[:, :2], cfg.position_scale, out=obs[:, :2])
+        obs[:, 2] = (self.uav[:, SPEED] - cfg.v_mid) / cfg.v_half
+        obs[:, 3] = phi_rel / np.pi
+        obs[:, 4] = distance / cfg.detection_range
+        np.divide(self.readings, cfg.sensor_range, out=obs[:, 5 : 5 + n_beams])
         if cfg.observation == "relative":
             # Target velocity minus UAV velocity, in the UAV's body frame, over v_max.
             h = self.uav[:, HEADING]
@@ -152,10 +151,10 @@ class TrackingWorld:
                    - self.uav[:, SPEED] * np.cos(h))
             rvy = (self.target[:, SPEED] * np.sin(self.target[:, HEADING])
                    - self.uav[:, SPEED] * np.sin(h))
-            columns.append((np.cos(h) * rvx + np.sin(h) * rvy) / cfg.v_max)
-            columns.append((-np.sin(h) * rvx + np.cos(h) * rvy) / cfg.v_max)
-        obs = np.stack(columns, axis=1).astype(np.float32)
-        return np.clip(obs, -self.obs_high, self.obs_high)
+            obs[:, 5 + n_beams] = (np.cos(h) * rvx + np.sin(h) * rvy) / cfg.v_max
+            obs[:, 6 + n_beams] = (-np.sin(h) * rvx + np.cos(h) * rvy) / cfg.v_max
+        obs = obs.astype(np.float32)
+        return np.clip(obs, -self.obs_high, self.obs_high, out=obs)
 
     def _observation_bound(self) -> np.ndarray:
         cfg = self.cfg
