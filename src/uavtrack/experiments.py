@@ -54,14 +54,9 @@ FINAL_TEST_EPISODES = 200
 
 
 def scaled_curriculum(num_seeds: int, scale: float, algo: str = "mn-ddpg") -> Curriculum:
-    """The shipped curriculum with ``num_seeds`` seeds and every stage's episodes scaled.
-
-    With another ``algo`` than a stage's, the stage drops its ``[learner]`` overrides: they
-    were tuned for the preset's learner (MN-DDPG's noise), so the other one keeps its defaults.
-    """
+    """The shipped curriculum with ``num_seeds`` seeds and every stage's episodes scaled."""
     base = load_curriculum(preset_path("curriculum"), list(range(num_seeds)))
-    stages = tuple(dataclasses.replace(s, episodes=max(1, round(s.episodes * scale)), algo=algo,
-                                       learner=s.learner if algo == s.algo else {})
+    stages = tuple(dataclasses.replace(s, episodes=max(1, round(s.episodes * scale)), algo=algo)
                    for s in base.stages)
     return dataclasses.replace(base, stages=stages)
 
