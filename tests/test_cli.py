@@ -109,6 +109,12 @@ def test_evaluate_run_prints_json(cli_run, capsys):
     assert result["task_config"]["max_steps"] == 20  # the world the policy was trained in
     final = json.loads((run_dir / "final_eval.json").read_text())  # same 3 test seeds
     assert result["per_agent"]["return"] == pytest.approx([a["return"] for a in final["agents"]])
+    # Other seeds: other episodes, for a test set of one's own.
+    assert main(["evaluate", str(run_dir), "--episodes", "3", "--json",
+                 "--first-seed", "5000000"]) == 0
+    other = json.loads(capsys.readouterr().out)
+    assert other["test_seeds"] == {"first": 5_000_000, "count": 3}
+    assert other["per_agent"]["return"] != result["per_agent"]["return"]
 
 
 def test_evaluate_pursuit_baseline(capsys, tmp_path):
@@ -152,6 +158,15 @@ def test_train_from_init_and_over_an_existing_run_with_force(cli_run, tiny_toml,
     rc, _, err = _main(_train_args(tiny_toml, out, "--seeds", "3", "--force"))
     assert rc == 0, err
     assert json.loads((out / "config.json").read_text())["train"]["seeds"] == [3]
+
+
+def test_keep_best_from_the_command_line(cli_run, tiny_toml, tmp_path):
+    assert json.loads((cli_run[0] / "config.json").read_text())["train"]["keep_best"] is False
+    out = tmp_path / "kb"
+    rc, _, err = _main(_train_args(tiny_toml, out, "--keep-best"))
+    assert rc == 0, err
+    assert json.loads((out / "config.json").read_text())["train"]["keep_best"] is True
+    assert json.loads((out / "final_eval.json").read_text())["policy"] == "best on validation"
 
 
 @pytest.mark.skipif(not hasattr(ActorCritic, "training_state"),

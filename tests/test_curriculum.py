@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import tomllib
 
@@ -54,6 +55,7 @@ task = "obstacles"
 episodes = 2
 init_from = "N2"
 transfer = ["actor", "critic"]
+keep_best = true
 """
 
 
@@ -98,6 +100,7 @@ def test_shipped_presets_parse():
     assert full.seeds == (0, 1, 2, 3, 4) and full.eval_episodes == 200
     assert all(s.algo == "mn-ddpg" for s in full.stages)
     assert full.stages[1].transfer == PARTS and full.stages[0].transfer == ()
+    assert [s.keep_best for s in full.stages] == [None, None, True]
     quick = load_curriculum(preset_path("quick"), seeds=[7])
     assert [s.episodes for s in quick.stages] == [40, 40, 60] and quick.seeds == (7,)
     with pytest.raises(CurriculumError, match="unknown preset 'slow'"):
@@ -118,6 +121,13 @@ def test_every_stage_runs_and_writes_its_run(tiny):
     assert "[N2] task maneuver, mn-ddpg, 2 episodes x 2 seeds, from N1" in log
     assert "[final] task obstacles, mn-ddpg, 2 episodes x 2 seeds, from N2" in log
     assert sum(line.startswith("[final] test return") for line in log) == 1
+
+
+def test_a_stage_may_keep_its_best_snapshot(tiny):
+    policies = {name: json.loads((d / "final_eval.json").read_text())["policy"]
+                for name, d in tiny["dirs"].items()}
+    assert policies == {"N1": "last weights", "N2": "last weights",
+                        "final": "best on validation"}
 
 
 def test_stages_start_from_the_previous_stage(tiny):
@@ -165,6 +175,12 @@ def test_report_references_existing_pngs(tiny):
     for stage in ("N1", "N2", "final"):
         assert f"## Stage {stage}" in text
     assert "| success |" in text
+    # The final stage kept its best snapshots: the report shows the last weights beside them.
+    last = json.loads((tiny["dirs"]["final"] / "final_eval.json").read_text())["last_weights"]
+    header = "| metric | final policy | last weights | pursuit guidance | target |"
+    assert header in text
+    row = next(line for line in text.splitlines() if line.startswith("| success |"))
+    assert row.split(" | ")[2] == f"{sum(a['success'] for a in last) / len(last):.3f}"
 
 
 @pytest.mark.skipif(not hasattr(ActorCritic, "training_state"),
@@ -212,6 +228,7 @@ def _with(stage_index: int | None = None, **changes) -> dict:
     (_with(0, transfer=["actor"]), r"stage 1 \(N1\): transfer needs init_from"),
     (_with(1, algo="sac"), r"stage 2 \(N2\): algo must be one of"),
     (_with(1, name="N1"), r"duplicate stage name 'N1'"),
+    (_with(2, keep_best="yes"), r"stage 3 \(final\): keep_best must be true or false, got 'yes'"),
     (_with(1, world={"max_steps": -1}), r"stage 2 \(N2\): WorldConfig\.max_steps"),
     (_with(stage=[]), r"needs at least one \[\[stage\]\] table"),
     (_with(seeds=[]), r"seeds must be a non-empty list of integers"),

@@ -11,7 +11,13 @@ import torch
 from uavtrack.agents.actor_critic import PARTS, ActorCritic, LearnerConfig
 from uavtrack.config import world_config
 from uavtrack.errors import TrainingError
-from uavtrack.evaluation import METRICS, TEST_SEED_OFFSET, evaluate
+from uavtrack.evaluation import (
+    METRICS,
+    TEST_SEED_OFFSET,
+    VALIDATION_SEED_OFFSET,
+    evaluate,
+    validation_seeds,
+)
 from uavtrack.evaluation import test_seeds as eval_seeds
 from uavtrack.io import read_csv
 from uavtrack.policy import load_policy
@@ -290,3 +296,108 @@ def test_fresh_run_removes_an_earlier_runs_checkpoints(tmp_path):
     # the kept checkpoints are this run's last ones, not the earlier run's later steps
     latest = ckpt.latest_good_checkpoint(d / "checkpoints")
     assert latest.meta["step"] == max(int(r[4]) for r in read_csv(d / "metrics.csv")[1])
+
+
+# ------------------------------------------------------------------------------- keep_best
+# The target starts 10-30 m away, about D_e: tracking ratios differ from snapshot to snapshot.
+NEAR = world_config("cv", max_steps=25, target_distance_min=10.0, target_distance_max=30.0)
+
+
+def _validation_means(policy, k: int, episodes: int) -> dict[str, np.ndarray]:
+    return evaluate(policy, NEAR, k, validation_seeds(episodes)).agent_means()
+
+
+@pytest.fixture(scope="module")
+def best_run(tmp_path_factory):
+    """A K=2 run that keeps each agent's best validation snapshot (6 candidates each)."""
+    run_dir = tmp_path_factory.mktemp("best") / "run"
+    return train(run_dir, NEAR, LEARNER,
+                 settings(episodes=5, keep_best=True, validation_episodes=4))
+
+
+def test_validation_score_prefers_safe_snapshots_then_tracking():
+    trainer = Trainer.__new__(Trainer)
+    trainer.settings = settings(keep_best=True, max_validation_collisions=0.25)
+    score = trainer.validation_score({"tracking_ratio": np.array([0.9, 0.8, 0.5, 0.95]),
+                                      "collided": np.array([0.0, 0.25, 0.5, 0.75])})
+    np.testing.assert_allclose(score, [0.9, 0.8, -1.5, -1.75])  # 0.25 is still acceptable
+    assert np.argsort(-score).tolist() == [0, 1, 2, 3]
+
+
+def test_keep_best_keeps_the_snapshot_with_the_best_validation_score(best_run):
+    d = best_run.run_dir
+    record = json.loads((d / "final_eval.json").read_text())
+    assert record["policy"] == "best on validation"
+    assert record["validation_seeds"] == {"first": VALIDATION_SEED_OFFSET, "count": 4}
+    kept = record["kept"]
+    # Candidates: the evaluations every 30 steps and the last weights (5 episodes x 25 steps).
+    assert all(k["env_step"] in {0, 30, 60, 90, 120, 125} for k in kept)
+    assert any(k["env_step"] != 125 for k in kept)  # an earlier snapshot won: not the last
+    # The saved policy is the kept snapshot: re-evaluated, it scores what was recorded ...
+    trainer = Trainer.__new__(Trainer)
+    trainer.settings = settings(keep_best=True, validation_episodes=4)
+    got = trainer.validation_score(_validation_means(load_policy(d / "policy.json"), 2, 4))
+    np.testing.assert_allclose(got, [k["validation_score"] for k in kept], rtol=1e-12)
+    # ... which is at least what the last weights score (they were a candidate).
+    last = ckpt.load_checkpoint(ckpt.latest_good_checkpoint(d / "checkpoints").path)
+    learner = ActorCritic(NEAR.obs_dim, 2, LEARNER, [0, 1])
+    learner.load_state_dict(last.tensors, PARTS)
+    assert np.all(got >= trainer.validation_score(_validation_means(learner.policy_numpy, 2, 4)))
+    # validation.csv logs every candidate; an agent's last "best so far" row is the kept one.
+    header, rows = read_csv(d / "validation.csv")
+    col = {name: header.index(name) for name in header}
+    assert len(rows) == 2 * 6 and header[-1] == "best_so_far"
+    for i, k in enumerate(kept):
+        mine = [r for r in rows if int(r[col["agent"]]) == i]
+        scores = trainer.validation_score({m: np.array([float(r[col[f"validation_{m}"]])
+                                                        for r in mine])
+                                           for m in ("tracking_ratio", "collided")})
+        best = [j for j, r in enumerate(mine) if r[col["best_so_far"]] == "1"][-1]
+        assert int(mine[best][col["env_step"]]) == k["env_step"]
+        assert scores[best] == pytest.approx(k["validation_score"]) == scores.max()
+    # The test metrics of the last weights are recorded next to those of the kept policy.
+    assert [a["seed"] for a in record["last_weights"]] == [0, 1]
+    final = best_run.final.agent_means()
+    assert [a["return"] for a in record["agents"]] == pytest.approx(final["return"].tolist())
+
+
+def test_keep_best_snapshots_all_four_networks_together(best_run):
+    d = best_run.run_dir
+    policy = ckpt.load_checkpoint(d / "policy")
+    last = ckpt.load_checkpoint(ckpt.latest_good_checkpoint(d / "checkpoints").path)
+    kept = json.loads((d / "final_eval.json").read_text())["kept"]
+    for name, t in policy.tensors.items():
+        torch.testing.assert_close(t, last.tensors[f"best.{name}"], rtol=0, atol=0)
+    for i, k in enumerate(kept):
+        same = all(torch.equal(policy.tensors[n][i], last.tensors[n][i]) for n in policy.tensors)
+        assert same == (k["env_step"] == last.meta["step"]), (i, k)
+
+
+@needs_training_state
+def test_keep_best_run_resumes_exactly(best_run, monkeypatch, tmp_path):
+    original = Trainer._iteration
+
+    def stop_at_70(self):
+        finished = original(self)
+        if self.step == 70:
+            self._stop_requested = True
+        return finished
+
+    monkeypatch.setattr(Trainer, "_iteration", stop_at_70)
+    s = settings(episodes=5, keep_best=True, validation_episodes=4)
+    with pytest.raises(KeyboardInterrupt):
+        train(tmp_path / "r", NEAR, LEARNER, s)
+    monkeypatch.setattr(Trainer, "_iteration", original)
+    train(tmp_path / "r", NEAR, LEARNER, s, resume=True)
+    for name in ("policy.safetensors", "final_eval.json", "validation.csv"):
+        assert (tmp_path / "r" / name).read_bytes() == (best_run.run_dir / name).read_bytes()
+
+
+def test_without_keep_best_the_policy_is_the_last_weights(run):
+    record = json.loads((run.run_dir / "final_eval.json").read_text())
+    assert record["policy"] == "last weights" and "kept" not in record
+    assert not (run.run_dir / "validation.csv").exists()
+    policy = ckpt.load_checkpoint(run.run_dir / "policy")
+    last = ckpt.load_checkpoint(ckpt.latest_good_checkpoint(run.run_dir / "checkpoints").path)
+    for name, t in policy.tensors.items():
+        assert torch.equal(t, last.tensors[name]), name

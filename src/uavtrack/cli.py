@@ -18,6 +18,7 @@ from typing import Any
 
 from uavtrack.config import TASKS
 from uavtrack.errors import TrainingError
+from uavtrack.evaluation import TEST_SEED_OFFSET, VALIDATION_SEED_OFFSET
 
 ALGO_CHOICES = ("ddpg", "mn-ddpg", "td3")
 _CONFIG_TABLES = {"world", "learner", "train"}
@@ -128,6 +129,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="environment steps between evaluations (default: 10000)")
     p.add_argument("--checkpoint-interval", type=_positive_int, default=None,
                    help="environment steps between resumable checkpoints (default: 20000)")
+    p.add_argument("--keep-best", action="store_true", default=None,
+                   help="the run's policy is each agent's best snapshot on 300 validation "
+                        "episodes (seeds disjoint from the test seeds), checked at every "
+                        "evaluation: the highest tracking ratio among those colliding in at "
+                        "most 1.5%% of them (default: the last weights)")
     p.add_argument("--device", default=None, help="torch device, e.g. cpu or cuda (default: cpu)")
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="torch CPU threads (default: torch's choice)")
@@ -141,6 +147,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="task (default: the task the policy was trained on)")
     p.add_argument("--episodes", type=_positive_int, default=100,
                    help="test episodes (default: %(default)s)")
+    p.add_argument("--first-seed", type=_positive_int, default=TEST_SEED_OFFSET,
+                   help="seed of the first test episode; the episodes use FIRST, FIRST+1, ... "
+                        "(default: %(default)s, the fixed test set; validation episodes use "
+                        f"{VALIDATION_SEED_OFFSET}+, training worlds the run's own seeds)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--config", type=_existing_file, default=None,
                    help="TOML file whose [world] table changes the test world (e.g. wind, "
@@ -262,7 +272,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                           str(args.config))
     # Precedence: command-line option, then the --config [train] table, then the default.
     train_over = {"episodes": 300, "seeds": [0], **overrides.get("train", {})}
-    for key in ("episodes", "seeds", "eval_interval", "checkpoint_interval", "device"):
+    for key in ("episodes", "seeds", "eval_interval", "checkpoint_interval", "keep_best",
+                "device"):
         if getattr(args, key) is not None:
             train_over[key] = getattr(args, key)
     settings = make_config(TrainSettings, {**train_over, "progress": not args.no_progress},
@@ -323,7 +334,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
                              f"'{task}' with this config has {cfg.obs_dim}")
         k, source = policy.num_agents, str(policy.path)
-    seeds = test_seeds(args.episodes)
+    seeds = test_seeds(args.episodes, args.first_seed)
     result = evaluate(policy, cfg, k, seeds)
     import numpy as np
 

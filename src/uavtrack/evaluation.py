@@ -21,6 +21,9 @@ Policy = Callable[[np.ndarray], np.ndarray]
 # Test episodes are seeded from this offset on; training worlds are seeded with the run's seeds
 # (small integers) and continue from their own generators, so the two never share a seed.
 TEST_SEED_OFFSET = 1_000_000
+# Validation episodes (choosing among a run's snapshots, TrainSettings.keep_best) come from
+# their own range, so that the test set never influences which policy a run keeps.
+VALIDATION_SEED_OFFSET = 2_000_000
 METRICS = ("return", "success", "tracking_ratio", "mean_distance", "collided", "lost",
            "mean_abs_accel", "length")
 
@@ -28,6 +31,11 @@ METRICS = ("return", "success", "tracking_ratio", "mean_distance", "collided", "
 def test_seeds(episodes: int, offset: int = TEST_SEED_OFFSET) -> list[int]:
     """The fixed test-set seeds: ``offset, offset + 1, ...``."""
     return list(range(offset, offset + episodes))
+
+
+def validation_seeds(episodes: int) -> list[int]:
+    """The fixed validation seeds, disjoint from the test and the training seeds."""
+    return test_seeds(episodes, VALIDATION_SEED_OFFSET)
 
 
 @dataclass

@@ -41,6 +41,7 @@ from uavtrack.train.curriculum import (
     preset_path,
     run_curriculum,
     stage_done,
+    stage_settings,
 )
 from uavtrack.train.trainer import TrainSettings, train
 
@@ -61,10 +62,12 @@ def scaled_curriculum(num_seeds: int, scale: float, algo: str = "mn-ddpg") -> Cu
     return dataclasses.replace(base, stages=stages)
 
 
-def _agent_rows(run_dir: Path, name: str = "final_eval.json") -> list[dict[str, Any]]:
+def _agent_rows(run_dir: Path, key: str = "agents") -> list[dict[str, Any]]:
+    """Per-agent test metrics from a run's final_eval.json ("last_weights": those of the
+    last weights where the run kept its best snapshot; [] otherwise)."""
     import json
 
-    return json.loads((run_dir / name).read_text())["agents"]
+    return json.loads((run_dir / "final_eval.json").read_text()).get(key, [])
 
 
 def _per_label(rows: list[dict[str, Any]]) -> dict[str, dict[str, np.ndarray]]:
@@ -105,9 +108,11 @@ def curriculum_report(curriculum: Curriculum, out: str | Path) -> Path:
     """report.md with a learning curve per stage, the final policy's flight and metrics."""
     out = Path(out)
     last = curriculum.stages[-1]
-    final = _per_label(_agent_rows(out / last.name))
-    final_means = {m: float(np.mean(np.concatenate([g[m] for g in final.values()])))
-                   for m in METRICS}
+    def means(rows: list[dict[str, Any]]) -> dict[str, float]:
+        return {m: float(np.mean([r[m] for r in rows])) for m in METRICS}
+
+    final_means = means(_agent_rows(out / last.name))
+    last_rows = _agent_rows(out / last.name, "last_weights")
     cfg = last.world_config()
     baseline = evaluate(PursuitGuidance(cfg), cfg, 1,
                         test_seeds(curriculum.eval_episodes)).agent_means()
@@ -118,12 +123,23 @@ def curriculum_report(curriculum: Curriculum, out: str | Path) -> Path:
              f"## Final policy on task `{last.task}`", "",
              f"Mean over {len(curriculum.seeds)} seeds x {curriculum.eval_episodes} test episodes"
              " (deterministic policy, test seeds disjoint from training), next to the classical "
-             "pursuit guidance on the same episodes and the project's quality targets:", "",
-             "| metric | final policy | pursuit guidance | target |", "|---|---|---|---|"]
+             "pursuit guidance on the same episodes and the project's quality targets:", ""]
+    if last_rows:
+        kept = stage_settings(curriculum, last, progress=False)
+        lines += [f"The final policy is each seed's best snapshot on {kept.validation_episodes} "
+                  "validation episodes (seeds disjoint from the test seeds), checked at every "
+                  "evaluation: the one that tracks best among those that collide in at most "
+                  f"{kept.max_validation_collisions:.1%} of them. 'Last weights' are the "
+                  "networks at the end of training.", ""]
+    columns = ["final policy", *(["last weights"] if last_rows else []), "pursuit guidance",
+               "target"]
+    lines += ["| metric | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
     targets = {"success": ">= 0.95", "tracking_ratio": ">= 0.85", "collided": "<= 0.02"}
+    last_means = means(last_rows) if last_rows else {}
     for m in ("return", "success", "tracking_ratio", "collided", "lost", "mean_distance"):
-        lines.append(f"| {m} | {final_means[m]:.3f} | {float(baseline[m][0]):.3f} | "
-                     f"{targets.get(m, '')} |")
+        cells = [final_means[m], *([last_means[m]] if last_rows else []), float(baseline[m][0])]
+        lines.append(f"| {m} | " + " | ".join(f"{c:.3f}" for c in cells)
+                     + f" | {targets.get(m, '')} |")
     lines.append("")
     offset = 0
     for stage in curriculum.stages:
@@ -158,7 +174,7 @@ def _ensure_curriculum(out: Path, num_seeds: int, scale: float, progress: bool,
 
 
 def _scratch_pair(out: Path, task: str, episodes: int, num_seeds: int, progress: bool,
-                  final_eval: int) -> Path:
+                  final_eval: int, keep_best: bool = False) -> Path:
     """DDPG and MN-DDPG from scratch, trained side by side in one batch (shapes agree)."""
     run_dir = out
     if stage_done(run_dir):
@@ -168,7 +184,8 @@ def _scratch_pair(out: Path, task: str, episodes: int, num_seeds: int, progress:
     # Agent seeds must be distinct; DDPG agent i and MN-DDPG agent i use seeds i and 1000 + i.
     settings = TrainSettings(episodes=episodes, seeds=tuple(seeds + [1000 + s for s in seeds]),
                              labels=("ddpg",) * num_seeds + ("mn-ddpg",) * num_seeds,
-                             final_eval_episodes=final_eval, progress=progress)
+                             final_eval_episodes=final_eval, keep_best=keep_best,
+                             progress=progress)
     resume = any((run_dir / "checkpoints").glob("ckpt-*.json"))
     train(run_dir, world_config(task), configs, settings, resume=resume,
           extra_config={"task": task, "experiment": "ddpg-vs-mn-ddpg"})
@@ -241,8 +258,11 @@ def e3(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
 def e4(out: Path, num_seeds: int, scale: float, progress: bool,
        transfer_algos: Sequence[str] = ("mn-ddpg", "td3")) -> list[Path]:
     episodes = max(1, round(800 * scale))
+    # The scratch runs choose their policies as the curriculum's final stage does.
+    base = scaled_curriculum(num_seeds, scale)
+    keep_best = stage_settings(base, base.stages[-1], progress).keep_best
     scratch = _scratch_pair(out / "scratch", "obstacles", episodes, num_seeds, progress,
-                            FINAL_TEST_EPISODES)
+                            FINAL_TEST_EPISODES, keep_best)
     transfer_runs = {}
     pretrain = {}
     for algo in transfer_algos:
@@ -275,13 +295,15 @@ def e4(out: Path, num_seeds: int, scale: float, progress: bool,
             "pre-training episodes": str(offsets[label]),
         }
     md, csv = _summary_table(groups, ("success", "tracking_ratio", "collided", "return"), extra)
+    chosen = ("each seed's best snapshot on the validation episodes, as the curriculum's final "
+              "stage keeps it" if keep_best else "the last weights")
     atomic_write_text(out / "table.csv", csv)
     table = atomic_write_text(out / "table.md", (
-        f"# E4: the final task\n\nFinal policies on {FINAL_TEST_EPISODES} test episodes per "
-        f"seed; mean and 95% bootstrap CI across seeds. 'Episodes to threshold': the first "
-        f"training episode from which the periodic evaluation return (20 test episodes) stays "
-        f">= {E4_THRESHOLD:g} to the end, counting the pre-training episodes of the transfer "
-        f"runs.\n\n{md}\n"))
+        f"# E4: the final task\n\nFinal policies ({chosen}) on {FINAL_TEST_EPISODES} test "
+        f"episodes per seed; mean and 95% bootstrap CI across seeds. 'Episodes to threshold': "
+        f"the first training episode from which the periodic evaluation return (20 test "
+        f"episodes) stays >= {E4_THRESHOLD:g} to the end, counting the pre-training episodes of "
+        f"the transfer runs.\n\n{md}\n"))
     return [fig, table]
 
 

@@ -24,8 +24,8 @@ from uavtrack.train.trainer import TrainResult, TrainSettings, train
 
 KEEPABLE = ("optimizer", "replay", "noise_schedule")
 PRESETS = ("curriculum", "quick")
-_STAGE_KEYS = {"name", "task", "episodes", "algo", "init_from", "transfer", "keep", "learner",
-               "world"}
+_STAGE_KEYS = {"name", "task", "episodes", "algo", "init_from", "transfer", "keep", "keep_best",
+               "learner", "world"}
 _TOP_KEYS = {"seeds", "algo", "eval_episodes", "learner", "world", "train", "stage"}
 
 
@@ -40,6 +40,9 @@ class Stage:
     keep: tuple[str, ...] = ()
     learner: dict[str, Any] = field(default_factory=dict)
     world: dict[str, Any] = field(default_factory=dict)
+    keep_best: bool | None = None
+    """The stage's policy is each agent's best snapshot on the validation seeds
+    (TrainSettings.keep_best); None: as the [train] table says (default off)."""
 
     def learner_config(self) -> LearnerConfig:
         return LearnerConfig(algo=self.algo, **self.learner)
@@ -134,9 +137,12 @@ def parse_curriculum(data: dict[str, Any], where: str = "curriculum",
             fail(f"{label}: keep may list {list(KEEPABLE)}, got {sorted(bad)}")
         if keep and init_from is None:
             fail(f"{label}: keep needs init_from")
+        keep_best = raw.get("keep_best")
+        if keep_best is not None and not isinstance(keep_best, bool):
+            fail(f"{label}: keep_best must be true or false, got {keep_best!r}")
         stage = Stage(name, task, episodes, algo, init_from, transfer, keep,
                       {**shared_learner, **_table(raw, "learner", fail)},
-                      {**shared_world, **_table(raw, "world", fail)})
+                      {**shared_world, **_table(raw, "world", fail)}, keep_best)
         try:  # validate the learner and world settings now, not hours into the run
             stage.learner_config()
             stage.world_config()
@@ -161,7 +167,7 @@ def parse_curriculum(data: dict[str, Any], where: str = "curriculum",
         fail(f"eval_episodes must be a positive integer, got {eval_episodes!r}")
     curriculum = Curriculum(tuple(stages), tuple(seeds), eval_episodes, train_extra)
     try:
-        _settings(curriculum, stages[0], progress=False)
+        stage_settings(curriculum, stages[0], progress=False)
     except (TypeError, ValueError) as e:
         fail(f"[train]: {e}")
     return curriculum
@@ -180,9 +186,13 @@ def _table(data: dict[str, Any], key: str, fail: Any) -> dict[str, Any]:
     return dict(value)
 
 
-def _settings(c: Curriculum, stage: Stage, progress: bool) -> TrainSettings:
+def stage_settings(c: Curriculum, stage: Stage, progress: bool) -> TrainSettings:
+    """The training settings a stage runs with: the [train] table, then the stage's own."""
+    train = dict(c.train)
+    if stage.keep_best is not None:
+        train["keep_best"] = stage.keep_best
     return TrainSettings(episodes=stage.episodes, seeds=c.seeds,
-                         final_eval_episodes=c.eval_episodes, progress=progress, **c.train)
+                         final_eval_episodes=c.eval_episodes, progress=progress, **train)
 
 
 def stage_done(stage_dir: Path) -> bool:
@@ -216,7 +226,7 @@ def run_curriculum(
             + (" (resuming)" if resume else ""))
         result: TrainResult = train(
             stage_dir, stage.world_config(), stage.learner_config(),
-            _settings(curriculum, stage, progress), init=init,
+            stage_settings(curriculum, stage, progress), init=init,
             init_parts=stage.transfer, resume=resume, carry=carry, keep=stage.keep,
             extra_config={"stage": dataclasses.asdict(stage),
                           "curriculum": curriculum.to_dict()})

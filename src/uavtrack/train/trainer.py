@@ -10,10 +10,13 @@ Run directory::
     config.json          resolved world, learner and training settings, versions, seeds
     metrics.csv          one row per training episode and agent
     eval.csv             periodic deterministic evaluation on fixed test seeds
+    validation.csv       with ``keep_best``: the same on the validation seeds, and which
+                         snapshot became each agent's best so far
     checkpoints/         ckpt-<step>: everything needed to resume (weights, optimiser,
                          replay buffers, noise, every random generator, world state)
-    policy.json/.safetensors   final actor, critic and targets of every agent
-    final_eval.json      SPEC 5 metrics of the final policy on the test seeds
+    policy.json/.safetensors   final actor, critic and targets of every agent (with
+                         ``keep_best``: each agent's best snapshot on the validation seeds)
+    final_eval.json      SPEC 5 metrics of that policy on the test seeds
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from uavtrack.agents.actor_critic import OPTIM_PARTS, PARTS, ActorCritic, Learne
 from uavtrack.config import WorldConfig
 from uavtrack.env.vector_env import UAVTrackingVectorEnv, final_next_obs
 from uavtrack.errors import TrainingError
-from uavtrack.evaluation import METRICS, EvalResult, evaluate, test_seeds
+from uavtrack.evaluation import METRICS, EvalResult, evaluate, test_seeds, validation_seeds
 from uavtrack.io import AtomicCsvWriter, atomic_write_json
 from uavtrack.train import checkpoint as ckpt
 
@@ -41,6 +44,8 @@ EPISODE_COLUMNS = ["agent", "seed", "algo", "episode", "env_step", "return", "le
                    "tracking_ratio", "mean_distance", "collided", "lost", "mean_abs_accel",
                    "wall_time"]
 EVAL_COLUMNS = ["agent", "seed", "algo", "env_step", "episode"] + [f"eval_{m}" for m in METRICS]
+VALIDATION_COLUMNS = (EVAL_COLUMNS[:5] + [f"validation_{m}" for m in METRICS]
+                      + ["best_so_far"])
 
 
 @dataclass(frozen=True)
@@ -57,6 +62,20 @@ class TrainSettings:
     """Test episodes per periodic evaluation."""
     final_eval_episodes: int = 100
     """Test episodes of the final evaluation."""
+    keep_best: bool = False
+    """The run's policy is, per agent, the best snapshot (actor, critic and targets) on the
+    validation episodes, checked at every evaluation and after the last episode, as SB3's
+    EvalCallback keeps a best model; off: the last weights. Best: the highest tracking ratio
+    among the snapshots that collide in at most ``max_validation_collisions`` of the episodes
+    (while none does: the fewest collisions). A policy trained at a constant learning rate
+    swings between more tracking and more collisions from one evaluation to the next; this
+    keeps the last swing from deciding the result."""
+    validation_episodes: int = 300
+    """Episodes per validation check (``keep_best``), on seeds disjoint from the test seeds.
+    [R]"""
+    max_validation_collisions: float = 0.015
+    """Collision rate on the validation episodes above which a snapshot is not kept while one
+    below it exists. [R] (tuned, see docs/results, "Tuning for the quality target")"""
     checkpoint_interval: int = 20_000
     """Environment steps between resumable checkpoints."""
     keep_checkpoints: int = 2
@@ -79,11 +98,12 @@ class TrainSettings:
         object.__setattr__(self, "labels", tuple(self.labels))
         if not isinstance(self.device, str):
             raise ValueError(f"TrainSettings.device must be a string, got {self.device!r}")
-        if not isinstance(self.progress, bool):
-            raise ValueError(f"TrainSettings.progress must be true or false, got "
-                             f"{self.progress!r}")
+        for name in ("progress", "keep_best"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"TrainSettings.{name} must be true or false, got "
+                                 f"{getattr(self, name)!r}")
         for name in ("episodes", "eval_interval", "eval_episodes", "final_eval_episodes",
-                     "checkpoint_interval", "keep_checkpoints"):
+                     "validation_episodes", "checkpoint_interval", "keep_checkpoints"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"TrainSettings.{name} must be a positive integer, got {value!r}")
@@ -91,6 +111,10 @@ class TrainSettings:
             raise ValueError("TrainSettings.seeds must hold at least one seed")
         if len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"TrainSettings.seeds must be distinct, got {list(self.seeds)}")
+        c = self.max_validation_collisions
+        if isinstance(c, bool) or not isinstance(c, int | float) or not 0 <= c <= 1:
+            raise ValueError(f"TrainSettings.max_validation_collisions must be a fraction in "
+                             f"[0, 1], got {c!r}")
         if self.labels and len(self.labels) != len(self.seeds):
             raise ValueError(f"TrainSettings.labels needs one label per seed, got {self.labels}")
 
@@ -153,11 +177,17 @@ class Trainer:
         self.obs = np.zeros((k, world.obs_dim), dtype=np.float32)
         self.metrics = AtomicCsvWriter(self.run_dir / "metrics.csv", EPISODE_COLUMNS)
         self.evals = AtomicCsvWriter(self.run_dir / "eval.csv", EVAL_COLUMNS)
+        self.validations = AtomicCsvWriter(self.run_dir / "validation.csv", VALIDATION_COLUMNS)
         self.returns = np.full((k, settings.episodes), np.nan)
         self._stop_requested = False
         self._flushed_at = 0.0
         self.noise_offset = 0  # Gaussian schedule index of episode 0 (a continued schedule)
         self._outcome: dict[str, np.ndarray] = {}
+        # keep_best: each agent's best snapshot so far, its validation score, step and episode.
+        self.best: dict[str, torch.Tensor] | None = None
+        self.best_score = np.full(k, -np.inf)
+        self.best_step = np.full(k, -1, dtype=np.int64)
+        self.best_episode = np.full(k, -1, dtype=np.int64)
 
     # ------------------------------------------------------------------ public
     def start(self) -> None:
@@ -169,7 +199,7 @@ class Trainer:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         stale = [*(self.run_dir / "checkpoints").glob("ckpt-*"),
                  *(self.run_dir / n for n in ("policy.json", "policy.safetensors",
-                                              "final_eval.json"))]
+                                              "final_eval.json", "validation.csv"))]
         for path in stale:
             path.unlink(missing_ok=True)
         atomic_write_json(self.run_dir / "config.json", self.config)
@@ -202,25 +232,46 @@ class Trainer:
         finally:
             signal.signal(signal.SIGINT, previous)
             bar.close()
+        if s.keep_best and self.step % s.eval_interval != 0:
+            self._validate()  # the last weights are a candidate too
         self.metrics.flush()
         self.evals.flush()
         self.save_checkpoint()
         return self.finish()
 
     def finish(self) -> TrainResult:
-        """Save the final policy and evaluate it on the test seeds."""
+        """Save the run's policy and evaluate it on the test seeds.
+
+        With ``keep_best`` the learner is left holding the kept snapshots; the last weights
+        stay in the last training checkpoint, and their test metrics are recorded too.
+        """
         s = self.settings
+        seeds = test_seeds(s.final_eval_episodes)
+        record: dict[str, Any] = {
+            "test_seeds": {"first": seeds[0], "count": s.final_eval_episodes},
+            "policy": "best on validation" if s.keep_best else "last weights",
+        }
+        if s.keep_best and self.best is not None:
+            last = evaluate(self.learner.policy_numpy, self.world_cfg, self.k, seeds)
+            record["last_weights"] = self._agent_records(last.agent_means())
+            self.learner.load_state_dict(self.best, PARTS)
+            record["kept"] = [
+                {"seed": seed, "env_step": int(self.best_step[i]),
+                 "episode": int(self.best_episode[i]),
+                 "validation_score": float(self.best_score[i])}
+                for i, seed in enumerate(s.seeds)]
+            record["validation_seeds"] = {"first": validation_seeds(1)[0],
+                                          "count": s.validation_episodes}
         save_policy(self.run_dir / "policy", self.learner, self.config)
-        final = evaluate(self.learner.policy_numpy, self.world_cfg, self.k,
-                         test_seeds(s.final_eval_episodes))
-        per_agent = final.agent_means()
-        atomic_write_json(self.run_dir / "final_eval.json", {
-            "test_seeds": {"first": test_seeds(1)[0], "count": s.final_eval_episodes},
-            "agents": [{"seed": seed, "label": self.labels[i],
-                        **{m: float(per_agent[m][i]) for m in METRICS}}
-                       for i, seed in enumerate(s.seeds)],
-        })
+        final = evaluate(self.learner.policy_numpy, self.world_cfg, self.k, seeds)
+        record["agents"] = self._agent_records(final.agent_means())
+        atomic_write_json(self.run_dir / "final_eval.json", record)
         return TrainResult(self.run_dir, self.returns.copy(), final, self.learner)
+
+    def _agent_records(self, per_agent: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+        return [{"seed": seed, "label": self.labels[i],
+                 **{m: float(per_agent[m][i]) for m in METRICS}}
+                for i, seed in enumerate(self.settings.seeds)]
 
     # --------------------------------------------------------------- the loop
     def _iteration(self) -> np.ndarray:
@@ -287,6 +338,39 @@ class Trainer:
             self.evals.append([i, s.seeds[i], self.labels[i], self.step, int(self.episodes[i])]
                               + [float(means[m][i]) for m in METRICS])
         self.evals.flush()
+        if s.keep_best:
+            self._validate()
+
+    def validation_score(self, means: dict[str, np.ndarray]) -> np.ndarray:
+        """keep_best's ranking of snapshots from their validation means, (K,): the tracking
+        ratio (in [0, 1]) where the collision rate is acceptable, else -1 - collision rate."""
+        ok = means["collided"] <= self.settings.max_validation_collisions
+        return np.where(ok, means["tracking_ratio"], -1.0 - means["collided"])
+
+    def _validate(self) -> None:
+        """keep_best: snapshot every agent whose validation score beats its best so far."""
+        result = evaluate(self.learner.policy_numpy, self.world_cfg, self.k,
+                          validation_seeds(self.settings.validation_episodes))
+        means = result.agent_means()
+        score = self.validation_score(means)
+        better = score > self.best_score
+        for i in range(self.k):
+            self.validations.append(
+                [i, self.settings.seeds[i], self.labels[i], self.step, int(self.episodes[i])]
+                + [float(means[m][i]) for m in METRICS] + [int(better[i])])
+        self.validations.flush()
+        if not better.any():
+            return
+        state = self.learner.state_dict(PARTS)
+        if self.best is None:
+            self.best = state
+        else:
+            rows = torch.from_numpy(better)
+            for name, t in state.items():
+                self.best[name][rows] = t[rows]
+        self.best_score[better] = score[better]
+        self.best_step[better] = self.step
+        self.best_episode[better] = self.episodes[better]
 
     def _guard_action(self, action: np.ndarray) -> None:
         """Stop on a non-finite action before the worlds see it (they would raise ValueError)."""
@@ -325,6 +409,8 @@ class Trainer:
                 raise TrainingError(f"non-finite parameter {name} at env step {self.step}; "
                                     "the last good checkpoint is kept")
         tensors = learner.state_dict(PARTS + OPTIM_PARTS)
+        if self.best is not None:
+            tensors.update({f"best.{name}": t for name, t in self.best.items()})
         arrays, rng_states = learner.training_state()
         world = self.env.world
         for name in WORLD_ARRAYS:
@@ -341,6 +427,9 @@ class Trainer:
             "metrics_rows": len(self.metrics),
             "noise_offset": self.noise_offset,
             "eval_rows": len(self.evals),
+            "validation_rows": len(self.validations),
+            "best": {"score": self.best_score.tolist(), "env_step": self.best_step.tolist(),
+                     "episode": self.best_episode.tolist()} if self.best is not None else None,
             "env_rngs": [ckpt.numpy_rng_state(g) for g in self.env.np_random_list],
             "learner_rngs": rng_states,
             **policy_meta(learner, self.config),
@@ -365,6 +454,12 @@ class Trainer:
         if meta.get("kind") != "training-state":
             raise ckpt.CheckpointError(f"{state.path} is not a resumable training checkpoint")
         self.learner.load_state_dict(state.tensors, PARTS + OPTIM_PARTS)
+        if meta.get("best") is not None:
+            self.best = {name.removeprefix("best."): t.clone() for name, t in state.tensors.items()
+                         if name.startswith("best.")}
+            self.best_score = np.array(meta["best"]["score"], dtype=np.float64)
+            self.best_step = np.array(meta["best"]["env_step"], dtype=np.int64)
+            self.best_episode = np.array(meta["best"]["episode"], dtype=np.int64)
         self.learner.load_training_state(
             {k: v for k, v in arrays.items() if not k.startswith(("world.", "trainer."))},
             meta["learner_rngs"])
@@ -385,6 +480,10 @@ class Trainer:
         self.evals = AtomicCsvWriter(self.run_dir / "eval.csv", EVAL_COLUMNS, resume=True)
         self.metrics.truncate(int(meta["metrics_rows"]))
         self.evals.truncate(int(meta["eval_rows"]))
+        if self.settings.keep_best:
+            self.validations = AtomicCsvWriter(self.run_dir / "validation.csv",
+                                               VALIDATION_COLUMNS, resume=True)
+            self.validations.truncate(int(meta.get("validation_rows", 0)))
         col = {name: EPISODE_COLUMNS.index(name) for name in ("agent", "episode", "return")}
         for row in self.metrics.rows:
             agent, episode = int(row[col["agent"]]), int(row[col["episode"]])
