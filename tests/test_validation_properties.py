@@ -87,10 +87,12 @@ def test_train_settings_accept_only_valid_values(changes: dict) -> None:
         return
     assert s.episodes >= 1 and s.seeds and len(set(s.seeds)) == len(s.seeds)
     assert not s.labels or len(s.labels) == len(s.seeds)
+    assert isinstance(s.keep_best, bool) and s.validation_episodes >= 1
+    assert 0 <= s.max_validation_collisions <= 1
 
 
-STAGE_KEYS = ["name", "task", "episodes", "algo", "init_from", "transfer", "keep", "learner",
-              "world", "bogus"]
+STAGE_KEYS = ["name", "task", "episodes", "algo", "init_from", "transfer", "keep", "keep_best",
+              "learner", "world", "bogus"]
 STAGE_VALUES = st.one_of(ANY_VALUE, st.sampled_from(["cv", "maneuver", "obstacles", "N1", "td3",
                                                      "ddpg"]),
                          st.dictionaries(st.sampled_from(["gamma", "v_max", "nope"]), ANY_VALUE,

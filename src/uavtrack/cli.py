@@ -130,10 +130,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-interval", type=_positive_int, default=None,
                    help="environment steps between resumable checkpoints (default: 20000)")
     p.add_argument("--keep-best", action="store_true", default=None,
-                   help="the run's policy is each agent's best snapshot on 300 validation "
+                   help="the run's policy is each agent's best snapshot on validation "
                         "episodes (seeds disjoint from the test seeds), checked at every "
-                        "evaluation: the highest tracking ratio among those colliding in at "
-                        "most 1.5%% of them (default: the last weights)")
+                        "evaluation: the one that tracks best among those that collide rarely "
+                        "enough ([train] validation_episodes, max_validation_collisions) "
+                        "(default: the last weights)")
     p.add_argument("--device", default=None, help="torch device, e.g. cpu or cuda (default: cpu)")
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="torch CPU threads (default: torch's choice)")

@@ -230,6 +230,7 @@ class BatchedAdam:
         on_cpu = params.device.type == "cpu"
         self._coef_dev = self._coef_cpu if on_cpu else self._coef_cpu.to(params.device)
         self._coefs = self._coef_dev.unbind(0)
+        self._tmp = torch.empty_like(params)  # scratch for the elementwise chain below
 
     def step(self, grad: Tensor, mask: np.ndarray) -> None:
         """Apply one Adam step to the members in ``mask`` (M,) using ``grad`` (M, P)."""
@@ -241,11 +242,13 @@ class BatchedAdam:
             self._coef_dev.copy_(self._coef_cpu)
         w1, w2, eps, step = self._coefs
         # m <- m + (1 - b1)(g - m), v <- v + (1 - b2)(g^2 - v): exact no-ops where the weight is 0.
+        tmp = self._tmp
         self.exp_avg.lerp_(grad, w1)
-        self.exp_avg_sq.lerp_(grad * grad, w2)
+        self.exp_avg_sq.lerp_(torch.mul(grad, grad, out=tmp), w2)
         # sqrt(v + 1e-32), not sqrt(v): torch's CPU sqrt is ~20x slower on exact zeros (v of
         # dead units); 1e-32 vanishes in v or in eps sqrt(bc2) ~ 1e-8, so the step is unchanged.
-        self.params.addcmul_(self.exp_avg / (self.exp_avg_sq + 1e-32).sqrt_().add_(eps), step)
+        torch.add(self.exp_avg_sq, 1e-32, out=tmp).sqrt_().add_(eps)
+        self.params.addcmul_(torch.div(self.exp_avg, tmp, out=tmp), step)
 
 
 def _float32(x: np.ndarray) -> np.ndarray:

@@ -47,9 +47,11 @@ def target_step(target: np.ndarray, turn_rate: np.ndarray, dt: float) -> np.ndar
     x, y, h, v = target[:, X], target[:, Y], target[:, HEADING], target[:, SPEED]
     h_new = h + turn_rate * dt
     turning = np.abs(turn_rate) > 1e-12
-    safe_rate = np.where(turning, turn_rate, 1.0)
-    dx = np.where(turning, v / safe_rate * (np.sin(h_new) - np.sin(h)), v * np.cos(h) * dt)
-    dy = np.where(turning, v / safe_rate * (np.cos(h) - np.cos(h_new)), v * np.sin(h) * dt)
+    dx, dy = v * np.cos(h) * dt, v * np.sin(h) * dt
+    if turning.any():  # else every world drives straight: skip the arcs
+        safe_rate = np.where(turning, turn_rate, 1.0)
+        dx = np.where(turning, v / safe_rate * (np.sin(h_new) - np.sin(h)), dx)
+        dy = np.where(turning, v / safe_rate * (np.cos(h) - np.cos(h_new)), dy)
     new = np.empty_like(target)
     new[:, X], new[:, Y], new[:, HEADING], new[:, SPEED] = x + dx, y + dy, wrap_angle(h_new), v
     return new
@@ -91,7 +93,7 @@ def scheduled_turn_rate(seg_end: np.ndarray, rates: np.ndarray, step: np.ndarray
     """Turn rate of each world at integer time step ``step`` (shape (N,)), from (N, S) schedules."""
     segment = (step[:, None] >= seg_end).sum(axis=1)
     segment = np.minimum(segment, seg_end.shape[1] - 1)
-    return np.take_along_axis(rates, segment[:, None], axis=1)[:, 0]
+    return rates[np.arange(len(segment)), segment]
 
 
 def target_path(
