@@ -316,9 +316,8 @@ def best_run(tmp_path_factory):
 
 
 def test_validation_score_prefers_safe_snapshots_then_tracking():
-    trainer = Trainer.__new__(Trainer)
-    trainer.settings = settings(keep_best=True, max_validation_collisions=0.25)
-    score = trainer.validation_score({"tracking_ratio": np.array([0.9, 0.8, 0.5, 0.95]),
+    s = settings(keep_best=True, max_validation_collisions=0.25)
+    score = s.validation_score({"tracking_ratio": np.array([0.9, 0.8, 0.5, 0.95]),
                                       "collided": np.array([0.0, 0.25, 0.5, 0.75])})
     np.testing.assert_allclose(score, [0.9, 0.8, -1.5, -1.75])  # 0.25 is still acceptable
     assert np.argsort(-score).tolist() == [0, 1, 2, 3]
@@ -334,24 +333,23 @@ def test_keep_best_keeps_the_snapshot_with_the_best_validation_score(best_run):
     assert all(k["env_step"] in {0, 30, 60, 90, 120, 125} for k in kept)
     assert any(k["env_step"] != 125 for k in kept)  # an earlier snapshot won: not the last
     # The saved policy is the kept snapshot: re-evaluated, it scores what was recorded ...
-    trainer = Trainer.__new__(Trainer)
-    trainer.settings = settings(keep_best=True, validation_episodes=4)
-    got = trainer.validation_score(_validation_means(load_policy(d / "policy.json"), 2, 4))
+    s = settings(keep_best=True, validation_episodes=4)
+    got = s.validation_score(_validation_means(load_policy(d / "policy.json"), 2, 4))
     np.testing.assert_allclose(got, [k["validation_score"] for k in kept], rtol=1e-12)
     # ... which is at least what the last weights score (they were a candidate).
     last = ckpt.load_checkpoint(ckpt.latest_good_checkpoint(d / "checkpoints").path)
     learner = ActorCritic(NEAR.obs_dim, 2, LEARNER, [0, 1])
     learner.load_state_dict(last.tensors, PARTS)
-    assert np.all(got >= trainer.validation_score(_validation_means(learner.policy_numpy, 2, 4)))
+    assert np.all(got >= s.validation_score(_validation_means(learner.policy_numpy, 2, 4)))
     # validation.csv logs every candidate; an agent's last "best so far" row is the kept one.
     header, rows = read_csv(d / "validation.csv")
     col = {name: header.index(name) for name in header}
     assert len(rows) == 2 * 6 and header[-1] == "best_so_far"
     for i, k in enumerate(kept):
         mine = [r for r in rows if int(r[col["agent"]]) == i]
-        scores = trainer.validation_score({m: np.array([float(r[col[f"validation_{m}"]])
-                                                        for r in mine])
-                                           for m in ("tracking_ratio", "collided")})
+        scores = s.validation_score({m: np.array([float(r[col[f"validation_{m}"]])
+                                                  for r in mine])
+                                     for m in ("tracking_ratio", "collided")})
         best = [j for j, r in enumerate(mine) if r[col["best_so_far"]] == "1"][-1]
         assert int(mine[best][col["env_step"]]) == k["env_step"]
         assert scores[best] == pytest.approx(k["validation_score"]) == scores.max()

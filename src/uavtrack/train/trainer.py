@@ -118,6 +118,12 @@ class TrainSettings:
         if self.labels and len(self.labels) != len(self.seeds):
             raise ValueError(f"TrainSettings.labels needs one label per seed, got {self.labels}")
 
+    def validation_score(self, means: dict[str, np.ndarray]) -> np.ndarray:
+        """keep_best's ranking of snapshots from their validation means, (K,): the tracking
+        ratio (in [0, 1]) where the collision rate is acceptable, else -1 - collision rate."""
+        ok = means["collided"] <= self.max_validation_collisions
+        return np.where(ok, means["tracking_ratio"], -1.0 - means["collided"])
+
 
 @dataclass
 class TrainResult:
@@ -341,18 +347,12 @@ class Trainer:
         if s.keep_best:
             self._validate()
 
-    def validation_score(self, means: dict[str, np.ndarray]) -> np.ndarray:
-        """keep_best's ranking of snapshots from their validation means, (K,): the tracking
-        ratio (in [0, 1]) where the collision rate is acceptable, else -1 - collision rate."""
-        ok = means["collided"] <= self.settings.max_validation_collisions
-        return np.where(ok, means["tracking_ratio"], -1.0 - means["collided"])
-
     def _validate(self) -> None:
         """keep_best: snapshot every agent whose validation score beats its best so far."""
         result = evaluate(self.learner.policy_numpy, self.world_cfg, self.k,
                           validation_seeds(self.settings.validation_episodes))
         means = result.agent_means()
-        score = self.validation_score(means)
+        score = self.settings.validation_score(means)
         better = score > self.best_score
         for i in range(self.k):
             self.validations.append(
