@@ -123,6 +123,22 @@ def test_replay_sample_uniform_over_own_part_and_own_rng():
     assert rngs[0].bit_generator.state == state
 
 
+def test_replay_discount_is_gamma_times_not_terminated_and_rebuilt_on_load():
+    buf = ReplayBuffer(2, 4, OBS, ACT, gamma=[0.9, 0.5])
+    for t in range(3):
+        buf.add(*_transition(2, t))  # terminated = t % 2
+    b = buf.sample(64, [np.random.default_rng(0), np.random.default_rng(1)])
+    term = b["terminated"].numpy()
+    np.testing.assert_array_equal(b["discount"].numpy(),
+                                  np.float32([0.9, 0.5])[:, None, None] * (1 - term))
+    assert set(np.unique(term)) == {0.0, 1.0}  # both kinds were drawn
+    state = buf.state_dict()
+    assert "discount" not in state  # derived: rebuilt from terminated and gamma on load
+    other = ReplayBuffer(2, 4, OBS, ACT, gamma=[0.9, 0.5])
+    other.load_state_dict(state)
+    np.testing.assert_array_equal(other.data[:, :3], buf.data[:, :3])  # the filled rows
+
+
 def test_replay_state_dict_round_trip():
     buf = ReplayBuffer(2, 5, OBS, ACT)
     for t in range(7):
@@ -159,6 +175,34 @@ def test_batched_adam_matches_torch_and_masks_exactly():
     assert torch.equal(params[2], frozen[0]) and torch.equal(opt.exp_avg[2], frozen[1])
     assert torch.equal(opt.exp_avg_sq[2], frozen[2])
     np.testing.assert_array_equal(opt.steps, [200, 200, 50])
+
+
+def test_batched_adam_flushes_subnormal_moments_and_no_weight_changes():
+    # A gradient that stops (a dead unit): m decays by 0.9 per step, through the subnormal range
+    # after ~770 steps. The reference runs the same float32 arithmetic without the flush.
+    g = torch.Generator().manual_seed(1)
+    params = torch.randn(2, 40, generator=g)
+    opt = BatchedAdam(params, np.array([1e-3, 3e-3]))
+    p_ref, m_ref, v_ref = params.clone(), torch.zeros_like(params), torch.zeros_like(params)
+    first = torch.randn(2, 40, generator=g) * 1e-3
+    tiny = torch.finfo(torch.float32).smallest_normal
+    saw_subnormal = False
+    for t in range(1000):
+        grad = first if t < 5 else torch.zeros_like(params)
+        opt.step(grad, np.ones(2, dtype=bool))
+        w1, w2, eps, step = (torch.from_numpy(c) for c in opt._coef)
+        m_ref.lerp_(grad, w1)
+        v_ref.lerp_(grad * grad, w2)
+        p_ref.addcmul_(m_ref / ((v_ref + 1e-32).sqrt() + eps), step)
+        for moment in (opt.exp_avg, opt.exp_avg_sq):
+            assert not ((moment != 0) & (moment.abs() < tiny)).any()
+        normal = m_ref.abs() >= tiny
+        saw_subnormal |= bool(((m_ref != 0) & ~normal).any())
+        assert torch.equal(opt.exp_avg[normal], m_ref[normal])
+        assert torch.equal(opt.exp_avg_sq, v_ref)
+        assert torch.equal(params, p_ref)  # bit for bit, though m_ref went subnormal
+    assert saw_subnormal
+    assert torch.count_nonzero(opt.exp_avg) == 0  # flushed, where m_ref still holds subnormals
 
 
 # --- TD target --------------------------------------------------------------------------------

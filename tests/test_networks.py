@@ -92,6 +92,20 @@ def test_backward_matches_autograd(sizes, output, copies):
                                atol=1e-5, rtol=1e-5)
 
 
+def test_backward_writes_into_a_given_grad_buffer():
+    net = EnsembleMLP.init(ACTOR, _gens([0, 1]), output="tanh")
+    x = torch.randn(2, 8, ACTOR[0])
+    out, inputs = net.forward_keep(x)
+    expected, _ = net.backward(inputs, out, torch.ones_like(out))
+    expected = expected.clone()
+    buf = torch.full_like(net.flat, float("nan"))
+    net.use_grad_buffer(buf)
+    grad, _ = net.backward(inputs, out, torch.ones_like(out))
+    assert grad is buf and torch.equal(buf, expected)
+    with pytest.raises(ValueError, match=r"must be a \(2, \d+\) tensor on cpu, got \(1, \d+\)"):
+        net.use_grad_buffer(buf[:1])
+
+
 def test_backward_single_copy_input_grad():
     net = EnsembleMLP.init(CRITIC, _gens([0, 1]), copies=2)
     x = torch.randn(2, 8, 14, requires_grad=True)

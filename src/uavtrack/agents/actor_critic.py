@@ -9,8 +9,9 @@ trajectory it would follow alone (tests/test_learner.py checks this).
 
 Speed: the networks are tiny, so time goes into the number of tensor ops, not arithmetic. Hence
 each network and its target share one storage and are evaluated in a single pass, gradients
-come from an explicit backward (networks.py) instead of autograd, and the optimiser and the soft
-update work on flat (K, P) parameter blocks.
+come from an explicit backward (networks.py) instead of autograd, the optimiser and the soft
+update work on flat (K, P) parameter blocks, and Adam keeps its moments out of the subnormal
+range, where x86 arithmetic is several times slower (``BatchedAdam``; no weight changes).
 
 Randomness: agent k's seed s_k feeds ``np.random.SeedSequence(s_k).spawn(5)``, one stream per use:
 0 actor init (torch.Generator), 1 critic init (torch.Generator), 2 exploration noise (numpy;
@@ -170,6 +171,9 @@ def td_target(reward: Tensor, terminated: Tensor, next_q: Tensor, gamma: Tensor 
     return reward + gamma * (1.0 - terminated) * next_q
 
 
+_LARGEST_SUBNORMAL = float(np.nextafter(np.finfo(np.float32).smallest_normal, 0, dtype=np.float32))
+
+
 @functools.lru_cache(maxsize=4)
 def _adam_table(beta1: float, beta2: float, eps: float, size: int = 1 << 15) -> np.ndarray:
     """Adam's per-step scalars by step count t, as rows (float64).
@@ -201,6 +205,14 @@ class BatchedAdam:
     weight decay, no amsgrad), with the bias corrections folded into two per-member scalars:
     p -= lr sqrt(bc2)/bc1 * m / (sqrt(v) + eps sqrt(bc2)), equal to torch's
     p -= lr/bc1 * m / (sqrt(v)/sqrt(bc2) + eps) up to rounding.
+
+    Subnormal moments are set to zero after every step (as flush-to-zero hardware would). The
+    moments of a unit whose gradient is exactly zero (a dead ReLU) decay geometrically into the
+    subnormal range, where x86 arithmetic takes a microcode assist per element, ~6x slower per
+    op: a fifth of the critic's moments sat there at the end of the curriculum. A subnormal
+    m moves a weight by less than 1e-28 (lr <= 1), far below a float32 ulp of any weight, so
+    the weights do not change: trained weights were bit for bit the same with and without the
+    flush (tests/test_learner.py, and the shipped curriculum retrained).
     """
 
     def __init__(
@@ -214,8 +226,13 @@ class BatchedAdam:
         self.lr = np.broadcast_to(np.asarray(lr, dtype=np.float64), (params.shape[0],)).copy()
         self.beta1, self.beta2 = betas
         self.eps = eps
-        self.exp_avg = torch.zeros_like(params)
-        self.exp_avg_sq = torch.zeros_like(params)
+        # m and v in one (2, M, P) block and g, g^2 in another, so that one lerp updates both
+        # moments and one op flushes both. ``grad`` is where a backward pass may write the
+        # gradient directly (EnsembleMLP.use_grad_buffer), sparing step() a copy.
+        self._moments = torch.zeros((2, *params.shape), device=params.device)
+        self.exp_avg, self.exp_avg_sq = self._moments.unbind(0)
+        self._work = torch.empty_like(self._moments)
+        self.grad = self._work[0]
         m = params.shape[0]
         self.steps = np.zeros(m, dtype=np.int64)
         # Per-step scalars: a (4, T, 1) table lookup times (4, M, 1) constants (lr on the step
@@ -229,26 +246,30 @@ class BatchedAdam:
         self._coef_cpu = torch.from_numpy(self._coef)
         on_cpu = params.device.type == "cpu"
         self._coef_dev = self._coef_cpu if on_cpu else self._coef_cpu.to(params.device)
-        self._coefs = self._coef_dev.unbind(0)
-        self._tmp = torch.empty_like(params)  # scratch for the elementwise chain below
+        self._weights = self._coef_dev[:2]  # (2, M, 1): the lerp weights of m and v
+        self._eps, self._step = self._coef_dev[2], self._coef_dev[3]
 
     def step(self, grad: Tensor, mask: np.ndarray) -> None:
-        """Apply one Adam step to the members in ``mask`` (M,) using ``grad`` (M, P)."""
+        """Apply one Adam step to the members in ``mask`` (M,) using ``grad`` (M, P) (best
+        ``self.grad`` itself, filled in place)."""
         self.steps += mask
         np.minimum(self.steps, self._table.shape[1] - 1, out=self._row)
         self._row *= mask  # row 0: no update
         np.multiply(self._table[:, self._row], self._scale, out=self._coef)
         if self._coef_dev is not self._coef_cpu:
             self._coef_dev.copy_(self._coef_cpu)
-        w1, w2, eps, step = self._coefs
+        work = self._work
+        if grad is not self.grad:
+            self.grad.copy_(grad)
+        torch.mul(work[0], work[0], out=work[1])
         # m <- m + (1 - b1)(g - m), v <- v + (1 - b2)(g^2 - v): exact no-ops where the weight is 0.
-        tmp = self._tmp
-        self.exp_avg.lerp_(grad, w1)
-        self.exp_avg_sq.lerp_(torch.mul(grad, grad, out=tmp), w2)
+        self._moments.lerp_(work, self._weights)
+        torch.ops.aten.hardshrink.out(self._moments, _LARGEST_SUBNORMAL, out=self._moments)
         # sqrt(v + 1e-32), not sqrt(v): torch's CPU sqrt is ~20x slower on exact zeros (v of
         # dead units); 1e-32 vanishes in v or in eps sqrt(bc2) ~ 1e-8, so the step is unchanged.
-        torch.add(self.exp_avg_sq, 1e-32, out=tmp).sqrt_().add_(eps)
-        self.params.addcmul_(torch.div(self.exp_avg, tmp, out=tmp), step)
+        tmp = work[1]  # g^2 is spent: scratch for the elementwise chain
+        torch.add(self.exp_avg_sq, 1e-32, out=tmp).sqrt_().add_(self._eps)
+        self.params.addcmul_(torch.div(self.exp_avg, tmp, out=tmp), self._step)
 
 
 def _float32(x: np.ndarray) -> np.ndarray:
@@ -334,7 +355,10 @@ class ActorCritic:
         self._dq1 = torch.full((k, c0.batch_size, 1), -1.0 / c0.batch_size, device=dev)
         self.actor_optim = BatchedAdam(self.actor.flat, per_agent("actor_lr"))
         self.critic_optim = BatchedAdam(self.critic.flat, np.repeat(per_agent("critic_lr"), nc))
-        self.buffer = ReplayBuffer(k, c0.buffer_size, obs_dim, act_dim, device=self.device)
+        self.actor.use_grad_buffer(self.actor_optim.grad)
+        self.critic.use_grad_buffer(self.critic_optim.grad)
+        self.buffer = ReplayBuffer(k, c0.buffer_size, obs_dim, act_dim, device=self.device,
+                                   gamma=per_agent("gamma"))
         self.replay_rngs = [s[2][1] for s in streams]
         self.smoothing_rngs = [s[2][2] for s in streams]
         self.noise = _build_noise(cfgs, act_dim, [s[2][0] for s in streams])
@@ -395,7 +419,9 @@ class ActorCritic:
         if not explore:
             return mu
         noise = self.noise.sample(None if active is None else self._mask(active))
-        return np.clip(mu + noise, -1.0, 1.0).astype(np.float32)
+        action = np.add(mu, noise)
+        np.maximum(action, -1.0, out=action)  # np.clip, without its Python wrapper
+        return np.minimum(action, 1.0, out=action).astype(np.float32)
 
     def episode_start(
         self, mask: np.ndarray | None = None, episode_index: np.ndarray | None = None
@@ -446,7 +472,7 @@ class ActorCritic:
         """
         next_act = self._smooth(self.actor_target(next_obs), self._mask(mask))
         next_q = self.critic_target(torch.cat([next_obs, next_act], dim=-1))
-        return self._td_target(reward, terminated, next_q)
+        return td_target(reward, terminated, self._min_twins(next_q), self.gamma)
 
     def _smooth(self, next_act: Tensor, mask: np.ndarray) -> Tensor:
         """TD3 target policy smoothing: clip(mu'(s') + clip(N(0, sigma^2), -c, c), -1, 1)."""
@@ -460,10 +486,9 @@ class ActorCritic:
             noise[k] = np.clip(self.target_policy_noise[k] * eps, -c, c)
         return (next_act + torch.from_numpy(noise).to(self.device)).clamp_(-1.0, 1.0)
 
-    def _td_target(self, reward: Tensor, terminated: Tensor, next_q: Tensor) -> Tensor:
-        if self.copies > 1:
-            next_q = next_q.amin(dim=1)  # clipped double Q: min over the twin targets
-        return td_target(reward, terminated, next_q, self.gamma)
+    def _min_twins(self, next_q: Tensor) -> Tensor:
+        # Clipped double Q: the min over the twin targets.
+        return next_q.amin(dim=1) if self.copies > 1 else next_q
 
     def update(self, active: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """One gradient step for every active agent that is ``ready()`` (SB3's TD3.train).
@@ -487,16 +512,18 @@ class ActorCritic:
         mu = a_out[:k]
         b["next_action"].copy_(self._smooth(a_out[k:], learn))
         c_out, c_in = self.critic_pair.forward_keep(b["critic_input"])
-        q, y = c_out[:k], self._td_target(b["reward"], b["terminated"], c_out[k:])
+        # td_target with the buffer's gamma (1 - terminated), the same float32 product.
+        q, y = c_out[:k], b["reward"] + b["discount"] * self._min_twins(c_out[k:])
 
         # Critic: per-agent batch-mean MSE (summed over twins, as SB3). Agents' losses are
         # independent, so each agent's gradient is the one it would get alone.
         diff = q - (y.unsqueeze(1) if self.copies > 1 else y)
         grad, _ = self.critic.backward([h[:m] for h in c_in], q, diff * (2.0 / n))
         self.critic_optim.step(grad, learn if self.copies == 1 else np.repeat(learn, self.copies))
-        # The losses are only reported: numpy, in float64, is cheaper than more tensor ops.
+        # The losses are only reported: numpy, in float64, is cheaper than more tensor ops
+        # (np.add.reduce / n is what .mean() computes, without its Python-level overhead).
         sq = np.square(diff.cpu().numpy().reshape(k, self.copies, n), dtype=np.float64)
-        out["critic_loss"][learn] = sq.mean(axis=2).sum(axis=1)[learn]
+        out["critic_loss"] = np.where(learn, (np.add.reduce(sq, axis=2) / n).sum(axis=1), np.nan)
 
         if actor_step.any():
             # Actor: -Q1(s, mu(s)) with the just-updated critic, whose weights stay fixed here:
@@ -510,8 +537,8 @@ class ActorCritic:
             )
             grad, _ = self.actor.backward([h[:k] for h in a_in], mu, d_mu)
             self.actor_optim.step(grad, actor_step)
-            q1_mean = q1.cpu().numpy().reshape(k, n).mean(axis=1, dtype=np.float64)
-            out["actor_loss"][actor_step] = -q1_mean[actor_step]
+            q1_sum = np.add.reduce(q1.cpu().numpy().reshape(k, n), axis=1, dtype=np.float64)
+            out["actor_loss"] = np.where(actor_step, -(q1_sum / n), np.nan)
             # Soft target update with the actor step (SB3's TD3; every step for DDPG).
             np.multiply(self._soft_tau, actor_step[self._soft_index], out=self._soft_np[:, 0])
             if self._soft is not self._soft_cpu:

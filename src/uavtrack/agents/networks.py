@@ -180,6 +180,13 @@ class EnsembleMLP:
         net.flat.copy_(torch.cat([n.flat.to(first.device) for n in nets]))
         return net
 
+    def use_grad_buffer(self, buf: Tensor) -> None:
+        """Have ``backward`` write weight gradients into ``buf`` (M, P), e.g. an optimiser's."""
+        if tuple(buf.shape) != tuple(self.flat.shape) or buf.device != self.device:
+            raise ValueError(f"gradient buffer must be a {tuple(self.flat.shape)} tensor on "
+                             f"{self.device}, got {tuple(buf.shape)} on {buf.device}")
+        self._grad, self._grad_views = buf, self.views(buf)
+
     # --- evaluation -----------------------------------------------------------------------
     @staticmethod
     def _weight_set(ws: list[Tensor]) -> tuple[list[Tensor], list[Tensor], bool]:
@@ -246,8 +253,7 @@ class EnsembleMLP:
             dz = torch.ops.aten.tanh_backward(dz, out)
         if weight_grad:
             if self._grad_views is None:
-                self._grad = torch.empty_like(self.flat)
-                self._grad_views = self.views(self._grad)
+                self.use_grad_buffer(torch.empty_like(self.flat))
             grads = self._grad_views
         d_input = None
         for i in reversed(range(len(ws) // 2)):

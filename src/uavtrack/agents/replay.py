@@ -3,7 +3,9 @@
 Agent k owns row k of every array (shape (K, capacity, dim)), its own write pointer and size;
 rows never mix. One transition is stored per field as float32. All fields sit side by side in a
 single (K, capacity, D) array, so one gather fetches a whole batch; ``obs``, ``action``, ... are
-views of it.
+views of it. A last, derived column holds each transition's TD discount gamma_k (1 - terminated),
+the factor of Q(s', a') in the target, so that the update needs no tensor ops for it; it is
+recomputed on load, not saved.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ class ReplayBuffer:
         obs_dim: int,
         act_dim: int,
         device: str | torch.device = "cpu",
+        gamma: float | Sequence[float] | np.ndarray = 1.0,
     ) -> None:
         if min(num_agents, capacity, obs_dim, act_dim) < 1:
             raise ValueError(
@@ -37,11 +40,12 @@ class ReplayBuffer:
         self.obs_dim = obs_dim
         self.act_dim = act_dim
         self.device = torch.device(device)
+        self.gamma = np.broadcast_to(np.asarray(gamma, dtype=np.float32), (num_agents,)).copy()
         dims = {"obs": obs_dim, "action": act_dim, "reward": 1, "next_obs": obs_dim,
-                "terminated": 1}
+                "terminated": 1, "discount": 1}
         self.slices: dict[str, slice] = {}
         start = 0
-        for name in FIELDS:
+        for name in (*FIELDS, "discount"):
             self.slices[name] = slice(start, start + dims[name])
             start += dims[name]
         self.data = np.zeros((num_agents, capacity, start), dtype=np.float32)
@@ -94,13 +98,15 @@ class ReplayBuffer:
         idx = self._agents if every else np.flatnonzero(active_mask)
         if idx.size == 0:
             return
+        terminated = np.asarray(terminated, dtype=np.float32).reshape(k, 1)
         row = np.concatenate(
             [
                 np.asarray(obs, dtype=np.float32).reshape(k, self.obs_dim),
                 np.asarray(action, dtype=np.float32).reshape(k, self.act_dim),
                 np.asarray(reward, dtype=np.float32).reshape(k, 1),
                 np.asarray(next_obs, dtype=np.float32).reshape(k, self.obs_dim),
-                np.asarray(terminated, dtype=np.float32).reshape(k, 1),
+                terminated,
+                self._discount(terminated),
             ],
             axis=1,
         )
@@ -113,6 +119,12 @@ class ReplayBuffer:
         self.data[idx, self.pos[idx]] = row[idx]
         self.pos[idx] = (self.pos[idx] + 1) % self.capacity
         self.size[idx] = np.minimum(self.size[idx] + 1, self.capacity)
+
+    def _discount(self, terminated: np.ndarray) -> np.ndarray:
+        """gamma_k (1 - terminated) for terminated of shape (K, ...), in float32: exactly gamma_k
+        or 0, as the same product in torch."""
+        gamma = self.gamma.reshape(-1, *([1] * (terminated.ndim - 1)))
+        return gamma * (np.float32(1.0) - terminated)
 
     def sample_indices(
         self,
@@ -142,8 +154,9 @@ class ReplayBuffer:
 
         "critic_input" (2K, B, obs_dim + act_dim): rows [:K] hold (s, a), rows [K:] hold
         (s', 0), a slot for the target actor's action; "states" [s; s'], "obs_action" (s, a),
-        "obs", "action", "next_obs" and "next_action" (the slot) are views of it; "reward" and
-        "terminated" are (K, B, 1). The tensors are reused: the next call overwrites them.
+        "obs", "action", "next_obs" and "next_action" (the slot) are views of it; "reward",
+        "terminated" and "discount" are (K, B, 1). The tensors are reused: the next call
+        overwrites them.
         """
         idx = self.sample_indices(batch_size, rngs, mask)
         rows, pairs, batch = self._batch(batch_size)
@@ -181,6 +194,7 @@ class ReplayBuffer:
             "next_action": x[k:, :, o:],
             "reward": rest[..., self.slices["reward"]],
             "terminated": rest[..., self.slices["terminated"]],
+            "discount": rest[..., self.slices["discount"]],
         }
         self._cached = (batch_size, rows, pairs, batch)
         return rows, pairs, batch
@@ -188,14 +202,14 @@ class ReplayBuffer:
     # --- checkpointing ------------------------------------------------------------------
     def state_dict(self) -> dict[str, np.ndarray]:
         """Copies of every field (K, capacity, dim) plus ``pos`` and ``size`` (K,)."""
-        state = {name: self.data[:, :, s].copy() for name, s in self.slices.items()}
+        state = {name: self.data[:, :, self.slices[name]].copy() for name in FIELDS}
         state["pos"] = self.pos.copy()
         state["size"] = self.size.copy()
         return state
 
     def load_state_dict(self, state: Mapping[str, np.ndarray]) -> None:
-        expected = {name: (self.num_agents, self.capacity, s.stop - s.start)
-                    for name, s in self.slices.items()}
+        expected = {name: (self.num_agents, self.capacity, self.slices[name].stop -
+                           self.slices[name].start) for name in FIELDS}
         expected["pos"] = expected["size"] = (self.num_agents,)
         for name, shape in expected.items():
             if name not in state:
@@ -211,7 +225,8 @@ class ReplayBuffer:
             size > self.capacity
         ):
             raise ValueError(f"ReplayBuffer state: pos {pos} / size {size} out of range")
-        for name, s in self.slices.items():
-            self.data[:, :, s] = state[name]
+        for name in FIELDS:
+            self.data[:, :, self.slices[name]] = state[name]
+        self.data[:, :, self.slices["discount"]] = self._discount(self.terminated)
         self.pos[:] = pos
         self.size[:] = size

@@ -15,7 +15,7 @@ X, Y, HEADING, SPEED = 0, 1, 2, 3
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
     """Wrap to [-pi, pi)."""
-    wrapped = np.add(angle, np.pi, out=np.empty(np.shape(angle)))  # in place from here on
+    wrapped = np.asarray(np.add(angle, np.pi, dtype=np.float64))  # in place from here on
     np.remainder(wrapped, 2.0 * np.pi, out=wrapped)
     wrapped -= np.pi
     # The float modulo of a tiny negative number rounds up to 2 pi, which would give +pi.
@@ -31,7 +31,8 @@ def uav_step(
     """
     dt = cfg.dt
     new = np.empty_like(uav)
-    speed = np.clip(uav[:, SPEED] + accel * dt, cfg.v_min, cfg.v_max, out=new[:, SPEED])
+    speed = np.maximum(uav[:, SPEED] + accel * dt, cfg.v_min, out=new[:, SPEED])
+    np.minimum(speed, cfg.v_max, out=speed)  # np.clip, without its Python wrapper
     heading = new[:, HEADING] = wrap_angle(uav[:, HEADING] + yaw_rate * dt)
     new[:, X] = uav[:, X] + (speed * np.cos(heading) + wind[:, 0]) * dt
     new[:, Y] = uav[:, Y] + (speed * np.sin(heading) + wind[:, 1]) * dt

@@ -166,6 +166,6 @@ def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
         raise ValueError(f"action must be numeric with shape {shape}, got {action!r}") from None
     if u.shape != shape:
         raise ValueError(f"action must have shape {shape}, got shape {u.shape}: {action!r}")
-    if not np.all(np.isfinite(u)):
+    if not np.isfinite(u).all():
         raise ValueError(f"action must be finite, got {action!r}")
     return u

@@ -48,6 +48,7 @@ class TrackingWorld:
         self.collided = np.zeros(num_worlds, dtype=bool)
         self.lost = np.zeros(num_worlds, dtype=bool)
         self.obs_high = self._observation_bound()
+        self._obs_low = -self.obs_high
 
     # ------------------------------------------------------------------ reset
     def reset_world(self, i: int, rng: np.random.Generator, sense: bool = True) -> None:
@@ -103,7 +104,7 @@ class TrackingWorld:
         [-1, 1] are clipped.
         """
         cfg = self.cfg
-        u = np.clip(action, -1.0, 1.0)
+        u = np.minimum(np.maximum(action, -1.0), 1.0)  # np.clip, without its Python wrapper
         accel, yaw_rate = u[:, 0] * cfg.a_max, u[:, 1] * cfg.omega_max
         prev_distance = self.distance.copy()
 
@@ -154,7 +155,8 @@ class TrackingWorld:
             obs[:, 5 + n_beams] = (np.cos(h) * rvx + np.sin(h) * rvy) / cfg.v_max
             obs[:, 6 + n_beams] = (-np.sin(h) * rvx + np.cos(h) * rvy) / cfg.v_max
         obs = obs.astype(np.float32)
-        return np.clip(obs, -self.obs_high, self.obs_high, out=obs)
+        np.maximum(obs, self._obs_low, out=obs)  # np.clip, without its Python wrapper
+        return np.minimum(obs, self.obs_high, out=obs)
 
     def _observation_bound(self) -> np.ndarray:
         cfg = self.cfg
