@@ -208,8 +208,7 @@ class ReplayBuffer:
         return state
 
     def load_state_dict(self, state: Mapping[str, np.ndarray]) -> None:
-        expected = {name: (self.num_agents, self.capacity, self.slices[name].stop -
-                           self.slices[name].start) for name in FIELDS}
+        expected = {name: self.data[:, :, self.slices[name]].shape for name in FIELDS}
         expected["pos"] = expected["size"] = (self.num_agents,)
         for name, shape in expected.items():
             if name not in state:
