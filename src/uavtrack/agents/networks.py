@@ -104,7 +104,8 @@ class EnsembleMLP:
         self.flat = flat
         self.device = flat.device
         self.weights = self.views(flat)
-        self._grad: Tensor | None = None  # backward's weight-gradient buffer, made on first use
+        # backward's weight-gradient buffer: given by use_grad_buffer, else made on first use
+        self._grad: Tensor | None = None
         self._grad_views: list[Tensor] | None = None
         # What forward/backward use, per selection: all members (None) or copy j of every agent
         # (strided views over the members; TD3's Q1 is copy 0).
