@@ -27,6 +27,7 @@ curriculum: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/mypy src
 	$(BIN)/python -m pytest -q
 
 # Each benchmark prints PASS/FAIL lines for its targets (and exits 1 on a FAIL); run both anyway.

@@ -4,8 +4,9 @@ A training step is one environment step plus one gradient update at batch 128, m
 ``learning_starts`` (the buffers are prefilled, so every timed step really updates):
 
 - ours: ``ActorCritic`` with K agents on K worlds of ``UAVTrackingVectorEnv(K, "cv",
-  autoreset_mode="SameStep")``, the loop of ``Trainer._iteration`` (act, env step, final_obs
-  fix-up, observe, update, episode_start); K agent-steps per iteration.
+  autoreset_mode="SameStep")``, the trainer's ``rollout.learning_step`` (act, env step,
+  final_obs fix-up, observe, update) and episode_start; K agent-steps per iteration (the
+  trainer's episode statistics and CSV rows are left out).
 - SB3: ``DDPG`` / ``TD3`` on ``gymnasium.make("uavtrack/CV-v0")``, net_arch [64, 64] for actor
   and critic, batch 128, buffer 100,000, train_freq 1, gradient_steps 1, OU noise (DDPG) /
   normal noise 0.1 (TD3), device cpu; the timed ``model.learn`` call follows a warm-up call
@@ -51,9 +52,10 @@ import numpy as np
 import torch
 
 import uavtrack
-from uavtrack.agents.actor_critic import ActorCritic, LearnerConfig
+from uavtrack.agents import ActorCritic, LearnerConfig
 from uavtrack.agents.networks import actor_sizes, critic_sizes
-from uavtrack.env.vector_env import UAVTrackingVectorEnv, final_next_obs
+from uavtrack.env.vector_env import UAVTrackingVectorEnv
+from uavtrack.rollout import learning_step
 
 TASK, ENV_ID = "cv", "uavtrack/CV-v0"
 BATCH, BUFFER, HIDDEN = 128, 100_000, (64, 64)
@@ -159,7 +161,7 @@ def matmul_benches() -> list[MatmulBench]:
 
 @dataclass
 class Loop:
-    """Our training loop, as ``Trainer._iteration`` composes it (without metric bookkeeping)."""
+    """Our training loop: ``Trainer._iteration`` without the metric bookkeeping."""
 
     env: UAVTrackingVectorEnv
     learner: ActorCritic
@@ -182,17 +184,12 @@ class Loop:
         return cls(env, learner, obs, active, episodes)
 
     def step(self) -> None:
-        learner, active = self.learner, self.active
-        action = learner.act(self.obs, explore=True, active=active)
-        next_obs, reward, terminated, truncated, info = self.env.step(action)
-        done = terminated | truncated
-        real_next = final_next_obs(next_obs, info, done)
-        learner.observe(self.obs, action, reward, real_next, terminated, active)
-        learner.update(active)
+        it = learning_step(self.learner, self.env, self.obs, self.active, 0)
+        done = it.outcome.done
         if done.any():
             self.episodes += done
-            learner.episode_start(done, self.episodes)
-        self.obs = next_obs
+            self.learner.episode_start(done, self.episodes)
+        self.obs = it.obs
 
     def warm_up(self) -> None:
         """Fill the buffers past learning_starts (no updates yet), then a few untimed updates."""
@@ -300,7 +297,7 @@ PHASES = [  # (label, file suffix, function name) of the cumulative times report
     ("    replay sample", "replay.py", "sample"),
     ("    forward_keep (all nets)", "networks.py", "forward_keep"),
     ("    backward (all nets)", "networks.py", "backward"),
-    ("    BatchedAdam.step", "actor_critic.py", "step"),
+    ("    BatchedAdam.step", "optim.py", "step"),
     ("    TD3 smoothing", "actor_critic.py", "_smooth"),
     ("  learner.episode_start", "actor_critic.py", "episode_start"),
 ]
@@ -347,7 +344,7 @@ def _load() -> str:
         return "unknown"
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parse(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0,
                         help="timed seconds per row, split over the rounds (default 5)")
@@ -361,13 +358,63 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--profile", action="store_true",
                         help="also cProfile our K=1 and K=16 loops (done anyway on a miss)")
     args = parser.parse_args(argv)
-    seconds, rounds = (0.5, 1) if args.quick else (args.seconds, args.rounds)
-    if seconds <= 0:
+    if args.quick:
+        args.seconds, args.rounds = 0.5, 1
+    if args.seconds <= 0:
         parser.error("--seconds must be > 0")
-    if rounds < 1:
+    if args.rounds < 1:
         parser.error("--rounds must be >= 1")
     if args.threads < 1:
         parser.error("--threads must be >= 1")
+    return args
+
+
+def _sb3_version(skip: bool) -> str | None:
+    """stable-baselines3's version, or None (with a note) when it is skipped or missing."""
+    if skip:
+        return None
+    try:
+        import stable_baselines3
+    except ImportError:
+        print("# note: stable-baselines3 is not installed: its rows (and the ratios and "
+              "targets, which need the SB3 DDPG baseline) are skipped")
+        return None
+    return str(stable_baselines3.__version__)
+
+
+def _measure(benches: list[Bench], matmuls: list[MatmulBench], seconds: float,
+             rounds: int) -> dict[int, float]:
+    """Every row's rate over interleaved rounds, keyed by id(bench)."""
+    done = {id(b): [0.0, 0.0] for b in benches}
+    for _ in range(rounds):
+        for m in matmuls:
+            m.run(min(0.5, seconds) / rounds)
+        for b in benches:
+            steps, elapsed = b.run(seconds / rounds)
+            done[id(b)][0] += steps
+            done[id(b)][1] += elapsed
+    return {id(b): done[id(b)][0] / done[id(b)][1] for b in benches}
+
+
+def _check_targets(benches: list[Bench], rate: dict[int, float], base: float | None) -> bool:
+    ok = True
+    ours_rate = {(b.algo, b.k): rate[id(b)] for b in benches if isinstance(b, OursBench)}
+    for k, target in TARGETS.items():
+        what = f"ours ddpg K={k} >= {target:g}x {BASELINE} in agent-steps/s"
+        if base is None or ("ddpg", k) not in ours_rate:
+            print(f"SKIP: {what} (not measured)")
+            continue
+        ratio = ours_rate["ddpg", k] / base
+        passed = ratio >= target
+        ok &= passed
+        print(f"{'PASS' if passed else 'FAIL'}: {what}: {ratio:.2f}x (batch {BATCH}, "
+              f"{torch.get_num_threads()} threads)")
+    return ok
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parse(argv)
+    seconds, rounds = args.seconds, args.rounds
     # The training settings of the CLI (oneDNN off), for all rows. OMP_WAIT_POLICY is left to
     # the caller: on an idle machine PASSIVE made every row ~3x slower (measured), on a loaded
     # one the default spin-waiting made multi-threaded rows 10-100x slower.
@@ -375,17 +422,8 @@ def main(argv: list[str] | None = None) -> int:
     from uavtrack.cli import _set_threads
 
     _set_threads(args.threads)
-    skip_sb3 = args.skip_sb3
-    sb3_version = "skipped (--skip-sb3)"
-    if not skip_sb3:
-        try:
-            import stable_baselines3
-
-            sb3_version = stable_baselines3.__version__
-        except ImportError:
-            print("# note: stable-baselines3 is not installed: its rows (and the ratios and "
-                  "targets, which need the SB3 DDPG baseline) are skipped")
-            skip_sb3, sb3_version = True, "not installed"
+    sb3_version = _sb3_version(args.skip_sb3)
+    skip_sb3 = sb3_version is None
     uavtrack.register_envs()
     obs_dim = UAVTrackingVectorEnv(1, task=TASK).single_observation_space.shape[0]
     flops = {algo: flop_per_row(obs_dim, 2, HIDDEN, algo) for algo in ("ddpg", "td3")}
@@ -395,7 +433,7 @@ def main(argv: list[str] | None = None) -> int:
           f"<= {WARMUP_UPDATES} untimed updates")
     print(f"# torch {torch.__version__}, torch.get_num_threads() = {torch.get_num_threads()}, "
           f"numpy {np.__version__}, gymnasium {gym.__version__}, stable-baselines3 "
-          f"{sb3_version}")
+          f"{sb3_version or 'skipped'}")
     print(f"# training settings of the CLI (uavtrack.cli._set_threads): "
           f"torch.backends.mkldnn.enabled = {torch.backends.mkldnn.enabled}")
     print(f"# load average {_load()} on {os.cpu_count()} cores before the run; "
@@ -416,15 +454,7 @@ def main(argv: list[str] | None = None) -> int:
     benches += [OursBench(algo, k) for algo, k in OURS]
     matmuls = matmul_benches()
     print(f"# set-up and warm-up: {time.perf_counter() - t0:.1f} s")
-    done = {id(b): [0.0, 0.0] for b in benches}
-    for _ in range(rounds):
-        for m in matmuls:
-            m.run(min(0.5, seconds) / rounds)
-        for b in benches:
-            steps, elapsed = b.run(seconds / rounds)
-            done[id(b)][0] += steps
-            done[id(b)][1] += elapsed
-    rate = {id(b): done[id(b)][0] / done[id(b)][1] for b in benches}
+    rate = _measure(benches, matmuls, seconds, rounds)
     ceiling, peak = (m.best for m in matmuls)
     print(f"# matrix-multiply rate (best window): {matmuls[0].name}: {ceiling:.1f} GFLOP/s "
           f"(practical ceiling); {matmuls[1].name}: {peak:.1f} GFLOP/s (peak)")
@@ -441,18 +471,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {b.name:<10} | {b.k:>3} | {BATCH:>5} | {r:>13,.0f} | {ratio:>11} | "
               f"{gflops:>7.2f} | {gflops / ceiling:>9.1%} | {gflops / peak:>6.1%} |")
 
-    ok = True
-    ours_rate = {(b.algo, b.k): rate[id(b)] for b in benches if isinstance(b, OursBench)}
-    for k, target in TARGETS.items():
-        what = f"ours ddpg K={k} >= {target:g}x {BASELINE} in agent-steps/s"
-        if base is None or ("ddpg", k) not in ours_rate:
-            print(f"SKIP: {what} (not measured)")
-            continue
-        ratio = ours_rate["ddpg", k] / base
-        passed = ratio >= target
-        ok &= passed
-        print(f"{'PASS' if passed else 'FAIL'}: {what}: {ratio:.2f}x (batch {BATCH}, "
-              f"{torch.get_num_threads()} threads)")
+    ok = _check_targets(benches, rate, base)
     if args.profile or (not ok and not args.quick):
         for k in (1, 16):
             print()

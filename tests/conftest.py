@@ -1,6 +1,6 @@
-"""Shared test helpers: an independent scalar re-implementation of the world (SPEC 1-3).
+"""Shared test helpers: an independent scalar re-implementation of the world (docs/model.md §1-3).
 
-Everything in :class:`Ref` is written from the SPEC with plain Python floats and ``math``, one
+Everything in :class:`Ref` is written from docs/model.md with plain Python floats and ``math``, one
 world and one beam at a time, without importing any of ``uavtrack.env``: the tests compare the
 vectorised NumPy code against it. Reach it through the ``ref`` fixture.
 """
@@ -27,7 +27,7 @@ TWO_PI = 2.0 * math.pi
 
 
 class Ref:
-    """Scalar reference implementation of the SPEC formulas."""
+    """Scalar reference implementation of the formulas of docs/model.md §1-3."""
 
     @staticmethod
     def wrap(angle: float) -> float:
@@ -42,7 +42,7 @@ class Ref:
 
     @staticmethod
     def uav_step(state, u, cfg):
-        """SPEC 1.1 and 3.2: clip the action, then v, then heading, then position."""
+        """docs/model.md §1.1 and 3.2: clip the action, then v, then heading, then position."""
         u0 = min(1.0, max(-1.0, float(u[0])))
         u1 = min(1.0, max(-1.0, float(u[1])))
         accel, omega = u0 * cfg.a_max, u1 * cfg.omega_max
@@ -93,7 +93,7 @@ class Ref:
 
     @staticmethod
     def terms(distance, prev_distance, phi_rel, accel, readings, collided, cfg):
-        """SPEC 3.3, the four unweighted terms."""
+        """docs/model.md §3.3, the four unweighted terms."""
         if distance > cfg.detection_range:
             track = cfg.lost_penalty
         elif distance <= cfg.eligible_distance:

@@ -12,7 +12,6 @@ import sys
 import pytest
 import torch
 
-from uavtrack.agents.actor_critic import ActorCritic
 from uavtrack.cli import main
 from uavtrack.evaluation import METRICS, TEST_SEED_OFFSET
 from uavtrack.policy import NumpyActor
@@ -169,8 +168,6 @@ def test_keep_best_from_the_command_line(cli_run, tiny_toml, tmp_path):
     assert json.loads((out / "final_eval.json").read_text())["policy"] == "best on validation"
 
 
-@pytest.mark.skipif(not hasattr(ActorCritic, "training_state"),
-                    reason="ActorCritic.training_state is not there yet")
 def test_resume_finishes_a_run(cli_run, tmp_path):
     run_dir = tmp_path / "r"
     shutil.copytree(cli_run[0], run_dir)
@@ -274,3 +271,16 @@ def test_curriculum_force_redoes_finished_stages_and_resume_skips_them(tmp_path)
     rc, text, err = _main(["curriculum", "--resume", str(out), "--no-progress"])
     assert rc == 0, err
     assert text.startswith("[only] finished earlier: skipped\n")
+
+
+def test_bad_device_is_refused_before_any_work(tiny_toml, tmp_path):
+    rc, _, err = _main(_train_args(tiny_toml, tmp_path / "o", "--device", "bogus"))
+    assert rc == 2 and "device 'bogus' is not a torch device" in _one_line_error(err, "train")
+    assert not (tmp_path / "o").exists()
+
+
+def test_export_agent_out_of_range(cli_run, tmp_path):
+    rc, _, err = _main(["export", str(cli_run[0]), "--agent", "2", "--out", str(tmp_path / "a")])
+    assert rc == 2
+    assert "--agent must be in 0..1" in _one_line_error(err, "export")
+    assert not (tmp_path / "a.json").exists()

@@ -1,4 +1,4 @@
-"""WorldConfig: SPEC defaults, validation with errors that name the field, TOML loading."""
+"""WorldConfig: the defaults of docs/model.md, validation errors that name the field, TOML."""
 
 from __future__ import annotations
 

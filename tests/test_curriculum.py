@@ -9,7 +9,7 @@ import tomllib
 import pytest
 import torch
 
-from uavtrack.agents.actor_critic import PARTS, ActorCritic, LearnerConfig
+from uavtrack.agents import PARTS, ActorCritic, LearnerConfig
 from uavtrack.experiments import curriculum_report
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.curriculum import (
@@ -149,7 +149,7 @@ def test_stages_start_from_the_previous_stage(tiny):
         source = n2 if name.split(".")[0] in ("actor", "critic") else fresh
         assert torch.equal(state[name], source[name]), name
     assert not torch.equal(n2["actor_target.l0.weight"], fresh["actor_target.l0.weight"])
-    # the Gaussian noise schedule restarts at episode 0 in every stage (SPEC 4.2)
+    # the Gaussian noise schedule restarts at episode 0 in every stage (docs/model.md §4.2)
     for name in ("N1", "N2", "final"):
         assert starts[name]["episode"].tolist() == [0, 0]
 
@@ -183,8 +183,6 @@ def test_report_references_existing_pngs(tiny):
     assert row.split(" | ")[2] == f"{sum(a['success'] for a in last) / len(last):.3f}"
 
 
-@pytest.mark.skipif(not hasattr(ActorCritic, "training_state"),
-                    reason="ActorCritic.training_state is not there yet")
 def test_interrupted_stage_resumes_from_its_checkpoint(tiny, tmp_path):
     import shutil
 

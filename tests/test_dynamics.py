@@ -1,4 +1,4 @@
-"""UAV kinematics (SPEC 1.1, 3.2) and target motion (SPEC 1.2) against hand-computed values."""
+"""UAV kinematics (model §1.1, §3.2) and target motion (model §1.2) against hand-computed values."""
 
 from __future__ import annotations
 

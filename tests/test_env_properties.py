@@ -1,7 +1,7 @@
 """Outside checks of the environment.
 
 1. Independent recomputation: from the info contract alone (UAV and target before and after,
-   the obstacles, the action) a scalar re-implementation of SPEC 1-3 (``conftest.Ref``)
+   the obstacles, the action) a scalar re-implementation of docs/model.md §1-3 (``conftest.Ref``)
    recomputes the new UAV state, the target's arc, distance, phi_rel, the range readings, the
    flags and the four reward terms of every step, on random seeds and random actions.
 2. Property-based: any finite actions keep every state finite and inside its range.
@@ -93,12 +93,12 @@ def check_step(ref, cfg, before, action, obs, reward, terminated, truncated, inf
     assert truncated == (info["step"] >= cfg.max_steps and not terminated)
     assert info["step"] == before["step"] + 1
 
-    # The rest of the observation (SPEC 3.1), unclipped.
+    # The rest of the observation (docs/model.md §3.1), unclipped.
     expected_obs = [uav[0] / 1000.0, uav[1] / 1000.0, (uav[3] - 25.0) / 15.0, phi_rel / math.pi,
                     distance / 200.0]
     np.testing.assert_allclose(obs[:5], expected_obs, rtol=0, atol=TOL)
 
-    # Reward terms (SPEC 3.3) and the weighted total.
+    # Reward terms (docs/model.md §3.3) and the weighted total.
     terms = ref.terms(distance, before["distance"], phi_rel, accel, readings, hit, cfg)
     for key, value in terms.items():
         assert info["reward_terms"][key] == pytest.approx(value, abs=TOL), key

@@ -114,7 +114,7 @@ def test_truncated_after_400_steps_through_gym_make():
             assert not terminated
             assert truncated == (t == 400)
             assert info["step"] == t
-        # SPEC 3.3: holding the target within D_e nearly all episode earns roughly +300..+400.
+        # model §3.3: holding the target within D_e nearly all episode earns roughly +300..+400.
         assert tracked > 300 and 200 < ret < 400
 
 

@@ -1,4 +1,4 @@
-"""Deterministic evaluation on the fixed test seeds (SPEC 5), checked against single envs."""
+"""Deterministic evaluation on the fixed test seeds (model §5), checked against single envs."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ def pursuit_cv():
 
 
 def _fly(policy, cfg, seed):
-    """One episode in a single Gymnasium env: the SPEC 5 metrics computed step by step."""
+    """One episode in a single Gymnasium env: the docs/model.md §5 metrics computed step by step."""
     env = UAVTrackingEnv(config=cfg)
     obs, info = env.reset(seed=seed)
     ret, steps, tracked, dist, accel = 0.0, 0, 0, 0.0, 0.0

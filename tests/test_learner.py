@@ -20,7 +20,11 @@ from uavtrack.agents import (
     ActorCritic,
     BatchedAdam,
     LearnerConfig,
+    LearnerState,
     ReplayBuffer,
+    agent_state,
+    learner_state,
+    load_learner_state,
     stack_agent_states,
     td_target,
 )
@@ -110,13 +114,13 @@ def test_replay_sample_uniform_over_own_part_and_own_rng():
     rngs = [np.random.default_rng(0), np.random.default_rng(1)]
     ref = copy.deepcopy(rngs)
     b = buf.sample(5000, rngs)
-    assert b["obs"].shape == (2, 5000, OBS) and b["reward"].shape == (2, 5000, 1)
-    assert b["obs"].dtype == torch.float32
-    counts0 = np.bincount(b["obs"][0, :, 0].numpy().astype(int), minlength=30)
+    assert b.obs.shape == (2, 5000, OBS) and b.reward.shape == (2, 5000, 1)
+    assert b.obs.dtype == torch.float32
+    counts0 = np.bincount(b.obs[0, :, 0].numpy().astype(int), minlength=30)
     assert counts0.min() > 100 and counts0.max() < 240  # ~167 each of 30
-    assert set(np.unique(b["obs"][1, :, 0].numpy())) == set(range(1000, 1010))
+    assert set(np.unique(b.obs[1, :, 0].numpy())) == set(range(1000, 1010))
     idx = ref[1].integers(0, 10, size=5000)
-    np.testing.assert_array_equal(b["obs"][1, :, 0].numpy(), 1000 + idx)
+    np.testing.assert_array_equal(b.obs[1, :, 0].numpy(), 1000 + idx)
     # masked-out agents draw nothing
     state = rngs[0].bit_generator.state
     buf.sample(8, rngs, mask=np.array([False, True]))
@@ -128,8 +132,8 @@ def test_replay_discount_is_gamma_times_not_terminated_and_rebuilt_on_load():
     for t in range(3):
         buf.add(*_transition(2, t))  # terminated = t % 2
     b = buf.sample(64, [np.random.default_rng(0), np.random.default_rng(1)])
-    term = b["terminated"].numpy()
-    np.testing.assert_array_equal(b["discount"].numpy(),
+    term = b.terminated.numpy()
+    np.testing.assert_array_equal(b.discount.numpy(),
                                   np.float32([0.9, 0.5])[:, None, None] * (1 - term))
     assert set(np.unique(term)) == {0.0, 1.0}  # both kinds were drawn
     state = buf.state_dict()
@@ -277,19 +281,19 @@ def test_updates_equal_reference_sb3_step(algo):
         c_opt.zero_grad()
         c_loss.backward()
         c_opt.step()
-        assert out["critic_loss"][0] == pytest.approx(c_loss.item(), rel=1e-4)
+        assert out.critic_loss[0] == pytest.approx(c_loss.item(), rel=1e-4)
         if step % cfg.policy_delay == 0:
             a_loss = -critics[0](torch.cat([obs, actor(obs)], -1)).mean()
             a_opt.zero_grad()
             a_loss.backward()
             a_opt.step()
-            assert out["actor_loss"][0] == pytest.approx(a_loss.item(), rel=1e-4)
+            assert out.actor_loss[0] == pytest.approx(a_loss.item(), rel=1e-4)
             with torch.no_grad():
                 for net, tgt in [(actor, actor_t), *zip(critics, critics_t, strict=True)]:
                     for p, pt in zip(net.parameters(), tgt.parameters(), strict=True):
                         pt.mul_(1 - cfg.tau).add_(cfg.tau * p)
         else:
-            assert np.isnan(out["actor_loss"][0])
+            assert np.isnan(out.actor_loss[0])
     pairs = [(ac.actor, actor, 0), (ac.actor_target, actor_t, 0)]
     pairs += [(ac.critic, c, j) for j, c in enumerate(critics)]
     pairs += [(ac.critic_target, c, j) for j, c in enumerate(critics_t)]
@@ -345,11 +349,11 @@ def test_agent_independent_of_batch_and_inactive_agents_frozen():
     alone = ActorCritic(OBS, ACT, configs[1], [11])
     _train(alone, steps, np.array([steps]))
 
-    got, ref = batch.agent_state(1, ALL_PARTS), alone.state_dict(ALL_PARTS)
+    got, ref = agent_state(batch, 1, ALL_PARTS), alone.state_dict(ALL_PARTS)
     assert got.keys() == ref.keys()
     moved = False
     for name in ref:
-        torch.testing.assert_close(got[name], ref[name], atol=1e-5, rtol=0, msg=name)
+        assert torch.equal(got[name], ref[name]), name  # bit for bit, as the learner claims
         moved |= name.startswith("actor.") and not torch.equal(ref[name], snap[name][1:2])
     assert moved  # agent 1 did learn
     # Agent 2 stopped at step 400: its weights, targets and Adam state are bit for bit frozen.
@@ -366,20 +370,20 @@ def test_td3_agent_independent_of_batch():
     _train(batch, steps, np.array([steps, steps]))
     alone = ActorCritic(OBS, ACT, configs[1], [21])
     _train(alone, steps, np.array([steps]))
-    got, ref = batch.agent_state(1, ALL_PARTS), alone.state_dict(ALL_PARTS)
+    got, ref = agent_state(batch, 1, ALL_PARTS), alone.state_dict(ALL_PARTS)
     for name in ref:
-        torch.testing.assert_close(got[name], ref[name], atol=1e-5, rtol=0, msg=name)
+        assert torch.equal(got[name], ref[name]), name
 
 
 # --- acting, readiness, checkpoints -----------------------------------------------------------
 def test_learning_starts_and_start_when_full():
     ac = ActorCritic(OBS, ACT, [_cfg("ddpg"), _cfg("ddpg", start_when_full=True)], [0, 1])
     _fill(ac, 64)
-    assert not ac.ready().any() and np.isnan(ac.update()["critic_loss"]).all()
+    assert not ac.ready().any() and np.isnan(ac.update().critic_loss).all()
     _fill(ac, 1)  # SB3: updates once more than learning_starts transitions are stored
     np.testing.assert_array_equal(ac.ready(), [True, False])
     out = ac.update()
-    assert np.isfinite(out["critic_loss"][0]) and np.isnan(out["critic_loss"][1])
+    assert np.isfinite(out.critic_loss[0]) and np.isnan(out.critic_loss[1])
     _fill(ac, 5000 - 65)
     assert ac.ready().all()
 
@@ -421,7 +425,7 @@ def test_state_dict_round_trip_and_agent_states(tmp_path):
     assert state["critic_optim.step"].tolist() == [5, 5, 5]
     assert state["counters.n_updates"].tolist() == [5, 5, 5]
     assert state["counters.n_observed"].tolist() == [100, 100, 100]
-    # the default parts are the networks, the ones transfer learning carries (SPEC 4.3)
+    # the default parts are the networks, the ones transfer learning carries (docs/model.md §4.3)
     assert PARTS == ("actor", "critic", "actor_target", "critic_target")
     assert set(ac.state_dict()) == {n for n in state if n.split(".")[0] in PARTS}
     safetensors.torch.save_file(state, tmp_path / "s.safetensors")  # no shared memory
@@ -432,9 +436,10 @@ def test_state_dict_round_trip_and_agent_states(tmp_path):
         assert torch.equal(t, state[name]), name
 
     # agents as K=1 dicts, restacked in another order
-    singles = [ac.agent_state(k) for k in (2, 0)]
+    singles = [agent_state(ac, k) for k in (2, 0)]
     assert singles[0]["actor.l0.weight"].shape == (1, 12, 64)
-    two = ActorCritic.from_agent_states(OBS, ACT, _cfg("td3"), [0, 1], singles)
+    two = ActorCritic(OBS, ACT, _cfg("td3"), [0, 1])
+    two.load_state_dict(stack_agent_states(singles))
     assert torch.equal(two.state_dict()["critic_target.q0.l2.bias"],
                        state["critic_target.q0.l2.bias"][[2, 0]])
     assert torch.equal(stack_agent_states(singles)["actor.l1.weight"],
@@ -475,20 +480,21 @@ def test_resume_from_checkpoint_continues_exactly(tmp_path):
     a.episode_start()
     obs = run(a, np.tile(np.linspace(-1, 1, OBS, dtype=np.float32), (2, 1)), 120)
     tensors = a.state_dict(ALL_PARTS)
-    arrays, rngs = a.training_state()
+    saved = learner_state(a)
     safetensors.torch.save_file(tensors, tmp_path / "t.safetensors")
-    safetensors.numpy.save_file(arrays, tmp_path / "a.safetensors")
-    rngs = json.loads(json.dumps(rngs))
+    safetensors.numpy.save_file(saved.arrays(), tmp_path / "a.safetensors")
+    rngs = json.loads(json.dumps(saved.generators))
 
     b = ActorCritic(OBS, ACT, cfgs, [7, 8])  # other seeds: everything must come from the files
     b.load_state_dict(safetensors.torch.load_file(tmp_path / "t.safetensors"), ALL_PARTS)
-    b.load_training_state(safetensors.numpy.load_file(tmp_path / "a.safetensors"), rngs)
+    load_learner_state(b, LearnerState.from_arrays(
+        safetensors.numpy.load_file(tmp_path / "a.safetensors"), rngs))
     run(a, obs, 80)
     run(b, obs, 80)
     for name, t in a.state_dict(ALL_PARTS).items():
         assert torch.equal(t, b.state_dict(ALL_PARTS)[name]), name
     with pytest.raises(ValueError, match="generator streams"):
-        b.load_training_state(arrays, {"replay": rngs["replay"]})
+        load_learner_state(b, LearnerState.from_arrays(saved.arrays(), {"replay": rngs["replay"]}))
 
 
 # --- learning sanity --------------------------------------------------------------------------
@@ -517,7 +523,7 @@ def test_learns_to_drive_a_1d_state_to_zero():
         a = ac.act(s)
         s2 = np.clip(s + 0.2 * a, -2, 2)
         ac.observe(s, a, -(s2[:, 0] ** 2), s2, np.zeros(k))
-        losses.append(ac.update()["critic_loss"])
+        losses.append(ac.update().critic_loss)
         s = s2
         if t % 50 == 0:
             s = rng.uniform(-1, 1, (k, 1))

@@ -5,24 +5,30 @@ seeds): after 20,000 environment steps (about 70-80 episodes) every seed's deter
 evaluation return lay between 227 and 314 with success 1.0, while a uniformly random policy
 scores about -135 with success 0.22 (a zero action -124, 0.28). The thresholds below leave a
 wide margin under the learned values and far above the random ones.
+
+Marked ``slow`` (about 30 s on one thread): ``make test`` (CI) runs it like every other test;
+``pytest -m "not slow"`` leaves it out of a quick local loop.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
-from uavtrack.agents.actor_critic import LearnerConfig
+from uavtrack.agents.config import LearnerConfig
 from uavtrack.config import world_config
 from uavtrack.evaluation import evaluate
 from uavtrack.evaluation import test_seeds as eval_seeds
-from uavtrack.train.trainer import TrainSettings, train
+from uavtrack.train.settings import TrainSettings
+from uavtrack.train.trainer import train
 
 EPISODES = 80
 MIN_EVAL_RETURN = 150.0
 MIN_SUCCESS_GAIN = 0.4  # over the random policy's success rate
 
 
+@pytest.mark.slow
 def test_mn_ddpg_learns_to_track_a_straight_line_target(tmp_path) -> None:
     torch.set_num_threads(1)  # measured fastest for two agents; robust on a busy machine
     cfg = world_config("cv")

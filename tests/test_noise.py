@@ -1,4 +1,4 @@
-"""Exploration noise (SPEC 4.2): OU and Gaussian laws against closed forms, batching, streams."""
+"""Exploration noise (model §4.2): OU and Gaussian laws against closed forms, batching, streams."""
 
 from __future__ import annotations
 

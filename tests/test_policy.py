@@ -10,11 +10,12 @@ import safetensors.numpy
 import torch
 from torch import nn
 
-from uavtrack.agents.actor_critic import LearnerConfig
+from uavtrack.agents.config import LearnerConfig
 from uavtrack.config import world_config
 from uavtrack.policy import NumpyActor, export_actor, load_policy, resolve_policy_path
 from uavtrack.train import checkpoint as ckpt
-from uavtrack.train.trainer import TrainSettings, train
+from uavtrack.train.settings import TrainSettings
+from uavtrack.train.trainer import train
 
 WORLD = world_config("maneuver", max_steps=20, sensor_range=60.0)
 LEARNER = LearnerConfig(hidden=(32, 16), batch_size=16, buffer_size=200, learning_starts=10)

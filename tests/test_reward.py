@@ -1,4 +1,4 @@
-"""The four reward terms and the weighted total (SPEC 3.3) against hand-computed values."""
+"""The four reward terms and the weighted total (model §3.3) against hand-computed values."""
 
 from __future__ import annotations
 
@@ -72,7 +72,8 @@ def test_safety_term():
     readings = [50.0, 40.0, 10.0, 50.0, 30.0, 50.0, 50.0]
     assert terms(50.0, readings=readings)["safety"] == pytest.approx(-(1 - 10 / 50))
     assert terms(50.0, readings=np.zeros(7))["safety"] == pytest.approx(-1.0)
-    # Our tuned default [R]: -33.3 before lambda_4 = 0.3, so a collision costs 10 as in the SPEC.
+    # Our tuned default [R]: -33.3 before lambda_4 = 0.3, so a collision still costs 10, as
+    # the first reconstruction's -10 did (docs/model.md §7.1).
     assert terms(50.0, readings=np.zeros(7), hit=True)["safety"] == -33.3
     assert terms(50.0, readings=readings, hit=True)["safety"] == -33.3
     assert CFG.reward_weights[3] * -33.3 == pytest.approx(-10.0, abs=0.02)

@@ -1,4 +1,4 @@
-"""Range sensors, collisions and obstacle placement (SPEC 1.3) against hand-placed circles."""
+"""Range sensors, collisions and obstacle placement (model §1.3) against hand-placed circles."""
 
 from __future__ import annotations
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from uavtrack.agents.actor_critic import PARTS, ActorCritic, LearnerConfig
+from uavtrack.agents import PARTS, ActorCritic, LearnerConfig
 from uavtrack.config import world_config
 from uavtrack.errors import TrainingError
 from uavtrack.evaluation import (
@@ -22,13 +22,8 @@ from uavtrack.evaluation import test_seeds as eval_seeds
 from uavtrack.io import read_csv
 from uavtrack.policy import load_policy
 from uavtrack.train import checkpoint as ckpt
-from uavtrack.train.trainer import (
-    EPISODE_COLUMNS,
-    EVAL_COLUMNS,
-    Trainer,
-    TrainSettings,
-    train,
-)
+from uavtrack.train.settings import TrainSettings
+from uavtrack.train.trainer import EPISODE_COLUMNS, EVAL_COLUMNS, Trainer, train
 
 SMALL = dict(batch_size=16, buffer_size=400, learning_starts=20)
 WORLD = world_config("cv", max_steps=25)
@@ -224,7 +219,7 @@ def test_nan_loss_stops_training_naming_the_step(monkeypatch, tmp_path):
 
     def diverged(self, active=None):
         out = original(self, active)
-        out["critic_loss"][~np.isnan(out["critic_loss"])] = np.nan
+        out.critic_loss[~np.isnan(out.critic_loss)] = np.nan
         return out
 
     monkeypatch.setattr(ActorCritic, "update", diverged)
@@ -255,12 +250,6 @@ def test_td3_skipped_actor_steps_are_not_failures(tmp_path):
 
 
 # --------------------------------------------------------------------------- checkpoints
-needs_training_state = pytest.mark.skipif(
-    not hasattr(ActorCritic, "training_state"),
-    reason="ActorCritic.training_state is not there yet")
-
-
-@needs_training_state
 def test_interrupted_run_resumes_exactly(run, monkeypatch, tmp_path):
     original = Trainer._iteration
 
@@ -285,7 +274,6 @@ def test_interrupted_run_resumes_exactly(run, monkeypatch, tmp_path):
         run.run_dir / "policy.safetensors").read_bytes()
 
 
-@needs_training_state
 def test_fresh_run_removes_an_earlier_runs_checkpoints(tmp_path):
     d = tmp_path / "r"
     train(d, WORLD, LEARNER, settings(episodes=3, checkpoint_interval=30))
@@ -371,7 +359,6 @@ def test_keep_best_snapshots_all_four_networks_together(best_run):
         assert same == (k["env_step"] == last.meta["step"]), (i, k)
 
 
-@needs_training_state
 def test_keep_best_run_resumes_exactly(best_run, monkeypatch, tmp_path):
     original = Trainer._iteration
 

@@ -10,10 +10,10 @@ import math
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uavtrack.agents.actor_critic import LearnerConfig
+from uavtrack.agents.config import LearnerConfig
 from uavtrack.config import WorldConfig
 from uavtrack.train.curriculum import CurriculumError, parse_curriculum
-from uavtrack.train.trainer import TrainSettings
+from uavtrack.train.settings import TrainSettings
 
 ANY_VALUE = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),

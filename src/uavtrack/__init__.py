@@ -4,6 +4,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from uavtrack.config import WorldConfig, load_world_config, world_config
 from uavtrack.env import ENV_IDS, UAVTrackingEnv, UAVTrackingVectorEnv, register_envs
+from uavtrack.errors import ConfigError, UavtrackError
 
 try:
     __version__ = version("uavtrack")
@@ -12,5 +13,5 @@ except PackageNotFoundError:  # running from a source tree
 
 register_envs()
 
-__all__ = ["ENV_IDS", "UAVTrackingEnv", "UAVTrackingVectorEnv", "WorldConfig", "__version__",
-           "load_world_config", "world_config"]
+__all__ = ["ENV_IDS", "ConfigError", "UAVTrackingEnv", "UAVTrackingVectorEnv", "UavtrackError",
+           "WorldConfig", "__version__", "load_world_config", "world_config"]

@@ -2,6 +2,12 @@
 
 Every option has a default; ``uavtrack COMMAND --help`` explains each. Options and config files
 are validated before any work starts.
+
+Exit codes: 0 done; 1 training stopped (:class:`~uavtrack.errors.TrainingError`); 2 bad input:
+an argparse error, any other :class:`~uavtrack.errors.UavtrackError` (config, usage,
+checkpoint, data) or an ``OSError`` (a path that cannot be read or written); 130 interrupted.
+Anything else is a bug and keeps its traceback. ``UAVTRACK_DEBUG=1`` shows the traceback of the
+exit-2 errors too.
 """
 
 from __future__ import annotations
@@ -12,20 +18,23 @@ import json
 import os
 import shutil
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from uavtrack.config import TASKS
-from uavtrack.errors import TrainingError
+from uavtrack.errors import ConfigError, CurriculumError, TrainingError, UavtrackError, UsageError
 from uavtrack.evaluation import TEST_SEED_OFFSET, VALIDATION_SEED_OFFSET
+
+if TYPE_CHECKING:
+    from uavtrack.config import WorldConfig
+    from uavtrack.evaluation import Policy
+
+__all__ = ["UsageError", "build_parser", "main", "make_config"]
 
 ALGO_CHOICES = ("ddpg", "mn-ddpg", "td3")
 _CONFIG_TABLES = {"world", "learner", "train"}
-
-
-class UsageError(ValueError):
-    """Bad user input: printed as one line, exit code 2."""
+_RUN_CONFIG_KEYS = ("world", "learners", "train")
 
 
 # ----------------------------------------------------------------------------- arguments
@@ -79,7 +88,7 @@ def _policy_source(text: str) -> Path:
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (no usage block): ``uavtrack train: error: ...``."""
 
-    def error(self, message: str) -> None:  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
 
@@ -212,21 +221,45 @@ def _read_overrides(path: Path | None) -> dict[str, dict[str, Any]]:
     data = read_toml(path)
     unknown = set(data) - _CONFIG_TABLES
     if unknown:
-        raise UsageError(f"{path}: unknown tables {sorted(unknown)}; allowed: "
-                         f"{sorted(_CONFIG_TABLES)}")
+        raise ConfigError(f"{path}: unknown tables {sorted(unknown)}; allowed: "
+                          f"{sorted(_CONFIG_TABLES)}")
     for key, value in data.items():
         if not isinstance(value, dict):
-            raise UsageError(f"{path}: [{key}] must be a table")
+            raise ConfigError(f"{path}: [{key}] must be a table")
     return data
 
 
+def _source(path: Path | None) -> str:
+    """What a config error names: the --config file, else the command line."""
+    return str(path) if path is not None else "command line"
+
+
 def make_config(cls: type, data: dict[str, Any], where: str) -> Any:
-    """``cls(**data)`` for a config dataclass, with unknown keys named in the error."""
+    """``cls(**data)`` for a config dataclass; every error is a ConfigError naming ``where``.
+
+    Unknown keys are named; a ValueError or TypeError of the class's own validation becomes a
+    ConfigError that starts with ``where``.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: the {cls.__name__} settings must be a table, got {data!r}")
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - known
     if unknown:
-        raise UsageError(f"{where}: unknown keys {sorted(unknown)} for {cls.__name__}")
-    return cls(**data)
+        raise ConfigError(f"{where}: unknown keys {sorted(unknown)} for {cls.__name__}")
+    try:
+        return cls(**data)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{where}: {e}") from None
+
+
+def _world(task: str | None, overrides: dict[str, Any], where: str) -> WorldConfig:
+    """``world_config(task, **overrides)``; its ConfigError names ``where`` too."""
+    from uavtrack.config import world_config
+
+    try:
+        return world_config(task, **overrides)
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
 
 
 def _check_out(out: Path, force: bool) -> None:
@@ -243,15 +276,30 @@ def _set_threads(threads: int | None) -> None:
     if threads is not None:
         torch.set_num_threads(threads)
     # oneDNN is slower than the default kernels for these tiny layers (about 9% per update).
-    torch.backends.mkldnn.enabled = False
+    # torch annotates this module attribute as its descriptor (ContextProp); it takes a bool.
+    torch.backends.mkldnn.enabled = False  # type: ignore[assignment]
+
+
+def _check_device(device: Any, where: str) -> None:
+    """Refuse a torch device string that torch cannot parse, or CUDA where there is none."""
+    import torch
+
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError, ValueError) as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise UsageError(f"{where}: device {device!r} is not a torch device: {msg}") from None
+    if parsed.type == "cuda" and not torch.cuda.is_available():
+        raise UsageError(f"{where}: device {device!r}: CUDA is not available here")
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from uavtrack.agents.actor_critic import LearnerConfig
-    from uavtrack.config import WorldConfig, world_config
+    from uavtrack.agents.config import LearnerConfig
+    from uavtrack.config import WorldConfig
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
-    from uavtrack.train.trainer import TrainSettings, train
+    from uavtrack.train.settings import TrainSettings
+    from uavtrack.train.trainer import train
 
     _set_threads(args.threads)
     if args.resume is not None:
@@ -259,18 +307,24 @@ def cmd_train(args: argparse.Namespace) -> int:
         config = _run_config(run_dir)
         where = str(run_dir / "config.json")
         world = make_config(WorldConfig, config["world"], where)
+        if not isinstance(config["learners"], list):
+            raise ConfigError(f"{where}: 'learners' must be a list of tables")
         learners = [make_config(LearnerConfig, c, where) for c in config["learners"]]
+        if not isinstance(config["train"], dict):
+            raise ConfigError(f"{where}: 'train' must be a table")
         settings = make_config(TrainSettings, {**config["train"], "progress": not args.no_progress},
                                where)
-        extra = {k: v for k, v in config.items() if k not in ("world", "learners", "train")}
+        _check_device(settings.device, where)
+        extra = {k: v for k, v in config.items() if k not in _RUN_CONFIG_KEYS}
         result = train(run_dir, world, learners, settings, resume=True, extra_config=extra)
         _print_final(result)
         return 0
 
     overrides = _read_overrides(args.config)
-    world = world_config(args.task, **overrides.get("world", {}))
+    where = _source(args.config)
+    world = _world(args.task, overrides.get("world", {}), where)
     learner = make_config(LearnerConfig, {"algo": args.algo, **overrides.get("learner", {})},
-                          str(args.config))
+                          where)
     # Precedence: command-line option, then the --config [train] table, then the default.
     train_over = {"episodes": 300, "seeds": [0], **overrides.get("train", {})}
     for key in ("episodes", "seeds", "eval_interval", "checkpoint_interval", "keep_best",
@@ -278,7 +332,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         if getattr(args, key) is not None:
             train_over[key] = getattr(args, key)
     settings = make_config(TrainSettings, {**train_over, "progress": not args.no_progress},
-                           str(args.config))
+                           where)
+    _check_device(settings.device, where)
     out = args.out or Path("runs") / f"{args.task}-{args.algo}"
     _check_out(out, args.force)
     init = None
@@ -294,10 +349,19 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def _run_config(run_dir: Path) -> dict[str, Any]:
+    """The config.json of a run to resume; ConfigError naming it if it is damaged."""
+    from uavtrack.io import read_json
+
     path = run_dir / "config.json"
     if not path.is_file():
         raise UsageError(f"{run_dir} is not a run directory (no config.json)")
-    return json.loads(path.read_text())
+    config = read_json(path, ConfigError)
+    if not isinstance(config, dict):
+        raise ConfigError(f"{path}: not a run config (a JSON object)")
+    missing = [k for k in _RUN_CONFIG_KEYS if k not in config]
+    if missing:
+        raise ConfigError(f"{path}: not a run config: it lacks {missing}")
+    return config
 
 
 def _print_final(result: Any) -> None:
@@ -311,37 +375,51 @@ def _print_final(result: Any) -> None:
     print(f"run directory: {result.run_dir}")
 
 
-def cmd_evaluate(args: argparse.Namespace) -> int:
+def _table(data: dict[str, Any], key: str) -> dict[str, Any]:
+    """``data[key]`` when it is a table (a dict), else an empty one."""
+    value = data.get(key)
+    return value if isinstance(value, dict) else {}
+
+
+def _evaluation_subject(args: argparse.Namespace
+                        ) -> tuple[Policy, WorldConfig, int, str, list[str]]:
+    """What ``uavtrack evaluate`` flies: (policy, world, agents, source name, agent labels)."""
     from uavtrack.agents.guidance import PursuitGuidance
-    from uavtrack.config import world_config
-    from uavtrack.evaluation import evaluate, test_seeds
     from uavtrack.policy import load_policy
-    from uavtrack.report import format_table, metrics_table
 
     overrides = _read_overrides(args.config).get("world", {})
     if str(args.checkpoint) == "pursuit" and not Path("pursuit").exists():
-        cfg = world_config(args.task or "obstacles", **overrides)
-        policy, k, source = PursuitGuidance(cfg), 1, "pursuit guidance"
-    else:
-        policy = load_policy(args.checkpoint)
-        run_cfg = policy.meta.get("config", {})
-        task = args.task or run_cfg.get("task") or run_cfg.get("stage", {}).get("task")
-        if task is None:
-            raise UsageError(f"{args.checkpoint}: cannot tell its task; pass --task")
-        trained = {k: v for k, v in run_cfg.get("world", {}).items()
-                   if k not in ("target_motion", "num_obstacles")}
-        cfg = world_config(task, **{**trained, **overrides})
-        if cfg.obs_dim != policy.meta["obs_dim"]:
-            raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
-                             f"'{task}' with this config has {cfg.obs_dim}")
-        k, source = policy.num_agents, str(policy.path)
-    seeds = test_seeds(args.episodes, args.first_seed)
-    result = evaluate(policy, cfg, k, seeds)
+        cfg = _world(args.task or "obstacles", overrides, _source(args.config))
+        return PursuitGuidance(cfg), cfg, 1, "pursuit guidance", ["pursuit"]
+    policy = load_policy(args.checkpoint)
+    run_cfg = _table(policy.meta, "config")
+    task = args.task or run_cfg.get("task") or _table(run_cfg, "stage").get("task")
+    if task is None:
+        raise UsageError(f"{args.checkpoint}: cannot tell its task; pass --task")
+    trained = {k: v for k, v in _table(run_cfg, "world").items()
+               if k not in ("target_motion", "num_obstacles")}
+    # A world setting may come from the policy's run as well as from --config.
+    where = f"world of {policy.path}" + (f" with {args.config}" if args.config else "")
+    cfg = _world(task, {**trained, **overrides}, where)
+    if cfg.obs_dim != policy.meta["obs_dim"]:
+        raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
+                         f"'{task}' with this config has {cfg.obs_dim}")
+    k = policy.num_agents
+    # One summary per learner when a run trained several side by side (e.g. DDPG and MN-DDPG).
+    algos = policy.meta.get("algos") or ["pursuit"] * k
+    return policy, cfg, k, str(policy.path), list(algos)
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from uavtrack.evaluation import evaluate, test_seeds
+    from uavtrack.report import format_table, metrics_table
+
+    policy, cfg, k, source, algos = _evaluation_subject(args)
+    seeds = test_seeds(args.episodes, args.first_seed)
+    result = evaluate(policy, cfg, k, seeds)
     per_agent = result.agent_means()
-    # One summary per learner when a run trained several side by side (e.g. DDPG and MN-DDPG).
-    algos = getattr(policy, "meta", {}).get("algos") or ["pursuit"] * k
     groups = {a: np.array([i for i, b in enumerate(algos) if b == a]) for a in dict.fromkeys(algos)}
     summaries = {a: metrics_table({m: v[idx] for m, v in per_agent.items()})
                  for a, idx in groups.items()}
@@ -384,7 +462,7 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
         saved = out / "curriculum.json"
         if not saved.is_file():
             raise UsageError(f"{out} is not a curriculum run (no curriculum.json)")
-        curriculum = parse_curriculum(json.loads(saved.read_text())["source"], str(saved))
+        curriculum = parse_curriculum(_saved_curriculum_source(saved), str(saved))
     else:
         source = args.config or preset_path(args.preset)
         curriculum = load_curriculum(source, args.seeds)
@@ -401,14 +479,28 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
         data = read_toml(source)
         if args.seeds is not None:
             data["seeds"] = args.seeds
-        atomic_write_json(out / "curriculum.json", {"file": str(source), "source": data,
-                                                    "resolved": curriculum.to_dict()})
+        try:
+            atomic_write_json(out / "curriculum.json", {"file": str(source), "source": data,
+                                                        "resolved": curriculum.to_dict()})
+        except (TypeError, ValueError) as e:  # e.g. a TOML date, or nan: JSON holds neither
+            raise CurriculumError(f"{source}: {e}") from None
     run_curriculum(curriculum, out, progress=not args.no_progress)
     from uavtrack.experiments import curriculum_report
 
     report = curriculum_report(curriculum, out)
     print(f"wrote {report}")
     return 0
+
+
+def _saved_curriculum_source(saved: Path) -> dict[str, Any]:
+    """The curriculum file's content as a run's curriculum.json recorded it."""
+    from uavtrack.io import read_json
+
+    record = read_json(saved, CurriculumError)
+    source = record.get("source") if isinstance(record, dict) else None
+    if not isinstance(source, dict):
+        raise CurriculumError(f"{saved}: no 'source' table; not a curriculum run's record")
+    return source
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
@@ -432,14 +524,19 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from uavtrack.policy import export_actor, load_policy
 
-    card = export_actor(load_policy(args.checkpoint), args.agent, args.out)
+    policy = load_policy(args.checkpoint)
+    if not 0 <= args.agent < policy.num_agents:
+        raise UsageError(f"--agent must be in 0..{policy.num_agents - 1} ({policy.path} holds "
+                         f"{policy.num_agents} agents), got {args.agent}")
+    card = export_actor(policy, args.agent, args.out)
     print(f"wrote {card} and its weights; run them with "
           f"uavtrack.policy.NumpyActor.load({str(card)!r})")
     return 0
 
 
-COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "plot": cmd_plot,
-            "curriculum": cmd_curriculum, "reproduce": cmd_reproduce, "export": cmd_export}
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "train": cmd_train, "evaluate": cmd_evaluate, "plot": cmd_plot,
+    "curriculum": cmd_curriculum, "reproduce": cmd_reproduce, "export": cmd_export}
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -470,8 +567,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"uavtrack {args.command}: interrupted; the last checkpoint is kept "
               "(continue with --resume)", file=sys.stderr)
         return 130
-    except (ValueError, FileNotFoundError) as e:
-        # Config validation, checkpoint errors (CheckpointError is a ValueError), bad files.
+    except (UavtrackError, OSError) as e:
+        # Bad input: config, usage, checkpoint and data errors; paths that cannot be read or
+        # written. Any other exception is a bug and keeps its traceback.
         if os.environ.get("UAVTRACK_DEBUG"):
             raise
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__

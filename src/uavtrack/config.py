@@ -1,21 +1,25 @@
-"""All parameters of the tracking world (SPEC sections 1-3) in one typed, validated place.
+"""All parameters of the tracking world (docs/model.md §1-3) in one typed, validated place.
 
-Every default is the SPEC's. Values marked **[P]** are stated in the paper (Li et al., Defence
-Technology 17(2), 2021); values marked **[R]** are *our reconstruction*: the paper's parameter
-tables were lost, so we chose physically sensible, learnable values. Change them through keyword
-arguments, :meth:`WorldConfig.replace`, or a TOML file (:func:`load_world_config`).
+Values marked **[P]** are stated in the paper (Li et al., Defence Technology 17(2), 2021);
+values marked **[R]** are *our reconstruction*: the paper's parameter tables were lost, so we
+chose physically sensible, learnable values; docs/model.md gives each with its formula, and for
+tuned values the measurement behind the change. Change them through keyword arguments,
+:meth:`WorldConfig.replace`, or a TOML file (:func:`load_world_config`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
+
+from uavtrack.errors import ConfigError
 
 TASKS: dict[str, dict[str, Any]] = {
-    # SPEC section 2: the task decomposition of the paper [P].
+    # docs/model.md §2: the task decomposition of the paper [P].
     "cv": {"target_motion": "cv", "num_obstacles": 0},
     "maneuver": {"target_motion": "random", "num_obstacles": 0},
     "obstacles": {"target_motion": "random", "num_obstacles": 3},
@@ -28,7 +32,7 @@ OBSERVATION_MODES = {"paper": 12, "relative": 14}
 class WorldConfig:
     """Parameters of the UAV tracking world. Units: metres, seconds, radians."""
 
-    # --- UAV kinematics (SPEC 1.1) ---
+    # --- UAV kinematics (docs/model.md §1.1) ---
     dt: float = 0.1
     """Integration step [s]. [P]"""
     max_steps: int = 400
@@ -44,7 +48,7 @@ class WorldConfig:
     omega_max: float = math.pi / 4
     """Largest yaw rate [rad/s]; action u_1 = 1 maps to it. [R]"""
 
-    # --- target motion (SPEC 1.2) ---
+    # --- target motion (docs/model.md §1.2) ---
     target_motion: str = "random"
     """'cv' (straight line), 'ct' (one turn rate per episode) or 'random' (CV/CT segments)."""
     target_speed: float = 20.0
@@ -58,7 +62,7 @@ class WorldConfig:
     ct_probability: float = 0.5
     """Probability that a random segment is CT rather than CV. [R]"""
 
-    # --- obstacles (SPEC 1.3) ---
+    # --- obstacles (docs/model.md §1.3) ---
     num_obstacles: int = 3
     """Number of circular threat zones. [P] (3 in the final task)"""
     obstacle_radius_min: float = 10.0
@@ -70,19 +74,19 @@ class WorldConfig:
     obstacle_along_max: float = 600.0
     """... and at most this far along it [m]. [R]"""
     obstacle_lateral: float = 40.0
-    """Centres are offset sideways from the nominal path by up to +-this [m]. [R] (tuned: 20 m
+    """Centres are offset sideways from the target's path by up to +-this [m]. [R] (tuned: 20 m
     put nearly every obstacle across the target's path, and tracking within D_e past it was
     out of reach; see docs/results, "Tuning for the quality target")"""
     obstacle_gap: float = 10.0
     """Least free space between two obstacles, and between an obstacle and the UAV start [m]. [R]"""
 
-    # --- range sensors (SPEC 1.3) ---
+    # --- range sensors (docs/model.md §1.3) ---
     sensor_angles_deg: tuple[float, ...] = (-90.0, -60.0, -30.0, 0.0, 30.0, 60.0, 90.0)
     """Beam directions relative to the UAV heading [deg]; 7 beams [P], angles [R]."""
     sensor_range: float = 50.0
     """Sensor range L_s [m]. [R]"""
 
-    # --- initial conditions (SPEC 1.4) ---
+    # --- initial conditions (docs/model.md §1.4) ---
     uav_heading_spread_deg: float = 30.0
     """UAV heading is uniform in +-this around east [deg]. [R]"""
     target_distance_min: float = 30.0
@@ -94,7 +98,7 @@ class WorldConfig:
     target_heading_spread_deg: float = 45.0
     """Target heading within +-this of the UAV heading [deg]. [R]"""
 
-    # --- reward (SPEC 3.3) ---
+    # --- reward (docs/model.md §3.3) ---
     detection_range: float = 200.0
     """L_T: beyond it the target is lost and the episode terminates [m]. [R]"""
     eligible_distance: float = 20.0
@@ -114,14 +118,14 @@ class WorldConfig:
     collision penalty raised so that a collision still costs 10, tracking rose with no more
     collisions; see docs/results, "Tuning for the quality target")"""
 
-    # --- observation (SPEC 3.1) ---
+    # --- observation (docs/model.md §3.1) ---
     observation: str = "paper"
-    """'paper': the 12 values of SPEC 3.1; 'relative': those plus the target's velocity relative
+    """'paper': the 12 values of model §3.1; 'relative': those plus the target's velocity relative
     to the UAV in the UAV's body frame (14 values)."""
     position_scale: float = 1000.0
     """x and y are divided by this in the observation [m]. [R]"""
 
-    # --- harder evaluation conditions (SPEC 4.4; all off by default) ---
+    # --- harder evaluation conditions (docs/model.md §4.4; all off by default) ---
     wind_speed: float = 0.0
     """Constant wind drifting the UAV, random direction per episode [m/s]."""
     distance_noise: float = 0.0
@@ -135,7 +139,7 @@ class WorldConfig:
             try:
                 object.__setattr__(self, name, tuple(float(a) for a in value))
             except (TypeError, ValueError):
-                raise ValueError(
+                raise ConfigError(
                     f"WorldConfig.{name} must be a list of numbers, got {value!r}") from None
         _validate(self)
 
@@ -170,79 +174,95 @@ class WorldConfig:
 def _check_keys(keys: Any) -> None:
     unknown = set(keys) - {f.name for f in dataclasses.fields(WorldConfig)}
     if unknown:
-        raise ValueError(f"WorldConfig: unknown keys {sorted(unknown)}")
+        raise ConfigError(f"WorldConfig: unknown keys {sorted(unknown)}")
+
+
+def _fail(c: WorldConfig, name: str, why: str) -> NoReturn:
+    raise ConfigError(f"WorldConfig.{name} {why}, got {getattr(c, name)!r}")
+
+
+def _type_problem(type_name: str, value: Any) -> str | None:
+    """Why ``value`` does not fit a field annotated ``type_name``, or None if it fits."""
+    if type_name in ("float", "int") and (
+        isinstance(value, bool) or not isinstance(value, int | float)
+    ):
+        return f"must be a number ({type_name})"
+    if type_name == "int" and not isinstance(value, int):
+        return "must be an integer"
+    if type_name == "str" and not isinstance(value, str):
+        return "must be a string"
+    if isinstance(value, float) and not math.isfinite(value):
+        return "must be finite"
+    return None
+
+
+_POSITIVE = ("dt", "uav_speed0", "v_max", "a_max", "omega_max", "target_speed", "segment_min",
+             "sensor_range", "detection_range", "eligible_distance", "position_scale",
+             "target_distance_min")
+_NON_NEGATIVE = ("v_min", "target_omega_max", "obstacle_radius_min", "obstacle_gap",
+                 "obstacle_lateral", "obstacle_along_min", "xi1", "xi2", "wind_speed",
+                 "distance_noise", "bearing_noise", "uav_heading_spread_deg",
+                 "target_bearing_spread_deg", "target_heading_spread_deg", "num_obstacles")
+
+# Checks between fields, in order: (field named in the error, is_bad(config), why). ``why`` is
+# formatted with the config as ``c``, e.g. "must be below v_max={c.v_max}".
+_RULES: tuple[tuple[str, Callable[[WorldConfig], bool], str], ...] = (
+    ("max_steps", lambda c: c.max_steps < 1, "must be >= 1"),
+    ("v_min", lambda c: c.v_min >= c.v_max, "must be below v_max={c.v_max}"),
+    ("uav_speed0", lambda c: not c.v_min <= c.uav_speed0 <= c.v_max,
+     "must lie in [v_min, v_max] = [{c.v_min}, {c.v_max}]"),
+    ("segment_max", lambda c: c.segment_max < c.segment_min,
+     "must be >= segment_min={c.segment_min}"),
+    ("segment_min", lambda c: round(c.segment_min / c.dt) < 1,
+     "must last at least one step dt={c.dt}"),
+    ("ct_probability", lambda c: not 0.0 <= c.ct_probability <= 1.0, "must be in [0, 1]"),
+    ("obstacle_radius_max", lambda c: c.obstacle_radius_max < c.obstacle_radius_min,
+     "must be >= obstacle_radius_min={c.obstacle_radius_min}"),
+    ("obstacle_along_max", lambda c: c.obstacle_along_max < c.obstacle_along_min,
+     "must be >= obstacle_along_min={c.obstacle_along_min}"),
+    ("sensor_angles_deg", lambda c: len(c.sensor_angles_deg) < 1, "must hold at least 1 sensor"),
+    ("sensor_angles_deg",
+     lambda c: any(not math.isfinite(a) or abs(a) > 180 for a in c.sensor_angles_deg),
+     "must hold finite angles in [-180, 180]"),
+    ("target_distance_max", lambda c: c.target_distance_max < c.target_distance_min,
+     "must be >= target_distance_min={c.target_distance_min}"),
+    ("eligible_distance", lambda c: c.eligible_distance >= c.detection_range,
+     "must be below detection_range={c.detection_range}"),
+    ("target_distance_max", lambda c: c.target_distance_max > c.detection_range,
+     "must not exceed detection_range={c.detection_range}"),
+    ("reward_weights",
+     lambda c: len(c.reward_weights) != 4 or any(not math.isfinite(w) for w in c.reward_weights),
+     "must be 4 finite numbers"),
+    ("target_motion", lambda c: c.target_motion not in TARGET_MOTIONS,
+     f"must be one of {TARGET_MOTIONS}"),
+    ("observation", lambda c: c.observation not in OBSERVATION_MODES,
+     f"must be one of {tuple(OBSERVATION_MODES)}"),
+)
 
 
 def _validate(c: WorldConfig) -> None:
-    def fail(name: str, why: str) -> None:
-        raise ValueError(f"WorldConfig.{name} {why}, got {getattr(c, name)!r}")
-
+    """Raise ConfigError naming the first invalid field: types, signs, then the rules."""
     for f in dataclasses.fields(c):
-        value = getattr(c, f.name)
-        if f.type in ("float", "int") and (
-            isinstance(value, bool) or not isinstance(value, int | float)
-        ):
-            fail(f.name, f"must be a number ({f.type})")
-        if f.type == "int" and not isinstance(value, int):
-            fail(f.name, "must be an integer")
-        if f.type == "str" and not isinstance(value, str):
-            fail(f.name, "must be a string")
-        if isinstance(value, float) and not math.isfinite(value):
-            fail(f.name, "must be finite")
-
-    positive = ["dt", "uav_speed0", "v_max", "a_max", "omega_max", "target_speed", "segment_min",
-                "sensor_range", "detection_range", "eligible_distance", "position_scale",
-                "target_distance_min"]
-    for name in positive:
+        why = _type_problem(str(f.type), getattr(c, f.name))
+        if why is not None:
+            _fail(c, f.name, why)
+    for name in _POSITIVE:
         if getattr(c, name) <= 0:
-            fail(name, "must be > 0")
-    non_negative = ["v_min", "target_omega_max", "obstacle_radius_min", "obstacle_gap",
-                    "obstacle_lateral", "obstacle_along_min", "xi1", "xi2", "wind_speed",
-                    "distance_noise", "bearing_noise", "uav_heading_spread_deg",
-                    "target_bearing_spread_deg", "target_heading_spread_deg", "num_obstacles"]
-    for name in non_negative:
+            _fail(c, name, "must be > 0")
+    for name in _NON_NEGATIVE:
         if getattr(c, name) < 0:
-            fail(name, "must be >= 0")
-    if c.max_steps < 1:
-        fail("max_steps", "must be >= 1")
-    if c.v_min >= c.v_max:
-        fail("v_min", f"must be below v_max={c.v_max}")
-    if not c.v_min <= c.uav_speed0 <= c.v_max:
-        fail("uav_speed0", f"must lie in [v_min, v_max] = [{c.v_min}, {c.v_max}]")
-    if c.segment_max < c.segment_min:
-        fail("segment_max", f"must be >= segment_min={c.segment_min}")
-    if round(c.segment_min / c.dt) < 1:
-        fail("segment_min", f"must last at least one step dt={c.dt}")
-    if not 0.0 <= c.ct_probability <= 1.0:
-        fail("ct_probability", "must be in [0, 1]")
-    if c.obstacle_radius_max < c.obstacle_radius_min:
-        fail("obstacle_radius_max", f"must be >= obstacle_radius_min={c.obstacle_radius_min}")
-    if c.obstacle_along_max < c.obstacle_along_min:
-        fail("obstacle_along_max", f"must be >= obstacle_along_min={c.obstacle_along_min}")
-    if len(c.sensor_angles_deg) < 1:
-        fail("sensor_angles_deg", "must hold at least 1 sensor")
-    if any(not math.isfinite(a) or abs(a) > 180 for a in c.sensor_angles_deg):
-        fail("sensor_angles_deg", "must hold finite angles in [-180, 180]")
-    if c.target_distance_max < c.target_distance_min:
-        fail("target_distance_max", f"must be >= target_distance_min={c.target_distance_min}")
-    if c.eligible_distance >= c.detection_range:
-        fail("eligible_distance", f"must be below detection_range={c.detection_range}")
-    if c.target_distance_max > c.detection_range:
-        fail("target_distance_max", f"must not exceed detection_range={c.detection_range}")
-    if len(c.reward_weights) != 4 or any(not math.isfinite(w) for w in c.reward_weights):
-        fail("reward_weights", "must be 4 finite numbers")
-    if c.target_motion not in TARGET_MOTIONS:
-        fail("target_motion", f"must be one of {TARGET_MOTIONS}")
-    if c.observation not in OBSERVATION_MODES:
-        fail("observation", f"must be one of {tuple(OBSERVATION_MODES)}")
+            _fail(c, name, "must be >= 0")
+    for name, is_bad, why in _RULES:
+        if is_bad(c):
+            _fail(c, name, why.format(c=c))
 
 
 def world_config(task: str | None = None, **overrides: Any) -> WorldConfig:
     """The config of a task ('cv', 'maneuver', 'obstacles') with keyword overrides."""
     base: dict[str, Any] = {}
     if task is not None:
-        if task not in TASKS:
-            raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
+        if not isinstance(task, str) or task not in TASKS:
+            raise ConfigError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
         base.update(TASKS[task])
     base.update(overrides)
     _check_keys(base)
@@ -250,9 +270,17 @@ def world_config(task: str | None = None, **overrides: Any) -> WorldConfig:
 
 
 def load_world_config(path: str | Path, task: str | None = None) -> WorldConfig:
-    """Read a TOML file of WorldConfig fields (a top-level table ``[world]`` or bare keys)."""
+    """Read a TOML file of WorldConfig fields (a top-level table ``[world]`` or bare keys).
+
+    Errors are ``ConfigError`` messages that start with the file's path.
+    """
     from uavtrack.io import read_toml
 
     data = read_toml(path)
     data = data.get("world", data)
-    return world_config(task, **data)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: [world] must be a table")
+    try:
+        return world_config(task, **data)
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None

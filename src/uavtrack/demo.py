@@ -19,6 +19,7 @@ def run_demo(out: str | Path, task: str = "obstacles", seed: int = 0, episodes: 
     seeds = test_seeds(episodes, offset=seed)
     result = evaluate(PursuitGuidance(cfg), cfg, 1, seeds, record=True)
     traj = result.trajectories
+    assert traj is not None  # evaluate(record=True) records them
     n = int(traj["length"][0, 0]) + 1
     png = plot_episode(traj["uav"][0, 0, :n], traj["target"][0, 0, :n], traj["obstacles"][0, 0],
                        cfg, out / "trajectory.png",

@@ -1,4 +1,4 @@
-"""The paper's experiments (SPEC 6) and the curriculum report.
+"""The paper's experiments (docs/model.md §6) and the curriculum report.
 
 | id | paper      | what                                                                  |
 |----|------------|-----------------------------------------------------------------------|
@@ -21,14 +21,17 @@ from typing import Any
 
 import numpy as np
 
-from uavtrack.agents.actor_critic import LearnerConfig
+from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import world_config
+from uavtrack.errors import DataError
 from uavtrack.evaluation import METRICS, evaluate, test_seeds
-from uavtrack.io import atomic_write_text, read_csv
+from uavtrack.io import atomic_write_text, read_csv, read_json
 from uavtrack.plots import plot_curves
 from uavtrack.policy import load_policy
 from uavtrack.report import (
+    bad_csv_row,
+    csv_columns,
     curves_by_label,
     episode_figure,
     format_table,
@@ -43,7 +46,8 @@ from uavtrack.train.curriculum import (
     stage_done,
     stage_settings,
 )
-from uavtrack.train.trainer import TrainSettings, train
+from uavtrack.train.settings import TrainSettings
+from uavtrack.train.trainer import train
 
 # Evaluation return that counts as "solved" for E4's episodes-to-threshold column [R]: on the
 # final task N2 scores about 140 before fine-tuning, the classical pursuit guidance about 280,
@@ -65,9 +69,12 @@ def scaled_curriculum(num_seeds: int, scale: float, algo: str = "mn-ddpg") -> Cu
 def _agent_rows(run_dir: Path, key: str = "agents") -> list[dict[str, Any]]:
     """Per-agent test metrics from a run's final_eval.json ("last_weights": those of the
     last weights where the run kept its best snapshot; [] otherwise)."""
-    import json
-
-    return json.loads((run_dir / "final_eval.json").read_text()).get(key, [])
+    path = run_dir / "final_eval.json"
+    results = read_json(path)
+    rows = results.get(key, []) if isinstance(results, dict) else None
+    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+        raise DataError(f"{path}: {key!r} is not a list of per-agent results")
+    return rows
 
 
 def _per_label(rows: list[dict[str, Any]]) -> dict[str, dict[str, np.ndarray]]:
@@ -310,12 +317,15 @@ def e4(out: Path, num_seeds: int, scale: float, progress: bool,
 def _eval_curve(path: Path, label: str | None) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Per agent: (episode index at each evaluation, evaluation return)."""
     header, rows = read_csv(path)
-    col = {n: header.index(n) for n in ("agent", "algo", "episode", "eval_return")}
+    col = csv_columns(path, header, ("agent", "algo", "episode", "eval_return"))
     agents: dict[int, list[tuple[float, float]]] = {}
-    for row in rows:
-        if label is None or row[col["algo"]] == label:
-            agents.setdefault(int(row[col["agent"]]), []).append(
-                (float(row[col["episode"]]), float(row[col["eval_return"]])))
+    for line, row in enumerate(rows, start=2):
+        try:
+            if label is None or row[col["algo"]] == label:
+                agents.setdefault(int(row[col["agent"]]), []).append(
+                    (float(row[col["episode"]]), float(row[col["eval_return"]])))
+        except (IndexError, ValueError):
+            raise bad_csv_row(path, line, row) from None
     episodes = [np.array([e for e, _ in v]) for v in agents.values()]
     returns = [np.array([r for _, r in v]) for v in agents.values()]
     return episodes, returns

@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from uavtrack.errors import ConfigError, DataError, UavtrackError
+
 __all__ = [
     "AtomicCsvWriter",
     "append_csv_rows",
@@ -30,6 +32,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "read_csv",
+    "read_json",
     "read_toml",
     "to_jsonable",
 ]
@@ -185,22 +188,37 @@ def _format_rows(header: Sequence[str], rows: Iterable[Sequence[str]]) -> bytes:
 
 
 def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Parse a TOML file; a missing or malformed file is a ValueError naming it."""
+    """Parse a TOML file; a missing or malformed file is a ``ConfigError`` naming it."""
     path = Path(path)
     try:
         return tomllib.loads(path.read_text())
     except FileNotFoundError:
-        raise ValueError(f"config file {str(path)!r} does not exist") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{path}: not valid TOML: {e}") from None
+        raise ConfigError(f"config file {str(path)!r} does not exist") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+
+
+def read_json(path: str | os.PathLike[str], error: type[UavtrackError] = DataError) -> Any:
+    """Parse a JSON file; a malformed one (truncated, not UTF-8) raises ``error`` naming it.
+
+    A missing or unreadable file raises the ``OSError`` of ``open``.
+    """
+    path = Path(path)
+    try:
+        return json.loads(path.read_bytes())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise error(f"{path}: not valid JSON: {e}") from None
 
 
 def read_csv(path: str | os.PathLike[str]) -> tuple[list[str], list[list[str]]]:
-    """Return ``(header, rows)`` of a CSV file, cells as strings."""
-    with open(path, newline="", encoding="utf-8") as f:
-        lines = list(csv.reader(f))
+    """Return ``(header, rows)`` of a CSV file, cells as strings; an empty file is a DataError."""
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            lines = list(csv.reader(f))
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise DataError(f"{path}: not a readable CSV file: {e}") from None
     if not lines:
-        raise ValueError(f"{path} is empty: no CSV header")
+        raise DataError(f"{path} is empty: no CSV header")
     return lines[0], lines[1:]
 
 
@@ -225,7 +243,7 @@ class AtomicCsvWriter:
         if resume and self.path.exists():
             old_header, old_rows = read_csv(self.path)
             if old_header != self.header:
-                raise ValueError(
+                raise DataError(
                     f"{self.path} has header {old_header}, expected {self.header}; "
                     "refusing to mix columns"
                 )

@@ -9,7 +9,6 @@ nor this package's training code.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,7 +17,7 @@ import numpy as np
 import torch
 
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes
-from uavtrack.io import atomic_write_bytes, atomic_write_json
+from uavtrack.io import atomic_write_bytes, atomic_write_json, read_json
 from uavtrack.train import checkpoint as ckpt
 
 
@@ -57,7 +56,7 @@ def load_policy(path: str | Path, expect: dict[str, Any] | None = None) -> Loade
     state = ckpt.load_checkpoint(resolve_policy_path(path))
     meta = state.meta
     if expect:
-        ckpt.check_compatible(meta, expect, checkpoint=state.path)
+        ckpt.check_compatible(meta, expect, checkpoint=str(state.path))
     try:
         sizes = actor_sizes(int(meta["obs_dim"]), int(meta["act_dim"]), meta["hidden"])
         k = int(meta["num_agents"])
@@ -119,9 +118,9 @@ class NumpyActor:
 
         path = Path(path)
         card_path = path if path.suffix == ".json" else path.with_name(path.name + ".json")
-        card = json.loads(card_path.read_text())
-        if card.get("format") != "uavtrack-actor":
-            raise ValueError(f"{card_path} is not an exported uavtrack actor")
+        card = read_json(card_path, ckpt.CheckpointError)
+        if not isinstance(card, dict) or card.get("format") != "uavtrack-actor":
+            raise ckpt.CheckpointError(f"{card_path} is not an exported uavtrack actor")
         tensors = load_file(card_path.with_name(card["weights"]))
         layers = [(tensors[f"l{i}.weight"], tensors[f"l{i}.bias"]) for i in range(card["layers"])]
         return cls(layers, card)

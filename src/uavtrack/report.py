@@ -2,36 +2,59 @@
 
 from __future__ import annotations
 
-import json
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from uavtrack.config import WorldConfig
+from uavtrack.errors import ConfigError, DataError, UsageError
 from uavtrack.evaluation import METRICS, EvalResult, evaluate, test_seeds
-from uavtrack.io import read_csv
+from uavtrack.io import read_csv, read_json
 from uavtrack.plots import plot_curves, plot_episode
 from uavtrack.policy import load_policy
 from uavtrack.stats import iqm, summarize
 
 
 def read_run_config(run_dir: Path) -> dict[str, Any]:
+    """The parsed config.json of a run; ``UsageError`` if there is none, ``ConfigError`` if it
+    is damaged."""
     path = run_dir / "config.json"
     if not path.exists():
-        raise ValueError(f"{run_dir} is not a uavtrack run directory (no config.json)")
-    return json.loads(path.read_text())
+        raise UsageError(f"{run_dir} is not a uavtrack run directory (no config.json)")
+    config = read_json(path, ConfigError)
+    if not isinstance(config, dict):
+        raise ConfigError(f"{path}: not a run config (a JSON object)")
+    return config
+
+
+def csv_columns(path: Path, header: Sequence[str], names: Sequence[str]) -> dict[str, int]:
+    """{name: index} of the columns ``names`` in ``header``; DataError naming missing ones."""
+    missing = [n for n in names if n not in header]
+    if missing:
+        raise DataError(f"{path} lacks the columns {missing}")
+    return {n: list(header).index(n) for n in names}
+
+
+def bad_csv_row(path: Path, line: int, row: Sequence[str]) -> DataError:
+    """The error for a row of ``path`` (line ``line``, header = line 1) that does not parse."""
+    return DataError(f"{path}, line {line}: cannot read the row {list(row)}")
 
 
 def curves_by_label(path: Path, value: str, x: str = "episode") -> dict[str, np.ndarray]:
     """{label: (agents, points)} from a metrics or eval CSV, agents in file order."""
     header, rows = read_csv(path)
-    col = {name: header.index(name) for name in ("agent", "algo", x, value)}
+    col = csv_columns(path, header, ("agent", "algo", x, value))
     per_agent: dict[tuple[str, int], list[tuple[float, float]]] = defaultdict(list)
-    for row in rows:
-        key = (row[col["algo"]], int(row[col["agent"]]))
-        per_agent[key].append((float(row[col[x]]), float(row[col[value]])))
+    for line, row in enumerate(rows, start=2):
+        try:
+            key = (row[col["algo"]], int(row[col["agent"]]))
+            point = (float(row[col[x]]), float(row[col[value]]))
+        except (IndexError, ValueError):
+            raise bad_csv_row(path, line, row) from None
+        per_agent[key].append(point)
     grouped: dict[str, list[np.ndarray]] = defaultdict(list)
     for (label, _), points in sorted(per_agent.items(), key=lambda kv: kv[0][1]):
         points.sort()
@@ -51,6 +74,7 @@ def episode_figure(policy: Any, cfg: WorldConfig, num_agents: int, path: Path, t
     returns = result.metrics["return"][:, 0]
     k = int(np.argsort(returns)[len(returns) // 2])
     traj = result.trajectories
+    assert traj is not None  # evaluate(record=True) records them
     n = int(traj["length"][k, 0]) + 1
     plot_episode(traj["uav"][k, 0, :n], traj["target"][k, 0, :n], traj["obstacles"][k, 0], cfg,
                  path, title=f"{title} (agent {k}, return {returns[k]:.1f}, seed {seeds[0]})")
@@ -73,13 +97,24 @@ def plot_run(run_dir: str | Path, window: int = 20) -> list[Path]:
             title=f"deterministic evaluation: {run_dir.name}", window=1))
     if (run_dir / "policy.json").exists():
         policy = load_policy(run_dir)
-        cfg = WorldConfig(**config["world"])
+        cfg = _run_world(config, run_dir / "config.json")
         path, _ = episode_figure(policy, cfg, policy.num_agents, run_dir / "episode.png",
                                  title=f"final policy: {run_dir.name}")
         written.append(path)
     if not written:
-        raise ValueError(f"{run_dir} holds no metrics.csv, eval.csv or policy to plot")
+        raise UsageError(f"{run_dir} holds no metrics.csv, eval.csv or policy to plot")
     return written
+
+
+def _run_world(config: dict[str, Any], path: Path) -> WorldConfig:
+    """The WorldConfig of a run's config.json; ConfigError naming ``path`` if it is damaged."""
+    world = config.get("world")
+    if not isinstance(world, dict):
+        raise ConfigError(f"{path}: no [world] table")
+    try:
+        return WorldConfig(**world)
+    except (TypeError, ValueError) as e:  # ConfigError, or unknown keys (TypeError)
+        raise ConfigError(f"{path}: {e}") from None
 
 
 def metrics_table(per_agent: dict[str, np.ndarray], metrics: tuple[str, ...] = METRICS

@@ -1,4 +1,4 @@
-"""Across-seed statistics (SPEC section 5): percentile bootstrap CI, interquartile mean as in
+"""Across-seed statistics (docs/model.md §5): percentile bootstrap CI, interquartile mean as in
 rliable, a summary record, and "episodes until the return first stays above a threshold"."""
 
 from __future__ import annotations
@@ -118,7 +118,7 @@ def first_sustained_episode(
     curve: ArrayLike,
     threshold: float,
     window: int | None = None,
-    episodes: Sequence[int] | None = None,
+    episodes: Sequence[int] | np.ndarray | None = None,
 ) -> int | None:
     """The first point from which ``curve`` stays ``>= threshold``, or None if it never does.
 

@@ -1,28 +1,30 @@
-"""Learning core: DDPG / MN-DDPG / TD3 batched over K independent agents (SPEC 4)."""
+"""Learning core: DDPG / MN-DDPG / TD3 batched over K independent agents (docs/model.md §4)."""
 
-from uavtrack.agents.actor_critic import (
-    ALGO_DEFAULTS,
-    ALGOS,
-    ALL_PARTS,
-    OPTIM_PARTS,
-    PARTS,
-    ActorCritic,
-    BatchedAdam,
-    LearnerConfig,
-    stack_agent_states,
-    td_target,
-)
+from uavtrack.agents.actor_critic import ActorCritic, Losses, td_target
+from uavtrack.agents.config import ALGO_DEFAULTS, ALGOS, LearnerConfig
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes, critic_sizes
 from uavtrack.agents.noise import (
     NOISE_KINDS,
     GaussianDecayNoise,
     MixedNoise,
+    Noise,
     NoNoise,
     OrnsteinUhlenbeckNoise,
     make_noise,
     make_rngs,
 )
-from uavtrack.agents.replay import ReplayBuffer
+from uavtrack.agents.optim import BatchedAdam
+from uavtrack.agents.replay import ReplayBatch, ReplayBuffer
+from uavtrack.agents.state import (
+    ALL_PARTS,
+    OPTIM_PARTS,
+    PARTS,
+    LearnerState,
+    agent_state,
+    learner_state,
+    load_learner_state,
+    stack_agent_states,
+)
 
 __all__ = [
     "ALGOS",
@@ -36,12 +38,19 @@ __all__ = [
     "EnsembleMLP",
     "GaussianDecayNoise",
     "LearnerConfig",
+    "LearnerState",
+    "Losses",
     "MixedNoise",
     "NoNoise",
+    "Noise",
     "OrnsteinUhlenbeckNoise",
+    "ReplayBatch",
     "ReplayBuffer",
     "actor_sizes",
+    "agent_state",
     "critic_sizes",
+    "learner_state",
+    "load_learner_state",
     "make_noise",
     "make_rngs",
     "stack_agent_states",

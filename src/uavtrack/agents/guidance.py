@@ -1,5 +1,5 @@
 """A classical, non-learning baseline: lead pursuit with speed regulation plus potential-field
-avoidance from the range sensors (SPEC 4.4).
+avoidance from the range sensors (docs/model.md §4.4).
 
 It reads only the 12-value observation, like the learned policies, so both run through the same
 evaluation. Gains are ours, tuned by hand on the three tasks.

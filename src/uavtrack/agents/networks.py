@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import Literal, overload
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -33,7 +35,7 @@ OUTPUTS = ("tanh", "identity")
 
 
 def check_shapes(
-    expected: Mapping[str, tuple[int, ...]], given: Mapping[str, Tensor], what: str
+    expected: Mapping[str, tuple[int, ...]], given: Mapping[str, Tensor | np.ndarray], what: str
 ) -> None:
     """Raise ValueError naming the first missing, unexpected or mis-shaped tensor."""
     missing = [n for n in expected if n not in given]
@@ -50,7 +52,8 @@ def check_shapes(
 
 def layer_layout(sizes: Sequence[int]) -> list[tuple[str, tuple[int, ...], int, int]]:
     """(name, per-member shape, start, stop) of every tensor in a flat parameter row."""
-    layout, start = [], 0
+    layout: list[tuple[str, tuple[int, ...], int, int]] = []
+    start = 0
     for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
         for name, shape in ((f"l{i}.weight", (n_in, n_out)), (f"l{i}.bias", (1, n_out))):
             layout.append((name, shape, start, start + math.prod(shape)))
@@ -109,7 +112,8 @@ class EnsembleMLP:
         self._grad_views: list[Tensor] | None = None
         # What forward/backward use, per selection: all members (None) or copy j of every agent
         # (strided views over the members; TD3's Q1 is copy 0).
-        self._sets = {None: self._weight_set(self.weights)}
+        self._sets: dict[int | None, tuple[list[Tensor], list[Tensor], bool]] = {
+            None: self._weight_set(self.weights)}
         if copies > 1:
             for j in range(copies):
                 self._sets[j] = self._weight_set([w[j::copies] for w in self.weights])
@@ -225,6 +229,22 @@ class EnsembleMLP:
             return x.view(self.num_agents, self.copies, *x.shape[1:]), inputs
         return x, inputs
 
+    def _weight_grad_views(self) -> list[Tensor]:
+        if self._grad_views is None:
+            self.use_grad_buffer(torch.empty_like(self.flat))
+        assert self._grad_views is not None
+        return self._grad_views
+
+    @overload
+    def backward(self, inputs: Sequence[Tensor], out: Tensor, grad_out: Tensor, *,
+                 weight_grad: Literal[True] = ..., copy: int | None = ...,
+                 input_cols: slice | None = ...) -> tuple[Tensor, Tensor | None]: ...
+
+    @overload
+    def backward(self, inputs: Sequence[Tensor], out: Tensor, grad_out: Tensor, *,
+                 weight_grad: Literal[False], copy: int | None = ...,
+                 input_cols: slice) -> tuple[None, Tensor]: ...
+
     def backward(
         self,
         inputs: Sequence[Tensor],
@@ -252,10 +272,7 @@ class EnsembleMLP:
         dz = grad_out
         if self.output == "tanh":
             dz = torch.ops.aten.tanh_backward(dz, out)
-        if weight_grad:
-            if self._grad_views is None:
-                self.use_grad_buffer(torch.empty_like(self.flat))
-            grads = self._grad_views
+        grads = self._weight_grad_views() if weight_grad else []
         d_input = None
         for i in reversed(range(len(ws) // 2)):
             h = inputs[i]
@@ -342,10 +359,10 @@ def load_named(target: Mapping[str, Tensor], state: Mapping[str, Tensor], what: 
 
 
 def actor_sizes(obs_dim: int, act_dim: int, hidden: Sequence[int]) -> tuple[int, ...]:
-    """Actor obs -> hidden... -> act (SPEC 4.1: 12-64-64-2)."""
+    """Actor obs -> hidden... -> act (docs/model.md §4.1: 12-64-64-2)."""
     return (obs_dim, *hidden, act_dim)
 
 
 def critic_sizes(obs_dim: int, act_dim: int, hidden: Sequence[int]) -> tuple[int, ...]:
-    """Critic (obs, act) concatenated -> hidden... -> 1 (SPEC 4.1: 14-64-64-1)."""
+    """Critic (obs, act) concatenated -> hidden... -> 1 (docs/model.md §4.1: 14-64-64-1)."""
     return (obs_dim + act_dim, *hidden, 1)

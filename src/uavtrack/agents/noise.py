@@ -1,4 +1,4 @@
-"""Exploration noise for K independent agents (SPEC 4.2).
+"""Exploration noise for K independent agents (docs/model.md §4.2).
 
 Every noise object is batched over K agents and holds **one numpy Generator per agent**, so the
 noise of agent k depends only on agent k's generator: changing K, or the other agents' seeds,
@@ -16,13 +16,45 @@ parameters never shifts the other's draws.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Protocol
 
 import numpy as np
 
 NOISE_KINDS = ("ou", "gaussian", "mixed", "none")
 
 ArrayLike = float | Sequence[float] | np.ndarray
+
+
+class Noise(Protocol):
+    """Exploration noise of K agents, (K, action_dim) per step; what the learner needs of it."""
+
+    num_agents: int
+    action_dim: int
+
+    def sample(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """Noise for every agent, zero (and no draw) outside ``mask``."""
+        ...
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """A new episode starts for the masked agents."""
+        ...
+
+    def set_episode(self, episode: np.ndarray) -> None:
+        """Each agent's episode index (K,) within the training stage (decaying schedules)."""
+        ...
+
+    def generators(self) -> dict[str, list[np.random.Generator]]:
+        """The noise's random streams by name, one generator per agent (for checkpoints)."""
+        ...
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Internal state beyond the generators and the episode index (for checkpoints)."""
+        ...
+
+    def load_state_arrays(self, arrays: Mapping[str, np.ndarray]) -> None:
+        """Restore what :meth:`state_arrays` returned."""
+        ...
 
 
 def make_rngs(seeds: Sequence[int]) -> list[np.random.Generator]:
@@ -105,6 +137,15 @@ class NoNoise:
     def set_episode(self, episode: np.ndarray) -> None:
         pass
 
+    def generators(self) -> dict[str, list[np.random.Generator]]:
+        return {}
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        return {}
+
+    def load_state_arrays(self, arrays: Mapping[str, np.ndarray]) -> None:
+        pass
+
 
 class OrnsteinUhlenbeckNoise:
     """Discrete OU process n <- n + beta (m - n) + sigma eps, eps ~ N(0, I), per agent.
@@ -162,6 +203,21 @@ class OrnsteinUhlenbeckNoise:
     def set_episode(self, episode: np.ndarray) -> None:
         pass
 
+    def generators(self) -> dict[str, list[np.random.Generator]]:
+        return {"ou": self.rngs}
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        return {"ou_state": self.state.copy()}
+
+    def load_state_arrays(self, arrays: Mapping[str, np.ndarray]) -> None:
+        if "ou_state" not in arrays:
+            raise ValueError("OU noise state: missing array 'ou_state'")
+        state = np.asarray(arrays["ou_state"], dtype=np.float64)
+        if state.shape != self.state.shape:
+            raise ValueError(f"OU noise state: 'ou_state' has shape {state.shape}, expected "
+                             f"{self.state.shape}")
+        self.state = state.copy()
+
 
 class GaussianDecayNoise:
     """n ~ N(0, sigma2(e)^2 I) with sigma2(e)^2 = sigma0_sq * exp(-delta * e), per agent.
@@ -212,9 +268,18 @@ class GaussianDecayNoise:
     def reset(self, mask: np.ndarray | None = None) -> None:
         pass
 
+    def generators(self) -> dict[str, list[np.random.Generator]]:
+        return {"gaussian": self.rngs}
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        return {}  # the schedule's only state is the episode index, which the learner counts
+
+    def load_state_arrays(self, arrays: Mapping[str, np.ndarray]) -> None:
+        pass
+
 
 class MixedNoise:
-    """MN-DDPG noise: the sum of an OU process and a decaying Gaussian (SPEC 4.2)."""
+    """MN-DDPG noise: the sum of an OU process and a decaying Gaussian (docs/model.md §4.2)."""
 
     def __init__(self, ou: OrnsteinUhlenbeckNoise, gaussian: GaussianDecayNoise) -> None:
         if (ou.num_agents, ou.action_dim) != (gaussian.num_agents, gaussian.action_dim):
@@ -233,8 +298,14 @@ class MixedNoise:
     def set_episode(self, episode: np.ndarray) -> None:
         self.gaussian.set_episode(episode)
 
+    def generators(self) -> dict[str, list[np.random.Generator]]:
+        return {**self.ou.generators(), **self.gaussian.generators()}
 
-Noise = NoNoise | OrnsteinUhlenbeckNoise | GaussianDecayNoise | MixedNoise
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        return self.ou.state_arrays()
+
+    def load_state_arrays(self, arrays: Mapping[str, np.ndarray]) -> None:
+        self.ou.load_state_arrays(arrays)
 
 
 def make_noise(

@@ -11,11 +11,44 @@ recomputed on load, not saved.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import NamedTuple
 
 import numpy as np
 import torch
 
 FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
+
+
+class ReplayBatch(NamedTuple):
+    """One sampled batch of K agents x B transitions: float32 tensor views of one block, laid out
+    for the learner's fused passes (SB3's ``ReplayBufferSamples`` with the agent dimension).
+
+    ``critic_input`` (2K, B, obs_dim + act_dim) holds (s, a) in rows [:K] and (s', a') in rows
+    [K:]; the other tensors of that shape family are views of it. Two views are slots the learner
+    fills: ``next_action`` (a' = the target actor's action, zero when sampled) and ``action``,
+    which the actor step overwrites with mu(s) once the critic step is done with the batch.
+    """
+
+    critic_input: torch.Tensor
+    """(2K, B, obs_dim + act_dim): [(s, a); (s', a')]."""
+    states: torch.Tensor
+    """(2K, B, obs_dim): [s; s'], the input of the actor and its target in one pass."""
+    obs_action: torch.Tensor
+    """(K, B, obs_dim + act_dim): (s, a)."""
+    obs: torch.Tensor
+    """(K, B, obs_dim): s."""
+    action: torch.Tensor
+    """(K, B, act_dim): a (a slot: see above)."""
+    next_obs: torch.Tensor
+    """(K, B, obs_dim): s'."""
+    next_action: torch.Tensor
+    """(K, B, act_dim): a' (a slot: see above)."""
+    reward: torch.Tensor
+    """(K, B, 1)."""
+    terminated: torch.Tensor
+    """(K, B, 1): 1.0 where the episode ended by termination (not by the time limit)."""
+    discount: torch.Tensor
+    """(K, B, 1): gamma_k (1 - terminated), the factor of Q(s', a') in the TD target."""
 
 
 class ReplayBuffer:
@@ -54,7 +87,7 @@ class ReplayBuffer:
         self._agents = np.arange(num_agents)
         self._rows = self._agents[:, None] * capacity  # row offsets in the flat view
         # sample()'s output buffers and their tensor views, reused from call to call.
-        self._cached: tuple[int, np.ndarray, np.ndarray, dict[str, torch.Tensor]] | None = None
+        self._cached: tuple[int, np.ndarray, np.ndarray, ReplayBatch] | None = None
         self._device_copy: tuple[torch.Tensor, ...] = ()
 
     # Field views, (K, capacity, dim), of the one `data` array.
@@ -95,7 +128,7 @@ class ReplayBuffer:
         """Store one transition for each active agent (inputs have a leading K dimension)."""
         k = self.num_agents
         every = active_mask is None or bool(np.all(active_mask))
-        idx = self._agents if every else np.flatnonzero(active_mask)
+        idx = self._agents if active_mask is None or every else np.flatnonzero(active_mask)
         if idx.size == 0:
             return
         terminated = np.asarray(terminated, dtype=np.float32).reshape(k, 1)
@@ -138,7 +171,7 @@ class ReplayBuffer:
         so their generators do not move.
         """
         idx = np.zeros((self.num_agents, batch_size), dtype=np.int64)
-        agents = range(self.num_agents) if mask is None else np.flatnonzero(mask)
+        agents = range(self.num_agents) if mask is None else np.flatnonzero(mask).tolist()
         for k in agents:
             if self.size[k] > 0:
                 idx[k] = rngs[k].integers(0, self.size[k], size=batch_size)
@@ -149,15 +182,9 @@ class ReplayBuffer:
         batch_size: int,
         rngs: Sequence[np.random.Generator],
         mask: np.ndarray | None = None,
-    ) -> dict[str, torch.Tensor]:
-        """A batch of float32 tensors on the buffer's device, laid out for the learner.
-
-        "critic_input" (2K, B, obs_dim + act_dim): rows [:K] hold (s, a), rows [K:] hold
-        (s', 0), a slot for the target actor's action; "states" [s; s'], "obs_action" (s, a),
-        "obs", "action", "next_obs" and "next_action" (the slot) are views of it; "reward",
-        "terminated" and "discount" are (K, B, 1). The tensors are reused: the next call
-        overwrites them.
-        """
+    ) -> ReplayBatch:
+        """A batch on the buffer's device (see :class:`ReplayBatch`). The tensors are reused: the
+        next call overwrites them."""
         idx = self.sample_indices(batch_size, rngs, mask)
         rows, pairs, batch = self._batch(batch_size)
         flat = self.data.reshape(-1, self.data.shape[2])
@@ -171,7 +198,7 @@ class ReplayBuffer:
             self._device_copy[2].copy_(self._device_copy[3], non_blocking=True)
         return batch
 
-    def _batch(self, batch_size: int) -> tuple[np.ndarray, np.ndarray, dict[str, torch.Tensor]]:
+    def _batch(self, batch_size: int) -> tuple[np.ndarray, np.ndarray, ReplayBatch]:
         """(gathered rows, critic-input pairs, named tensor views) for ``batch_size``, made once."""
         if self._cached is not None and self._cached[0] == batch_size:
             return self._cached[1:]
@@ -184,25 +211,21 @@ class ReplayBuffer:
         if self.device.type != "cpu":
             x, rest = x_host.to(self.device), rest_host.to(self.device)
             self._device_copy = (x, x_host, rest, rest_host)
-        batch = {
-            "critic_input": x,
-            "states": x[..., :o],
-            "obs_action": x[:k],
-            "obs": x[:k, :, :o],
-            "action": x[:k, :, o:],
-            "next_obs": x[k:, :, :o],
-            "next_action": x[k:, :, o:],
-            "reward": rest[..., self.slices["reward"]],
-            "terminated": rest[..., self.slices["terminated"]],
-            "discount": rest[..., self.slices["discount"]],
-        }
+        cols = self.slices
+        batch = ReplayBatch(
+            critic_input=x, states=x[..., :o], obs_action=x[:k], obs=x[:k, :, :o],
+            action=x[:k, :, o:], next_obs=x[k:, :, :o], next_action=x[k:, :, o:],
+            reward=rest[..., cols["reward"]], terminated=rest[..., cols["terminated"]],
+            discount=rest[..., cols["discount"]],
+        )
         self._cached = (batch_size, rows, pairs, batch)
         return rows, pairs, batch
 
     # --- checkpointing ------------------------------------------------------------------
     def state_dict(self) -> dict[str, np.ndarray]:
         """Copies of every field (K, capacity, dim) plus ``pos`` and ``size`` (K,)."""
-        state = {name: self.data[:, :, self.slices[name]].copy() for name in FIELDS}
+        state: dict[str, np.ndarray] = {
+            name: self.data[:, :, self.slices[name]].copy() for name in FIELDS}
         state["pos"] = self.pos.copy()
         state["size"] = self.size.copy()
         return state

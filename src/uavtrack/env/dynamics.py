@@ -27,7 +27,7 @@ def uav_step(
 ) -> np.ndarray:
     """Semi-implicit Euler: x' = v cos(phi) + w_x, y' = v sin(phi) + w_y, phi' = omega, v' = a.
 
-    Speed and heading are updated first and the position moves with the new ones (SPEC 1.1).
+    Speed and heading are updated first and the position moves with the new ones (model §1.1).
     """
     dt = cfg.dt
     new = np.empty_like(uav)

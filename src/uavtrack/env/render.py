@@ -20,8 +20,8 @@ def draw_world(
     uav_track: np.ndarray,
     target_track: np.ndarray,
     obstacles: np.ndarray,
-    sensor_angles: Sequence[float] = (),
-    readings: Sequence[float] | None = None,
+    sensor_angles: Sequence[float] | np.ndarray = (),
+    readings: Sequence[float] | np.ndarray | None = None,
     eligible_distance: float | None = None,
 ) -> None:
     """Draw tracks (K, >=3 columns x, y, heading), obstacles (M, 3) and, optionally, the beams."""
@@ -50,9 +50,12 @@ def draw_world(
 
 
 def figure_to_rgb(fig: Figure) -> np.ndarray:
-    """(H, W, 3) uint8 picture of a figure."""
-    fig.canvas.draw()
-    return np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()
+    """(H, W, 3) uint8 picture of a figure drawn by Agg (as :func:`new_figure` makes them)."""
+    canvas = fig.canvas
+    if not isinstance(canvas, FigureCanvasAgg):
+        raise TypeError(f"figure_to_rgb needs an Agg canvas, got {type(canvas).__name__}")
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
 
 
 def new_figure(size: tuple[float, float] = (6.0, 6.0), dpi: int = 80) -> tuple[Figure, Axes]:

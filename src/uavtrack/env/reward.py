@@ -1,6 +1,8 @@
-"""The four reward terms of SPEC 3.3, on batches of N worlds."""
+"""The four reward terms of docs/model.md §3.3, on batches of N worlds."""
 
 from __future__ import annotations
+
+from typing import cast
 
 import numpy as np
 
@@ -41,4 +43,6 @@ def reward_terms(
 
 def total_reward(terms: dict[str, np.ndarray], cfg: WorldConfig) -> np.ndarray:
     """r = lambda_1 track + lambda_2 course + lambda_3 steady + lambda_4 safety."""
-    return sum(w * terms[name] for w, name in zip(cfg.reward_weights, TERMS, strict=True))
+    # sum() is typed "T | Literal[0]" for a possibly empty iterable; there are always 4 terms.
+    return cast(np.ndarray,
+                sum(w * terms[name] for w, name in zip(cfg.reward_weights, TERMS, strict=True)))

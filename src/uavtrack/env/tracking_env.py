@@ -8,65 +8,74 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from uavtrack.config import WorldConfig, world_config
+from uavtrack.config import TASKS, WorldConfig, world_config
 from uavtrack.env.render import draw_world, figure_to_rgb, new_figure, show_human
 from uavtrack.env.world import TrackingWorld
+from uavtrack.errors import ConfigError
 
-
-class UAVTrackingEnv(gym.Env):
-    r"""UAV tracking of a (maneuvering) ground target with obstacle avoidance (Li et al., 2021).
+# The class docstring, Gymnasium-style, with every number taken from the WorldConfig defaults
+# (the ``{c.field}`` placeholders name the field), so documentation and model cannot drift; the
+# model itself is documented in docs/model.md §1-3.
+_DOC = r"""UAV tracking of a (maneuvering) ground target with obstacle avoidance (Li et al., 2021).
 
     ## Description
     The UAV flies at a fixed altitude with state (x, y, heading phi, speed v) and is steered by
-    acceleration and yaw rate. A ground target moves at 20 m/s on a straight line (CV), a constant
-    turn (CT) or random CV/CT segments. Circular threat zones (only in the final task) must be
-    avoided; seven range sensors see them. Registered ids:
+    acceleration and yaw rate. A ground target moves at {c.target_speed:g} m/s on a straight
+    line (CV), a constant turn (CT) or random CV/CT segments. Circular threat zones (only in
+    the final task) must be avoided; {n_beams} range sensors see them. Registered ids:
 
-    | id                             | target motion | obstacles | SPEC role      |
-    |--------------------------------|---------------|-----------|----------------|
-    | `uavtrack/CV-v0`               | CV            | 0         | sub-task 1     |
-    | `uavtrack/Maneuver-v0`         | random CV/CT  | 0         | sub-task 2     |
-    | `uavtrack/ManeuverObstacles-v0`| random CV/CT  | 3         | final task     |
+    | id                             | target motion | obstacles | role (model §2) |
+    |--------------------------------|---------------|-----------|-----------------|
+    | `uavtrack/CV-v0`               | CV            | 0         | sub-task 1      |
+    | `uavtrack/Maneuver-v0`         | random CV/CT  | 0         | sub-task 2      |
+    | `uavtrack/ManeuverObstacles-v0`| random CV/CT  | {n_obstacles:<9} | final task      |
 
     ## Action space
     `Box(-1, 1, (2,), float32)`; values outside are clipped, NaN/inf raise `ValueError`.
 
-    | idx | action              | physical value              |
-    |-----|---------------------|-----------------------------|
-    | 0   | acceleration        | a = u_0 a_max (5 m/s^2)     |
-    | 1   | yaw rate            | omega = u_1 omega_max (pi/4)|
+    | idx | action       | physical value                                   |
+    |-----|--------------|--------------------------------------------------|
+    | 0   | acceleration | a = u_0 a_max (a_max = {c.a_max:g} m/s^2)              |
+    | 1   | yaw rate     | omega = u_1 omega_max (omega_max = {c.omega_max:.4g} rad/s) |
 
     ## Observation space
-    `Box(12,)` float32 (mode ``"paper"``), each about in [-1, 1]:
+    `Box({obs_dim},)` float32 (observation ``"paper"``), each about in [-1, 1]:
 
-    | idx  | observation                                  | scaling              |
-    |------|----------------------------------------------|----------------------|
-    | 0, 1 | UAV x, y                                     | / 1000 m             |
-    | 2    | UAV speed v                                  | (v - 25) / 15        |
-    | 3    | phi_rel: bearing to target minus heading     | / pi                 |
-    | 4    | D: distance to the target                    | / L_T (200 m)        |
-    | 5-11 | range readings d_1..d_7 (beams -90..90 deg)  | / L_s (50 m)         |
+    | idx | observation | scaling (field) |
+    |-----|-------------|-----------------|
+    | 0, 1 | UAV x, y | / {c.position_scale:g} m (position_scale) |
+    | 2 | UAV speed v | (v - {c.v_mid:g}) / {c.v_half:g} (v_min, v_max) |
+    | 3 | phi_rel: bearing to target minus heading | / pi |
+    | 4 | D: distance to the target | / L_T = {c.detection_range:g} m (detection_range) |
+    | 5-{last_beam} | range readings ({beams} deg) | / L_s = {c.sensor_range:g} m (sensor_range)|
 
-    Mode ``"relative"`` appends the target's velocity relative to the UAV in the UAV's body frame
-    (forward, left), / v_max: `Box(14,)`.
+    Observation ``"relative"`` appends the target's velocity relative to the UAV in the UAV's
+    body frame (forward, left), / v_max: `Box({obs_dim_relative},)`.
 
     ## Rewards
-    r = 1.0 track + 0.3 course + 0.1 steady + 0.3 safety, all after the step (lambda_4 = 0.3 and
-    the collision penalty -33.3 are our tuned [R] values; a collision costs 0.3 x 33.3 = 10):
+    r = {w[0]:g} track + {w[1]:g} course + {w[2]:g} steady + {w[3]:g} safety (reward_weights),
+    all after the step:
 
-    - track: -10 if D > L_T; +1 if D <= D_e (20 m); else
-      xi1 (D_prev - D)/(v_max dt) - xi2 (D - D_e)/(L_T - D_e)
+    - track: {c.lost_penalty:g} if D > L_T (lost_penalty); +1 if D <= D_e
+      ({c.eligible_distance:g} m, eligible_distance); else
+      xi1 (D_prev - D)/(v_max dt) - xi2 (D - D_e)/(L_T - D_e), xi1 = {c.xi1:g}, xi2 = {c.xi2:g}
     - course: -|phi_rel| / pi; steady: -|a| / a_max
-    - safety: -33.3 on collision, else -max_n (1 - d_n / L_s)
+    - safety: {c.collision_penalty:g} on collision (collision_penalty), else
+      -max_n (1 - d_n / L_s)
 
     ## Starting state
-    UAV at the origin, heading uniform in +-30 deg around east, 20 m/s. Target 30-80 m away,
-    bearing and heading each within +-45 deg of the UAV heading. Obstacles spread along the
-    target's path 100-600 m ahead, up to +-40 m sideways. All draws come from `self.np_random`.
+    UAV at the origin, heading uniform in +-{c.uav_heading_spread_deg:g} deg around east,
+    {c.uav_speed0:g} m/s. Target {c.target_distance_min:g}-{c.target_distance_max:g} m away,
+    bearing within +-{c.target_bearing_spread_deg:g} deg and heading within
+    +-{c.target_heading_spread_deg:g} deg of the UAV heading. Obstacles (radius
+    {c.obstacle_radius_min:g}-{c.obstacle_radius_max:g} m) lie along the target's path
+    {c.obstacle_along_min:g}-{c.obstacle_along_max:g} m ahead, up to +-{c.obstacle_lateral:g} m
+    sideways. All draws come from `self.np_random`.
 
     ## Episode end
     Terminated on collision (closer to an obstacle centre than its radius) or when the target is
-    lost (D > L_T). Truncated after `max_steps` (400 steps = 40 s, the fuel limit).
+    lost (D > L_T). Truncated after `max_steps` ({c.max_steps} steps of {c.dt:g} s, the fuel
+    limit).
 
     ## Info
     `uav`, `target` ([x, y, heading, speed]), `distance`, `phi_rel`, `tracking` (D <= D_e),
@@ -75,9 +84,23 @@ class UAVTrackingEnv(gym.Env):
 
     ## Arguments
     `task` ("cv", "maneuver", "obstacles"), `config` (a :class:`WorldConfig`), `render_mode`, and
-    any :class:`WorldConfig` field as a keyword. Defaults marked [R] in `uavtrack.config` are our
-    reconstruction of values the paper lost.
+    any :class:`WorldConfig` field as a keyword. Every value above is a WorldConfig default;
+    docs/model.md marks which the paper states [P] and which are our reconstruction [R].
     """
+
+
+def _doc() -> str:
+    c = WorldConfig()
+    beams = c.sensor_angles_deg
+    return _DOC.format(
+        c=c, w=c.reward_weights, n_beams=len(beams), last_beam=4 + len(beams),
+        beams=f"{beams[0]:g}..{beams[-1]:g}", obs_dim=c.obs_dim,
+        obs_dim_relative=c.replace(observation="relative").obs_dim,
+        n_obstacles=TASKS["obstacles"]["num_obstacles"])
+
+
+class UAVTrackingEnv(gym.Env):
+    __doc__ = _doc()
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
@@ -93,8 +116,8 @@ class UAVTrackingEnv(gym.Env):
         elif overrides:
             config = config.replace(**overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, "
-                             f"got {render_mode!r}")
+            raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']}, "
+                              f"got {render_mode!r}")
         self.config = config
         self.render_mode = render_mode
         self.world = TrackingWorld(config, 1)

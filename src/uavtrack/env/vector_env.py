@@ -28,6 +28,7 @@ from uavtrack.config import WorldConfig, world_config
 from uavtrack.env.render import draw_world, figure_to_rgb, new_figure
 from uavtrack.env.tracking_env import check_action
 from uavtrack.env.world import TrackingWorld
+from uavtrack.errors import ConfigError
 
 
 class UAVTrackingVectorEnv(VectorEnv):
@@ -46,7 +47,7 @@ class UAVTrackingVectorEnv(VectorEnv):
         **overrides: Any,
     ) -> None:
         if not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+            raise ConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
         if max_episode_steps is not None:
             overrides.setdefault("max_steps", max_episode_steps)
         if config is None:
@@ -56,12 +57,12 @@ class UAVTrackingVectorEnv(VectorEnv):
         try:
             self.autoreset_mode = AutoresetMode(autoreset_mode)
         except ValueError:
-            raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
-                             f"got {autoreset_mode!r}") from None
+            raise ConfigError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
+                              f"got {autoreset_mode!r}") from None
         if self.autoreset_mode == AutoresetMode.DISABLED:
-            raise ValueError("autoreset_mode 'Disabled' is not supported; use NextStep/SameStep")
+            raise ConfigError("autoreset_mode 'Disabled' is not supported; use NextStep/SameStep")
         if render_mode is not None and render_mode != "rgb_array":
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+            raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.config = config
         self.render_mode = render_mode

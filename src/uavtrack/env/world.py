@@ -52,7 +52,7 @@ class TrackingWorld:
 
     # ------------------------------------------------------------------ reset
     def reset_world(self, i: int, rng: np.random.Generator, sense: bool = True) -> None:
-        """Draw a new episode for world ``i`` (SPEC 1.4) from ``rng``; ``sense=False`` leaves
+        """Draw a new episode for world ``i`` (model §1.4) from ``rng``; ``sense=False`` leaves
         the readings, distance and flags to a later :meth:`_sense` (batched resets)."""
         cfg = self.cfg
         heading = np.deg2rad(rng.uniform(-cfg.uav_heading_spread_deg, cfg.uav_heading_spread_deg))
@@ -133,7 +133,7 @@ class TrackingWorld:
 
     # ------------------------------------------------------------ observation
     def observation(self) -> np.ndarray:
-        """(N, obs_dim) float32 observation of SPEC 3.1, clipped to the observation space."""
+        """(N, obs_dim) float32 observation of model §3.1, clipped to the observation space."""
         cfg = self.cfg
         noise = self.obs_noise[np.arange(self.n), np.minimum(self.steps, cfg.max_steps)]
         distance = np.maximum(self.distance + noise[:, 0], 0.0)

@@ -35,6 +35,7 @@ import safetensors.numpy
 import safetensors.torch
 import torch
 
+from uavtrack.errors import CheckpointError
 from uavtrack.io import atomic_write_bytes, atomic_write_json, to_jsonable
 
 __all__ = [
@@ -59,10 +60,6 @@ WEIGHTS_SUFFIX = ".safetensors"
 STATE_SUFFIX = ".state.safetensors"
 MANIFEST_SUFFIX = ".json"
 DEFAULT_NAME = "checkpoint"
-
-
-class CheckpointError(ValueError):
-    """A checkpoint is missing, damaged, foreign, too new, or incompatible."""
 
 
 class CheckpointWarning(UserWarning):

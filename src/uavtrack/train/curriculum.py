@@ -1,4 +1,4 @@
-"""Transfer learning by task decomposition (SPEC 4.3): a declared list of training stages.
+"""Transfer learning by task decomposition (docs/model.md §4.3): a declared list of training stages.
 
 A curriculum file (TOML, see ``presets/curriculum.toml``) lists stages; each names its task,
 learner, episode budget and, for a transfer stage, the stage it starts from and what it takes
@@ -11,18 +11,21 @@ so an interrupted curriculum continues where it stopped.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn, TypeGuard
 
-from uavtrack.agents.actor_critic import ALGOS, PARTS, LearnerConfig
+from uavtrack.agents.config import ALGOS, LearnerConfig
+from uavtrack.agents.state import PARTS
 from uavtrack.config import TASKS, WorldConfig, world_config
+from uavtrack.errors import CheckpointError, CurriculumError
 from uavtrack.io import read_toml
-from uavtrack.train import checkpoint as ckpt
-from uavtrack.train.trainer import TrainResult, TrainSettings, train
+from uavtrack.train.settings import TrainSettings
+from uavtrack.train.trainer import TrainResult, train
+from uavtrack.train.transfer import KEEPABLE, stage_sources
 
-KEEPABLE = ("optimizer", "replay", "noise_schedule")
 PRESETS = ("curriculum", "quick")
 _STAGE_KEYS = {"name", "task", "episodes", "algo", "init_from", "transfer", "keep", "keep_best",
                "learner", "world"}
@@ -63,10 +66,6 @@ class Curriculum:
         return dataclasses.asdict(self)
 
 
-class CurriculumError(ValueError):
-    """A curriculum file that cannot be run; the message names the file, stage and key."""
-
-
 def preset_path(name: str) -> Path:
     if name not in PRESETS:
         raise CurriculumError(f"unknown preset {name!r}; choose one of {list(PRESETS)}")
@@ -84,88 +83,29 @@ def load_curriculum(path: str | Path, seeds: list[int] | None = None) -> Curricu
 
 def parse_curriculum(data: dict[str, Any], where: str = "curriculum",
                      seeds: list[int] | None = None) -> Curriculum:
-    def fail(msg: str) -> None:
+    """Validate a curriculum's data (as read from TOML); ``seeds`` overrides its seeds."""
+    def fail(msg: str) -> NoReturn:
         raise CurriculumError(f"{where}: {msg}")
 
-    unknown = set(data) - _TOP_KEYS
-    if unknown:
-        fail(f"unknown keys {sorted(unknown)}; allowed: {sorted(_TOP_KEYS)}")
+    _no_unknown(data, _TOP_KEYS, "", fail)
     stages_raw = data.get("stage")
     if not isinstance(stages_raw, list) or not stages_raw:
         fail("needs at least one [[stage]] table")
-    default_algo = data.get("algo", "mn-ddpg")
-    shared_learner = _table(data, "learner", fail)
-    shared_world = _table(data, "world", fail)
-    train_extra = _table(data, "train", fail)
+    shared = {"algo": data.get("algo", "mn-ddpg"), "learner": _table(data, "learner", fail),
+              "world": _table(data, "world", fail)}
     stages: list[Stage] = []
     for i, raw in enumerate(stages_raw):
         label = f"stage {i + 1}" + (f" ({raw.get('name')})" if isinstance(raw, dict) else "")
-        if not isinstance(raw, dict):
-            fail(f"{label} must be a table")
-        unknown = set(raw) - _STAGE_KEYS
-        if unknown:
-            fail(f"{label}: unknown keys {sorted(unknown)}; allowed: {sorted(_STAGE_KEYS)}")
-        name = raw.get("name", f"stage{i + 1}")
-        if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
-            fail(f"{label}: name must be letters, digits, '-' or '_', got {name!r}")
-        if any(s.name == name for s in stages):
-            fail(f"{label}: duplicate stage name {name!r}")
-        task = raw.get("task")
-        if not isinstance(task, str) or task not in TASKS:
-            fail(f"{label}: task must be one of {sorted(TASKS)}, got {task!r}")
-        episodes = raw.get("episodes")
-        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-            fail(f"{label}: episodes must be a positive integer, got {episodes!r}")
-        algo = raw.get("algo", default_algo)
-        if not isinstance(algo, str) or algo not in ALGOS:
-            fail(f"{label}: algo must be one of {list(ALGOS)}, got {algo!r}")
-        init_from = raw.get("init_from")
-        if init_from is not None and (not isinstance(init_from, str)
-                                      or all(s.name != init_from for s in stages)):
-            fail(f"{label}: init_from {init_from!r} is not an earlier stage "
-                 f"(earlier: {[s.name for s in stages]})")
-        transfer = _names(raw.get("transfer", PARTS if init_from else ()), "transfer", label,
-                          fail)
-        bad = set(transfer) - set(PARTS)
-        if bad:
-            fail(f"{label}: transfer may list {list(PARTS)}, got {sorted(bad)}")
-        if transfer and init_from is None:
-            fail(f"{label}: transfer needs init_from")
-        keep = _names(raw.get("keep", ()), "keep", label, fail)
-        bad = set(keep) - set(KEEPABLE)
-        if bad:
-            fail(f"{label}: keep may list {list(KEEPABLE)}, got {sorted(bad)}")
-        if keep and init_from is None:
-            fail(f"{label}: keep needs init_from")
-        keep_best = raw.get("keep_best")
-        if keep_best is not None and not isinstance(keep_best, bool):
-            fail(f"{label}: keep_best must be true or false, got {keep_best!r}")
-        stage = Stage(name, task, episodes, algo, init_from, transfer, keep,
-                      {**shared_learner, **_table(raw, "learner", fail)},
-                      {**shared_world, **_table(raw, "world", fail)}, keep_best)
-        try:  # validate the learner and world settings now, not hours into the run
-            stage.learner_config()
-            stage.world_config()
-        except (TypeError, ValueError) as e:
-            fail(f"{label}: {e}")
-        if init_from is not None:  # the networks must fit: else it fails after the earlier stage
-            source = next(s for s in stages if s.name == init_from)
-            for what, get in (("obs_dim", lambda s: s.world_config().obs_dim),
-                              ("observation", lambda s: s.world_config().observation),
-                              ("hidden", lambda s: s.learner_config().hidden),
-                              ("twin_critics", lambda s: s.learner_config().twin_critics)):
-                if get(stage) != get(source):
-                    fail(f"{label}: cannot start from {init_from!r}: its {what} is "
-                         f"{get(source)!r}, this stage's is {get(stage)!r}")
-        stages.append(stage)
+        stages.append(_parse_stage(raw, i, stages, shared, _prefixed(fail, label)))
     seeds = seeds if seeds is not None else data.get("seeds", [0, 1, 2, 3, 4])
     if not isinstance(seeds, list | tuple) or not seeds or not all(
             isinstance(s, int) and not isinstance(s, bool) for s in seeds):
         fail(f"seeds must be a non-empty list of integers, got {seeds!r}")
     eval_episodes = data.get("eval_episodes", 200)
-    if isinstance(eval_episodes, bool) or not isinstance(eval_episodes, int) or eval_episodes < 1:
+    if not _positive_int(eval_episodes):
         fail(f"eval_episodes must be a positive integer, got {eval_episodes!r}")
-    curriculum = Curriculum(tuple(stages), tuple(seeds), eval_episodes, train_extra)
+    curriculum = Curriculum(tuple(stages), tuple(seeds), eval_episodes,
+                            _table(data, "train", fail))
     try:
         stage_settings(curriculum, stages[0], progress=False)
     except (TypeError, ValueError) as e:
@@ -173,13 +113,96 @@ def parse_curriculum(data: dict[str, Any], where: str = "curriculum",
     return curriculum
 
 
-def _names(value: Any, key: str, label: str, fail: Any) -> tuple[str, ...]:
+def _parse_stage(raw: Any, i: int, earlier: list[Stage], shared: dict[str, Any],
+                 fail: Callable[[str], NoReturn]) -> Stage:
+    """One [[stage]] table, checked against the stages before it."""
+    if not isinstance(raw, dict):
+        fail("must be a table")
+    _no_unknown(raw, _STAGE_KEYS, "", fail)
+    name = raw.get("name", f"stage{i + 1}")
+    if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
+        fail(f"name must be letters, digits, '-' or '_', got {name!r}")
+    if any(s.name == name for s in earlier):
+        fail(f"duplicate stage name {name!r}")
+    task = raw.get("task")
+    if not isinstance(task, str) or task not in TASKS:
+        fail(f"task must be one of {sorted(TASKS)}, got {task!r}")
+    episodes = raw.get("episodes")
+    if not _positive_int(episodes):
+        fail(f"episodes must be a positive integer, got {episodes!r}")
+    algo = raw.get("algo", shared["algo"])
+    if not isinstance(algo, str) or algo not in ALGOS:
+        fail(f"algo must be one of {list(ALGOS)}, got {algo!r}")
+    init_from = raw.get("init_from")
+    if init_from is not None and (not isinstance(init_from, str)
+                                  or all(s.name != init_from for s in earlier)):
+        fail(f"init_from {init_from!r} is not an earlier stage "
+             f"(earlier: {[s.name for s in earlier]})")
+    transfer = _choice_list(raw, "transfer", PARTS if init_from else (), PARTS, init_from, fail)
+    keep = _choice_list(raw, "keep", (), KEEPABLE, init_from, fail)
+    keep_best = raw.get("keep_best")
+    if keep_best is not None and not isinstance(keep_best, bool):
+        fail(f"keep_best must be true or false, got {keep_best!r}")
+    stage = Stage(name, task, episodes, algo, init_from, transfer, keep,
+                  {**shared["learner"], **_table(raw, "learner", fail)},
+                  {**shared["world"], **_table(raw, "world", fail)}, keep_best)
+    try:  # validate the learner and world settings now, not hours into the run
+        stage.learner_config()
+        stage.world_config()
+    except (TypeError, ValueError) as e:
+        fail(str(e))
+    if init_from is not None:
+        _check_fits(stage, next(s for s in earlier if s.name == init_from), fail)
+    return stage
+
+
+def _check_fits(stage: Stage, source: Stage, fail: Callable[[str], NoReturn]) -> None:
+    """The networks of ``source`` must fit ``stage``: else it fails after the earlier stage."""
+    sides = [(s.world_config(), s.learner_config()) for s in (source, stage)]
+    for what, get in (("obs_dim", lambda w, _: w.obs_dim),
+                      ("observation", lambda w, _: w.observation),
+                      ("hidden", lambda _, lc: lc.hidden),
+                      ("twin_critics", lambda _, lc: lc.twin_critics)):
+        theirs, ours = (get(*side) for side in sides)
+        if ours != theirs:
+            fail(f"cannot start from {source.name!r}: its {what} is {theirs!r}, this stage's "
+                 f"is {ours!r}")
+
+
+def _prefixed(fail: Callable[[str], NoReturn], label: str) -> Callable[[str], NoReturn]:
+    def fail_stage(msg: str) -> NoReturn:
+        fail(f"{label}: {msg}")
+
+    return fail_stage
+
+
+def _positive_int(value: object) -> TypeGuard[int]:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def _no_unknown(data: dict[str, Any], allowed: set[str], what: str,
+                fail: Callable[[str], NoReturn]) -> None:
+    unknown = set(data) - allowed
+    if unknown:
+        fail(f"{what}unknown keys {sorted(unknown)}; allowed: {sorted(allowed)}")
+
+
+def _choice_list(raw: dict[str, Any], key: str, default: tuple[str, ...],
+                 allowed: tuple[str, ...], init_from: str | None,
+                 fail: Callable[[str], NoReturn]) -> tuple[str, ...]:
+    """``transfer`` / ``keep``: a list of names from ``allowed``, only with ``init_from``."""
+    value = raw.get(key, default)
     if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
-        fail(f"{label}: {key} must be a list of names, got {value!r}")
+        fail(f"{key} must be a list of names, got {value!r}")
+    bad = set(value) - set(allowed)
+    if bad:
+        fail(f"{key} may list {list(allowed)}, got {sorted(bad)}")
+    if value and init_from is None:
+        fail(f"{key} needs init_from")
     return tuple(value)
 
 
-def _table(data: dict[str, Any], key: str, fail: Any) -> dict[str, Any]:
+def _table(data: dict[str, Any], key: str, fail: Callable[[str], NoReturn]) -> dict[str, Any]:
     value = data.get(key, {})
     if not isinstance(value, dict):
         fail(f"{key} must be a table, got {value!r}")
@@ -214,12 +237,10 @@ def run_curriculum(
             continue
         init = carry = None
         if stage.init_from is not None:
-            init = ckpt.load_checkpoint(dirs[stage.init_from] / "policy")
-            if stage.keep:
-                carry = ckpt.latest_good_checkpoint(dirs[stage.init_from] / "checkpoints")
-                if carry is None:
-                    raise CurriculumError(f"stage {stage.name}: keep = {list(stage.keep)} needs "
-                                          f"a training checkpoint of {stage.init_from}")
+            try:
+                init, carry = stage_sources(dirs[stage.init_from], stage.keep)
+            except CheckpointError as e:
+                raise CurriculumError(f"stage {stage.name}: {e}") from None
         resume = any((stage_dir / "checkpoints").glob("ckpt-*.json"))
         log(f"[{stage.name}] task {stage.task}, {stage.algo}, {stage.episodes} episodes x "
             f"{len(curriculum.seeds)} seeds" + (f", from {stage.init_from}" if init else "")

@@ -1,0 +1,86 @@
+"""How long a run trains, how often it looks, and which policy it delivers (docs/model.md §4.5)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uavtrack.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """How long to train and how often to look. [R] values are ours."""
+
+    episodes: int = 300
+    """Episodes per agent."""
+    seeds: tuple[int, ...] = (0,)
+    """One agent per seed; seeds the agent's world and its learner."""
+    eval_interval: int = 10_000
+    """Environment steps (of each world: loop iterations) between evaluations."""
+    eval_episodes: int = 20
+    """Test episodes per periodic evaluation."""
+    final_eval_episodes: int = 100
+    """Test episodes of the final evaluation."""
+    keep_best: bool = False
+    """The run's policy is, per agent, the best snapshot (actor, critic and targets) on the
+    validation episodes, checked at every evaluation and after the last episode, as SB3's
+    EvalCallback keeps a best model; off: the last weights. Best: the highest tracking ratio
+    among the snapshots that collide in at most ``max_validation_collisions`` of the episodes
+    (while none does: the fewest collisions). A policy trained at a constant learning rate
+    swings between more tracking and more collisions from one evaluation to the next; this
+    keeps the last swing from deciding the result."""
+    validation_episodes: int = 300
+    """Episodes per validation check (``keep_best``), on seeds disjoint from the test seeds.
+    [R] (tuned with the limit below, docs/model.md §7.3)"""
+    max_validation_collisions: float = 0.015
+    """Collision rate on the validation episodes above which a snapshot is not kept while one
+    below it exists. [R] (tuned, see docs/results, "Tuning for the quality target")"""
+    checkpoint_interval: int = 20_000
+    """Environment steps between resumable checkpoints."""
+    keep_checkpoints: int = 2
+    """Resumable checkpoints kept (older ones are deleted)."""
+    device: str = "cpu"
+    progress: bool = True
+    """Show a progress bar."""
+    labels: tuple[str, ...] = field(default=())
+    """Optional name per agent for the metrics (default: its algo)."""
+
+    def __post_init__(self) -> None:
+        seeds = self.seeds
+        if isinstance(seeds, str | bytes) or not hasattr(seeds, "__iter__") or not all(
+                isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+            raise ConfigError(f"TrainSettings.seeds must be a list of integers, got {seeds!r}")
+        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        if not isinstance(self.labels, tuple | list) or not all(
+                isinstance(x, str) for x in self.labels):
+            raise ConfigError(f"TrainSettings.labels must be a list of names, got {self.labels!r}")
+        object.__setattr__(self, "labels", tuple(self.labels))
+        if not isinstance(self.device, str):
+            raise ConfigError(f"TrainSettings.device must be a string, got {self.device!r}")
+        for name in ("progress", "keep_best"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"TrainSettings.{name} must be true or false, got "
+                                 f"{getattr(self, name)!r}")
+        for name in ("episodes", "eval_interval", "eval_episodes", "final_eval_episodes",
+                     "validation_episodes", "checkpoint_interval", "keep_checkpoints"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"TrainSettings.{name} must be a positive integer, got {value!r}")
+        if not self.seeds:
+            raise ConfigError("TrainSettings.seeds must hold at least one seed")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ConfigError(f"TrainSettings.seeds must be distinct, got {list(self.seeds)}")
+        c = self.max_validation_collisions
+        if isinstance(c, bool) or not isinstance(c, int | float) or not 0 <= c <= 1:
+            raise ConfigError(f"TrainSettings.max_validation_collisions must be a fraction in "
+                             f"[0, 1], got {c!r}")
+        if self.labels and len(self.labels) != len(self.seeds):
+            raise ConfigError(f"TrainSettings.labels needs one label per seed, got {self.labels}")
+
+    def validation_score(self, means: dict[str, np.ndarray]) -> np.ndarray:
+        """keep_best's ranking of snapshots from their validation means, (K,): the tracking
+        ratio (in [0, 1]) where the collision rate is acceptable, else -1 - collision rate."""
+        ok = means["collided"] <= self.max_validation_collisions
+        return np.where(ok, means["tracking_ratio"], -1.0 - means["collided"])

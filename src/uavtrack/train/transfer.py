@@ -1,0 +1,81 @@
+"""Transfer learning (docs/model.md §4.3): what a run takes over from an earlier one.
+
+Two kinds of carry-over, both used by ``uavtrack train --init`` and by curriculum stages:
+
+- :func:`load_init`: the networks of a saved policy (any of ``PARTS``: actor, critic, their
+  targets), agent k from agent k or every agent from a single one;
+- :func:`carry_over`: from the earlier run's last training checkpoint, what ``keep`` names:
+  ``optimizer`` (Adam moments and steps), ``replay`` (the buffers), ``noise_schedule`` (the
+  Gaussian episode index goes on from the earlier run's episode count).
+
+What is not taken over starts fresh.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from uavtrack.agents.actor_critic import ActorCritic
+from uavtrack.agents.state import OPTIM_PARTS
+from uavtrack.config import WorldConfig
+from uavtrack.errors import CheckpointError
+from uavtrack.train import checkpoint as ckpt
+from uavtrack.train.state import TrainingState
+
+KEEPABLE = ("optimizer", "replay", "noise_schedule")
+
+
+def load_init(learner: ActorCritic, init: ckpt.Checkpoint, parts: Sequence[str],
+              world: WorldConfig) -> None:
+    """Start ``learner`` from a saved policy: agent k from agent k, or all from a single one."""
+    meta = init.meta
+    ckpt.check_compatible(meta, {"obs_dim": world.obs_dim, "act_dim": 2,
+                                 "observation": world.observation,
+                                 "hidden": list(learner.configs[0].hidden),
+                                 "twin_critics": bool(learner.configs[0].twin_critics)},
+                          checkpoint=str(init.path))
+    tensors = init.tensors
+    n = int(meta.get("num_agents", 1))
+    if n != learner.num_agents:
+        if n != 1:
+            raise CheckpointError(
+                f"checkpoint {init.path} holds {n} agents but this run trains "
+                f"{learner.num_agents}: use as many seeds, or a single-agent checkpoint")
+        tensors = {name: t.expand(learner.num_agents, *t.shape[1:]).contiguous()
+                   for name, t in tensors.items()}
+    learner.load_state_dict(tensors, parts)
+
+
+def carry_over(learner: ActorCritic, previous: ckpt.Checkpoint, keep: Sequence[str]) -> int:
+    """Load what ``keep`` names from a previous run's training checkpoint into ``learner``;
+    returns the Gaussian schedule offset the new run starts from (0 unless
+    ``noise_schedule``)."""
+    state = TrainingState.load(previous)
+    k = int(state.policy.get("num_agents", -1))
+    if k != learner.num_agents:
+        raise CheckpointError(f"{previous.path} holds {k} agents, this run has "
+                              f"{learner.num_agents}")
+    if "optimizer" in keep:
+        learner.load_state_dict(state.networks, OPTIM_PARTS)
+    if "replay" in keep:
+        learner.buffer.load_state_dict(state.learner.replay)
+    if "noise_schedule" in keep:
+        p = state.progress
+        return p.noise_offset + int(p.episodes.max())
+    return 0
+
+
+def stage_sources(source_dir: Path, keep: Sequence[str]
+                  ) -> tuple[ckpt.Checkpoint, ckpt.Checkpoint | None]:
+    """The policy a stage starts from and, if ``keep`` asks for more, the training checkpoint
+    of the same run to carry it from."""
+    init = ckpt.load_checkpoint(source_dir / "policy")
+    if not keep:
+        return init, None
+    carry = ckpt.latest_good_checkpoint(source_dir / "checkpoints")
+    if carry is None:
+        raise CheckpointError(f"keep = {list(keep)} needs a training checkpoint in "
+                              f"{source_dir / 'checkpoints'}")
+    return init, carry
+
