@@ -30,10 +30,11 @@ test: $(STAMP)
 	$(BIN)/mypy src
 	$(BIN)/python -m pytest -q
 
-# Each benchmark prints PASS/FAIL lines for its targets (and exits 1 on a FAIL); run both anyway.
+# Each benchmark prints PASS/FAIL lines for its targets (and exits 1 on a FAIL); run all anyway.
 bench: $(STAMP)
 	-$(BIN)/python benchmarks/env_throughput.py
 	-$(BIN)/python benchmarks/train_throughput.py
+	-$(BIN)/python benchmarks/inference_latency.py
 
 clean:
 	rm -rf $(VENV) demo runs

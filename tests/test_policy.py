@@ -58,12 +58,12 @@ def test_export_and_numpy_actor_reproduce_the_torch_actor(run, obs, agent, tmp_p
     np.testing.assert_allclose(NumpyActor.load(tmp_path / "actor")(obs[agent][0]), expected[0],
                                rtol=0, atol=1e-6)
 
-    # The weights are in plain nn.Linear layout: torch.nn loads them as they are.
+    # The weights are the state dict of a plain nn.Sequential: torch.nn loads them as they are.
     weights = safetensors.numpy.load_file(tmp_path / "actor.safetensors")
+    assert sorted(weights) == ["0.bias", "0.weight", "2.bias", "2.weight", "4.bias", "4.weight"]
     net = nn.Sequential(nn.Linear(12, 32), nn.ReLU(), nn.Linear(32, 16), nn.ReLU(),
                         nn.Linear(16, 2), nn.Tanh())
-    net.load_state_dict({f"{2 * i}.{kind}": torch.from_numpy(weights[f"l{i}.{kind}"])
-                         for i in range(3) for kind in ("weight", "bias")})
+    net.load_state_dict({name: torch.from_numpy(w) for name, w in weights.items()})
     with torch.no_grad():
         np.testing.assert_allclose(net(torch.from_numpy(obs[agent])).numpy(), expected,
                                    rtol=0, atol=1e-6)

@@ -22,6 +22,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
+from uavtrack import __version__
 from uavtrack.config import TASKS
 from uavtrack.errors import ConfigError, CurriculumError, TrainingError, UavtrackError, UsageError
 from uavtrack.evaluation import TEST_SEED_OFFSET, VALIDATION_SEED_OFFSET
@@ -29,6 +30,7 @@ from uavtrack.evaluation import TEST_SEED_OFFSET, VALIDATION_SEED_OFFSET
 if TYPE_CHECKING:
     from uavtrack.config import WorldConfig
     from uavtrack.evaluation import Policy
+    from uavtrack.train.checkpoint import Checkpoint
 
 __all__ = ["UsageError", "build_parser", "main", "make_config"]
 
@@ -73,6 +75,19 @@ def _existing_file(text: str) -> Path:
     return path
 
 
+def _config_file(text: str) -> Path:
+    """A TOML file, or the name of a shipped condition set (e.g. 'field')."""
+    from uavtrack.config import CONDITIONS, conditions_path
+
+    path = Path(text)
+    if not path.is_file() and text in CONDITIONS:
+        return conditions_path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(
+            f"file {text!r} does not exist (shipped condition sets: {', '.join(CONDITIONS)})")
+    return path
+
+
 def _existing_path(text: str) -> Path:
     path = Path(text)
     if not path.exists():
@@ -81,7 +96,17 @@ def _existing_path(text: str) -> Path:
 
 
 def _policy_source(text: str) -> Path:
-    """An existing run or checkpoint path, or the word 'pursuit' (the guidance baseline)."""
+    """An existing run or checkpoint path, 'pretrained:NAME' (a shipped policy), or the word
+    'pursuit' (the guidance baseline)."""
+    from uavtrack import pretrained
+
+    if pretrained.is_pretrained(text):
+        name = text.removeprefix(pretrained.PREFIX)
+        if name not in pretrained.NAMES:
+            raise argparse.ArgumentTypeError(
+                f"unknown pretrained policy {text!r}; shipped: "
+                f"{', '.join(pretrained.PREFIX + n for n in pretrained.NAMES)}")
+        return Path(text)
     return Path(text) if text == "pursuit" else _existing_path(text)
 
 
@@ -98,6 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="UAV maneuvering-target tracking with DDPG, MN-DDPG, TD3 and transfer "
                     "learning by task decomposition.",
     )
+    parser.add_argument("--version", action="version", version=f"uavtrack {__version__}",
+                        help="print the package version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
                                 parser_class=_Parser)
     tasks = sorted(TASKS)
@@ -127,11 +154,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", type=_existing_path, default=None,
                    help="start from a saved policy (a run directory or its policy.json): "
                         "actor, critic and targets")
-    p.add_argument("--config", type=_existing_file, default=None,
-                   help="TOML file with [world], [learner] and [train] tables of overrides")
+    p.add_argument("--config", type=_config_file, default=None,
+                   help="TOML file with [world], [learner] and [train] tables of overrides, "
+                        "or a shipped condition set: 'field'")
     p.add_argument("--resume", type=_existing_path, default=None, metavar="RUN_DIR",
-                   help="continue an interrupted run from its last good checkpoint "
-                        "(all other options are taken from the run's config.json)")
+                   help="continue an interrupted run from its last good checkpoint; one "
+                        "stopped before its first checkpoint starts again (all other options "
+                        "are taken from the run's config.json)")
     p.add_argument("--force", action="store_true",
                    help="write into --out even if it holds another run (its files are replaced)")
     p.add_argument("--eval-interval", type=_positive_int, default=None,
@@ -144,15 +173,20 @@ def build_parser() -> argparse.ArgumentParser:
                         "evaluation: the one that tracks best among those that collide rarely "
                         "enough ([train] validation_episodes, max_validation_collisions) "
                         "(default: the last weights)")
+    p.add_argument("--tensorboard", action="store_true", default=None,
+                   help="also log live metrics for TensorBoard under RUN_DIR/tensorboard, one "
+                        "run per agent (needs the tensorboard package; [train] tensorboard; "
+                        "with --resume: from the checkpoint on) (default: off)")
     p.add_argument("--device", default=None, help="torch device, e.g. cpu or cuda (default: cpu)")
     p.add_argument("--threads", type=_positive_int, default=None,
-                   help="torch CPU threads (default: torch's choice)")
+                   help="torch CPU threads (default: 1; 2 helps only many seeds on an idle "
+                        "machine)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     p = sub.add_parser("evaluate", help="evaluate a saved policy on the fixed test seeds")
     p.add_argument("checkpoint", type=_policy_source,
-                   help="a run directory, its policy.json, or 'pursuit' for the classical "
-                        "guidance baseline")
+                   help="a run directory, its policy.json, a curriculum directory (its final "
+                        "stage), or 'pursuit' for the classical guidance baseline")
     p.add_argument("--task", choices=tasks, default=None,
                    help="task (default: the task the policy was trained on)")
     p.add_argument("--episodes", type=_positive_int, default=100,
@@ -162,9 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: %(default)s, the fixed test set; validation episodes use "
                         f"{VALIDATION_SEED_OFFSET}+, training worlds the run's own seeds)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.add_argument("--config", type=_existing_file, default=None,
+    p.add_argument("--config", type=_config_file, default=None,
                    help="TOML file whose [world] table changes the test world (e.g. wind, "
-                        "sensor noise, more obstacles)")
+                        "sensor noise, more obstacles), or a shipped condition set: 'field'")
 
     p = sub.add_parser("plot", help="learning curves and a test episode of a run (PNG)")
     p.add_argument("run_dir", type=_existing_path, help="run directory")
@@ -175,9 +209,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="the main job: sub-task 1 -> N1 -> sub-task 2 -> N2 -> final task")
     p.add_argument("--config", type=_existing_file, default=None,
                    help="curriculum TOML (default: the shipped presets/curriculum.toml)")
-    p.add_argument("--preset", choices=("curriculum", "quick"), default="curriculum",
+    p.add_argument("--preset", choices=("curriculum", "quick", "field"), default="curriculum",
                    help="shipped curriculum to run when --config is not given; 'quick' is a "
-                        "few-minute first run (default: %(default)s)")
+                        "few-minute first run, 'field' trains a policy robust to the field "
+                        "conditions (default: %(default)s)")
     p.add_argument("--seeds", type=_seed_list, default=None,
                    help="override the curriculum's seeds: '0,1,2' or '0-4'")
     p.add_argument("--out", type=Path, default=None,
@@ -186,11 +221,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="continue an interrupted curriculum (finished stages are skipped)")
     p.add_argument("--force", action="store_true",
                    help="write into --out even if it holds another run")
-    p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
+    p.add_argument("--tensorboard", action="store_true",
+                   help="also log live metrics for TensorBoard, one run per stage and agent "
+                        "under OUT/<stage>/tensorboard (needs the tensorboard package; "
+                        "[train] tensorboard): tensorboard --logdir OUT")
+    p.add_argument("--threads", type=_positive_int, default=None,
+                   help="torch CPU threads (default: 1; 2 helps only many seeds on an idle "
+                        "machine)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    p = sub.add_parser("reproduce", help="the paper's experiments E1-E4 (figures and tables)")
-    p.add_argument("experiment", choices=("e1", "e2", "e3", "e4", "all"))
+    p = sub.add_parser("reproduce", help="the paper's experiments E1-E4 and E5, robustness "
+                                         "(figures and tables)")
+    p.add_argument("experiment", choices=("e1", "e2", "e3", "e4", "e5", "all"),
+                   help="e1-e4: the paper's experiments; e5: robustness (docs/model.md §8); "
+                        "all: e1-e4")
     p.add_argument("--seeds", type=_positive_int, default=5,
                    help="training seeds per learner (default: %(default)s)")
     p.add_argument("--out", type=Path, default=Path("runs/reproduce"),
@@ -201,14 +245,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transfer-algos", default="mn-ddpg,td3",
                    help="learners that E4 trains through the whole curriculum "
                         "(default: %(default)s)")
-    p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
+    p.add_argument("--threads", type=_positive_int, default=None,
+                   help="torch CPU threads (default: 1; 2 helps only many seeds on an idle "
+                        "machine)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    p = sub.add_parser("export", help="write one agent's actor for onboard use (NumPy only)")
-    p.add_argument("checkpoint", type=_existing_path, help="a run directory or its policy.json")
+    p = sub.add_parser("export", help="write one agent's actor for onboard use (NumPy or ONNX)")
+    p.add_argument("checkpoint", type=_policy_source,
+                   help="a run directory, its policy.json, or pretrained:NAME")
     p.add_argument("--agent", type=int, default=0, help="agent index (default: 0)")
     p.add_argument("--out", type=Path, default=Path("actor"),
-                   help="output stem: writes STEM.safetensors and STEM.json (default: actor)")
+                   help="output stem: writes STEM.safetensors (or STEM.onnx) and STEM.json "
+                        "(default: actor)")
+    p.add_argument("--format", choices=("safetensors", "onnx"), default="safetensors",
+                   help="safetensors: nn.Sequential state dict for NumpyActor or torch; onnx: "
+                        "an ONNX model for onnxruntime, needs the onnx extra "
+                        "(default: %(default)s)")
     return parser
 
 
@@ -269,12 +321,18 @@ def _check_out(out: Path, force: bool) -> None:
                          "continue it with --resume, or pass --force to overwrite")
 
 
+DEFAULT_THREADS = 1
+"""Torch threads of a training command unless --threads says otherwise. The networks are tiny:
+a second thread gains little even alone (measured: benchmarks/concurrency.py,
+benchmarks/train_throughput.py), and several runs side by side with one thread per core each
+spin against each other, 9-17x slower (issue 14)."""
+
+
 def _set_threads(threads: int | None) -> None:
     """Torch settings for training: the thread count and a speed-up that keeps results exact."""
     import torch
 
-    if threads is not None:
-        torch.set_num_threads(threads)
+    torch.set_num_threads(threads if threads is not None else DEFAULT_THREADS)
     # oneDNN is slower than the default kernels for these tiny layers (about 9% per update).
     # torch annotates this module attribute as its descriptor (ContextProp); it takes a bool.
     torch.backends.mkldnn.enabled = False  # type: ignore[assignment]
@@ -312,11 +370,20 @@ def cmd_train(args: argparse.Namespace) -> int:
         learners = [make_config(LearnerConfig, c, where) for c in config["learners"]]
         if not isinstance(config["train"], dict):
             raise ConfigError(f"{where}: 'train' must be a table")
-        settings = make_config(TrainSettings, {**config["train"], "progress": not args.no_progress},
-                               where)
+        saved = {**config["train"], "progress": not args.no_progress}
+        if args.tensorboard:  # logging can be switched on for the rest of a run
+            saved["tensorboard"] = True
+        settings = make_config(TrainSettings, saved, where)
         _check_device(settings.device, where)
         extra = {k: v for k, v in config.items() if k not in _RUN_CONFIG_KEYS}
-        result = train(run_dir, world, learners, settings, resume=True, extra_config=extra)
+        # Stopped before its first checkpoint: the whole run again, as its config.json says.
+        restart = ckpt.latest_good_checkpoint(run_dir / "checkpoints", "ckpt-*") is None
+        init = _restart_init(run_dir, config) if restart else None
+        if restart:
+            print(f"{run_dir}: no usable checkpoint (stopped before the first); starting the run "
+                  "again from its config.json")
+        result = train(run_dir, world, learners, settings, init=init, resume=not restart,
+                       extra_config=extra)
         _print_final(result)
         return 0
 
@@ -328,7 +395,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     # Precedence: command-line option, then the --config [train] table, then the default.
     train_over = {"episodes": 300, "seeds": [0], **overrides.get("train", {})}
     for key in ("episodes", "seeds", "eval_interval", "checkpoint_interval", "keep_best",
-                "device"):
+                "tensorboard", "device"):
         if getattr(args, key) is not None:
             train_over[key] = getattr(args, key)
     settings = make_config(TrainSettings, {**train_over, "progress": not args.no_progress},
@@ -364,6 +431,20 @@ def _run_config(run_dir: Path) -> dict[str, Any]:
     return config
 
 
+def _restart_init(run_dir: Path, config: dict[str, Any]) -> Checkpoint | None:
+    """The ``--init`` policy of a run to start again (None if it had none); a curriculum
+    stage is refused, as its start (transfer, carried state) belongs to its curriculum."""
+    from uavtrack.policy import resolve_policy_path
+    from uavtrack.train import checkpoint as ckpt
+
+    if "stage" in config:
+        raise UsageError(f"{run_dir} is a curriculum stage without a usable checkpoint; "
+                         "continue its curriculum with 'uavtrack curriculum --resume'")
+    if not config.get("init"):
+        return None
+    return ckpt.load_checkpoint(resolve_policy_path(config["init"]))
+
+
 def _print_final(result: Any) -> None:
     from uavtrack.report import format_table, metrics_table
 
@@ -396,9 +477,10 @@ def _evaluation_subject(args: argparse.Namespace
     task = args.task or run_cfg.get("task") or _table(run_cfg, "stage").get("task")
     if task is None:
         raise UsageError(f"{args.checkpoint}: cannot tell its task; pass --task")
+    # The policy's training world, but the task's own target and obstacles, and no training
+    # randomisation (the test conditions are what --config says); --config goes on top.
     trained = {k: v for k, v in _table(run_cfg, "world").items()
-               if k not in ("target_motion", "num_obstacles")}
-    # A world setting may come from the policy's run as well as from --config.
+               if k not in ("target_motion", "num_obstacles", "randomize")}
     where = f"world of {policy.path}" + (f" with {args.config}" if args.config else "")
     cfg = _world(task, {**trained, **overrides}, where)
     if cfg.obs_dim != policy.meta["obs_dim"]:
@@ -414,9 +496,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from uavtrack.evaluation import evaluate, test_seeds
+    from uavtrack.policy import curriculum_final_stage
     from uavtrack.report import format_table, metrics_table
 
     policy, cfg, k, source, algos = _evaluation_subject(args)
+    stage = curriculum_final_stage(args.checkpoint)  # None unless a curriculum directory
     seeds = test_seeds(args.episodes, args.first_seed)
     result = evaluate(policy, cfg, k, seeds)
     per_agent = result.agent_means()
@@ -428,9 +512,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                           "test_seeds": {"first": seeds[0], "count": len(seeds)},
                           "agents": algos,
                           "per_agent": {m: v.tolist() for m, v in per_agent.items()},
-                          "summary": summaries[algos[0]] if len(groups) == 1 else summaries},
+                          "summary": summaries[algos[0]] if len(groups) == 1 else summaries,
+                          **({"curriculum_stage": stage.name} if stage else {})},
                          indent=2))
     else:
+        if stage is not None:
+            print(f"{args.checkpoint} is a curriculum: evaluating its final stage '{stage.name}'")
         print(f"{source}: {k} agent(s) x {len(seeds)} test episodes "
               f"(seeds {seeds[0]}..{seeds[-1]}); across agents: mean, 95% bootstrap CI, IQM")
         for algo, rows in summaries.items():
@@ -463,9 +550,19 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
         if not saved.is_file():
             raise UsageError(f"{out} is not a curriculum run (no curriculum.json)")
         curriculum = parse_curriculum(_saved_curriculum_source(saved), str(saved))
+        if args.tensorboard:  # switched on for the stages still to run
+            curriculum = dataclasses.replace(
+                curriculum, train={**curriculum.train, "tensorboard": True})
     else:
         source = args.config or preset_path(args.preset)
         curriculum = load_curriculum(source, args.seeds)
+        if args.tensorboard:  # as a [train] key: every stage logs
+            curriculum = dataclasses.replace(
+                curriculum, train={**curriculum.train, "tensorboard": True})
+        if curriculum.train.get("tensorboard") is True:
+            from uavtrack.train.tensorboard import require_tensorboard
+
+            require_tensorboard()  # before the run directory is made
         name = "custom" if args.config else args.preset
         out = args.out or Path("runs") / f"curriculum-{name}"
         _check_out(out, args.force)
@@ -479,6 +576,8 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
         data = read_toml(source)
         if args.seeds is not None:
             data["seeds"] = args.seeds
+        if args.tensorboard:  # kept for --resume, as --seeds is
+            data["train"] = {**data.get("train", {}), "tensorboard": True}
         try:
             atomic_write_json(out / "curriculum.json", {"file": str(source), "source": data,
                                                         "resolved": curriculum.to_dict()})
@@ -528,9 +627,14 @@ def cmd_export(args: argparse.Namespace) -> int:
     if not 0 <= args.agent < policy.num_agents:
         raise UsageError(f"--agent must be in 0..{policy.num_agents - 1} ({policy.path} holds "
                          f"{policy.num_agents} agents), got {args.agent}")
-    card = export_actor(policy, args.agent, args.out)
-    print(f"wrote {card} and its weights; run them with "
-          f"uavtrack.policy.NumpyActor.load({str(card)!r})")
+    card = export_actor(policy, args.agent, args.out, format=args.format)
+    if args.format == "onnx":
+        model = card.with_suffix(".onnx")
+        print(f"wrote {model} and its card {card}; run it with "
+              f"onnxruntime.InferenceSession({str(model)!r}) (input 'obs', output 'action')")
+    else:
+        print(f"wrote {card} and its weights; run them with "
+              f"uavtrack.onboard.NumpyActor.load({str(card)!r})")
     return 0
 
 

@@ -25,7 +25,13 @@ TASKS: dict[str, dict[str, Any]] = {
     "obstacles": {"target_motion": "random", "num_obstacles": 3},
 }
 TARGET_MOTIONS = ("cv", "ct", "random")
-OBSERVATION_MODES = {"paper": 12, "relative": 14}
+OBSERVATION_MODES = {"paper": 12, "relative": 14, "estimated": 15}
+ESTIMATORS = ("none", "imm")
+# Fields that [world.randomize] may draw per episode (all are used only at reset or through
+# per-world values set there).
+RANDOMIZABLE = ("wind_speed", "gust_intensity", "gnss_noise", "gnss_bias", "distance_noise",
+                "bearing_noise", "miss_probability", "beam_noise", "beam_dropout",
+                "actuator_lag", "target_omega_max", "target_accel_max")
 
 
 @dataclass(frozen=True)
@@ -133,6 +139,46 @@ class WorldConfig:
     bearing_noise: float = 0.0
     """Standard deviation of Gaussian noise on the observed phi_rel [rad]."""
 
+    # --- disturbances and imperfect sensing (docs/model.md §8; all off by default) ---
+    gust_intensity: float = 0.0
+    """Gusts on top of the mean wind: standard deviation per axis of a first-order Gauss-Markov
+    process [m/s]."""
+    gust_time: float = 2.0
+    """Correlation time of the gusts [s]."""
+    gnss_noise: float = 0.0
+    """White noise on the UAV's own observed position, standard deviation per axis [m]."""
+    gnss_bias: float = 0.0
+    """Slowly drifting bias of the observed position: stationary standard deviation per axis of
+    a first-order Gauss-Markov process [m]."""
+    gnss_bias_time: float = 60.0
+    """Correlation time of the position bias [s]."""
+    miss_probability: float = 0.0
+    """Share of steps without a target measurement (missed detections), in [0, 1)."""
+    miss_burst: float = 1.0
+    """Mean length of a run of missed detections [steps] (two-state Gilbert-Elliott chain);
+    1 with miss_probability p gives runs of exactly one step."""
+    beam_noise: float = 0.0
+    """Standard deviation of Gaussian noise on each observed range reading [m]."""
+    beam_dropout: float = 0.0
+    """Probability per beam and step that a reading is lost (reads L_s: no return)."""
+    actuator_lag: float = 0.0
+    """Time constant of a first-order response of acceleration and yaw rate to their commands
+    [s]; 0: immediate."""
+    target_accel_max: float = 0.0
+    """Agile targets: each CV/CT segment of the random target also accelerates at a rate
+    uniform in +-this [m/s^2], its speed kept in [target_speed_min, target_speed_max]."""
+    target_speed_min: float = 10.0
+    """Lowest target speed of an accelerating target [m/s]."""
+    target_speed_max: float = 30.0
+    """Highest target speed of an accelerating target [m/s]."""
+    estimator: str = "none"
+    """'imm': an interacting-multiple-model filter estimates the target from the measurements
+    (info ``target_estimate``); observation 'estimated' turns it on too."""
+    randomize: dict[str, Any] = dataclasses.field(default_factory=dict, hash=False)
+    """Domain randomisation: field -> ``{low = a, high = b}`` (uniform) or a list of values
+    (one drawn uniformly), drawn per episode and world at reset from the world's generator.
+    Fields: see ``RANDOMIZABLE``."""
+
     def __post_init__(self) -> None:
         for name in ("sensor_angles_deg", "reward_weights"):
             value = getattr(self, name)
@@ -146,9 +192,21 @@ class WorldConfig:
     # Derived quantities used by the physics, kept here so they have one definition.
     @property
     def obs_dim(self) -> int:
-        # [x, y, v, phi_rel, D] + one reading per beam (+ 2 relative-velocity values).
+        # [x, y, v, phi_rel, D] + one reading per beam (+ 2 relative-velocity values, + 1
+        # estimate uncertainty).
         extra = OBSERVATION_MODES[self.observation] - OBSERVATION_MODES["paper"]
         return 5 + len(self.sensor_angles_deg) + extra
+
+    @property
+    def uses_estimator(self) -> bool:
+        return self.estimator == "imm" or self.observation == "estimated"
+
+    def upper(self, name: str) -> float:
+        """The largest value field ``name`` takes in any episode (its randomize bound)."""
+        value = float(getattr(self, name))
+        if name in self.randomize:
+            return max(value, *randomize_bounds(name, self.randomize[name]))
+        return value
 
     @property
     def v_mid(self) -> float:
@@ -198,10 +256,12 @@ def _type_problem(type_name: str, value: Any) -> str | None:
 
 _POSITIVE = ("dt", "uav_speed0", "v_max", "a_max", "omega_max", "target_speed", "segment_min",
              "sensor_range", "detection_range", "eligible_distance", "position_scale",
-             "target_distance_min")
+             "target_distance_min", "gust_time", "gnss_bias_time", "target_speed_min")
 _NON_NEGATIVE = ("v_min", "target_omega_max", "obstacle_radius_min", "obstacle_gap",
                  "obstacle_lateral", "obstacle_along_min", "xi1", "xi2", "wind_speed",
-                 "distance_noise", "bearing_noise", "uav_heading_spread_deg",
+                 "distance_noise", "bearing_noise", "gust_intensity", "gnss_noise",
+                 "gnss_bias", "beam_noise", "actuator_lag", "target_accel_max",
+                 "uav_heading_spread_deg",
                  "target_bearing_spread_deg", "target_heading_spread_deg", "num_obstacles")
 
 # Checks between fields, in order: (field named in the error, is_bad(config), why). ``why`` is
@@ -237,6 +297,19 @@ _RULES: tuple[tuple[str, Callable[[WorldConfig], bool], str], ...] = (
      f"must be one of {TARGET_MOTIONS}"),
     ("observation", lambda c: c.observation not in OBSERVATION_MODES,
      f"must be one of {tuple(OBSERVATION_MODES)}"),
+    ("estimator", lambda c: c.estimator not in ESTIMATORS, f"must be one of {ESTIMATORS}"),
+    ("miss_probability", lambda c: not 0.0 <= c.miss_probability < 1.0, "must be in [0, 1)"),
+    ("miss_burst", lambda c: c.miss_burst < 1.0, "must be >= 1 (steps)"),
+    ("miss_burst", lambda c: c.miss_probability / (1.0 - c.miss_probability) > c.miss_burst,
+     "must be >= miss_probability / (1 - miss_probability) = "
+     "{c.miss_probability}/(1 - {c.miss_probability}) for a Gilbert-Elliott chain"),
+    ("beam_dropout", lambda c: not 0.0 <= c.beam_dropout <= 1.0, "must be in [0, 1]"),
+    ("target_speed_max", lambda c: c.target_speed_max < c.target_speed_min,
+     "must be >= target_speed_min={c.target_speed_min}"),
+    ("target_speed", lambda c: c.target_accel_max > 0
+     and not c.target_speed_min <= c.target_speed <= c.target_speed_max,
+     "must lie in [target_speed_min, target_speed_max] = [{c.target_speed_min}, "
+     "{c.target_speed_max}] when target_accel_max > 0"),
 )
 
 
@@ -255,6 +328,66 @@ def _validate(c: WorldConfig) -> None:
     for name, is_bad, why in _RULES:
         if is_bad(c):
             _fail(c, name, why.format(c=c))
+    _validate_randomize(c)
+
+
+def _validate_randomize(c: WorldConfig) -> None:
+    """Each [world.randomize] entry: a RANDOMIZABLE field with a valid range or list; every
+    value it can draw must give a valid config."""
+    if not isinstance(c.randomize, dict):
+        raise ConfigError(f"WorldConfig.randomize must be a table, got {c.randomize!r}")
+    for name, spec in c.randomize.items():
+        where = f"WorldConfig.randomize.{name}"
+        if name not in RANDOMIZABLE:
+            raise ConfigError(f"{where}: cannot be randomised; allowed: {list(RANDOMIZABLE)}")
+        values = randomize_bounds(name, spec)
+        for v in values:
+            try:
+                changes: dict[str, Any] = {"randomize": {}, name: v}
+                dataclasses.replace(c, **changes)
+            except ConfigError as e:
+                raise ConfigError(f"{where}: the value {v!r} is invalid: {e}") from None
+
+
+def randomize_bounds(name: str, spec: Any) -> list[float]:
+    """The extreme values a randomize entry can draw (checking its form): [low, high] of a
+    range, or every value of a list."""
+    where = f"WorldConfig.randomize.{name}"
+
+    def number(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+    if isinstance(spec, dict):
+        if set(spec) != {"low", "high"} or not all(number(spec[k]) for k in ("low", "high")):
+            raise ConfigError(f"{where} must be {{low = number, high = number}} or a list of "
+                              f"numbers, got {spec!r}")
+        if spec["low"] > spec["high"]:
+            raise ConfigError(f"{where}: low {spec['low']} > high {spec['high']}")
+        return [float(spec["low"]), float(spec["high"])]
+    if isinstance(spec, list | tuple) and spec and all(number(v) for v in spec):
+        return [float(v) for v in spec]
+    raise ConfigError(f"{where} must be {{low = number, high = number}} or a non-empty list of "
+                      f"numbers, got {spec!r}")
+
+
+CONDITIONS = ("field",)
+"""Shipped condition sets (``presets/conditions/<name>.toml``), e.g. ``--config field``."""
+
+
+def conditions_path(name: str) -> Path:
+    """The TOML file of a shipped condition set."""
+    from importlib import resources
+
+    if name not in CONDITIONS:
+        raise ConfigError(f"unknown condition set {name!r}; shipped: {list(CONDITIONS)}")
+    return Path(str(resources.files("uavtrack") / "presets" / "conditions" / f"{name}.toml"))
+
+
+def conditions(name: str) -> dict[str, Any]:
+    """The [world] fields of a shipped condition set."""
+    from uavtrack.io import read_toml
+
+    return dict(read_toml(conditions_path(name))["world"])
 
 
 def world_config(task: str | None = None, **overrides: Any) -> WorldConfig:

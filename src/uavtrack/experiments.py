@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from uavtrack import robustness
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import world_config
@@ -147,7 +148,10 @@ def curriculum_report(curriculum: Curriculum, out: str | Path) -> Path:
         cells = [final_means[m], *([last_means[m]] if last_rows else []), float(baseline[m][0])]
         lines.append(f"| {m} | " + " | ".join(f"{c:.3f}" for c in cells)
                      + f" | {targets.get(m, '')} |")
-    lines.append("")
+    lines += ["", *_targets_note(curriculum),
+              "Learning curves: the mean across seeds of each seed's moving average over 20 "
+              "episodes; the band is mean ± 1.96 sd/√n, a normal-approximation 95% interval "
+              "of that mean, which with few seeds is wide and only a rough guide.", ""]
     offset = 0
     for stage in curriculum.stages:
         stage_dir = out / stage.name
@@ -168,6 +172,18 @@ def curriculum_report(curriculum: Curriculum, out: str | Path) -> Path:
                   f"Final policy of the stage on {curriculum.eval_episodes} test episodes, "
                   "across seeds (mean, 95% bootstrap CI, IQM):", "", table, ""]
     return atomic_write_text(out / "report.md", "\n".join(lines))
+
+
+def _targets_note(curriculum: Curriculum) -> list[str]:
+    """A paragraph for a curriculum shorter than the full one: not meant to reach the targets."""
+    full = load_curriculum(preset_path("curriculum"))
+    if sum(s.episodes for s in curriculum.stages) >= sum(s.episodes for s in full.stages):
+        return []
+    return [f"The targets are what the full curriculum (`presets/curriculum.toml`: "
+            f"{len(full.seeds)} seeds, "
+            + " + ".join(str(s.episodes) for s in full.stages) + " episodes) is meant to reach. "
+            "This one trains " + " + ".join(str(s.episodes) for s in curriculum.stages)
+            + " episodes: a first look (as `--preset quick`), not meant to reach them.", ""]
 
 
 # --------------------------------------------------------------------------------- E1-E4
@@ -331,18 +347,20 @@ def _eval_curve(path: Path, label: str | None) -> tuple[list[np.ndarray], list[n
     return episodes, returns
 
 
-EXPERIMENTS = {"e1": e1, "e2": e2, "e3": e3, "e4": e4}
+PAPER_EXPERIMENTS = ["e1", "e2", "e3", "e4"]  # "all": the paper's; E5 (ours) on its own
+EXPERIMENTS = {"e1": e1, "e2": e2, "e3": e3, "e4": e4, "e5": robustness.e5}
 
 
 def run_experiments(which: str, out: str | Path, num_seeds: int = 5, scale: float = 1.0,
                     progress: bool = True,
                     transfer_algos: Sequence[str] = ("mn-ddpg", "td3")) -> list[Path]:
-    """Run E1-E4 (``which`` = "e1" ... "e4" or "all") into ``out``; returns the files written.
+    """Run E1-E5 (``which`` = "e1" ... "e5", or "all": E1-E4) into ``out``; returns the files
+    written.
 
     ``transfer_algos``: the learners E4 runs through the whole curriculum.
     """
     out = Path(out)
-    names = list(EXPERIMENTS) if which == "all" else [which]
+    names = PAPER_EXPERIMENTS if which == "all" else [which]
     written: list[Path] = []
     for name in names:
         extra = {"transfer_algos": tuple(transfer_algos)} if name == "e4" else {}

@@ -79,10 +79,12 @@ def plot_curves(
 ) -> Path:
     """Mean across seeds and a 95% band (normal approximation of the mean) for each curve.
 
-    ``curves[label]`` is (seeds, points).
+    ``curves[label]`` is (seeds, points). The legend says what the band is: with few seeds it
+    is wide and only a rough guide.
     """
     fig = Figure(figsize=(8, 4.5), dpi=100)
     ax = fig.subplots()
+    banded = False
     for label, values in curves.items():
         values = np.atleast_2d(np.asarray(values, dtype=float))
         values = smooth(values, window)
@@ -93,10 +95,14 @@ def plot_curves(
         (line,) = ax.plot(xs, mean, label=f"{label} (n={values.shape[0]})")
         if values.shape[0] > 1:
             ax.fill_between(xs, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+            banded = True
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel + (f" (moving avg {window})" if window > 1 else ""))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, title_fontsize=8, title=(
+        "line: mean across seeds; band: mean ± 1.96 sd/√n\n(95%, normal approximation; "
+        "rough with few seeds)"
+        if banded else None))
     if title:
         ax.set_title(title)
     fig.tight_layout()

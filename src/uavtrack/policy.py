@@ -1,14 +1,19 @@
 """Trained policies outside training: load for evaluation, export for an onboard computer.
 
 ``load_policy`` reads a ``policy`` checkpoint of a run (all its agents) as a callable
-obs (K, E, obs_dim) -> actions (K, E, 2). ``export_actor`` writes one agent's actor as plain
-``nn.Linear``-layout weights (safetensors) plus a JSON card with the observation layout and
-scaling; :class:`NumpyActor` runs it with NumPy alone, so the onboard side needs neither torch
-nor this package's training code.
+obs (K, E, obs_dim) -> actions (K, E, 2). ``export_actor`` writes one agent's actor as
+``torch.nn.Sequential``-layout weights (safetensors) or as an ONNX model, plus a JSON card with
+the observation layout and scaling. :class:`~uavtrack.onboard.NumpyActor` (re-exported here)
+runs the safetensors form with NumPy alone: it lives in :mod:`uavtrack.onboard`, which imports
+no torch, so the onboard side needs neither torch nor this package's training code.
 """
 
 from __future__ import annotations
 
+import inspect
+import json
+import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,18 +22,59 @@ import numpy as np
 import torch
 
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes
-from uavtrack.io import atomic_write_bytes, atomic_write_json, read_json
+from uavtrack.errors import UsageError
+from uavtrack.io import atomic_write_bytes, atomic_write_json
+from uavtrack.onboard import CARD_FORMAT, SEQUENTIAL_LAYOUT, NumpyActor, layer_names
 from uavtrack.train import checkpoint as ckpt
+
+__all__ = ["EXPORT_FORMATS", "ONNX_OPSET", "LoadedPolicy", "NumpyActor", "actor_layers",
+           "actor_sequential", "curriculum_final_stage", "export_actor", "load_policy",
+           "resolve_policy_path"]
+
+EXPORT_FORMATS = ("safetensors", "onnx")
+#: The ONNX opset of ``export_actor(..., format="onnx")``: fixed, so a file does not change with
+#: the torch version that wrote it (Gemm, Relu, Tanh are in every opset since 7).
+ONNX_OPSET = 17
 
 
 def resolve_policy_path(path: str | Path) -> Path:
-    """A run directory means its ``policy`` checkpoint; anything else is a checkpoint path."""
+    """A run directory means its ``policy`` checkpoint, a curriculum directory its final
+    stage's (:func:`curriculum_final_stage`), ``pretrained:NAME`` a shipped policy
+    (:mod:`uavtrack.pretrained`); anything else is a checkpoint path."""
+    from uavtrack import pretrained
+
+    if pretrained.is_pretrained(str(path)):
+        return pretrained.policy_stem(str(path))
     path = Path(path)
     if path.is_dir() and (path / "policy.json").exists():
         return path / "policy"
+    stage = curriculum_final_stage(path)
+    if stage is not None:
+        if not (stage / "policy.json").exists():
+            raise ckpt.CheckpointError(f"{path} is a curriculum whose final stage "
+                                       f"'{stage.name}' is not finished (no policy.json)")
+        return stage / "policy"
     if path.is_dir():
         raise ckpt.CheckpointError(f"{path} is a directory without policy.json: not a finished run")
     return path
+
+
+def curriculum_final_stage(path: str | Path) -> Path | None:
+    """The last stage's directory of a curriculum run (a directory with ``curriculum.json``
+    and no ``policy.json``, in the stage order of its ``resolved`` curriculum), else None."""
+    from uavtrack.io import read_json
+
+    path = Path(path)
+    record = path / "curriculum.json"
+    if not path.is_dir() or (path / "policy.json").exists() or not record.is_file():
+        return None
+    data = read_json(record, ckpt.CheckpointError)
+    resolved = data.get("resolved") if isinstance(data, dict) else None
+    stages = resolved.get("stages") if isinstance(resolved, dict) else None
+    last = stages[-1] if isinstance(stages, list) and stages else None
+    if not isinstance(last, dict) or not isinstance(last.get("name"), str):
+        raise ckpt.CheckpointError(f"{record}: no 'resolved' stages; not a curriculum run's record")
+    return path / last["name"]
 
 
 @dataclass
@@ -70,30 +116,42 @@ def load_policy(path: str | Path, expect: dict[str, Any] | None = None) -> Loade
     return LoadedPolicy(actor, meta, state.path)
 
 
-def export_actor(policy: LoadedPolicy, agent: int, out: str | Path) -> Path:
-    """Write agent ``agent``'s actor as ``<out>.safetensors`` + ``<out>.json``; returns the JSON."""
-    from safetensors.numpy import save
-
+def actor_layers(policy: LoadedPolicy, agent: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Agent ``agent``'s actor as (weight (out, in), bias (out,)) float32 arrays per layer."""
     if not 0 <= agent < policy.num_agents:
-        raise ValueError(f"agent must be in 0..{policy.num_agents - 1}, got {agent}")
-    out = Path(out)
-    single = policy.actor.agent(agent)
-    tensors = {}
-    for name, t in single.state_dict().items():
-        layer, kind = name.split(".")
-        array = t[0].numpy()
-        # nn.Linear layout: weight (out, in), bias (out,).
-        tensors[f"{layer}.{kind}"] = np.ascontiguousarray(array.T if kind == "weight" else array[0])
-    weights_path = out.with_name(out.name + ".safetensors")
-    atomic_write_bytes(weights_path, save(tensors))
+        raise UsageError(f"agent must be in 0..{policy.num_agents - 1}, got {agent}")
+    # "l0.weight" (1, in, out), "l0.bias" (1, 1, out), ...
+    state = policy.actor.agent(agent).state_dict()
+    return [(np.ascontiguousarray(state[f"l{i}.weight"][0].numpy().T),
+             np.ascontiguousarray(state[f"l{i}.bias"][0, 0].numpy()))
+            for i in range(len(policy.actor.sizes) - 1)]
+
+
+def actor_sequential(policy: LoadedPolicy, agent: int) -> torch.nn.Sequential:
+    """Agent ``agent``'s actor as ``nn.Sequential(Linear, ReLU, ..., Linear, Tanh)`` (eval mode,
+    no gradients): the module that the exported files describe."""
+    modules: list[torch.nn.Module] = []
+    for w, b in actor_layers(policy, agent):
+        linear = torch.nn.Linear(w.shape[1], w.shape[0])
+        with torch.no_grad():
+            linear.weight.copy_(torch.from_numpy(w))
+            linear.bias.copy_(torch.from_numpy(b))
+        modules += [linear, torch.nn.ReLU()]
+    modules[-1] = torch.nn.Tanh()
+    net = torch.nn.Sequential(*modules).eval()
+    net.requires_grad_(False)
+    return net
+
+
+def _card(policy: LoadedPolicy, agent: int) -> dict[str, Any]:
+    sizes = list(policy.actor.sizes)
     world = policy.meta.get("config", {}).get("world", {})
-    card = {
-        "format": "uavtrack-actor",
-        "layers": len(single.sizes) - 1,
-        "sizes": list(single.sizes),
+    return {
+        "format": CARD_FORMAT,
+        "layers": len(sizes) - 1,
+        "sizes": sizes,
         "activation": "relu",
         "output": "tanh",
-        "weights": weights_path.name,
         "observation": policy.meta.get("observation", "paper"),
         "observation_scaling": {k: world.get(k) for k in (
             "position_scale", "v_min", "v_max", "detection_range", "sensor_range",
@@ -102,32 +160,65 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path) -> Path:
         "source": {"checkpoint": str(policy.path), "agent": agent,
                    "seed": policy.meta.get("seeds", [None] * policy.num_agents)[agent]},
     }
+
+
+def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
+                 format: str = "safetensors") -> Path:
+    """Write agent ``agent``'s actor for onboard use; returns the card ``<out>.json``.
+
+    ``format="safetensors"`` writes ``<out>.safetensors``: the state dict of the
+    ``nn.Sequential`` of :func:`actor_sequential` ("0.weight" (out, in), "0.bias", "2.weight",
+    ...), which :class:`NumpyActor` and ``nn.Sequential.load_state_dict`` read as they are.
+    ``format="onnx"`` writes ``<out>.onnx`` (opset :data:`ONNX_OPSET`, input "obs" of shape
+    (batch, obs_dim) with a dynamic batch, output "action" (batch, act_dim); the card is also in
+    its metadata as "uavtrack_card"); it needs the ``onnx`` extra.
+    """
+    if format not in EXPORT_FORMATS:
+        raise UsageError(f"format must be one of {list(EXPORT_FORMATS)}, got {format!r}")
+    out = Path(out)
+    layers = actor_layers(policy, agent)
+    card = _card(policy, agent)
+    if format == "onnx":
+        onnx_path = out.with_name(out.name + ".onnx")
+        card["onnx"] = {"file": onnx_path.name, "opset": ONNX_OPSET, "input": "obs",
+                        "output": "action"}
+        atomic_write_bytes(onnx_path, _onnx_bytes(actor_sequential(policy, agent), card))
+    else:
+        from safetensors.numpy import save
+
+        tensors = {}
+        for i, (w, b) in enumerate(layers):
+            w_name, b_name = layer_names(i)
+            tensors[w_name], tensors[b_name] = w, b
+        weights_path = out.with_name(out.name + ".safetensors")
+        atomic_write_bytes(weights_path, save(tensors))
+        card["weights"] = weights_path.name
+        card["layout"] = SEQUENTIAL_LAYOUT
     return atomic_write_json(out.with_name(out.name + ".json"), card)
 
 
-class NumpyActor:
-    """An exported actor, run with NumPy only: ``NumpyActor.load(path)(obs) -> action``."""
-
-    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], card: dict[str, Any]):
-        self.layers = layers
-        self.card = card
-
-    @classmethod
-    def load(cls, path: str | Path) -> NumpyActor:
-        from safetensors.numpy import load_file
-
-        path = Path(path)
-        card_path = path if path.suffix == ".json" else path.with_name(path.name + ".json")
-        card = read_json(card_path, ckpt.CheckpointError)
-        if not isinstance(card, dict) or card.get("format") != "uavtrack-actor":
-            raise ckpt.CheckpointError(f"{card_path} is not an exported uavtrack actor")
-        tensors = load_file(card_path.with_name(card["weights"]))
-        layers = [(tensors[f"l{i}.weight"], tensors[f"l{i}.bias"]) for i in range(card["layers"])]
-        return cls(layers, card)
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = np.asarray(obs, dtype=np.float32)
-        for i, (w, b) in enumerate(self.layers):
-            x = x @ w.T + b
-            x = np.maximum(x, 0.0) if i < len(self.layers) - 1 else np.tanh(x)
-        return x
+def _onnx_bytes(net: torch.nn.Sequential, card: dict[str, Any]) -> bytes:
+    try:
+        import onnx
+    except ImportError:
+        raise UsageError("--format onnx needs the onnx package: pip install 'uavtrack[onnx]' "
+                         "(or pip install onnx)") from None
+    kwargs: dict[str, Any] = {}
+    if "dynamo" in inspect.signature(torch.onnx.export).parameters:
+        # The TorchScript exporter: exact for Linear/ReLU/Tanh, with no dependency past onnx
+        # (the torch.export one needs onnxscript); torch >= 2.9 warns that it is deprecated.
+        kwargs["dynamo"] = False
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", FutureWarning)
+        path = Path(tmp) / "actor.onnx"
+        torch.onnx.export(net, (torch.zeros(1, int(card["sizes"][0])),), path,
+                          input_names=["obs"], output_names=["action"],
+                          opset_version=ONNX_OPSET,
+                          dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}}, **kwargs)
+        model = onnx.load(path)
+    model.producer_name = "uavtrack"
+    entry = model.metadata_props.add()
+    entry.key, entry.value = "uavtrack_card", json.dumps(card, sort_keys=True)
+    onnx.checker.check_model(model)
+    return bytes(model.SerializeToString())

@@ -91,10 +91,13 @@ def plot_run(run_dir: str | Path, window: int = 20) -> list[Path]:
             curves_by_label(run_dir / "metrics.csv", "return"), run_dir / "learning_curve.png",
             title=f"training: {run_dir.name}", window=window))
     if (run_dir / "eval.csv").exists():
+        evals = run_dir / "eval.csv"
+        # Every agent is evaluated at the same env steps: the first agent's are the x axis.
+        steps = {label: s[0] for label, s in curves_by_label(evals, "env_step", "env_step").items()}
         written.append(plot_curves(
-            curves_by_label(run_dir / "eval.csv", "eval_return", x="env_step"),
-            run_dir / "eval_curve.png", ylabel="evaluation return", xlabel="evaluation",
-            title=f"deterministic evaluation: {run_dir.name}", window=1))
+            curves_by_label(evals, "eval_return", x="env_step"),
+            run_dir / "eval_curve.png", ylabel="evaluation return", xlabel="environment step",
+            title=f"deterministic evaluation: {run_dir.name}", window=1, x=steps))
     if (run_dir / "policy.json").exists():
         policy = load_policy(run_dir)
         cfg = _run_world(config, run_dir / "config.json")

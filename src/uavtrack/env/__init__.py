@@ -8,15 +8,22 @@ ENV_IDS = {
     "maneuver": "uavtrack/Maneuver-v0",
     "obstacles": "uavtrack/ManeuverObstacles-v0",
 }
+# The final task under a shipped condition set (docs/model.md §8.3).
+CONDITION_IDS = {"field": ("obstacles", "uavtrack/ManeuverObstaclesField-v0")}
 
-__all__ = ["ENV_IDS", "UAVTrackingEnv", "UAVTrackingVectorEnv", "register_envs"]
+__all__ = ["CONDITION_IDS", "ENV_IDS", "UAVTrackingEnv", "UAVTrackingVectorEnv", "register_envs"]
 
 
 def register_envs() -> None:
     """Register the three task ids with Gymnasium (done on ``import uavtrack``)."""
     import gymnasium as gym
 
-    for task, env_id in ENV_IDS.items():
+    from uavtrack.config import conditions
+
+    ids = [(env_id, {"task": task}) for task, env_id in ENV_IDS.items()]
+    ids += [(env_id, {"task": task, **conditions(name)})
+            for name, (task, env_id) in CONDITION_IDS.items()]
+    for env_id, kwargs in ids:
         if env_id in gym.registry:
             continue
         gym.register(
@@ -24,5 +31,5 @@ def register_envs() -> None:
             entry_point="uavtrack.env.tracking_env:UAVTrackingEnv",
             vector_entry_point="uavtrack.env.vector_env:UAVTrackingVectorEnv",
             max_episode_steps=400,
-            kwargs={"task": task},
+            kwargs=kwargs,
         )

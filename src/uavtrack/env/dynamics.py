@@ -58,6 +58,37 @@ def target_step(target: np.ndarray, turn_rate: np.ndarray, dt: float) -> np.ndar
     return new
 
 
+def accelerating_target_step(target: np.ndarray, turn_rate: np.ndarray, accel: np.ndarray,
+                             dt: float, speed_min: float, speed_max: float) -> np.ndarray:
+    """Agile targets: the speed changes first (clipped to [speed_min, speed_max]), then the
+    target moves on the exact arc of the step at that speed (:func:`target_step`)."""
+    moved = target.copy()
+    speed = np.maximum(target[:, SPEED] + accel * dt, speed_min, out=moved[:, SPEED])
+    np.minimum(speed, speed_max, out=speed)
+    return target_step(moved, turn_rate, dt)
+
+
+def sample_accelerations(rng: np.random.Generator, cfg: WorldConfig, count: int) -> np.ndarray:
+    """Agile targets: one acceleration per segment of the schedule, uniform in
+    +-target_accel_max (drawn at reset, after the turn schedule)."""
+    return rng.uniform(-cfg.target_accel_max, cfg.target_accel_max, count)
+
+
+def accelerating_target_path(target0: np.ndarray, seg_end: np.ndarray, rates: np.ndarray,
+                             accels: np.ndarray, steps: int, cfg: WorldConfig) -> np.ndarray:
+    """:func:`target_path` of an agile target: states (steps + 1, 4), step by step."""
+    path = np.empty((steps + 1, 4))
+    path[0] = target0
+    state = target0[None, :].copy()
+    for k in range(steps):
+        segment = min(int(np.searchsorted(seg_end, k, side="right")), len(seg_end) - 1)
+        state = accelerating_target_step(state, rates[segment:segment + 1],
+                                         accels[segment:segment + 1], cfg.dt,
+                                         cfg.target_speed_min, cfg.target_speed_max)
+        path[k + 1] = state[0]
+    return path
+
+
 def sample_turn_schedule(
     rng: np.random.Generator, cfg: WorldConfig
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -4,15 +4,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import matplotlib
-
-matplotlib.use("Agg", force=False)  # no display needed; 'human' mode switches to a GUI backend
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
+# The object-oriented API only (Figure + its own Agg canvas): importing this module neither
+# picks nor changes the user's matplotlib backend; pyplot is imported for render_mode="human"
+# alone, where it opens a window with whatever backend the user has.
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
 
 
 def draw_world(
@@ -24,13 +23,17 @@ def draw_world(
     readings: Sequence[float] | np.ndarray | None = None,
     eligible_distance: float | None = None,
 ) -> None:
-    """Draw tracks (K, >=3 columns x, y, heading), obstacles (M, 3) and, optionally, the beams."""
-    for cx, cy, r in obstacles:
-        ax.add_patch(Circle((cx, cy), r, color="tab:red", alpha=0.35, lw=0))
+    """Draw tracks (K, >=3 columns x, y, heading), obstacles (M, 3) and, optionally, the beams.
+
+    Every kind of mark has a legend label (``ax.legend()`` lists them); nothing else changes.
+    """
+    for i, (cx, cy, r) in enumerate(obstacles):
+        ax.add_patch(Circle((cx, cy), r, color="tab:red", alpha=0.35, lw=0,
+                            label="obstacle" if i == 0 else None))
         ax.add_patch(Circle((cx, cy), r, fill=False, color="tab:red", lw=1))
     ax.plot(target_track[:, 0], target_track[:, 1], "-", color="tab:orange", lw=1.5, label="target")
     ax.plot(uav_track[:, 0], uav_track[:, 1], "-", color="tab:blue", lw=1.5, label="UAV")
-    ax.plot(uav_track[0, 0], uav_track[0, 1], "o", color="tab:blue", ms=4)
+    ax.plot(uav_track[0, 0], uav_track[0, 1], "o", color="tab:blue", ms=4, label="start")
     ax.plot(target_track[0, 0], target_track[0, 1], "o", color="tab:orange", ms=4)
     x, y, heading = uav_track[-1, :3]
     if readings is not None:
@@ -40,9 +43,10 @@ def draw_world(
     ax.annotate("", xy=(x + 15 * np.cos(heading), y + 15 * np.sin(heading)), xytext=(x, y),
                 arrowprops={"arrowstyle": "->", "color": "tab:blue"})
     tx, ty = target_track[-1, :2]
-    ax.plot(tx, ty, "*", color="tab:orange", ms=10)
+    ax.plot(tx, ty, "*", color="tab:orange", ms=10, label="target at the end")
     if eligible_distance is not None:
-        ax.add_patch(Circle((tx, ty), eligible_distance, fill=False, ls=":", color="tab:orange"))
+        ax.add_patch(Circle((tx, ty), eligible_distance, fill=False, ls=":", color="tab:orange",
+                            label=f"D_e = {eligible_distance:g} m"))
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -67,6 +71,8 @@ def new_figure(size: tuple[float, float] = (6.0, 6.0), dpi: int = 80) -> tuple[F
 
 def show_human(fig: Figure, state: dict) -> None:
     """Show ``fig`` in a window, reusing it across frames (``state`` keeps the window)."""
+    import matplotlib.pyplot as plt
+
     if "window" not in state:
         plt.ion()
         state["window"] = plt.figure(figsize=fig.get_size_inches())

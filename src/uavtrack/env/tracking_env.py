@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import gymnasium as gym
@@ -75,12 +76,21 @@ _DOC = r"""UAV tracking of a (maneuvering) ground target with obstacle avoidance
     ## Episode end
     Terminated on collision (closer to an obstacle centre than its radius) or when the target is
     lost (D > L_T). Truncated after `max_steps` ({c.max_steps} steps of {c.dt:g} s, the fuel
-    limit).
+    limit); `gym.make(id, max_episode_steps=N)` sets `max_steps = N` as well.
 
     ## Info
     `uav`, `target` ([x, y, heading, speed]), `distance`, `phi_rel`, `tracking` (D <= D_e),
     `obstacles` ((n, 3) rows [cx, cy, r]), `collided`, `lost`, `step`, and on `step` also
-    `reward_terms` (unweighted `track`, `course`, `steady`, `safety`).
+    `reward_terms` (unweighted `track`, `course`, `steady`, `safety`); `target_measurement`
+    ([range, bearing] as measured, NaN on a missed detection), `uav_position_measured`, and
+    with the estimator `target_estimate` ([x, y, vx, vy]) and `target_estimate_cov_trace`.
+
+    ## Disturbances
+    Off by default: gusts, GNSS error, range/bearing noise, missed detections, beam noise and
+    dropouts, actuator lag, agile targets, domain randomisation, and the IMM target estimator
+    with observation ``"estimated"`` ({obs_dim_estimated} values), all WorldConfig fields
+    (docs/model.md §8); `uavtrack/ManeuverObstaclesField-v0` is the final task under the
+    "field" conditions.
 
     ## Arguments
     `task` ("cv", "maneuver", "obstacles"), `config` (a :class:`WorldConfig`), `render_mode`, and
@@ -96,6 +106,7 @@ def _doc() -> str:
         c=c, w=c.reward_weights, n_beams=len(beams), last_beam=4 + len(beams),
         beams=f"{beams[0]:g}..{beams[-1]:g}", obs_dim=c.obs_dim,
         obs_dim_relative=c.replace(observation="relative").obs_dim,
+        obs_dim_estimated=c.replace(observation="estimated").obs_dim,
         n_obstacles=TASKS["obstacles"]["num_obstacles"])
 
 
@@ -109,8 +120,13 @@ class UAVTrackingEnv(gym.Env):
         task: str | None = "obstacles",
         config: WorldConfig | None = None,
         render_mode: str | None = None,
+        max_episode_steps: int | None = None,
         **overrides: Any,
     ) -> None:
+        if max_episode_steps is None:
+            max_episode_steps = _time_limit_of_make()
+        if max_episode_steps is not None:  # as the vector env: the world ends episodes there
+            overrides.setdefault("max_steps", max_episode_steps)
         if config is None:
             config = world_config(task, **overrides)
         elif overrides:
@@ -179,6 +195,27 @@ class UAVTrackingEnv(gym.Env):
             import matplotlib.pyplot as plt
 
             plt.close(self._window.pop("window"))
+
+
+def _time_limit_of_make() -> int | None:
+    """The ``max_episode_steps`` of the ``gymnasium.make`` call now constructing this env, if any.
+
+    ``gym.make`` keeps that argument for its ``TimeLimit`` wrapper and does not pass it to the
+    environment, whose world would still end every episode at ``max_steps`` (and draw its turn
+    schedule for that many steps). It is read from ``make``'s frame (the class is its own
+    creator, so ``make`` calls ``__init__`` directly); anything else, -1 included, is None.
+    """
+    from gymnasium.envs.registration import make
+
+    frame = sys._getframe(1)
+    for _ in range(4):  # _time_limit_of_make <- __init__ (<- a subclass's __init__) <- make
+        frame = frame.f_back  # type: ignore[assignment]
+        if frame is None:
+            return None
+        if frame.f_code is make.__code__:
+            value = frame.f_locals.get("max_episode_steps")
+            return value if isinstance(value, int) and value > 0 else None
+    return None
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:

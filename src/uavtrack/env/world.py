@@ -4,16 +4,28 @@
 :class:`~uavtrack.env.vector_env.UAVTrackingVectorEnv` holds N; both delegate here, so a batch
 of worlds is exactly N single worlds. Everything random in an episode is drawn at reset from
 that world's generator, so ``step`` has no random draws and no Python loop over worlds.
+
+The disturbances of docs/model.md §8 (gusts, GNSS error, missed detections, beam noise and
+dropouts, actuator lag, agile targets, domain randomisation) are each off unless their
+WorldConfig field is set; a disturbance that is off draws nothing and changes nothing.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
-from uavtrack.config import WorldConfig
+from uavtrack.config import WorldConfig, randomize_bounds
+from uavtrack.env import disturbances as dist
 from uavtrack.env.dynamics import (
     HEADING,
     SPEED,
+    accelerating_target_path,
+    accelerating_target_step,
+    sample_accelerations,
     sample_turn_schedule,
     schedule_length,
     scheduled_turn_rate,
@@ -25,6 +37,17 @@ from uavtrack.env.dynamics import (
 from uavtrack.env.reward import reward_terms, total_reward
 from uavtrack.env.sensors import collided, place_obstacles, range_readings
 
+if TYPE_CHECKING:
+    from uavtrack.estimation import IMMTracker
+
+# The arrays that hold a world's state (checkpoints save them; everything else is derived).
+STATE_ARRAYS = ("uav", "target", "obstacles", "wind", "seg_end", "turn_rates", "obs_noise",
+                "steps", "distance", "phi_rel", "readings", "collided", "lost")
+DISTURBANCE_ARRAYS = ("gust", "gust_drive", "gnss_bias", "gnss_drive", "position", "missing",
+                      "miss_u", "miss_enter", "miss_leave", "beam_noise", "beam_lost",
+                      "observed_readings", "actuator", "lag_alpha", "target_accels",
+                      "measured")
+
 
 class TrackingWorld:
     """Arrays of N worlds: ``uav`` and ``target`` are (N, 4) rows [x, y, heading, speed]."""
@@ -34,19 +57,48 @@ class TrackingWorld:
         self.n = num_worlds
         self.angles = np.asarray(cfg.sensor_angles)
         segments = schedule_length(cfg)
-        self.uav = np.zeros((num_worlds, 4))
-        self.target = np.zeros((num_worlds, 4))
-        self.obstacles = np.zeros((num_worlds, cfg.num_obstacles, 3))
-        self.wind = np.zeros((num_worlds, 2))
-        self.seg_end = np.zeros((num_worlds, segments), dtype=np.int64)
-        self.turn_rates = np.zeros((num_worlds, segments))
-        self.obs_noise = np.zeros((num_worlds, cfg.max_steps + 1, 2))
-        self.steps = np.zeros(num_worlds, dtype=np.int64)
-        self.distance = np.zeros(num_worlds)
-        self.phi_rel = np.zeros(num_worlds)
-        self.readings = np.full((num_worlds, len(self.angles)), cfg.sensor_range)
-        self.collided = np.zeros(num_worlds, dtype=bool)
-        self.lost = np.zeros(num_worlds, dtype=bool)
+        n, t, b = num_worlds, cfg.max_steps + 1, len(self.angles)
+        self.uav = np.zeros((n, 4))
+        self.target = np.zeros((n, 4))
+        self.obstacles = np.zeros((n, cfg.num_obstacles, 3))
+        self.wind = np.zeros((n, 2))
+        self.seg_end = np.zeros((n, segments), dtype=np.int64)
+        self.turn_rates = np.zeros((n, segments))
+        self.obs_noise = np.zeros((n, t, 2))
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.distance = np.zeros(n)
+        self.phi_rel = np.zeros(n)
+        self.readings = np.full((n, b), cfg.sensor_range)
+        self.collided = np.zeros(n, dtype=bool)
+        self.lost = np.zeros(n, dtype=bool)
+        self._rows = np.arange(n)
+
+        # Disturbances: a process that can never be on gets zero-length noise rows.
+        self.gusty = cfg.upper("gust_intensity") > 0
+        self.gnss_on = cfg.upper("gnss_noise") > 0 or cfg.upper("gnss_bias") > 0
+        self.misses = cfg.upper("miss_probability") > 0
+        self.noisy_beams = cfg.upper("beam_noise") > 0 or cfg.upper("beam_dropout") > 0
+        self.lagged = cfg.upper("actuator_lag") > 0
+        self.agile = cfg.upper("target_accel_max") > 0
+        self.gust_phi = dist.gauss_markov_factor(cfg.dt, cfg.gust_time)
+        self.gnss_phi = dist.gauss_markov_factor(cfg.dt, cfg.gnss_bias_time)
+        self.gust = np.zeros((n, 2))
+        self.gust_drive = np.zeros((n, t if self.gusty else 0, 2))
+        self.gnss_bias = np.zeros((n, 2))
+        self.gnss_drive = np.zeros((n, t if self.gnss_on else 0, 4))  # bias drive, white noise
+        self.position = np.zeros((n, 2))  # the UAV's own observed position
+        self.missing = np.zeros(n, dtype=bool)
+        self.miss_u = np.zeros((n, t if self.misses else 0))
+        self.miss_enter = np.zeros(n)
+        self.miss_leave = np.ones(n)
+        self.beam_noise = np.zeros((n, t if self.noisy_beams else 0, b))
+        self.beam_lost = np.zeros((n, t if self.noisy_beams else 0, b), dtype=bool)
+        self.observed_readings = self.readings.copy()
+        self.actuator = np.zeros((n, 2))  # acceleration and yaw rate as the airframe responds
+        self.lag_alpha = np.ones(n)
+        self.target_accels = np.zeros((n, segments if self.agile else 0))
+        self.measured = np.zeros((n, 2))  # [D, phi_rel] as last measured (held through misses)
+        self.tracker = _make_tracker(cfg, n) if cfg.uses_estimator else None
         self.obs_high = self._observation_bound()
         self._obs_low = -self.obs_high
 
@@ -54,45 +106,102 @@ class TrackingWorld:
     def reset_world(self, i: int, rng: np.random.Generator, sense: bool = True) -> None:
         """Draw a new episode for world ``i`` (model §1.4) from ``rng``; ``sense=False`` leaves
         the readings, distance and flags to a later :meth:`_sense` (batched resets)."""
-        cfg = self.cfg
+        cfg = self._episode_config(rng) if self.cfg.randomize else self.cfg
         heading = np.deg2rad(rng.uniform(-cfg.uav_heading_spread_deg, cfg.uav_heading_spread_deg))
         self.uav[i] = (0.0, 0.0, heading, cfg.uav_speed0)
-        dist = rng.uniform(cfg.target_distance_min, cfg.target_distance_max)
+        dist_ = rng.uniform(cfg.target_distance_min, cfg.target_distance_max)
         bearing = heading + np.deg2rad(
             rng.uniform(-cfg.target_bearing_spread_deg, cfg.target_bearing_spread_deg))
         t_heading = wrap_angle(heading + np.deg2rad(
             rng.uniform(-cfg.target_heading_spread_deg, cfg.target_heading_spread_deg)))
-        self.target[i] = (dist * np.cos(bearing), dist * np.sin(bearing), t_heading,
+        self.target[i] = (dist_ * np.cos(bearing), dist_ * np.sin(bearing), t_heading,
                           cfg.target_speed)
         seg_end, rates = sample_turn_schedule(rng, cfg)
         self.seg_end[i], self.turn_rates[i] = seg_end, rates
+        if self.agile:
+            self.target_accels[i] = sample_accelerations(rng, cfg, len(rates))
         if cfg.num_obstacles > 0:
-            # The target's path, step by step, as far as obstacles may lie along it.
-            horizon = round(cfg.obstacle_along_max / (cfg.target_speed * cfg.dt))
-            path = target_path(self.target[i], seg_end, rates, horizon, cfg.dt)
-
-            def target_at(metres: float) -> np.ndarray:
-                return path[min(round(metres / (cfg.target_speed * cfg.dt)), horizon)]
-
-            self.obstacles[i] = place_obstacles(rng, cfg, self.uav[i, :2], target_at)
+            self.obstacles[i] = place_obstacles(rng, cfg, self.uav[i, :2], self._path_of(i, cfg))
         # Optional disturbances draw only when switched on, so the default stream is unchanged.
         if cfg.wind_speed > 0:
             w_dir = rng.uniform(-np.pi, np.pi)
             self.wind[i] = cfg.wind_speed * np.array([np.cos(w_dir), np.sin(w_dir)])
+        elif self.cfg.randomize:
+            self.wind[i] = 0.0
         if cfg.distance_noise > 0 or cfg.bearing_noise > 0:
             self.obs_noise[i] = rng.standard_normal((cfg.max_steps + 1, 2)) * (
                 cfg.distance_noise, cfg.bearing_noise)
+        elif self.cfg.randomize:
+            self.obs_noise[i] = 0.0
+        self._draw_disturbances(i, rng, cfg)
         self.steps[i] = 0
         self.collided[i] = False
         self.lost[i] = False
         if sense:
-            self._sense(np.array([i]))
+            self._sense(np.array([i]), new_episode=True)
+
+    def _path_of(self, i: int, cfg: WorldConfig) -> Callable[[float], np.ndarray]:
+        """target_at(metres): the target's state after driving that far (obstacle placement)."""
+        if not self.agile:
+            horizon = round(cfg.obstacle_along_max / (cfg.target_speed * cfg.dt))
+            path = target_path(self.target[i], self.seg_end[i], self.turn_rates[i], horizon,
+                               cfg.dt)
+
+            def target_at(metres: float) -> np.ndarray:
+                return path[min(round(metres / (cfg.target_speed * cfg.dt)), horizon)]
+
+            return target_at
+        horizon = round(cfg.obstacle_along_max / (cfg.target_speed_min * cfg.dt))
+        path = accelerating_target_path(self.target[i], self.seg_end[i], self.turn_rates[i],
+                                        self.target_accels[i], horizon, cfg)
+        driven = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(path[:, :2], axis=0).T))))
+
+        def target_at_agile(metres: float) -> np.ndarray:
+            return path[min(int(np.searchsorted(driven, metres)), horizon)]
+
+        return target_at_agile
+
+    def _episode_config(self, rng: np.random.Generator) -> WorldConfig:
+        """Domain randomisation: this episode's values of the [world.randomize] fields."""
+        drawn: dict[str, Any] = {"randomize": {}}
+        for name, spec in self.cfg.randomize.items():
+            if isinstance(spec, dict):
+                lo, hi = randomize_bounds(name, spec)
+                drawn[name] = float(rng.uniform(lo, hi))
+            else:
+                drawn[name] = float(spec[int(rng.integers(len(spec)))])
+        return dataclasses.replace(self.cfg, **drawn)
+
+    def _draw_disturbances(self, i: int, rng: np.random.Generator, cfg: WorldConfig) -> None:
+        """Noise rows of the episode's gusts, position error, detections and beams, drawn in
+        that order (each only when it can be on); actuator and detection-chain parameters."""
+        t = cfg.max_steps + 1
+        if self.gusty:
+            self.gust[i] = cfg.gust_intensity * rng.standard_normal(2)  # stationary start
+            self.gust_drive[i] = dist.gauss_markov_drive(self.gust_phi, cfg.gust_intensity,
+                                                         rng.standard_normal((t, 2)))
+        if self.gnss_on:
+            self.gnss_bias[i] = cfg.gnss_bias * rng.standard_normal(2)
+            white = rng.standard_normal((t, 4))
+            self.gnss_drive[i, :, :2] = dist.gauss_markov_drive(self.gnss_phi, cfg.gnss_bias,
+                                                                white[:, :2])
+            self.gnss_drive[i, :, 2:] = cfg.gnss_noise * white[:, 2:]
+        if self.misses:
+            self.miss_u[i] = rng.random(t)
+            self.miss_enter[i], self.miss_leave[i] = dist.gilbert_elliott_rates(
+                cfg.miss_probability, cfg.miss_burst)
+        if self.noisy_beams:
+            self.beam_noise[i] = cfg.beam_noise * rng.standard_normal((t, len(self.angles)))
+            self.beam_lost[i] = rng.random((t, len(self.angles))) < cfg.beam_dropout
+        self.missing[i] = False  # the target is in sight when the episode starts
+        self.actuator[i] = 0.0
+        self.lag_alpha[i] = dist.lag_alpha(cfg.dt, cfg.actuator_lag)
 
     def reset_worlds(self, worlds: np.ndarray, rngs: list[np.random.Generator]) -> None:
         """:meth:`reset_world` for each index in ``worlds`` (with ``rngs[i]``), sensing once."""
         for i in worlds:
             self.reset_world(int(i), rngs[i], sense=False)
-        self._sense(np.asarray(worlds, dtype=np.int64))
+        self._sense(np.asarray(worlds, dtype=np.int64), new_episode=True)
 
     # ------------------------------------------------------------------- step
     def step(
@@ -107,21 +216,43 @@ class TrackingWorld:
         u = np.minimum(np.maximum(action, -1.0), 1.0)  # np.clip, without its Python wrapper
         accel, yaw_rate = u[:, 0] * cfg.a_max, u[:, 1] * cfg.omega_max
         prev_distance = self.distance.copy()
+        k = np.minimum(self.steps, cfg.max_steps)  # this step's row of the noise
 
-        self.uav = uav_step(self.uav, accel, yaw_rate, self.wind, cfg)
+        response_accel, response_yaw = accel, yaw_rate
+        if self.lagged:  # the airframe follows its commands with a first-order lag
+            self.actuator = dist.first_order_lag(self.actuator, np.stack([accel, yaw_rate], 1),
+                                                 self.lag_alpha[:, None])
+            response_accel, response_yaw = self.actuator[:, 0], self.actuator[:, 1]
+        wind = self.wind
+        if self.gusty:
+            self.gust = self.gust_phi * self.gust + self.gust_drive[self._rows, k]
+            wind = wind + self.gust
+        self.uav = uav_step(self.uav, response_accel, response_yaw, wind, cfg)
         turn = scheduled_turn_rate(self.seg_end, self.turn_rates, self.steps)
-        self.target = target_step(self.target, turn, cfg.dt)
+        if self.agile:
+            target_accel = scheduled_turn_rate(self.seg_end, self.target_accels, self.steps)
+            self.target = accelerating_target_step(self.target, turn, target_accel, cfg.dt,
+                                                   cfg.target_speed_min, cfg.target_speed_max)
+        else:
+            self.target = target_step(self.target, turn, cfg.dt)
+        if self.gnss_on:
+            self.gnss_bias = self.gnss_phi * self.gnss_bias + self.gnss_drive[self._rows, k, :2]
+        if self.misses:
+            self.missing = dist.gilbert_elliott_step(self.missing, self.miss_u[self._rows, k],
+                                                     self.miss_enter, self.miss_leave)
         self.steps += 1
-        self._sense(slice(None))
+        self._sense(slice(None), new_episode=False)
 
+        # The steady-flight term weighs the commanded acceleration (the policy's effort).
         terms = reward_terms(self.distance, prev_distance, self.phi_rel, accel, self.readings,
                              self.collided, cfg)
         terminated = self.collided | self.lost
         truncated = (self.steps >= cfg.max_steps) & ~terminated
         return total_reward(terms, cfg), terms, terminated, truncated
 
-    def _sense(self, idx: np.ndarray | slice) -> None:
-        """Distance, bearing, sensor readings, collision and loss after a reset or a step."""
+    def _sense(self, idx: np.ndarray | slice, new_episode: bool) -> None:
+        """Distance, bearing, sensor readings, collision and loss after a reset or a step, then
+        what the UAV measures of them."""
         uav, target = self.uav[idx], self.target[idx]
         dx, dy = target[:, 0] - uav[:, 0], target[:, 1] - uav[:, 1]
         self.distance[idx] = np.hypot(dx, dy)
@@ -130,21 +261,69 @@ class TrackingWorld:
                                             self.angles, self.cfg.sensor_range)
         self.collided[idx] = collided(uav[:, :2], self.obstacles[idx])
         self.lost[idx] = self.distance[idx] > self.cfg.detection_range
+        rows = self._rows[idx]
+        self._measure(rows)
+        if self.tracker is not None:
+            self._estimate(rows, new_episode)
+
+    def _measure(self, rows: np.ndarray) -> None:
+        """The UAV's measurements in ``rows``: target range and bearing (noisy, held through
+        missed detections), its own position (GNSS), the range readings (noise, dropouts)."""
+        cfg = self.cfg
+        k = np.minimum(self.steps[rows], cfg.max_steps)
+        noise = self.obs_noise[rows, k]
+        fresh = np.stack([np.maximum(self.distance[rows] + noise[:, 0], 0.0),
+                          wrap_angle(self.phi_rel[rows] + noise[:, 1])], axis=1)
+        if self.misses:
+            fresh = np.where(self.missing[rows, None], self.measured[rows], fresh)
+        self.measured[rows] = fresh
+        self.position[rows] = self.uav[rows, :2]
+        if self.gnss_on:
+            self.position[rows] += self.gnss_bias[rows] + self.gnss_drive[rows, k, 2:]
+        if self.noisy_beams:
+            noisy = np.minimum(np.maximum(self.readings[rows] + self.beam_noise[rows, k], 0.0),
+                               cfg.sensor_range)
+            self.observed_readings[rows] = np.where(self.beam_lost[rows, k], cfg.sensor_range,
+                                                    noisy)
+        else:
+            self.observed_readings[rows] = self.readings[rows]
+
+    def _estimate(self, rows: np.ndarray, new_episode: bool) -> None:
+        """Feed the measurements of ``rows`` to the target estimator."""
+        assert self.tracker is not None
+        z, cov = self._target_fix(rows)
+        if new_episode:
+            self.tracker.reset(rows, z, cov)
+            return
+        z[self.missing[rows]] = np.nan  # missed detection: the estimate coasts
+        self.tracker.step(z, cov)
+
+    def _target_fix(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The measured target position in world coordinates, from the observed UAV position,
+        its heading and the measured range and bearing, with its covariance."""
+        from uavtrack.estimation import polar_to_cartesian
+
+        cfg = self.cfg
+        return polar_to_cartesian(
+            self.position[rows], self.uav[rows, HEADING], self.measured[rows, 0],
+            self.measured[rows, 1], _sensor_std(cfg.distance_noise, 0.5),
+            _sensor_std(cfg.bearing_noise, np.deg2rad(0.5)),
+            _sensor_std(float(np.hypot(cfg.gnss_noise, cfg.gnss_bias)), 0.1))
 
     # ------------------------------------------------------------ observation
     def observation(self) -> np.ndarray:
         """(N, obs_dim) float32 observation of model §3.1, clipped to the observation space."""
         cfg = self.cfg
-        noise = self.obs_noise[np.arange(self.n), np.minimum(self.steps, cfg.max_steps)]
-        distance = np.maximum(self.distance + noise[:, 0], 0.0)
-        phi_rel = wrap_angle(self.phi_rel + noise[:, 1])
+        distance, phi_rel = self.measured[:, 0], self.measured[:, 1]
+        if cfg.observation == "estimated":
+            distance, phi_rel, rel_velocity, sigma = self._estimated_geometry()
         n_beams = self.readings.shape[1]
         obs = np.empty((self.n, self.obs_high.shape[0]))  # float64 first, then one cast
-        np.divide(self.uav[:, :2], cfg.position_scale, out=obs[:, :2])
+        np.divide(self.position, cfg.position_scale, out=obs[:, :2])
         obs[:, 2] = (self.uav[:, SPEED] - cfg.v_mid) / cfg.v_half
         obs[:, 3] = phi_rel / np.pi
         obs[:, 4] = distance / cfg.detection_range
-        np.divide(self.readings, cfg.sensor_range, out=obs[:, 5 : 5 + n_beams])
+        np.divide(self.observed_readings, cfg.sensor_range, out=obs[:, 5 : 5 + n_beams])
         if cfg.observation == "relative":
             # Target velocity minus UAV velocity, in the UAV's body frame, over v_max.
             h = self.uav[:, HEADING]
@@ -154,26 +333,48 @@ class TrackingWorld:
                    - self.uav[:, SPEED] * np.sin(h))
             obs[:, 5 + n_beams] = (np.cos(h) * rvx + np.sin(h) * rvy) / cfg.v_max
             obs[:, 6 + n_beams] = (-np.sin(h) * rvx + np.cos(h) * rvy) / cfg.v_max
+        elif cfg.observation == "estimated":
+            obs[:, 5 + n_beams : 7 + n_beams] = rel_velocity / cfg.v_max
+            obs[:, 7 + n_beams] = sigma / (sigma + cfg.eligible_distance)
         obs = obs.astype(np.float32)
         np.maximum(obs, self._obs_low, out=obs)  # np.clip, without its Python wrapper
         return np.minimum(obs, self.obs_high, out=obs)
 
+    def _estimated_geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """From the estimate: distance and bearing seen from the observed UAV position, the
+        target's velocity relative to the UAV in the body frame, and the position std [m]."""
+        assert self.tracker is not None
+        est, cov = self.tracker.x, self.tracker.P
+        h, v = self.uav[:, HEADING], self.uav[:, SPEED]
+        dx, dy = est[:, 0] - self.position[:, 0], est[:, 1] - self.position[:, 1]
+        rvx, rvy = est[:, 2] - v * np.cos(h), est[:, 3] - v * np.sin(h)
+        rel = np.stack([np.cos(h) * rvx + np.sin(h) * rvy, -np.sin(h) * rvx + np.cos(h) * rvy], 1)
+        sigma = np.sqrt(np.maximum(cov[:, 0, 0] + cov[:, 1, 1], 0.0))
+        return np.hypot(dx, dy), wrap_angle(np.arctan2(dy, dx) - h), rel, sigma
+
     def _observation_bound(self) -> np.ndarray:
         cfg = self.cfg
-        reach = (cfg.v_max + cfg.wind_speed) * cfg.dt * cfg.max_steps / cfg.position_scale
-        step_d = (cfg.v_max + cfg.target_speed + cfg.wind_speed) * cfg.dt
+        wind = cfg.upper("wind_speed") + 4 * cfg.upper("gust_intensity")
+        reach = (cfg.v_max + wind) * cfg.dt * cfg.max_steps / cfg.position_scale
+        reach += 6 * (cfg.upper("gnss_noise") + cfg.upper("gnss_bias")) / cfg.position_scale
+        target_speed = cfg.target_speed_max if self.agile else cfg.target_speed
+        step_d = (cfg.v_max + target_speed + wind) * cfg.dt
         max_d = (cfg.detection_range + step_d) / cfg.detection_range
-        if cfg.distance_noise > 0:
-            max_d += 6 * cfg.distance_noise / cfg.detection_range
+        if cfg.upper("distance_noise") > 0:
+            max_d += 6 * cfg.upper("distance_noise") / cfg.detection_range
+        if cfg.observation == "estimated":
+            max_d = max(max_d, 2.0)  # an estimate coasting through misses may stray further
         high = [reach, reach, 1.0, 1.0, max_d] + [1.0] * len(self.angles)
         if cfg.observation == "relative":
-            high += [(cfg.v_max + cfg.target_speed) / cfg.v_max] * 2
+            high += [(cfg.v_max + target_speed) / cfg.v_max] * 2
+        elif cfg.observation == "estimated":
+            high += [2.0, 2.0, 1.0]
         return np.array(high, dtype=np.float32)
 
     # ------------------------------------------------------------------- info
     def info(self) -> dict[str, np.ndarray]:
         """Per-world info arrays; the single environment takes row 0 of each."""
-        return {
+        info = {
             "uav": self.uav.copy(),
             "target": self.target.copy(),
             "distance": self.distance.copy(),
@@ -183,4 +384,46 @@ class TrackingWorld:
             "collided": self.collided.copy(),
             "lost": self.lost.copy(),
             "step": self.steps.copy(),
+            "target_measurement": np.where(self.missing[:, None], np.nan, self.measured),
+            "uav_position_measured": self.position.copy(),
         }
+        if self.tracker is not None:
+            info["target_estimate"] = self.tracker.x.copy()
+            p = self.tracker.P
+            info["target_estimate_cov_trace"] = p[:, 0, 0] + p[:, 1, 1]
+        return info
+
+    # ------------------------------------------------------------ checkpoints
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Copies of every array that holds the worlds' state (for checkpoints)."""
+        arrays = {n: np.array(getattr(self, n)) for n in (*STATE_ARRAYS, *DISTURBANCE_ARRAYS)}
+        if self.tracker is not None:
+            arrays.update({f"estimator.{n}": a for n, a in self.tracker.state().items()})
+        return arrays
+
+    def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """Restore :meth:`state_arrays`. A checkpoint from before the disturbances existed
+        lacks their arrays: their defaults stand and the measurements are recomputed."""
+        for n in STATE_ARRAYS:
+            getattr(self, n)[...] = arrays[n]
+        if all(n in arrays for n in DISTURBANCE_ARRAYS):
+            for n in DISTURBANCE_ARRAYS:
+                getattr(self, n)[...] = arrays[n]
+        else:
+            self._measure(self._rows)
+        if self.tracker is not None:
+            self.tracker.load_state({n.removeprefix("estimator."): a for n, a in arrays.items()
+                                     if n.startswith("estimator.")})
+
+
+def _sensor_std(value: float, floor: float) -> float:
+    """The standard deviation the estimator assumes: the configured one, at least ``floor``."""
+    return max(float(value), floor)
+
+
+def _make_tracker(cfg: WorldConfig, n: int) -> IMMTracker:
+    """The target estimator; its CT models turn at 0.8 x the largest target turn rate (tuned:
+    docs/model.md §8.2), at least its default 0.25 rad/s."""
+    from uavtrack.estimation import IMMTracker
+
+    return IMMTracker(n, cfg.dt, turn_rate=max(0.25, 0.8 * cfg.upper("target_omega_max")))

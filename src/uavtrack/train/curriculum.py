@@ -26,7 +26,7 @@ from uavtrack.train.settings import TrainSettings
 from uavtrack.train.trainer import TrainResult, train
 from uavtrack.train.transfer import KEEPABLE, stage_sources
 
-PRESETS = ("curriculum", "quick")
+PRESETS = ("curriculum", "quick", "field")
 _STAGE_KEYS = {"name", "task", "episodes", "algo", "init_from", "transfer", "keep", "keep_best",
                "learner", "world"}
 _TOP_KEYS = {"seeds", "algo", "eval_episodes", "learner", "world", "train", "stage"}

@@ -46,6 +46,9 @@ class TrainSettings:
     """Show a progress bar."""
     labels: tuple[str, ...] = field(default=())
     """Optional name per agent for the metrics (default: its algo)."""
+    tensorboard: bool = False
+    """Also write live metrics for TensorBoard under ``<run_dir>/tensorboard/``, one run per
+    agent (train/tensorboard.py; needs the tensorboard package). Results are the same."""
 
     def __post_init__(self) -> None:
         seeds = self.seeds
@@ -59,7 +62,7 @@ class TrainSettings:
         object.__setattr__(self, "labels", tuple(self.labels))
         if not isinstance(self.device, str):
             raise ConfigError(f"TrainSettings.device must be a string, got {self.device!r}")
-        for name in ("progress", "keep_best"):
+        for name in ("progress", "keep_best", "tensorboard"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"TrainSettings.{name} must be true or false, got "
                                  f"{getattr(self, name)!r}")

@@ -31,12 +31,7 @@ import torch
 
 from uavtrack.agents.actor_critic import ActorCritic
 from uavtrack.agents.state import PARTS, LearnerState
-from uavtrack.env.world import TrackingWorld
 from uavtrack.train import checkpoint as ckpt
-
-WORLD_ARRAYS = ("uav", "target", "obstacles", "wind", "seg_end", "turn_rates", "obs_noise",
-                "steps", "distance", "phi_rel", "readings", "collided", "lost")
-"""The arrays of a :class:`TrackingWorld` that hold its state (everything else is derived)."""
 
 KIND = "training-state"
 
@@ -86,7 +81,7 @@ class TrainingState:
     """``learner.state_dict(PARTS + OPTIM_PARTS)``."""
     learner: LearnerState
     world: dict[str, np.ndarray]
-    """``WORLD_ARRAYS`` of the training worlds."""
+    """``TrackingWorld.state_arrays()`` of the training worlds."""
     env_rngs: list[dict[str, Any]]
     """Each training world's generator state."""
     progress: Progress
@@ -156,20 +151,10 @@ class TrainingState:
         return cls(
             networks={n: t for n, t in tensors.items() if not n.startswith("best.")},
             learner=LearnerState.from_arrays(arrays, meta["learner_rngs"]),
-            world={n: arrays[f"world.{n}"] for n in WORLD_ARRAYS},
+            world=prefixed("world.", arrays),
             env_rngs=list(meta["env_rngs"]),
             progress=progress, best=best,
             policy={n: meta[n] for n in POLICY_META if n in meta})
-
-
-def world_arrays(world: TrackingWorld) -> dict[str, np.ndarray]:
-    """Copies of the world's state arrays."""
-    return {n: np.array(getattr(world, n)) for n in WORLD_ARRAYS}
-
-
-def load_world_arrays(world: TrackingWorld, arrays: dict[str, np.ndarray]) -> None:
-    for n in WORLD_ARRAYS:
-        getattr(world, n)[...] = arrays[n]
 
 
 # --- policy files -----------------------------------------------------------------------------

@@ -17,6 +17,8 @@ Run directory::
     policy.json/.safetensors   final actor, critic and targets of every agent (with
                          ``keep_best``: each agent's best snapshot on the validation seeds)
     final_eval.json      docs/model.md §5 metrics of that policy on the test seeds
+    tensorboard/         with ``tensorboard``: live metrics, one TensorBoard run per agent
+                         (train/tensorboard.py)
 """
 
 from __future__ import annotations
@@ -47,10 +49,14 @@ from uavtrack.train.state import (
     BestSnapshots,
     Progress,
     TrainingState,
-    load_world_arrays,
     policy_meta,
     save_policy,
-    world_arrays,
+)
+from uavtrack.train.tensorboard import (
+    TensorBoardLog,
+    noise_scale,
+    remove_events,
+    require_tensorboard,
 )
 from uavtrack.train.transfer import carry_over, load_init
 
@@ -126,6 +132,9 @@ class Trainer:
         self.returns = np.full((k, settings.episodes), np.nan)
         self._stop_requested = False
         self._flushed_at = 0.0
+        self.tb: TensorBoardLog | None = None  # settings.tensorboard: opened by start/restore
+        if settings.tensorboard:
+            require_tensorboard()  # before any work: a one-line error naming what to install
 
     # ------------------------------------------------------------------ public
     def start(self) -> None:
@@ -141,6 +150,9 @@ class Trainer:
         for path in stale:
             path.unlink(missing_ok=True)
         atomic_write_json(self.run_dir / "config.json", self.config)
+        remove_events(self.run_dir)
+        if self.settings.tensorboard:
+            self.tb = TensorBoardLog(self.run_dir, self.labels, self.settings.seeds)
         self.obs, _ = self.env.reset(seed=list(self.settings.seeds))
         self.learner.episode_start(self.active, self.episodes + self.noise_offset)
         self._evaluate()
@@ -170,6 +182,10 @@ class Trainer:
         finally:
             signal.signal(signal.SIGINT, previous)
             bar.close()
+            if self.tb is not None:
+                self.tb.flush()
+        if self.tb is not None:
+            self.tb.flush_losses(self.step)  # the last, shorter loss window
         if s.keep_best and self.step % s.eval_interval != 0:
             self._validate()  # the last weights are a candidate too
         self.metrics.flush()
@@ -204,6 +220,9 @@ class Trainer:
         final = evaluate(self.learner.policy_numpy, self.world_cfg, self.k, seeds)
         record["agents"] = self._agent_records(final.agent_means())
         atomic_write_json(self.run_dir / "final_eval.json", record)
+        if self.tb is not None:
+            self.tb.evaluation("final_eval", self.step, final.agent_means())
+            self.tb.close()
         return TrainResult(self.run_dir, self.returns.copy(), final, self.learner)
 
     def _agent_records(self, per_agent: dict[str, np.ndarray]) -> list[dict[str, Any]]:
@@ -219,6 +238,8 @@ class Trainer:
         it = learning_step(self.learner, self.env, self.obs, active, self.step + 1)
         self.step += 1
         self._guard(it.losses, active & self.learner.ready())
+        if self.tb is not None:
+            self.tb.losses(self.step, it.losses)
         self.stats.add(it.outcome, it.action, active)
         self.obs = it.obs
         return it.outcome.done & active
@@ -235,6 +256,9 @@ class Trainer:
                 int(metrics["collided"][i]), int(metrics["lost"][i]),
                 metrics["mean_abs_accel"][i], round(self.wall, 3),
             ])
+        if self.tb is not None:  # before episode_start: the noise scale of this episode
+            self.tb.episode(self.step, np.flatnonzero(finished), metrics,
+                            noise_scale(self.learner.noise))
         self.stats.clear(finished)
         self.episodes += finished
         self.active &= self.episodes < self.settings.episodes
@@ -259,6 +283,8 @@ class Trainer:
             self.evals.append([i, s.seeds[i], self.labels[i], self.step, int(self.episodes[i])]
                               + [float(means[m][i]) for m in METRICS])
         self.evals.flush()
+        if self.tb is not None:
+            self.tb.evaluation("eval", self.step, means)
         if s.keep_best:
             self._validate()
 
@@ -275,6 +301,8 @@ class Trainer:
                 [i, self.settings.seeds[i], self.labels[i], self.step, int(self.episodes[i])]
                 + [float(means[m][i]) for m in METRICS] + [int(better[i])])
         self.validations.flush()
+        if self.tb is not None:
+            self.tb.evaluation("validation", self.step, {**means, "score": score})
         if not better.any():
             return
         state = self.learner.state_dict(PARTS)
@@ -317,7 +345,7 @@ class Trainer:
         return TrainingState(
             networks=self.learner.state_dict(PARTS + OPTIM_PARTS),
             learner=learner_state(self.learner),
-            world=world_arrays(self.env.world),
+            world=self.env.world.state_arrays(),
             env_rngs=[ckpt.numpy_rng_state(g) for g in self.env.np_random_list],
             progress=Progress(
                 step=self.step, wall=self.wall, noise_offset=self.noise_offset,
@@ -354,7 +382,7 @@ class Trainer:
         self.learner.load_state_dict(state.networks, PARTS + OPTIM_PARTS)
         load_learner_state(self.learner, state.learner)
         self.best = state.best
-        load_world_arrays(self.env.world, state.world)
+        self.env.world.load_state_arrays(state.world)
         self.env.np_random_list[:] = [ckpt.restore_numpy_rng(s) for s in state.env_rngs]
         p = state.progress
         self.obs, self.episodes, self.active = p.obs.copy(), p.episodes.copy(), p.active.copy()
@@ -373,6 +401,9 @@ class Trainer:
         for row in self.metrics.rows:
             agent, episode = int(row[col["agent"]]), int(row[col["episode"]])
             self.returns[agent, episode] = float(row[col["return"]])
+        if self.settings.tensorboard:  # what was logged after the checkpoint is hidden
+            self.tb = TensorBoardLog(self.run_dir, self.labels, self.settings.seeds,
+                                     purge_step=self.step + 1)
 
 
 def _progress(total: int, done: int, enabled: bool) -> Any:

@@ -1,0 +1,170 @@
+"""Onboard inference with NumPy alone: an exported actor card and :class:`NumpyActor`.
+
+This module imports neither torch nor the training code, so an onboard computer needs only
+``numpy`` and ``safetensors`` for it (see the README, "Onboard inference"). ``uavtrack export``
+(:func:`uavtrack.policy.export_actor`) writes the two files it reads:
+
+- ``STEM.safetensors``: the weights in ``torch.nn.Sequential`` layout, the state dict of
+  ``Sequential(Linear, ReLU, Linear, ReLU, ..., Linear, Tanh)``: layer ``i`` is
+  ``f"{2 * i}.weight"`` (out, in) and ``f"{2 * i}.bias"`` (out,), float32;
+- ``STEM.json``: the card (:data:`CARD_FORMAT`): layer sizes, activations, the weights' file and
+  layout, the observation layout and scaling, the action scaling, where it came from.
+
+Cards written before the ``layout`` key existed name their layers ``l0.weight``, ``l0.bias``,
+... (same shapes); :meth:`NumpyActor.load` reads both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavtrack.errors import CheckpointError, UsageError
+from uavtrack.io import read_json
+
+__all__ = ["CARD_FORMAT", "SEQUENTIAL_LAYOUT", "NumpyActor", "card_path_of", "layer_names"]
+
+CARD_FORMAT = "uavtrack-actor"
+SEQUENTIAL_LAYOUT = "torch.nn.Sequential"
+
+
+def layer_names(i: int, layout: str | None = SEQUENTIAL_LAYOUT) -> tuple[str, str]:
+    """Weight and bias names of linear layer ``i``: ("2i.weight", "2i.bias") in the
+    ``nn.Sequential`` layout, ("li.weight", "li.bias") in the older cards (``layout`` None)."""
+    prefix = str(2 * i) if layout == SEQUENTIAL_LAYOUT else f"l{i}"
+    return f"{prefix}.weight", f"{prefix}.bias"
+
+
+def card_path_of(path: str | Path) -> Path:
+    """``STEM``, ``STEM.json`` -> ``STEM.json``."""
+    path = Path(path)
+    return path if path.suffix == ".json" else path.with_name(path.name + ".json")
+
+
+def _layers_from(tensors: Mapping[str, np.ndarray], card: Mapping[str, Any],
+                 where: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    layout = card.get("layout")
+    if layout not in (None, SEQUENTIAL_LAYOUT):
+        raise CheckpointError(f"{where}: unknown weight layout {layout!r}")
+    try:
+        sizes = [int(s) for s in card["sizes"]]
+        n = int(card["layers"])
+    except (KeyError, TypeError, ValueError):
+        raise CheckpointError(f"{where}: the card lacks its layer sizes") from None
+    if len(sizes) != n + 1 or n < 1:
+        raise CheckpointError(f"{where}: {n} layers do not fit sizes {sizes}")
+    layers = []
+    for i in range(n):
+        w_name, b_name = layer_names(i, layout)
+        if w_name not in tensors or b_name not in tensors:
+            raise CheckpointError(f"{where}: no tensors {w_name!r}/{b_name!r} "
+                                  f"(holds {sorted(tensors)})")
+        w, b = tensors[w_name], tensors[b_name]
+        if w.shape != (sizes[i + 1], sizes[i]) or b.shape != (sizes[i + 1],):
+            raise CheckpointError(f"{where}: layer {i} has weight {w.shape} and bias {b.shape}; "
+                                  f"the card's sizes {sizes} need {(sizes[i + 1], sizes[i])} "
+                                  f"and {(sizes[i + 1],)}")
+        layers.append((np.asarray(w, dtype=np.float32), np.asarray(b, dtype=np.float32)))
+    return layers
+
+
+class NumpyActor:
+    """An exported actor, run with NumPy only: ``NumpyActor.load(path)(obs) -> action``.
+
+    ``obs`` is one observation (obs_dim,) or a batch (..., obs_dim); the action has the same
+    leading shape and act_dim last. Everything is float32, as in torch. One observation goes
+    through buffers made once (``np.dot`` and in-place ufuncs with ``out=``), so a call makes no
+    temporary arrays but the returned one (or none, given ``out``).
+    """
+
+    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]],
+                 card: dict[str, Any]) -> None:
+        if not layers:
+            raise UsageError("NumpyActor needs at least one layer")
+        self.layers = [(np.ascontiguousarray(w, dtype=np.float32),
+                        np.ascontiguousarray(b, dtype=np.float32)) for w, b in layers]
+        self.card = card
+        self.obs_dim = int(self.layers[0][0].shape[1])
+        self.act_dim = int(self.layers[-1][0].shape[0])
+        # (in, out) copies: x (in,) @ w_t (in, out) is one contiguous gemv into a buffer.
+        steps = [(w, b, np.empty(w.shape[0], dtype=np.float32))
+                 for w, b in self.layers]
+        self._hidden, self._last = steps[:-1], steps[-1]
+        self._last_row = self._last[2].reshape(1, self.act_dim)
+        self._x = np.empty(self.obs_dim, dtype=np.float32)
+
+    @classmethod
+    def load(cls, path: str | Path) -> NumpyActor:
+        """Read ``STEM.json`` (or ``STEM``) and the weights it names."""
+        from safetensors import SafetensorError
+        from safetensors.numpy import load_file
+
+        card_path = card_path_of(path)
+        card = read_json(card_path, CheckpointError)
+        if not isinstance(card, dict) or card.get("format") != CARD_FORMAT:
+            raise CheckpointError(f"{card_path} is not an exported uavtrack actor")
+        weights = card.get("weights")
+        if isinstance(weights, str) and Path(weights).name != weights:
+            raise CheckpointError(f"{card_path}: weights must be a file name beside the card, "
+                                  f"got {weights!r}")
+        if not isinstance(weights, str):
+            onnx = card.get("onnx", {})
+            hint = (f"; it describes the ONNX model {onnx.get('file')!r}: run that with "
+                    "onnxruntime" if isinstance(onnx, dict) and onnx.get("file") else "")
+            raise CheckpointError(f"{card_path} names no safetensors weights{hint}")
+        weights_path = card_path.with_name(weights)
+        try:
+            tensors = load_file(weights_path)
+        except FileNotFoundError:
+            raise CheckpointError(f"{weights_path} (the weights of {card_path}) is missing"
+                                  ) from None
+        except (SafetensorError, OSError) as e:
+            raise CheckpointError(f"{weights_path}: not readable safetensors: {e}") from None
+        return cls(_layers_from(tensors, card, weights_path), card)
+
+    def __call__(self, obs: Any, out: np.ndarray | None = None) -> np.ndarray:
+        """The deterministic action(s) for ``obs``; ``out`` (float32, the action's shape)
+        receives them instead of a new array."""
+        x = obs if type(obs) is np.ndarray and obs.dtype == np.float32 else np.asarray(
+            obs, dtype=np.float32)
+        if x.shape[-1:] != (self.obs_dim,):
+            raise UsageError(f"observation must end with obs_dim = {self.obs_dim}, "
+                             f"got shape {x.shape}")
+        if x.ndim == 1:
+            return self._one(x, out, self._last[2])
+        if x.shape[0] == 1 and x.ndim == 2:  # a batch of one: the same buffers
+            return self._one(x[0], out, self._last_row)
+        y = x.reshape(-1, self.obs_dim)
+        last = len(self.layers) - 1
+        for i, (w, b) in enumerate(self.layers):
+            y = y @ w.T
+            y += b
+            if i < last:
+                np.maximum(y, 0.0, out=y)
+            else:
+                np.tanh(y, out=y)
+        y = y.reshape(*x.shape[:-1], self.act_dim)
+        if out is None:
+            return y
+        out[...] = y
+        return out
+
+    def _one(self, x: np.ndarray, out: np.ndarray | None, result: np.ndarray) -> np.ndarray:
+        """One observation x (obs_dim,); ``result``: the last buffer, or its (1, act_dim) view."""
+        if not x.flags.c_contiguous:
+            np.copyto(self._x, x)
+            x = self._x
+        dot, add = np.dot, np.add
+        for w, b, buf in self._hidden:
+            dot(w, x, out=buf)
+            add(buf, b, out=buf)
+            np.maximum(buf, 0.0, out=buf)
+            x = buf
+        w, b, buf = self._last
+        dot(w, x, out=buf)
+        add(buf, b, out=buf)
+        # a new array from tanh itself (never a buffer that the next call overwrites)
+        return np.tanh(result) if out is None else np.tanh(result, out=out)

@@ -1,0 +1,113 @@
+"""Policies that ship with uavtrack, addressable as ``pretrained:NAME`` wherever a run is.
+
+- ``final``: the shipped curriculum's final policy (``uavtrack curriculum``), clean world;
+- ``field``: the robust policy (``uavtrack curriculum --preset field``), trained on the target
+  estimate under randomised disturbances (docs/model.md §8).
+
+Each is the actors of all five seeds of its run (``policy.json`` + ``policy.safetensors``, a
+uavtrack policy checkpoint holding the ``actor`` part) with ``provenance.json``: the command,
+commit, date and test metrics. ``uavtrack evaluate pretrained:field --config field`` flies one;
+``load_policy("pretrained:field")`` loads it in Python. They hold no critic, so they cannot
+seed ``train --init`` (use a run directory for that).
+
+A policy is (re)made from a finished run with
+``python -m uavtrack.pretrained NAME RUN_DIR`` (writes into this package's folder).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from datetime import UTC, datetime
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from uavtrack.errors import CheckpointError, UsageError
+
+NAMES = ("final", "field")
+PREFIX = "pretrained:"
+SOURCES = {"final": "uavtrack curriculum --threads 1",
+           "field": "uavtrack curriculum --preset field --threads 1"}
+
+
+def is_pretrained(text: str) -> bool:
+    return text.startswith(PREFIX)
+
+
+def folder(name: str) -> Path:
+    """The package folder of shipped policy ``name``."""
+    if name not in NAMES:
+        raise UsageError(f"unknown pretrained policy {name!r}; shipped: "
+                         f"{', '.join(PREFIX + n for n in NAMES)}")
+    return Path(str(resources.files("uavtrack") / "pretrained" / name))
+
+
+def policy_stem(text: str) -> Path:
+    """``pretrained:NAME`` -> the stem of its policy checkpoint (CheckpointError if the package
+    was built without it)."""
+    stem = folder(text.removeprefix(PREFIX)) / "policy"
+    if not stem.with_suffix(".json").is_file():
+        raise CheckpointError(f"{text}: the shipped policy files are missing from {stem.parent}")
+    return stem
+
+
+def provenance(name: str) -> dict[str, Any]:
+    """How shipped policy ``name`` was made, and its test metrics."""
+    path = folder(name) / "provenance.json"
+    if not path.is_file():
+        raise CheckpointError(f"pretrained:{name}: {path} is missing")
+    return dict(json.loads(path.read_text()))
+
+
+def ship(name: str, run_dir: str | Path, into: Path | None = None) -> Path:
+    """Write the actors of run (or curriculum) ``run_dir``'s policy as shipped policy ``name``,
+    with its provenance; returns the folder."""
+    from uavtrack.io import atomic_write_json, read_json
+    from uavtrack.policy import resolve_policy_path
+    from uavtrack.train import checkpoint as ckpt
+
+    target = into if into is not None else folder(name)
+    stem = resolve_policy_path(run_dir)
+    state = ckpt.load_checkpoint(stem)
+    actor = {n: t for n, t in state.tensors.items() if n.startswith("actor.")}
+    meta = {**state.meta, "parts": ["actor"]}
+    ckpt.save_checkpoint(target / "policy", actor, meta)
+    final_eval = read_json(stem.parent / "final_eval.json", CheckpointError)
+    record = {
+        "name": name,
+        "command": SOURCES.get(name),
+        "run": str(Path(run_dir)),
+        "stage_dir": str(stem.parent),
+        "commit": _commit(),
+        "date": datetime.now(UTC).isoformat(timespec="seconds"),
+        "machine": "2-core x86-64 development machine, CPU, one torch thread",
+        "test": {"seeds": final_eval.get("test_seeds"), "policy": final_eval.get("policy"),
+                 "agents": final_eval.get("agents")},
+        "kept": final_eval.get("kept"),
+    }
+    atomic_write_json(target / "provenance.json", record)
+    return target
+
+
+def _commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             check=True, cwd=Path(__file__).parent)
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 2:
+        print("usage: python -m uavtrack.pretrained NAME RUN_DIR", file=sys.stderr)
+        return 2
+    print(f"wrote {ship(args[0], args[1])}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,7 @@
+"""``python -m uavtrack.pretrained NAME RUN_DIR``: make shipped policy NAME from a run."""
+
+import sys
+
+from uavtrack.pretrained import main
+
+sys.exit(main())

@@ -1,0 +1,191 @@
+"""Experiment E5, robustness (docs/model.md §8): policies flown over a grid of conditions.
+
+Policies: the clean curriculum's final policy (``presets/curriculum.toml``), the robust policy
+(``presets/field.toml``: the target estimate, randomised disturbances), the same robust training
+on the raw measurements (no estimator), and pursuit guidance (§4.4) on the raw measurements and
+on the estimate. Conditions: the clean final task, one disturbance at a time at two levels, and
+the "field" set (§8.3). Every policy flies the same test episodes (seeds 1,000,000+) of every
+condition: ``num_seeds`` agents (pursuit: one) x ``FINAL_TEST_EPISODES``.
+
+Writes ``table.csv`` / ``table.md`` (mean and 95% bootstrap CI across seeds, pursuit across
+episodes), ``heatmap.png`` (policy x condition: tracking ratio and collision rate) and
+``e5.json`` (every number, the conditions and the wall time).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavtrack.agents.guidance import PursuitGuidance
+from uavtrack.config import conditions, world_config
+from uavtrack.evaluation import Policy, evaluate, test_seeds
+from uavtrack.io import atomic_write_json, atomic_write_text
+from uavtrack.plots import save_figure
+from uavtrack.policy import load_policy
+from uavtrack.stats import bootstrap_ci
+from uavtrack.train.curriculum import Curriculum, load_curriculum, preset_path, run_curriculum
+
+FINAL_TEST_EPISODES = 200
+METRICS = ("success", "tracking_ratio", "collided", "lost")
+
+# name -> [world] fields on top of the final task; one disturbance at a time, two levels.
+CONDITIONS: dict[str, dict[str, Any]] = {
+    "clean": {},
+    "wind 3": {"wind_speed": 3.0},
+    "wind 6": {"wind_speed": 6.0},
+    "gusts 1.5": {"gust_intensity": 1.5, "gust_time": 3.0},
+    "gusts 3": {"gust_intensity": 3.0, "gust_time": 3.0},
+    "GNSS 1.6 m": {"gnss_noise": 0.5, "gnss_bias": 1.5},
+    "GNSS 3.2 m": {"gnss_noise": 1.0, "gnss_bias": 3.0},
+    "noise 3 m/2°": {"distance_noise": 3.0, "bearing_noise": 0.035},
+    "noise 6 m/4°": {"distance_noise": 6.0, "bearing_noise": 0.07},
+    "misses 20%": {"miss_probability": 0.2, "miss_burst": 5.0},
+    "misses 40%": {"miss_probability": 0.4, "miss_burst": 5.0},
+    "beams 1 m/5%": {"beam_noise": 1.0, "beam_dropout": 0.05},
+    "beams 2 m/15%": {"beam_noise": 2.0, "beam_dropout": 0.15},
+    "lag 0.2 s": {"actuator_lag": 0.2},
+    "lag 0.4 s": {"actuator_lag": 0.4},
+    "5 obstacles": {"num_obstacles": 5},
+    "8 obstacles": {"num_obstacles": 8},
+    "agile 0.6": {"target_omega_max": 0.6, "target_accel_max": 1.0},
+    "agile 1.0": {"target_omega_max": 1.0, "target_accel_max": 2.0},
+    "field": {},  # filled from presets/conditions/field.toml
+}
+
+
+def _conditions() -> dict[str, dict[str, Any]]:
+    return {**CONDITIONS, "field": conditions("field")}
+
+
+def scaled_preset(name: str, num_seeds: int, scale: float,
+                  world: dict[str, Any] | None = None) -> Curriculum:
+    """A shipped curriculum with ``num_seeds`` seeds, its stages' episodes scaled, and
+    ``world`` fields set in every stage."""
+    base = load_curriculum(preset_path(name), list(range(num_seeds)))
+    stages = tuple(dataclasses.replace(s, episodes=max(1, round(s.episodes * scale)),
+                                       world={**s.world, **(world or {})})
+                   for s in base.stages)
+    return dataclasses.replace(base, stages=stages)
+
+
+def _trained(out: Path, num_seeds: int, scale: float, progress: bool) -> dict[str, Path]:
+    """The three curricula E5 compares (trained unless finished): final-stage directories."""
+    runs = {"clean curriculum": ("curriculum", "curriculum-mn-ddpg", None),
+            "robust (estimate)": ("field", "curriculum-field", None),
+            "robust (raw)": ("field", "curriculum-field-raw", {"observation": "paper"})}
+    finals = {}
+    for label, (preset, folder, world) in runs.items():
+        curriculum = scaled_preset(preset, num_seeds, scale, world)
+        directory = out.parent / folder
+        run_curriculum(curriculum, directory, progress=progress)
+        finals[label] = directory / curriculum.stages[-1].name
+    return finals
+
+
+def _policies(finals: dict[str, Path]) -> dict[str, tuple[str, Callable[[Any], Policy], int]]:
+    """label -> (observation mode, cfg -> policy, agents)."""
+    out: dict[str, tuple[str, Callable[[Any], Policy], int]] = {}
+    for label, stage_dir in finals.items():
+        policy = load_policy(stage_dir)
+        out[label] = (str(policy.meta["observation"]), _always(policy), policy.num_agents)
+    out["pursuit (raw)"] = ("paper", PursuitGuidance, 1)
+    out["pursuit (estimate)"] = ("estimated", PursuitGuidance, 1)
+    return out
+
+
+def _always(policy: Policy) -> Callable[[Any], Policy]:
+    def make(_cfg: Any) -> Policy:
+        return policy
+
+    return make
+
+
+def e5(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
+    """Train what is missing, fly the grid, write the table, heatmap and JSON."""
+    t0 = time.perf_counter()
+    finals = _trained(out, num_seeds, scale, progress)
+    t_train = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = test_seeds(FINAL_TEST_EPISODES)
+    grid = _conditions()
+    results: dict[str, dict[str, dict[str, Any]]] = {}
+    for label, (observation, make, k) in _policies(finals).items():
+        results[label] = {}
+        for name, fields in grid.items():
+            cfg = world_config("obstacles", **fields, observation=observation)
+            metrics = evaluate(make(cfg), cfg, k, seeds).metrics
+            # Across seeds (one value per agent); pursuit has one agent: across episodes.
+            samples = {m: v.mean(axis=1) if k > 1 else v[0] for m, v in metrics.items()}
+            results[label][name] = {m: _summary(samples[m]) for m in METRICS}
+            if progress:
+                r = results[label][name]
+                print(f"[e5] {label:<20} {name:<14} tracking {r['tracking_ratio']['mean']:.3f}"
+                      f" collisions {r['collided']['mean']:.3f}")
+    wall = {"training_s": round(t_train, 1), "evaluation_s": round(time.perf_counter() - t0
+                                                                    - t_train, 1)}
+    record = {"test_seeds": {"first": seeds[0], "count": len(seeds)}, "num_seeds": num_seeds,
+              "scale": scale, "conditions": grid, "policies": {k: str(v) for k, v in
+                                                               finals.items()},
+              "results": results, "wall_time": wall,
+              "order": {"policies": list(results), "conditions": list(grid)}}
+    written = [atomic_write_json(out / "e5.json", record)]
+    written += _tables(out, results)
+    written.append(_heatmap(out / "heatmap.png", results))
+    return written
+
+
+def _summary(values: np.ndarray) -> dict[str, float]:
+    low, high = bootstrap_ci(values)
+    return {"mean": float(values.mean()), "ci_low": low, "ci_high": high}
+
+
+def _tables(out: Path, results: dict[str, dict[str, dict[str, Any]]]) -> list[Path]:
+    rows = ["policy,condition," + ",".join(f"{m},{m}_ci_low,{m}_ci_high" for m in METRICS)]
+    conditions_ = list(next(iter(results.values())))
+    md = ["| policy | " + " | ".join(conditions_) + " |",
+          "|---|" + "---|" * len(conditions_)]
+    for label, per in results.items():
+        cells = []
+        for name, r in per.items():
+            rows.append(f'"{label}","{name}",' + ",".join(
+                f"{r[m]['mean']:.4f},{r[m]['ci_low']:.4f},{r[m]['ci_high']:.4f}" for m in METRICS))
+            t, c = r["tracking_ratio"], r["collided"]
+            cells.append(f"{t['mean']:.3f} [{t['ci_low']:.3f}, {t['ci_high']:.3f}] / "
+                         f"{c['mean']:.3f} [{c['ci_low']:.3f}, {c['ci_high']:.3f}]")
+        md.append(f"| {label} | " + " | ".join(cells) + " |")
+    csv_path = atomic_write_text(out / "table.csv", "\n".join(rows) + "\n")
+    md_path = atomic_write_text(out / "table.md", (
+        "# E5: robustness\n\nTracking ratio / collision rate, mean [95% bootstrap CI] across "
+        f"seeds (pursuit: across the {FINAL_TEST_EPISODES} episodes), final task "
+        "under each condition.\n\n" + "\n".join(md) + "\n"))
+    return [csv_path, md_path]
+
+
+def _heatmap(path: Path, results: dict[str, dict[str, dict[str, Any]]]) -> Path:
+    from matplotlib.figure import Figure
+
+    labels = list(results)
+    names = list(next(iter(results.values())))
+    fig = Figure(figsize=(2.6 + 0.55 * len(names), 2 * (1.6 + 0.42 * len(labels))))
+    for row, (metric, title, cmap) in enumerate((("tracking_ratio", "tracking ratio", "viridis"),
+                                                ("collided", "collision rate", "magma_r"))):
+        ax = fig.add_subplot(2, 1, row + 1)
+        values = np.array([[results[p][c][metric]["mean"] for c in names] for p in labels])
+        image = ax.imshow(values, cmap=cmap, aspect="auto",
+                          vmin=0.0, vmax=1.0 if metric == "tracking_ratio" else
+                          max(0.1, float(values.max())))
+        for (i, j), v in np.ndenumerate(values):
+            ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7,
+                    color="white" if (v < 0.5) == (metric == "tracking_ratio") else "black")
+        ax.set_xticks(range(len(names)), names, rotation=45, ha="right", fontsize=8)
+        ax.set_yticks(range(len(labels)), labels, fontsize=8)
+        ax.set_title(f"E5: {title} (mean across seeds)", fontsize=10)
+        fig.colorbar(image, ax=ax, fraction=0.02, pad=0.01)
+    fig.tight_layout()
+    return save_figure(fig, path)

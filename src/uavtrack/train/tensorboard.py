@@ -1,0 +1,144 @@
+"""Optional live metrics for TensorBoard (``TrainSettings.tensorboard``, ``--tensorboard``).
+
+Each agent of a run is one TensorBoard run, ``<run_dir>/tensorboard/<label>-seed<seed>/``, so
+the seeds of a run (and, pointed at a curriculum directory, its stages) overlay in one chart per
+tag. Every step is an environment step of the run (a loop iteration, as ``env_step`` of the CSV
+files). Tags:
+
+``train/return``, ``train/success``, ``train/tracking_ratio``, ``train/collided``,
+``train/length`` (and the other metrics of ``metrics.csv``: ``lost``, ``mean_distance``,
+``mean_abs_accel``)
+    every finished training episode (its row of ``metrics.csv``);
+``train/noise_scale``
+    the exploration noise of that episode: the standard deviation of the Gaussian part where
+    the agent's noise has one, else the OU sigma (0 without noise);
+``loss/critic``, ``loss/actor``
+    the mean over the gradient steps of the last :data:`LOSS_INTERVAL` environment steps (steps
+    that computed no such loss are left out), and once more at the end of the run;
+``eval/<metric>``, ``validation/<metric>``, ``validation/score``, ``final_eval/<metric>``
+    the rows of ``eval.csv`` and ``validation.csv`` (with keep_best's score) and the final test.
+
+Writing is the only effect: no random stream is touched, so a run logs the same numbers with or
+without it. The files are written by ``torch.utils.tensorboard`` and need the ``tensorboard``
+package (``pip install tensorboard``, or the ``tensorboard`` extra of uavtrack).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavtrack.agents.actor_critic import Losses
+from uavtrack.agents.noise import GaussianDecayNoise, MixedNoise, Noise, OrnsteinUhlenbeckNoise
+from uavtrack.errors import ConfigError
+from uavtrack.rollout import METRICS
+
+LOSS_INTERVAL = 1000
+"""Environment steps between two points of the loss curves."""
+DIRECTORY = "tensorboard"
+
+
+def require_tensorboard() -> None:
+    """Raise a one-line ConfigError naming what to install when TensorBoard's writer is absent."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter  # noqa: F401
+    except ImportError:
+        raise ConfigError("TensorBoard logging (--tensorboard, [train] tensorboard = true) needs "
+                          "the tensorboard package: pip install tensorboard "
+                          "(or pip install 'uavtrack[tensorboard]')") from None
+
+
+def remove_events(run_dir: str | Path) -> None:
+    """A fresh run: remove the event files an earlier run left in ``run_dir``."""
+    directory = Path(run_dir) / DIRECTORY
+    if directory.is_dir():
+        shutil.rmtree(directory)
+
+
+def run_names(labels: Sequence[str], seeds: Sequence[int]) -> list[str]:
+    """One TensorBoard run name per agent, ``<label>-seed<seed>``, safe as a folder name."""
+    return [f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', label)}-seed{seed}"
+            for label, seed in zip(labels, seeds, strict=True)]
+
+
+def noise_scale(noise: Noise) -> np.ndarray:
+    """Each agent's exploration scale (K,): its Gaussian standard deviation where it has one,
+    else its OU sigma; 0 without noise."""
+    k = noise.num_agents
+    gaussian = noise.gaussian if isinstance(noise, MixedNoise) else noise
+    ou = noise.ou if isinstance(noise, MixedNoise) else noise
+    std = (np.sqrt(gaussian.variance()) if isinstance(gaussian, GaussianDecayNoise)
+           else np.zeros(k))
+    sigma = ou.sigma[:, 0] if isinstance(ou, OrnsteinUhlenbeckNoise) else np.zeros(k)
+    return np.where(std > 0, std, sigma)
+
+
+class TensorBoardLog:
+    """The event files of one run: one ``SummaryWriter`` per agent.
+
+    ``purge_step`` (a resumed run: its checkpoint's step + 1): TensorBoard hides what an earlier
+    writer logged at this step or later, so the steps the run does again are not shown twice.
+    """
+
+    def __init__(self, run_dir: str | Path, labels: Sequence[str], seeds: Sequence[int],
+                 purge_step: int | None = None) -> None:
+        require_tensorboard()
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.directory = Path(run_dir) / DIRECTORY
+        self.writers: list[Any] = [
+            SummaryWriter(str(self.directory / name), purge_step=purge_step, flush_secs=10)
+            for name in run_names(labels, seeds)]
+        k = len(self.writers)
+        self._loss_sum = {"critic": np.zeros(k), "actor": np.zeros(k)}
+        self._loss_count = {"critic": np.zeros(k, dtype=np.int64),
+                            "actor": np.zeros(k, dtype=np.int64)}
+
+    def episode(self, step: int, agents: Sequence[int] | np.ndarray,
+                metrics: Mapping[str, np.ndarray], noise: np.ndarray) -> None:
+        """The finished training episodes of ``agents`` (indices) at env step ``step``."""
+        for i in agents:
+            w = self.writers[int(i)]
+            for name in METRICS:
+                w.add_scalar(f"train/{name}", float(metrics[name][i]), step)
+            w.add_scalar("train/noise_scale", float(noise[i]), step)
+
+    def losses(self, step: int, losses: Losses) -> None:
+        """Add one gradient step's losses (NaN where none was computed); every
+        :data:`LOSS_INTERVAL` env steps, log their means."""
+        for name, values in (("critic", losses.critic_loss), ("actor", losses.actor_loss)):
+            ok = np.isfinite(values)
+            self._loss_sum[name] += np.where(ok, values, 0.0)
+            self._loss_count[name] += ok
+        if step % LOSS_INTERVAL == 0:
+            self.flush_losses(step)
+
+    def flush_losses(self, step: int) -> None:
+        """Log the mean losses since the last point (agents that took no step: nothing)."""
+        for name in ("critic", "actor"):
+            count, total = self._loss_count[name], self._loss_sum[name]
+            for i in np.flatnonzero(count):
+                self.writers[i].add_scalar(f"loss/{name}", float(total[i] / count[i]), step)
+            count[:] = 0
+            total[:] = 0.0
+
+    def evaluation(self, prefix: str, step: int, means: Mapping[str, np.ndarray]) -> None:
+        """Per-agent means (K,) as ``<prefix>/<name>`` (eval, validation, final_eval)."""
+        for name, values in means.items():
+            for i, w in enumerate(self.writers):
+                w.add_scalar(f"{prefix}/{name}", float(values[i]), step)
+
+    def flush(self) -> None:
+        for w in self.writers:
+            w.flush()
+
+    def close(self) -> None:
+        """Write everything out and close the files (again: nothing)."""
+        for w in self.writers:
+            w.close()
+        self.writers = []
