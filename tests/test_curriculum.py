@@ -169,9 +169,13 @@ def test_report_references_existing_pngs(tiny):
     report = curriculum_report(tiny["curriculum"], tiny["out"])
     text = report.read_text()
     images = re.findall(r"!\[[^]]*\]\(([^)]+)\)", text)
-    assert len(images) == 6  # a learning curve and an episode per stage
-    for name in images:
+    pngs = [name for name in images if name.endswith(".png")]
+    assert len(pngs) == 6  # a learning curve and an episode per stage
+    for name in pngs:
         assert (report.parent / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    # ... and an animation of the final stage's policy, right after its episode PNG.
+    assert images[len(pngs):] == ["episode_final.gif"]
+    assert text.index("(episode_final.png)") < text.index("(episode_final.gif)")
     for stage in ("N1", "N2", "final"):
         assert f"## Stage {stage}" in text
     assert "| success |" in text
@@ -181,6 +185,18 @@ def test_report_references_existing_pngs(tiny):
     assert header in text
     row = next(line for line in text.splitlines() if line.startswith("| success |"))
     assert row.split(" | ")[2] == f"{sum(a['success'] for a in last) / len(last):.3f}"
+
+
+def test_report_animation_opens_as_a_gif(tiny):
+    import imageio.v3 as iio  # the dev extra has it (the report's animation needs it)
+
+    report = curriculum_report(tiny["curriculum"], tiny["out"])
+    gif = report.parent / "episode_final.gif"
+    assert gif.read_bytes()[:6] == b"GIF89a"
+    frames = iio.imread(gif)
+    assert frames.ndim == 4 and frames.shape[0] >= 2 and frames.shape[-1] == 3
+    # agent 0 on the first test episode (max_steps = 30), a frame every 4 steps and the last
+    assert frames.shape[0] <= 30 // 4 + 2
 
 
 def test_interrupted_stage_resumes_from_its_checkpoint(tiny, tmp_path):

@@ -41,7 +41,8 @@ def test_ship_writes_the_actors_and_their_provenance(run, tmp_path):
     final = json.loads((run.run_dir / "final_eval.json").read_text())
     assert record["test"]["agents"] == final["agents"]
     obs = np.random.default_rng(0).uniform(-1, 1, (2, 7, 12)).astype(np.float32)
-    np.testing.assert_array_equal(load_policy(folder / "policy")(obs), load_policy(run.run_dir)(obs))
+    np.testing.assert_array_equal(load_policy(folder / "policy")(obs),
+                                  load_policy(run.run_dir)(obs))
 
 
 def test_unknown_pretrained_name_is_a_one_line_error(capsys):

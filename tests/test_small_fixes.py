@@ -188,7 +188,8 @@ def test_resume_of_a_curriculum_stage_without_a_checkpoint_is_refused(curriculum
     rc, _, err = _main(["train", "--resume", str(run), "--no-progress"])
     assert rc == 2
     assert "curriculum stage" in err and len(err.strip().splitlines()) == 1
-    assert sorted(p.name for p in run.iterdir()) == ["config.json"]
+    # nothing written but the run's advisory lock file (its holder is gone with the command)
+    assert sorted(p.name for p in run.iterdir()) == [".lock", "config.json"]
 
 
 # ------------------------------------------------------------- gym.make(max_episode_steps)

@@ -16,7 +16,6 @@ import argparse
 import dataclasses
 import json
 import os
-import shutil
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -50,6 +49,23 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _seed(text: str) -> int:
+    """An episode seed: a non-negative integer (0 is one)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative seed, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative seed, got {text!r}")
+    return value
+
+
+MAX_SEEDS = 100_000
+"""Most seeds (agents side by side) a --seeds list may name; their sizes are checked later."""
+MAX_THREADS = 4096
+"""Most torch CPU threads --threads may ask for."""
+
+
 def _seed_list(text: str) -> list[int]:
     """'0,1,2' or '0-4' (inclusive range) or a mix: '0-2,7'. Seeds are non-negative."""
     seeds: list[int] = []
@@ -59,6 +75,9 @@ def _seed_list(text: str) -> list[int]:
             first, last = int(lo), int(hi or lo)
             if first < 0 or last < first:
                 raise ValueError
+            if len(seeds) + last - first >= MAX_SEEDS:  # one agent each: refuse before a list
+                raise argparse.ArgumentTypeError(
+                    f"at most {MAX_SEEDS} seeds (one agent each), got {text!r}")
             seeds.extend(range(first, last + 1))
     except ValueError:
         raise argparse.ArgumentTypeError(
@@ -133,16 +152,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="demo", help="output directory (default: %(default)s)")
     p.add_argument("--task", choices=tasks, default="obstacles",
                    help="task to fly (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="first episode seed (default: 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="first episode seed (default: 0)")
     p.add_argument("--episodes", type=_positive_int, default=50,
                    help="episodes to evaluate for the summary (default: %(default)s)")
 
     p = sub.add_parser("train", help="train one learner on one task, one agent per seed")
-    p.add_argument("--task", choices=tasks, default="cv",
+    p.add_argument("--task", choices=tasks, default=None,
                    help="cv: sub-task 1, maneuver: sub-task 2, obstacles: final task "
-                        "(default: %(default)s)")
-    p.add_argument("--algo", choices=ALGO_CHOICES, default="mn-ddpg",
-                   help="learner (default: %(default)s)")
+                        "(default: cv)")
+    p.add_argument("--algo", choices=ALGO_CHOICES, default=None,
+                   help="learner (default: mn-ddpg)")
     p.add_argument("--episodes", type=_positive_int, default=None,
                    help="training episodes per agent (default: [train] episodes of --config, "
                         "else 300)")
@@ -191,7 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="task (default: the task the policy was trained on)")
     p.add_argument("--episodes", type=_positive_int, default=100,
                    help="test episodes (default: %(default)s)")
-    p.add_argument("--first-seed", type=_positive_int, default=TEST_SEED_OFFSET,
+    p.add_argument("--first-seed", type=_seed, default=TEST_SEED_OFFSET,
                    help="seed of the first test episode; the episodes use FIRST, FIRST+1, ... "
                         "(default: %(default)s, the fixed test set; validation episodes use "
                         f"{VALIDATION_SEED_OFFSET}+, training worlds the run's own seeds)")
@@ -209,10 +228,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="the main job: sub-task 1 -> N1 -> sub-task 2 -> N2 -> final task")
     p.add_argument("--config", type=_existing_file, default=None,
                    help="curriculum TOML (default: the shipped presets/curriculum.toml)")
-    p.add_argument("--preset", choices=("curriculum", "quick", "field"), default="curriculum",
+    p.add_argument("--preset", choices=("curriculum", "quick", "field"), default=None,
                    help="shipped curriculum to run when --config is not given; 'quick' is a "
                         "few-minute first run, 'field' trains a policy robust to the field "
-                        "conditions (default: %(default)s)")
+                        "conditions (default: curriculum)")
     p.add_argument("--seeds", type=_seed_list, default=None,
                    help="override the curriculum's seeds: '0,1,2' or '0-4'")
     p.add_argument("--out", type=Path, default=None,
@@ -261,6 +280,29 @@ def build_parser() -> argparse.ArgumentParser:
                    help="safetensors: nn.Sequential state dict for NumpyActor or torch; onnx: "
                         "an ONNX model for onnxruntime, needs the onnx extra "
                         "(default: %(default)s)")
+
+    p = sub.add_parser("animate", help="fly one test episode and write it as a GIF (or MP4): "
+                                       "the world beside the distance to the target")
+    p.add_argument("checkpoint", metavar="POLICY", type=_policy_source,
+                   help="what 'uavtrack evaluate' takes: a run directory, its policy.json, a "
+                        "curriculum directory (its final stage), pretrained:NAME, or 'pursuit'")
+    p.add_argument("--task", choices=tasks, default=None,
+                   help="task (default: the task the policy was trained on; obstacles for "
+                        "pursuit)")
+    p.add_argument("--seed", type=int, default=TEST_SEED_OFFSET,
+                   help="seed of the episode (default: %(default)s, the first test episode)")
+    p.add_argument("--out", type=Path, default=Path("episode.gif"),
+                   help="output file, .gif (needs imageio) or .mp4 (also imageio-ffmpeg) "
+                        "(default: %(default)s)")
+    p.add_argument("--config", type=_config_file, default=None,
+                   help="TOML file whose [world] table changes the world, or a shipped "
+                        "condition set: 'field' (as for evaluate)")
+    p.add_argument("--agent", type=int, default=0,
+                   help="which agent of a multi-seed run flies (default: 0)")
+    p.add_argument("--every", type=_positive_int, default=2,
+                   help="a frame every EVERY steps, and the last step (default: %(default)s)")
+    p.add_argument("--fps", type=_positive_int, default=15,
+                   help="frames per second (default: %(default)s)")
     return parser
 
 
@@ -278,7 +320,21 @@ def _read_overrides(path: Path | None) -> dict[str, dict[str, Any]]:
     for key, value in data.items():
         if not isinstance(value, dict):
             raise ConfigError(f"{path}: [{key}] must be a table")
+    _check_keys(data, path)
     return data
+
+
+def _check_keys(data: dict[str, dict[str, Any]], path: Path) -> None:
+    """Unknown keys of a --config [learner] or [train] table are errors in every command
+    ([world] keys are checked by world_config)."""
+    from uavtrack.agents.config import LearnerConfig
+    from uavtrack.train.settings import TrainSettings
+
+    for table, cls in (("learner", LearnerConfig), ("train", TrainSettings)):
+        unknown = set(data.get(table, {})) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ConfigError(f"{path}: [{table}] has unknown keys {sorted(unknown)} for "
+                              f"{cls.__name__}")
 
 
 def _source(path: Path | None) -> str:
@@ -307,18 +363,29 @@ def make_config(cls: type, data: dict[str, Any], where: str) -> Any:
 def _world(task: str | None, overrides: dict[str, Any], where: str) -> WorldConfig:
     """``world_config(task, **overrides)``; its ConfigError names ``where`` too."""
     from uavtrack.config import world_config
+    from uavtrack.env.sensors import check_placement
 
     try:
-        return world_config(task, **overrides)
+        cfg = world_config(task, **overrides)
+        check_placement(cfg)  # now, not at the first reset
     except ConfigError as e:
         raise ConfigError(f"{where}: {e}") from None
+    return cfg
 
 
 def _check_out(out: Path, force: bool) -> None:
-    """Refuse to write over another run unless --force."""
-    if out.exists() and any(out.iterdir()) and not force:
+    """Lock ``out`` for this command; refuse to write over another run unless --force, and
+    with --force remove only what uavtrack wrote there (refused if anything else is there)."""
+    from uavtrack import rundir
+    from uavtrack.limits import check_output_dir
+
+    check_output_dir(out)  # a file, under a file, not writable: one line, before the lock
+    rundir.acquire(out)  # one writer per run directory; released when the command ends
+    if rundir.visible_entries(out) and not force:
         raise UsageError(f"{out} already holds files (another run?); choose another --out, "
                          "continue it with --resume, or pass --force to overwrite")
+    if force:
+        rundir.clear_run(out)
 
 
 DEFAULT_THREADS = 1
@@ -332,6 +399,8 @@ def _set_threads(threads: int | None) -> None:
     """Torch settings for training: the thread count and a speed-up that keeps results exact."""
     import torch
 
+    if threads is not None and threads > MAX_THREADS:
+        raise UsageError(f"--threads must be at most {MAX_THREADS}, got {threads}")
     torch.set_num_threads(threads if threads is not None else DEFAULT_THREADS)
     # oneDNN is slower than the default kernels for these tiny layers (about 9% per update).
     # torch annotates this module attribute as its descriptor (ContextProp); it takes a bool.
@@ -339,21 +408,21 @@ def _set_threads(threads: int | None) -> None:
 
 
 def _check_device(device: Any, where: str) -> None:
-    """Refuse a torch device string that torch cannot parse, or CUDA where there is none."""
-    import torch
+    """Refuse a torch device that cannot train here (``settings.check_device``), naming where
+    it was given."""
+    from uavtrack.train.settings import check_device
 
     try:
-        parsed = torch.device(device)
-    except (RuntimeError, TypeError, ValueError) as e:
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise UsageError(f"{where}: device {device!r} is not a torch device: {msg}") from None
-    if parsed.type == "cuda" and not torch.cuda.is_available():
-        raise UsageError(f"{where}: device {device!r}: CUDA is not available here")
+        check_device(device)
+    except ConfigError as e:
+        raise UsageError(f"{where}: {e}") from None
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from uavtrack import rundir
     from uavtrack.agents.config import LearnerConfig
     from uavtrack.config import WorldConfig
+    from uavtrack.limits import check_run
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
     from uavtrack.train.settings import TrainSettings
@@ -363,6 +432,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.resume is not None:
         run_dir = args.resume
         config = _run_config(run_dir)
+        _refuse_with_resume(args, _RESUME_FIXED)
+        rundir.acquire(run_dir)  # before anything is read for the run: one writer
         where = str(run_dir / "config.json")
         world = make_config(WorldConfig, config["world"], where)
         if not isinstance(config["learners"], list):
@@ -375,6 +446,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             saved["tensorboard"] = True
         settings = make_config(TrainSettings, saved, where)
         _check_device(settings.device, where)
+        check_run(world, learners, settings, where)  # sizes that cannot fit in memory
         extra = {k: v for k, v in config.items() if k not in _RUN_CONFIG_KEYS}
         # Stopped before its first checkpoint: the whole run again, as its config.json says.
         restart = ckpt.latest_good_checkpoint(run_dir / "checkpoints", "ckpt-*") is None
@@ -387,6 +459,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         _print_final(result)
         return 0
 
+    args.task, args.algo = args.task or "cv", args.algo or "mn-ddpg"
     overrides = _read_overrides(args.config)
     where = _source(args.config)
     world = _world(args.task, overrides.get("world", {}), where)
@@ -401,6 +474,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     settings = make_config(TrainSettings, {**train_over, "progress": not args.no_progress},
                            where)
     _check_device(settings.device, where)
+    check_run(world, [learner], settings, where)  # sizes that cannot fit in memory
+    if settings.tensorboard:
+        from uavtrack.train.tensorboard import require_tensorboard
+
+        require_tensorboard()  # before the run directory is made
     out = args.out or Path("runs") / f"{args.task}-{args.algo}"
     _check_out(out, args.force)
     init = None
@@ -413,6 +491,23 @@ def cmd_train(args: argparse.Namespace) -> int:
     result = train(out, world, learner, settings, init=init, extra_config=extra)
     _print_final(result)
     return 0
+
+
+_RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "eval_interval",
+                 "checkpoint_interval", "keep_best", "device", "out", "force")
+"""train options a resumed run takes from its config.json: given with --resume, refused.
+--no-progress, --threads and --tensorboard apply (they do not change the run's results)."""
+
+
+def _refuse_with_resume(args: argparse.Namespace, fixed: Sequence[str]) -> None:
+    """A one-line UsageError naming the first option in ``fixed`` given with --resume."""
+    for name in fixed:
+        value = getattr(args, name, None)
+        if value is not None and value is not False:
+            option = "--" + name.replace("_", "-")
+            raise UsageError(f"{option} cannot be used with --resume: a resumed run keeps the "
+                             "settings it started with; start a new run (another --out) to "
+                             "change them")
 
 
 def _run_config(run_dir: Path) -> dict[str, Any]:
@@ -468,7 +563,12 @@ def _evaluation_subject(args: argparse.Namespace
     from uavtrack.agents.guidance import PursuitGuidance
     from uavtrack.policy import load_policy
 
-    overrides = _read_overrides(args.config).get("world", {})
+    tables = _read_overrides(args.config)
+    overrides = tables.get("world", {})
+    unused = sorted(t for t in tables if t != "world" and tables[t])
+    if unused:  # said, not silently ignored
+        print(f"note: evaluate uses only the [world] table of {args.config}; its "
+              f"{', '.join(f'[{t}]' for t in unused)} table is not used", file=sys.stderr)
     if str(args.checkpoint) == "pursuit" and not Path("pursuit").exists():
         cfg = _world(args.task or "obstacles", overrides, _source(args.config))
         return PursuitGuidance(cfg), cfg, 1, "pursuit guidance", ["pursuit"]
@@ -496,11 +596,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from uavtrack.evaluation import evaluate, test_seeds
+    from uavtrack.limits import check_evaluation
     from uavtrack.policy import curriculum_final_stage
     from uavtrack.report import format_table, metrics_table
 
     policy, cfg, k, source, algos = _evaluation_subject(args)
     stage = curriculum_final_stage(args.checkpoint)  # None unless a curriculum directory
+    check_evaluation(cfg, k, args.episodes, "--episodes")  # sizes that cannot fit in memory
     seeds = test_seeds(args.episodes, args.first_seed)
     result = evaluate(policy, cfg, k, seeds)
     per_agent = result.agent_means()
@@ -536,6 +638,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_curriculum(args: argparse.Namespace) -> int:
+    from uavtrack import rundir
+    from uavtrack.limits import check_curriculum
     from uavtrack.train.curriculum import (
         load_curriculum,
         parse_curriculum,
@@ -549,13 +653,16 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
         saved = out / "curriculum.json"
         if not saved.is_file():
             raise UsageError(f"{out} is not a curriculum run (no curriculum.json)")
+        _refuse_with_resume(args, ("config", "preset", "seeds", "out", "force"))
+        rundir.acquire(out)
         curriculum = parse_curriculum(_saved_curriculum_source(saved), str(saved))
         if args.tensorboard:  # switched on for the stages still to run
             curriculum = dataclasses.replace(
                 curriculum, train={**curriculum.train, "tensorboard": True})
     else:
-        source = args.config or preset_path(args.preset)
+        source = args.config or preset_path(args.preset or "curriculum")
         curriculum = load_curriculum(source, args.seeds)
+        check_curriculum(curriculum, str(source))  # sizes that cannot fit in memory
         if args.tensorboard:  # as a [train] key: every stage logs
             curriculum = dataclasses.replace(
                 curriculum, train={**curriculum.train, "tensorboard": True})
@@ -563,14 +670,10 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
             from uavtrack.train.tensorboard import require_tensorboard
 
             require_tensorboard()  # before the run directory is made
-        name = "custom" if args.config else args.preset
+        name = "custom" if args.config else args.preset or "curriculum"
         out = args.out or Path("runs") / f"curriculum-{name}"
-        _check_out(out, args.force)
-        if args.force:  # finished stages of the earlier run would be skipped, not redone
-            for stage in curriculum.stages:
-                if (out / stage.name).is_dir():
-                    shutil.rmtree(out / stage.name)
-        out.mkdir(parents=True, exist_ok=True)
+        _check_out(out, args.force)  # --force: finished stages would be skipped, not redone
+        rundir.write_marker(out, "curriculum")
         from uavtrack.io import atomic_write_json, read_toml
 
         data = read_toml(source)
@@ -608,6 +711,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     _set_threads(args.threads)
     if not 0 < args.scale <= 10:
         raise UsageError(f"--scale must be in (0, 10], got {args.scale}")
+    if args.seeds > MAX_SEEDS:
+        raise UsageError(f"--seeds must be at most {MAX_SEEDS}, got {args.seeds}")
     algos = [a.strip() for a in args.transfer_algos.split(",") if a.strip()]
     bad = [a for a in algos if a not in ALGO_CHOICES]
     if bad or not algos:
@@ -638,9 +743,27 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_animate(args: argparse.Namespace) -> int:
+    from uavtrack.animate import animate_episode, check_output
+
+    check_output(args.out)  # extension, imageio and encoder, before any work
+    if args.seed < 0:
+        raise UsageError(f"--seed must be non-negative, got {args.seed}")
+    policy, cfg, k, source, algos = _evaluation_subject(args)  # the policy evaluate flies
+    if not 0 <= args.agent < k:
+        raise UsageError(f"--agent must be in 0..{k - 1} ({source} holds {k} agents), "
+                         f"got {args.agent}")
+    path = animate_episode(policy, cfg, args.seed, args.out, agent=args.agent,
+                           every=args.every, fps=args.fps, num_agents=k, label=algos[args.agent])
+    print(f"wrote {path}: agent {args.agent} of {source}, episode seed {args.seed}, a frame "
+          f"every {args.every} steps at {args.fps} fps")
+    return 0
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "train": cmd_train, "evaluate": cmd_evaluate, "plot": cmd_plot,
-    "curriculum": cmd_curriculum, "reproduce": cmd_reproduce, "export": cmd_export}
+    "curriculum": cmd_curriculum, "reproduce": cmd_reproduce, "export": cmd_export,
+    "animate": cmd_animate}
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -654,7 +777,12 @@ def _run(args: argparse.Namespace) -> int:
               f"tracking ratio {summary['tracking_ratio']:.2f}, "
               f"collisions {summary['collided']:.2f}")
         return 0
-    return COMMANDS[args.command](args)
+    from uavtrack.rundir import release_all
+
+    try:
+        return COMMANDS[args.command](args)
+    finally:
+        release_all()  # the run directories this command locked
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -678,6 +806,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         print(f"uavtrack {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+    except MemoryError as e:  # a size the up-front checks (uavtrack.limits) did not foresee
+        if os.environ.get("UAVTRACK_DEBUG"):
+            raise
+        msg = str(e).splitlines()[0] if str(e) else "an allocation failed"
+        print(f"uavtrack {args.command}: error: out of memory ({msg}); ask for less: "
+              "buffer_size, hidden, batch_size, episodes, max_steps", file=sys.stderr)
         return 2
 
 

@@ -254,9 +254,18 @@ def _type_problem(type_name: str, value: Any) -> str | None:
     return None
 
 
+MAX_PATH_STEPS = 1_000_000
+"""Most steps of the target's path that obstacle placement computes (obstacle_along_max /
+(target_speed * dt); 300 by default): a slower target would need gigabytes for it."""
 _POSITIVE = ("dt", "uav_speed0", "v_max", "a_max", "omega_max", "target_speed", "segment_min",
              "sensor_range", "detection_range", "eligible_distance", "position_scale",
              "target_distance_min", "gust_time", "gnss_bias_time", "target_speed_min")
+MAX_MAGNITUDE = 1e12
+MIN_DT = 1e-6
+_BOUNDED = ("target_omega_max", "target_accel_max", "obstacle_lateral", "segment_max",
+            "uav_heading_spread_deg", "target_bearing_spread_deg", "target_heading_spread_deg")
+"""Fields drawn uniformly in +-value (or rounded to steps): above MAX_MAGNITUDE the draw
+overflows; every real value is far below."""
 _NON_NEGATIVE = ("v_min", "target_omega_max", "obstacle_radius_min", "obstacle_gap",
                  "obstacle_lateral", "obstacle_along_min", "xi1", "xi2", "wind_speed",
                  "distance_noise", "bearing_noise", "gust_intensity", "gnss_noise",
@@ -310,7 +319,23 @@ _RULES: tuple[tuple[str, Callable[[WorldConfig], bool], str], ...] = (
      and not c.target_speed_min <= c.target_speed <= c.target_speed_max,
      "must lie in [target_speed_min, target_speed_max] = [{c.target_speed_min}, "
      "{c.target_speed_max}] when target_accel_max > 0"),
+    ("max_steps", lambda c: _world_too_big(c, "max_steps"),
+     "is too long: one world's per-step rows would not fit in this machine's memory"),
+    ("num_obstacles", lambda c: _world_too_big(c, "num_obstacles"),
+     "is too many: one world's obstacles would not fit in this machine's memory"),
+    ("target_speed", lambda c: c.num_obstacles > 0
+     and c.obstacle_along_max / (c.target_speed * c.dt) > MAX_PATH_STEPS,
+     "is too slow to place obstacles: driving obstacle_along_max={c.obstacle_along_max} m "
+     f"takes more than {MAX_PATH_STEPS} steps of dt={{c.dt}} s"),
 )
+
+
+def _world_too_big(c: WorldConfig, name: str) -> bool:
+    """One world's rows for field ``name`` (max_steps: per-step schedules and noise;
+    num_obstacles: its obstacles) need more than the machine's memory."""
+    from uavtrack.limits import memory_limit, world_bytes
+
+    return world_bytes(c)[name] > memory_limit()
 
 
 def _validate(c: WorldConfig) -> None:
@@ -325,6 +350,11 @@ def _validate(c: WorldConfig) -> None:
     for name in _NON_NEGATIVE:
         if getattr(c, name) < 0:
             _fail(c, name, "must be >= 0")
+    if c.dt < MIN_DT:  # steps are counted as round(seconds / dt): keep that finite
+        _fail(c, "dt", f"must be at least {MIN_DT:g} s")
+    for name in _BOUNDED:
+        if abs(getattr(c, name)) > MAX_MAGNITUDE:
+            _fail(c, name, f"must be at most {MAX_MAGNITUDE:g}")
     for name, is_bad, why in _RULES:
         if is_bad(c):
             _fail(c, name, why.format(c=c))

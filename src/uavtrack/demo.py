@@ -8,14 +8,17 @@ from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import world_config
 from uavtrack.evaluation import evaluate, test_seeds
 from uavtrack.io import atomic_write_json
+from uavtrack.limits import check_evaluation, check_output_dir
 from uavtrack.plots import plot_episode
 
 
 def run_demo(out: str | Path, task: str = "obstacles", seed: int = 0, episodes: int = 50) -> dict:
     """Evaluate :class:`PursuitGuidance` on ``episodes`` test seeds; draw the first episode."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     cfg = world_config(task)
+    check_output_dir(out)
+    check_evaluation(cfg, 1, episodes, "--episodes")
+    out.mkdir(parents=True, exist_ok=True)
     seeds = test_seeds(episodes, offset=seed)
     result = evaluate(PursuitGuidance(cfg), cfg, 1, seeds, record=True)
     traj = result.trajectories

@@ -15,6 +15,7 @@ __all__ = [
     "ConfigError",
     "CurriculumError",
     "DataError",
+    "ObstaclePlacementError",
     "TrainingError",
     "UavtrackError",
     "UsageError",
@@ -39,6 +40,11 @@ class CheckpointError(UavtrackError, ValueError):
 
 class CurriculumError(ConfigError):
     """A curriculum file that cannot be run; the message names the file, stage and key."""
+
+
+class ObstaclePlacementError(ConfigError, RuntimeError):
+    """A world whose obstacles cannot be placed as configured (a ConfigError; a RuntimeError
+    too, as placement raised before)."""
 
 
 class DataError(UavtrackError, ValueError):

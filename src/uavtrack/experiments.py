@@ -24,7 +24,7 @@ import numpy as np
 from uavtrack import robustness
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.guidance import PursuitGuidance
-from uavtrack.config import world_config
+from uavtrack.config import WorldConfig, world_config
 from uavtrack.errors import DataError
 from uavtrack.evaluation import METRICS, evaluate, test_seeds
 from uavtrack.io import atomic_write_text, read_csv, read_json
@@ -169,9 +169,29 @@ def curriculum_report(curriculum: Curriculum, out: str | Path) -> Path:
         table = "\n".join(format_table(metrics_table(g)) for g in groups.values())
         lines += [f"## Stage {stage.name}: task `{stage.task}`", "",
                   f"![learning curve]({png.name})", "", f"![episode]({fig.name})", "",
+                  *(_animation_lines(policy, cfg, out / f"episode_{stage.name}.gif",
+                                     stage.algo) if stage is last else []),
                   f"Final policy of the stage on {curriculum.eval_episodes} test episodes, "
                   "across seeds (mean, 95% bootstrap CI, IQM):", "", table, ""]
     return atomic_write_text(out / "report.md", "\n".join(lines))
+
+
+def _animation_lines(policy: Any, cfg: WorldConfig, path: Path, label: str) -> list[str]:
+    """Markdown of an animation (GIF) of agent 0 on the first test episode, written to
+    ``path``; without imageio (the ``anim`` extra) a line saying how to get one instead."""
+    from uavtrack.animate import animate_episode, check_output
+    from uavtrack.errors import UsageError
+
+    try:
+        check_output(path)
+    except UsageError as e:
+        return [f"(No animation: {e}.)", ""]
+    seed = test_seeds(1)[0]
+    animate_episode(policy, cfg, seed, path, agent=0, every=4,
+                    num_agents=policy.num_agents, label=label)
+    return [f"![animation of agent 0 on test episode {seed}]({path.name})", "",
+            f"Agent 0 on the first test episode (seed {seed}), a frame every 4 steps: the "
+            "world as above, beside the UAV-target distance and D_e.", ""]
 
 
 def _targets_note(curriculum: Curriculum) -> list[str]:

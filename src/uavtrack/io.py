@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import errno
+import hashlib
 import io
 import json
 import math
@@ -31,6 +32,7 @@ __all__ = [
     "atomic_write_bytes",
     "atomic_write_json",
     "atomic_write_text",
+    "check_csv_record",
     "read_csv",
     "read_json",
     "read_toml",
@@ -283,6 +285,13 @@ class AtomicCsvWriter:
             del self._rows[count:]
             self._dirty = True
 
+    def record(self) -> dict[str, Any]:
+        """What a checkpoint keeps of this file: its rows, and the size and sha256 of the bytes
+        that ``flush`` writes for them (:func:`check_csv_record` checks a file against it)."""
+        data = _format_rows(self.header, self._rows)
+        return {"rows": len(self._rows), "bytes": len(data),
+                "sha256": hashlib.sha256(data).hexdigest()}
+
     def tail(self, count: int) -> list[list[Any]]:
         """The last ``count`` rows (copies)."""
         return [list(r) for r in self._rows[-count:]] if count > 0 else []
@@ -304,6 +313,23 @@ class AtomicCsvWriter:
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
         self.flush()
+
+
+def check_csv_record(path: str | os.PathLike[str], record: Mapping[str, Any]) -> None:
+    """A DataError naming ``path`` unless the file still starts with the bytes that
+    :meth:`AtomicCsvWriter.record` described (rows written later may follow them)."""
+    path = Path(path)
+    size, digest = int(record["bytes"]), str(record["sha256"])
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise DataError(f"{path} is missing, but the checkpoint covers {record['rows']} of its "
+                        "rows; restore the file or start the run again") from None
+    if len(data) < size or hashlib.sha256(data[:size]).hexdigest() != digest:
+        what = "truncated" if len(data) < size else "changed"
+        raise DataError(f"{path} was {what} since the checkpoint (its first {record['rows']} "
+                        f"rows, {size} bytes, do not match the checkpoint's sha256); restore "
+                        "the file or start the run again")
 
 
 def append_csv_rows(

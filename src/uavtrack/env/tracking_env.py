@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from types import FrameType
 from typing import Any
 
 import gymnasium as gym
@@ -207,9 +208,9 @@ def _time_limit_of_make() -> int | None:
     """
     from gymnasium.envs.registration import make
 
-    frame = sys._getframe(1)
+    frame: FrameType | None = sys._getframe(1)
     for _ in range(4):  # _time_limit_of_make <- __init__ (<- a subclass's __init__) <- make
-        frame = frame.f_back  # type: ignore[assignment]
+        frame = frame.f_back if frame is not None else None
         if frame is None:
             return None
         if frame.f_code is make.__code__:

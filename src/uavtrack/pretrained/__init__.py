@@ -28,8 +28,9 @@ from uavtrack.errors import CheckpointError, UsageError
 
 NAMES = ("final", "field")
 PREFIX = "pretrained:"
-SOURCES = {"final": "uavtrack curriculum --threads 1",
-           "field": "uavtrack curriculum --preset field --threads 1"}
+SOURCES = {"final": "uavtrack curriculum --out runs/curriculum --threads 1",
+           "field": "uavtrack curriculum --preset field --out runs/curriculum-field --threads 1"}
+"""The commands that trained the shipped policies (then ``python -m uavtrack.pretrained``)."""
 
 
 def is_pretrained(text: str) -> bool:

@@ -20,9 +20,11 @@ from typing import Any, NoReturn, TypeGuard
 from uavtrack.agents.config import ALGOS, LearnerConfig
 from uavtrack.agents.state import PARTS
 from uavtrack.config import TASKS, WorldConfig, world_config
+from uavtrack.env.sensors import check_placement
 from uavtrack.errors import CheckpointError, CurriculumError
 from uavtrack.io import read_toml
-from uavtrack.train.settings import TrainSettings
+from uavtrack.rundir import run_lock, write_marker
+from uavtrack.train.settings import TrainSettings, check_device
 from uavtrack.train.trainer import TrainResult, train
 from uavtrack.train.transfer import KEEPABLE, stage_sources
 
@@ -106,8 +108,9 @@ def parse_curriculum(data: dict[str, Any], where: str = "curriculum",
         fail(f"eval_episodes must be a positive integer, got {eval_episodes!r}")
     curriculum = Curriculum(tuple(stages), tuple(seeds), eval_episodes,
                             _table(data, "train", fail))
-    try:
-        stage_settings(curriculum, stages[0], progress=False)
+    try:  # every stage's settings and device, before the first stage trains
+        for stage in stages:
+            check_device(stage_settings(curriculum, stage, progress=False).device)
     except (TypeError, ValueError) as e:
         fail(f"[train]: {e}")
     return curriculum
@@ -148,7 +151,7 @@ def _parse_stage(raw: Any, i: int, earlier: list[Stage], shared: dict[str, Any],
                   {**shared["world"], **_table(raw, "world", fail)}, keep_best)
     try:  # validate the learner and world settings now, not hours into the run
         stage.learner_config()
-        stage.world_config()
+        check_placement(stage.world_config())  # its obstacles can be placed
     except (TypeError, ValueError) as e:
         fail(str(e))
     if init_from is not None:
@@ -226,8 +229,17 @@ def stage_done(stage_dir: Path) -> bool:
 def run_curriculum(
     curriculum: Curriculum, out: str | Path, progress: bool = True, log: Any = print,
 ) -> dict[str, Path]:
-    """Run every stage in order, skipping finished ones and resuming an interrupted one."""
+    """Run every stage in order, skipping finished ones and resuming an interrupted one.
+
+    The curriculum directory is locked for the whole run (one writer; each stage's own folder
+    is locked too while it trains)."""
     out = Path(out)
+    with run_lock(out):
+        write_marker(out, "curriculum")
+        return _run_stages(curriculum, out, progress, log)
+
+
+def _run_stages(curriculum: Curriculum, out: Path, progress: bool, log: Any) -> dict[str, Path]:
     dirs: dict[str, Path] = {}
     for stage in curriculum.stages:
         stage_dir = out / stage.name

@@ -75,6 +75,9 @@ class TrainSettings:
             raise ConfigError("TrainSettings.seeds must hold at least one seed")
         if len(set(self.seeds)) != len(self.seeds):
             raise ConfigError(f"TrainSettings.seeds must be distinct, got {list(self.seeds)}")
+        if any(s < 0 for s in self.seeds):
+            raise ConfigError(f"TrainSettings.seeds must be non-negative integers, got "
+                              f"{list(self.seeds)}")
         c = self.max_validation_collisions
         if isinstance(c, bool) or not isinstance(c, int | float) or not 0 <= c <= 1:
             raise ConfigError(f"TrainSettings.max_validation_collisions must be a fraction in "
@@ -87,3 +90,23 @@ class TrainSettings:
         ratio (in [0, 1]) where the collision rate is acceptable, else -1 - collision rate."""
         ok = means["collided"] <= self.max_validation_collisions
         return np.where(ok, means["tracking_ratio"], -1.0 - means["collided"])
+
+
+def check_device(device: str) -> None:
+    """A ConfigError unless torch can parse ``device`` and, for CUDA, has CUDA here."""
+    import torch
+
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError, ValueError) as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ConfigError(f"device {device!r} is not a torch device: {msg}") from None
+    if parsed.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device {device!r}: CUDA is not available here")
+    if parsed.type not in ("cpu", "cuda", "mps"):
+        raise ConfigError(f"device {device!r}: uavtrack trains on cpu or cuda")
+    if parsed.type == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError(f"device {device!r}: MPS is not available here")
+    if parsed.type == "cuda" and (parsed.index or 0) >= torch.cuda.device_count():
+        raise ConfigError(f"device {device!r}: this machine has {torch.cuda.device_count()} "
+                          "CUDA device(s)")

@@ -12,7 +12,8 @@ the checkpoint's three files (tensors, arrays, JSON meta):
 - ``world`` -> arrays ``world.<TrackingWorld array>``; generators in ``meta["env_rngs"]``;
 - ``progress`` -> arrays ``trainer.obs``, ``trainer.episodes``, ``trainer.active``,
   ``trainer.acc.*``; meta ``step``, ``wall``, ``noise_offset``, ``metrics_rows``,
-  ``eval_rows``, ``validation_rows``;
+  ``eval_rows``, ``validation_rows``, ``csv_files`` (size and sha256 of the CSV rows it
+  covers);
 - ``policy`` -> meta ``obs_dim``, ``act_dim``, ``observation``, ``hidden``, ...
   (:func:`policy_meta`).
 
@@ -71,6 +72,9 @@ class Progress:
     validation_rows: int
     """Rows of metrics.csv / eval.csv / validation.csv this state has written: later rows are
     dropped on resume, since they will be produced again."""
+    csv_files: dict[str, dict[str, Any]] | None = None
+    """File name -> ``AtomicCsvWriter.record()`` (rows, bytes, sha256) of each CSV this state
+    covers, checked on resume; None in checkpoints written before the record existed."""
 
 
 @dataclass
@@ -108,6 +112,7 @@ class TrainingState:
             "noise_offset": p.noise_offset,
             "eval_rows": p.eval_rows,
             "validation_rows": p.validation_rows,
+            **({} if p.csv_files is None else {"csv_files": p.csv_files}),
             "best": None if self.best is None else {
                 "score": self.best.score.tolist(), "env_step": self.best.env_step.tolist(),
                 "episode": self.best.episode.tolist()},
@@ -147,7 +152,8 @@ class TrainingState:
             episodes=arrays["trainer.episodes"].copy(), active=arrays["trainer.active"].copy(),
             obs=arrays["trainer.obs"].copy(), stats=prefixed("trainer.acc.", arrays),
             metrics_rows=int(meta["metrics_rows"]), eval_rows=int(meta["eval_rows"]),
-            validation_rows=int(meta.get("validation_rows", 0)))
+            validation_rows=int(meta.get("validation_rows", 0)),
+            csv_files=meta.get("csv_files"))
         return cls(
             networks={n: t for n, t in tensors.items() if not n.startswith("best.")},
             learner=LearnerState.from_arrays(arrays, meta["learner_rngs"]),

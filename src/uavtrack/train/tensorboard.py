@@ -46,6 +46,7 @@ DIRECTORY = "tensorboard"
 def require_tensorboard() -> None:
     """Raise a one-line ConfigError naming what to install when TensorBoard's writer is absent."""
     try:
+        # imported only to learn whether it can be: it needs the tensorboard package
         from torch.utils.tensorboard import SummaryWriter  # noqa: F401
     except ImportError:
         raise ConfigError("TensorBoard logging (--tensorboard, [train] tensorboard = true) needs "

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from uavtrack import rundir
 from uavtrack.agents.actor_critic import ActorCritic, Losses
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.state import OPTIM_PARTS, PARTS, learner_state, load_learner_state
@@ -41,7 +42,7 @@ from uavtrack.config import WorldConfig
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
 from uavtrack.errors import CheckpointError, ConfigError, TrainingError
 from uavtrack.evaluation import EvalResult, evaluate, test_seeds, validation_seeds
-from uavtrack.io import AtomicCsvWriter, atomic_write_json
+from uavtrack.io import AtomicCsvWriter, atomic_write_json, check_csv_record
 from uavtrack.rollout import METRICS, EpisodeStats, learning_step
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.settings import TrainSettings
@@ -144,6 +145,8 @@ class Trainer:
         first: resuming or pruning would otherwise take the old checkpoints for this run's.
         """
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        rundir.check_fresh_start(self.run_dir)  # never remove or overwrite a user's file
+        rundir.write_marker(self.run_dir, "run")
         stale = [*(self.run_dir / "checkpoints").glob("ckpt-*"),
                  *(self.run_dir / n for n in ("policy.json", "policy.safetensors",
                                               "final_eval.json", "validation.csv"))]
@@ -332,7 +335,14 @@ class Trainer:
             if not np.all(np.isfinite(values[mask])):
                 bad = np.flatnonzero(mask & ~np.isfinite(values))
                 raise TrainingError(f"non-finite {name} at env step {self.step} for agents "
-                                    f"{bad.tolist()}; the last good checkpoint is kept")
+                                    f"{bad.tolist()}; {self._kept()}")
+
+    def _kept(self) -> str:
+        """What a stopped run leaves to resume from: its last good checkpoint, or none yet."""
+        latest = ckpt.latest_good_checkpoint(self.run_dir / "checkpoints", "ckpt-*")
+        if latest is None:
+            return "no checkpoint exists yet (--resume starts the run again)"
+        return f"the last good checkpoint {latest.path} is kept"
 
     def _on_sigint(self, signum: int, frame: Any) -> None:
         if self._stop_requested:  # second Ctrl-C: stop now
@@ -351,17 +361,24 @@ class Trainer:
                 step=self.step, wall=self.wall, noise_offset=self.noise_offset,
                 episodes=self.episodes.copy(), active=self.active.copy(), obs=self.obs.copy(),
                 stats=self.stats.state(), metrics_rows=len(self.metrics),
-                eval_rows=len(self.evals), validation_rows=len(self.validations)),
+                eval_rows=len(self.evals), validation_rows=len(self.validations),
+                csv_files=self._csv_records()),
             best=self.best,
             policy=policy_meta(self.learner, self.config),
         )
+
+    def _csv_records(self) -> dict[str, dict[str, Any]]:
+        """Size and sha256 of the rows of each CSV a checkpoint covers (checked on resume)."""
+        writers = [self.metrics, self.evals] + ([self.validations] if self.settings.keep_best
+                                                else [])
+        return {w.path.name: w.record() for w in writers}
 
     def save_checkpoint(self) -> Path:
         """Save :meth:`state` atomically as ``checkpoints/ckpt-<step>``; prune old ones."""
         for name, t in self.learner.state_dict(PARTS).items():
             if not torch.isfinite(t).all():
                 raise TrainingError(f"non-finite parameter {name} at env step {self.step}; "
-                                    "the last good checkpoint is kept")
+                                    f"{self._kept()}")
         state = self.state()
         self.metrics.flush()
         self.evals.flush()
@@ -388,6 +405,8 @@ class Trainer:
         self.obs, self.episodes, self.active = p.obs.copy(), p.episodes.copy(), p.active.copy()
         self.stats.load_state(p.stats)
         self.step, self.wall, self.noise_offset = p.step, p.wall, p.noise_offset
+        for name, record in (p.csv_files or {}).items():  # a damaged CSV: an error, not a gap
+            check_csv_record(self.run_dir / name, record)
         # Metric rows written after this checkpoint are dropped: they will be produced again.
         self.metrics = AtomicCsvWriter(self.run_dir / "metrics.csv", EPISODE_COLUMNS, resume=True)
         self.evals = AtomicCsvWriter(self.run_dir / "eval.csv", EVAL_COLUMNS, resume=True)
@@ -430,14 +449,15 @@ def train(
     ``init``: a policy to start from (``init_parts`` of it); ``carry`` + ``keep``: what else to
     take over from an earlier run's training checkpoint (train/transfer.py).
     """
-    trainer = Trainer(run_dir, world, learners, settings, init, init_parts, extra_config)
-    if resume:
-        latest = ckpt.latest_good_checkpoint(Path(run_dir) / "checkpoints", "ckpt-*")
-        if latest is None:
-            raise CheckpointError(f"no usable checkpoint in {Path(run_dir) / 'checkpoints'}")
-        trainer.restore(TrainingState.load(latest))
-    else:
-        if carry is not None and keep:
-            trainer.noise_offset = carry_over(trainer.learner, carry, keep)
-        trainer.start()
-    return trainer.run()
+    with rundir.run_lock(run_dir):  # one writer per run directory (re-entrant in a process)
+        trainer = Trainer(run_dir, world, learners, settings, init, init_parts, extra_config)
+        if resume:
+            latest = ckpt.latest_good_checkpoint(Path(run_dir) / "checkpoints", "ckpt-*")
+            if latest is None:
+                raise CheckpointError(f"no usable checkpoint in {Path(run_dir) / 'checkpoints'}")
+            trainer.restore(TrainingState.load(latest))
+        else:
+            if carry is not None and keep:
+                trainer.noise_offset = carry_over(trainer.learner, carry, keep)
+            trainer.start()
+        return trainer.run()

@@ -1,0 +1,150 @@
+"""Requests this machine cannot serve, refused before any work with the setting that names them:
+sizes that cannot fit in memory, and output directories that cannot be written.
+
+A run's big allocations are few and cheap to foresee: the replay buffer (agents x capacity x one
+transition row), the networks (parameters, targets, Adam moments, gradients), a sampled batch,
+and an evaluation's K x E worlds with a row per step. Each estimate is compared with the
+machine's physical memory: a request above it could only end in a ``MemoryError`` (or the OOM
+killer) after minutes of work, so it is a :class:`~uavtrack.errors.ConfigError` naming the
+setting and the number instead. Estimates are rough (within a small factor) and only refuse what
+cannot fit; they change no result.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from uavtrack.errors import ConfigError
+
+if TYPE_CHECKING:
+    from uavtrack.agents.config import LearnerConfig
+    from uavtrack.config import WorldConfig
+    from uavtrack.train.curriculum import Curriculum
+    from uavtrack.train.settings import TrainSettings
+
+__all__ = ["check_bytes", "check_curriculum", "check_evaluation", "check_output_dir", "check_run",
+           "eval_bytes", "memory_limit", "world_bytes"]
+
+_FALLBACK_MEMORY = 1 << 40
+_WORLD_BYTES = 4096
+"""Bytes of one evaluation world besides its per-step rows (state, sensors, statistics)."""
+_STEP_BYTES = 256
+"""Bytes per world and step of an evaluation (noise rows, a recorded trajectory)."""
+_OBSTACLE_BYTES = 128
+"""Bytes per world and obstacle (centre, radius, and the beam tests against it)."""
+
+
+@functools.cache
+def memory_limit() -> int:
+    """Physical memory of this machine in bytes (1 TiB if the OS does not say)."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, OSError, ValueError):
+        return _FALLBACK_MEMORY
+
+
+def _gib(nbytes: float) -> str:
+    return f"{nbytes / 2**30:.3g} GiB"
+
+
+def check_bytes(nbytes: float, what: str, where: str) -> None:
+    """ConfigError ``WHERE: WHAT needs N GiB, more than this machine's M GiB`` if too big."""
+    limit = memory_limit()
+    if nbytes > limit:
+        raise ConfigError(f"{where}: {what} needs about {_gib(nbytes)} of memory, more than "
+                          f"this machine's {_gib(limit)}")
+
+
+def eval_bytes(world: WorldConfig, worlds: int) -> float:
+    """Estimated bytes of an evaluation of ``worlds`` episodes side by side."""
+    return float(worlds) * (_WORLD_BYTES + sum(world_bytes(world).values()))
+
+
+def world_bytes(world: WorldConfig) -> dict[str, float]:
+    """Estimated bytes of one world that grow with ``max_steps`` and with ``num_obstacles``."""
+    return {"max_steps": _STEP_BYTES * (float(world.max_steps) + 1.0),
+            "num_obstacles": _OBSTACLE_BYTES * float(world.num_obstacles)}
+
+
+def check_evaluation(world: WorldConfig, agents: int, episodes: int, where: str,
+                     what: str = "evaluation") -> None:
+    """Refuse an evaluation of ``agents`` x ``episodes`` worlds that cannot fit in memory."""
+    check_bytes(eval_bytes(world, agents * episodes),
+                f"{what} of {agents} agent(s) x {episodes} episodes of max_steps "
+                f"{world.max_steps}", where)
+
+
+def _mlp_params(sizes: Sequence[int]) -> int:
+    return sum((a + 1) * b for a, b in zip(sizes[:-1], sizes[1:], strict=False))
+
+
+def _learner_bytes(world: WorldConfig, learner: LearnerConfig, agents: int) -> dict[str, float]:
+    obs, act = world.obs_dim, 2
+    hidden = list(learner.hidden)
+    critics = 2 if learner.twin_critics else 1
+    params = _mlp_params([obs, *hidden, act]) + critics * _mlp_params([obs + act, *hidden, 1])
+    row = 2 * obs + act + 3  # obs, next obs, action, reward, done, discount
+    widest = max([obs + act, *hidden])
+    return {
+        # weights, targets, two Adam moments, gradients; float32
+        f"hidden = {hidden}": 4.0 * 5 * agents * params,
+        f"buffer_size = {learner.buffer_size}": 4.0 * agents * learner.buffer_size * row,
+        # a sampled batch and its activations through every layer, forward and backward
+        f"batch_size = {learner.batch_size}": 4.0 * 4 * agents * learner.batch_size
+        * (row + (critics + 1) * widest * (len(hidden) + 1)),
+    }
+
+
+def check_run(world: WorldConfig, learners: Iterable[LearnerConfig], settings: TrainSettings,
+              where: str) -> None:
+    """Refuse a training run whose buffers, networks or evaluations cannot fit in memory.
+
+    ``learners``: one config for all agents, or one per agent (as ``train`` takes them).
+    """
+    configs = list(learners)
+    k = len(settings.seeds)
+    per_config = k if len(configs) == 1 else 1
+    totals: dict[str, float] = {}
+    for learner in configs:
+        for name, nbytes in _learner_bytes(world, learner, per_config).items():
+            totals[name] = totals.get(name, 0.0) + nbytes
+    for name, nbytes in totals.items():
+        check_bytes(nbytes, f"{name} for {k} agent(s)", where)
+    check_bytes(sum(totals.values()), f"the learners of {k} agent(s) together", where)
+    evaluations = {"final_eval_episodes": settings.final_eval_episodes,
+                   "eval_episodes": settings.eval_episodes}
+    if settings.keep_best:
+        evaluations["validation_episodes"] = settings.validation_episodes
+    for name, episodes in evaluations.items():
+        check_evaluation(world, k, episodes, where, f"{name} = {episodes}: an evaluation")
+
+
+def check_output_dir(out: str | os.PathLike[str], option: str = "--out") -> None:
+    """Refuse an output directory that cannot be one, before any work: an existing file, a
+    path under a file, or one whose nearest existing folder is not writable."""
+    from uavtrack.errors import UsageError
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{option} {out} is a file, not a directory")
+    existing = out
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if existing.exists() and not existing.is_dir():
+        raise UsageError(f"{option} {out} lies under {existing}, which is a file")
+    if existing.is_dir() and not os.access(existing, os.W_OK | os.X_OK):
+        raise UsageError(f"{option} {out}: {existing} is not writable")
+
+
+def check_curriculum(curriculum: Curriculum, where: str) -> None:
+    """:func:`check_run` for every stage of a curriculum, before its first stage trains."""
+    from uavtrack.train.curriculum import stage_settings
+
+    for stage in curriculum.stages:
+        check_run(stage.world_config(), [stage.learner_config()],
+                  stage_settings(curriculum, stage, progress=False),
+                  f"{where}: stage {stage.name}")
