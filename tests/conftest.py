@@ -129,3 +129,35 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def cli_torch_state():
+    """One thread; and put back what ``uavtrack train`` changes process-wide (oneDNN off,
+    denormals flushed) for the test modules that follow."""
+    import torch
+
+    threads, mkldnn = torch.get_num_threads(), torch.backends.mkldnn.enabled
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+    torch.backends.mkldnn.enabled = mkldnn
+    torch.set_flush_denormal(False)
+
+
+# A training run of a few seconds, as a --config file for CLI tests.
+TINY_RUN_TOML = """\
+[world]
+max_steps = 20
+
+[learner]
+batch_size = 16
+buffer_size = 200
+learning_starts = 10
+
+[train]
+eval_interval = 25
+eval_episodes = 2
+final_eval_episodes = 3
+checkpoint_interval = 30
+"""

@@ -10,40 +10,17 @@ import subprocess
 import sys
 
 import pytest
-import torch
+from conftest import TINY_RUN_TOML
 
 from uavtrack.cli import main
 from uavtrack.evaluation import METRICS, TEST_SEED_OFFSET
 from uavtrack.policy import NumpyActor
 
 PNG = b"\x89PNG\r\n\x1a\n"
-TINY = """\
-[world]
-max_steps = 20
-
-[learner]
-batch_size = 16
-buffer_size = 200
-learning_starts = 10
-
-[train]
-eval_interval = 25
-eval_episodes = 2
-final_eval_episodes = 3
-checkpoint_interval = 30
-"""
+TINY = TINY_RUN_TOML
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _torch_state():
-    # One thread: tiny networks. `uavtrack train` also switches oneDNN off and flushes
-    # denormals (process-wide CPU state): put both back for the test modules that follow.
-    threads, mkldnn = torch.get_num_threads(), torch.backends.mkldnn.enabled
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-    torch.backends.mkldnn.enabled = mkldnn
-    torch.set_flush_denormal(False)
+pytestmark = pytest.mark.usefixtures("cli_torch_state")
 
 
 @pytest.fixture(scope="module")

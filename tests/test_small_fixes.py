@@ -17,7 +17,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
+from conftest import TINY_RUN_TOML
 
 import uavtrack
 from uavtrack import ENV_IDS, UAVTrackingEnv
@@ -25,32 +25,10 @@ from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = """\
-[world]
-max_steps = 20
-
-[learner]
-batch_size = 16
-buffer_size = 200
-learning_starts = 10
-
-[train]
-eval_interval = 25
-eval_episodes = 2
-final_eval_episodes = 3
-checkpoint_interval = 30
-"""
+TINY = TINY_RUN_TOML
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _torch_state():
-    # As in test_cli.py: `uavtrack train` changes process-wide torch state; put it back.
-    threads, mkldnn = torch.get_num_threads(), torch.backends.mkldnn.enabled
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-    torch.backends.mkldnn.enabled = mkldnn
-    torch.set_flush_denormal(False)
+pytestmark = pytest.mark.usefixtures("cli_torch_state")
 
 
 def _main(argv: list[str]) -> tuple[int, str, str]:

@@ -61,6 +61,22 @@ def remove_events(run_dir: str | Path) -> None:
         shutil.rmtree(directory)
 
 
+def _after_earlier_files(directory: Path) -> None:
+    """Wait, if needed, until a new event file will sort after the existing ones.
+
+    TensorBoard reads a run's event files in name order, and the name starts with the second
+    it was created in; a run resumed within the same second as its earlier writer's file (a
+    crash and an immediate resume) would otherwise be read first, and its purge would hide the
+    wrong steps."""
+    import time
+
+    stamps = [int(p.name.split(".")[3]) for p in directory.glob("*/events.out.tfevents.*")
+              if p.name.split(".")[3].isdigit()]
+    now = time.time()
+    if stamps and max(stamps) >= int(now):
+        time.sleep(max(stamps) + 1 - now)
+
+
 def run_names(labels: Sequence[str], seeds: Sequence[int]) -> list[str]:
     """One TensorBoard run name per agent, ``<label>-seed<seed>``, safe as a folder name."""
     return [f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', label)}-seed{seed}"
@@ -92,6 +108,8 @@ class TensorBoardLog:
         from torch.utils.tensorboard import SummaryWriter
 
         self.directory = Path(run_dir) / DIRECTORY
+        if purge_step is not None:
+            _after_earlier_files(self.directory)
         self.writers: list[Any] = [
             SummaryWriter(str(self.directory / name), purge_step=purge_step, flush_secs=10)
             for name in run_names(labels, seeds)]
