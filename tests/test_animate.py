@@ -14,6 +14,7 @@ import sys
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from conftest import TINY_RUN_TOML
 
 from uavtrack import animate
 from uavtrack.agents.guidance import PursuitGuidance
@@ -38,21 +39,8 @@ def _torch_state():
     torch.set_flush_denormal(False)
 
 SHORT = "[world]\nmax_steps = 30\n"
-TINY = """\
-[world]
-max_steps = 20
-
-[learner]
-batch_size = 16
-buffer_size = 200
-learning_starts = 10
-
-[train]
-eval_interval = 25
-eval_episodes = 2
-final_eval_episodes = 2
-checkpoint_interval = 1000
-"""
+TINY = TINY_RUN_TOML.replace("final_eval_episodes = 3", "final_eval_episodes = 2").replace(
+    "checkpoint_interval = 30", "checkpoint_interval = 1000")
 
 
 def _main(argv: list[str]) -> tuple[int, str, str]:

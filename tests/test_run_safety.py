@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import TINY_RUN_TOML
 
 from uavtrack.cli import main
 from uavtrack.config import world_config
@@ -24,19 +25,7 @@ from uavtrack.rundir import foreign_paths, is_owned, run_lock
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-TRAIN = """\
-[world]
-max_steps = 20
-[learner]
-batch_size = 16
-buffer_size = 200
-learning_starts = 10
-[train]
-eval_interval = 25
-eval_episodes = 2
-final_eval_episodes = 2
-checkpoint_interval = 30
-"""
+TRAIN = TINY_RUN_TOML.replace("final_eval_episodes = 3", "final_eval_episodes = 2")
 
 CURRICULUM = """\
 seeds = [0]
