@@ -446,12 +446,12 @@ def cmd_train(args: argparse.Namespace) -> int:
         check_run(world, learners, settings, where)  # sizes that cannot fit in memory
         extra = {k: v for k, v in config.items() if k not in _RUN_CONFIG_KEYS}
         # Stopped before its first checkpoint: the whole run again, as its config.json says.
-        restart = ckpt.latest_good_checkpoint(run_dir / "checkpoints", "ckpt-*") is None
-        init = _restart_init(run_dir, config) if restart else None
-        if restart:
+        latest = ckpt.latest_good_checkpoint(run_dir / "checkpoints", "ckpt-*")
+        init = _restart_init(run_dir, config) if latest is None else None
+        if latest is None:
             print(f"{run_dir}: no usable checkpoint (stopped before the first); starting the run "
                   "again from its config.json")
-        result = train(run_dir, world, learners, settings, init=init, resume=not restart,
+        result = train(run_dir, world, learners, settings, init=init, resume_from=latest,
                        extra_config=extra)
         _print_final(result)
         return 0

@@ -242,6 +242,7 @@ class AtomicCsvWriter:
             raise ValueError(f"CSV header for {self.path} must be non-empty and unique: {header}")
         self._rows: list[list[Any]] = []
         self._dirty = True
+        self._record: dict[str, Any] | None = None  # of the bytes the last flush wrote
         if resume and self.path.exists():
             old_header, old_rows = read_csv(self.path)
             if old_header != self.header:
@@ -286,11 +287,13 @@ class AtomicCsvWriter:
             self._dirty = True
 
     def record(self) -> dict[str, Any]:
-        """What a checkpoint keeps of this file: its rows, and the size and sha256 of the bytes
-        that ``flush`` writes for them (:func:`check_csv_record` checks a file against it)."""
-        data = _format_rows(self.header, self._rows)
-        return {"rows": len(self._rows), "bytes": len(data),
-                "sha256": hashlib.sha256(data).hexdigest()}
+        """Flush, and return what a checkpoint keeps of this file: its rows, and the size and
+        sha256 of the bytes written for them (:func:`check_csv_record` checks a file against
+        it)."""
+        self.flush()
+        if self._record is None:  # a resumed file this writer has not rewritten
+            self._record = _describe(len(self._rows), _format_rows(self.header, self._rows))
+        return self._record
 
     def tail(self, count: int) -> list[list[Any]]:
         """The last ``count`` rows (copies)."""
@@ -304,7 +307,9 @@ class AtomicCsvWriter:
     def flush(self) -> Path:
         """Atomically rewrite the file with the header and all rows."""
         if self._dirty or not self.path.exists():
-            atomic_write_bytes(self.path, _format_rows(self.header, self._rows))
+            data = _format_rows(self.header, self._rows)
+            atomic_write_bytes(self.path, data)
+            self._record = _describe(len(self._rows), data)
             self._dirty = False
         return self.path
 
@@ -313,6 +318,10 @@ class AtomicCsvWriter:
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
         self.flush()
+
+
+def _describe(rows: int, data: bytes) -> dict[str, Any]:
+    return {"rows": rows, "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
 
 def check_csv_record(path: str | os.PathLike[str], record: Mapping[str, Any]) -> None:

@@ -379,9 +379,7 @@ class Trainer:
             if not torch.isfinite(t).all():
                 raise TrainingError(f"non-finite parameter {name} at env step {self.step}; "
                                     f"{self._kept()}")
-        state = self.state()
-        self.metrics.flush()
-        self.evals.flush()
+        state = self.state()  # flushes the CSVs it records
         directory = self.run_dir / "checkpoints"
         path = state.save(directory / f"ckpt-{self.step:09d}")
         self._prune(directory)
@@ -443,16 +441,19 @@ def train(
     extra_config: dict[str, Any] | None = None,
     carry: ckpt.Checkpoint | None = None,
     keep: Sequence[str] = (),
+    resume_from: ckpt.Checkpoint | None = None,
 ) -> TrainResult:
     """Train (or, with ``resume``, continue) a run in ``run_dir``.
 
     ``init``: a policy to start from (``init_parts`` of it); ``carry`` + ``keep``: what else to
-    take over from an earlier run's training checkpoint (train/transfer.py).
+    take over from an earlier run's training checkpoint (train/transfer.py); ``resume_from``:
+    the checkpoint to continue from when the caller has already loaded it (implies resume).
     """
     with rundir.run_lock(run_dir):  # one writer per run directory (re-entrant in a process)
         trainer = Trainer(run_dir, world, learners, settings, init, init_parts, extra_config)
-        if resume:
-            latest = ckpt.latest_good_checkpoint(Path(run_dir) / "checkpoints", "ckpt-*")
+        if resume or resume_from is not None:
+            latest = resume_from or ckpt.latest_good_checkpoint(Path(run_dir) / "checkpoints",
+                                                                "ckpt-*")
             if latest is None:
                 raise CheckpointError(f"no usable checkpoint in {Path(run_dir) / 'checkpoints'}")
             trainer.restore(TrainingState.load(latest))
