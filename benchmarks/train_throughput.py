@@ -1,27 +1,28 @@
-"""Training steps per second: our batched learner at K = 1, 4, 16 vs Stable-Baselines3 DDPG/TD3.
+"""Training steps per second: our batched learners at K = 1, 4, 16 vs SB3 DDPG / TD3 / SAC.
 
 A training step is one environment step plus one gradient update at batch 128, measured after
 ``learning_starts`` (the buffers are prefilled, so every timed step really updates):
 
-- ours: ``ActorCritic`` with K agents on K worlds of ``UAVTrackingVectorEnv(K, "cv",
-  autoreset_mode="SameStep")``, the trainer's ``rollout.learning_step`` (act, env step,
-  final_obs fix-up, observe, update) and episode_start; K agent-steps per iteration (the
-  trainer's episode statistics and CSV rows are left out).
-- SB3: ``DDPG`` / ``TD3`` on ``gymnasium.make("uavtrack/CV-v0")``, net_arch [64, 64] for actor
-  and critic, batch 128, buffer 100,000, train_freq 1, gradient_steps 1, OU noise (DDPG) /
-  normal noise 0.1 (TD3), device cpu; the timed ``model.learn`` call follows a warm-up call
-  (reset_num_timesteps=False) and is end-to-end: nothing is subtracted; a step counts once its
-  gradient update has run.
+- ours: ``ActorCritic`` (``SAC`` for the sac rows) with K agents on K worlds of
+  ``UAVTrackingVectorEnv(K, "cv", autoreset_mode="SameStep")``, the trainer's
+  ``rollout.learning_step`` (act, env step, final_obs fix-up, observe, update) and
+  episode_start; K agent-steps per iteration (the trainer's episode statistics and CSV rows are
+  left out).
+- SB3: ``DDPG`` / ``TD3`` / ``SAC`` on ``gymnasium.make("uavtrack/CV-v0")``, net_arch [64, 64]
+  for actor and critic, batch 128, buffer 100,000, train_freq 1, gradient_steps 1, OU noise
+  (DDPG) / normal noise 0.1 (TD3) / SB3's SAC defaults otherwise (ent_coef "auto"), device cpu;
+  the timed ``model.learn`` call follows a warm-up call (reset_num_timesteps=False) and is
+  end-to-end: nothing is subtracted; a step counts once its gradient update has run.
 
 Rows are measured in interleaved rounds (``--rounds``, each row ``--seconds / --rounds`` per
 round) so that load from other processes on a shared machine falls on all rows alike; a row's
 rate is its steps over its time, summed over the rounds.
 
 Baseline: "SB3 DDPG", measured in the same run. Targets: ours (ddpg) K=1 >= 2.5x and K=16 >= 7x
-the baseline in total agent-steps/s. The matrix-multiply rate of the machine is measured in the
-same run too (best short window, in every round): batched float32 products shaped like our
-layers ((16, 128, 64) x (16, 64, 64), the "practical ceiling") and one large 1024 x 1024
-product ("peak").
+the baseline in total agent-steps/s; ours (sac) K=1 >= 2.5x and K=16 >= 8x "SB3 SAC" (issue
+17). The matrix-multiply rate of the machine is measured in the same run too (best short
+window, in every round): batched float32 products shaped like our layers ((16, 128, 64) x
+(16, 64, 64), the "practical ceiling") and one large 1024 x 1024 product ("peak").
 
 Shared machine: with 2 torch threads and other processes busy on the cores, OpenMP's default
 spin-waiting makes every parallel op wait for a scheduler slice, and all rows (SB3's too) drop
@@ -52,7 +53,8 @@ import numpy as np
 import torch
 
 import uavtrack
-from uavtrack.agents import ActorCritic, LearnerConfig
+from uavtrack.agents import LearnerConfig
+from uavtrack.agents.learners import Learner, make_learner
 from uavtrack.agents.networks import actor_sizes, critic_sizes
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
 from uavtrack.rollout import learning_step
@@ -64,7 +66,8 @@ WARMUP_UPDATES, WARMUP_SECONDS = 100, 2.0  # untimed updates after learning_star
 # ends first (allocator, caches, Adam state; the time cap bounds the run on a loaded machine)
 BASELINE = "SB3 DDPG"
 TARGETS = {1: 2.5, 16: 7.0}  # K -> minimum ratio of our ddpg agent-steps/s to the baseline's
-OURS = [("ddpg", 1), ("ddpg", 4), ("ddpg", 16), ("td3", 1), ("td3", 16)]
+SAC_TARGETS = {1: 2.5, 16: 8.0}  # the same for ours sac against SB3 SAC
+OURS = [("ddpg", 1), ("ddpg", 4), ("ddpg", 16), ("td3", 1), ("td3", 16), ("sac", 1), ("sac", 16)]
 
 
 # --------------------------------------------------------------------------- arithmetic count
@@ -97,9 +100,19 @@ def flop_per_row(obs_dim: int, act_dim: int, hidden: Sequence[int], algo: str) -
 
     With 12-64-64-2 / 14-64-64-1 networks this is 95,744 flop per row for DDPG and 110,848 for
     TD3 (the rough "110e3 per row" figure). Acting (one row per step) is not counted: < 0.1%.
+
+    SAC (actor with 2 |A| outputs, twin critics, no delay): the actor forward on s and s' (2 A),
+    the critic step as TD3's without the target actor, and every update an actor step through
+    both twins: Q forward on (s, a~) and backward to the action (2 copies), actor backward.
     """
     a = _macs(actor_sizes(obs_dim, act_dim, hidden))
     c = _macs(critic_sizes(obs_dim, act_dim, hidden))
+    if algo == "sac":
+        a2 = _macs(actor_sizes(obs_dim, 2 * act_dim, hidden))
+        critic_step = 2 * 2 * sum(a2) + 2 * (3 * 2 * sum(c) + 2 * sum(c[1:]))
+        actor_step = (2 * (2 * sum(c) + 2 * sum(c[1:]) + 2 * act_dim * hidden[0])
+                      + 2 * sum(a2) + 2 * sum(a2[1:]))
+        return critic_step + actor_step
     copies, delay = (2, 2) if algo == "td3" else (1, 1)
     fwd_a, fwd_c = 2 * sum(a), 2 * sum(c)
     critic_step = fwd_a + copies * (2 * fwd_c + fwd_c + 2 * sum(c[1:]))
@@ -164,7 +177,7 @@ class Loop:
     """Our training loop: ``Trainer._iteration`` without the metric bookkeeping."""
 
     env: UAVTrackingVectorEnv
-    learner: ActorCritic
+    learner: Learner
     obs: np.ndarray
     active: np.ndarray
     episodes: np.ndarray
@@ -176,7 +189,7 @@ class Loop:
         cfg = LearnerConfig(algo=algo, batch_size=BATCH, buffer_size=BUFFER,
                             learning_starts=LEARNING_STARTS, hidden=HIDDEN)
         seeds = list(range(seed, seed + k))
-        learner = ActorCritic(obs_dim, 2, cfg, seeds, device="cpu")
+        learner = make_learner(obs_dim, 2, cfg, seeds, device="cpu")
         obs, _ = env.reset(seed=seeds)
         active = np.ones(k, dtype=bool)
         episodes = np.zeros(k, dtype=np.int64)
@@ -246,26 +259,26 @@ def _deadline(seconds: float) -> object:
 
 
 class SB3Bench(Bench):
-    """SB3 DDPG / TD3 on one gymnasium.make env; a step counts once its gradient update ran.
+    """SB3 DDPG / TD3 / SAC on one gymnasium.make env; a step counts once its gradient update
+    ran.
 
     Each round is one ``model.learn`` call (reset_num_timesteps=False) stopped by a callback
     after ``seconds``; the call is timed end to end.
     """
 
     def __init__(self, algo: str, seed: int = 0) -> None:
-        from stable_baselines3 import DDPG, TD3
+        from stable_baselines3 import DDPG, SAC, TD3
         from stable_baselines3.common.noise import (
             NormalActionNoise,
             OrnsteinUhlenbeckActionNoise,
         )
 
-        self.name, self.k, self.algo = ("SB3 DDPG" if algo == "ddpg" else "SB3 TD3"), 1, algo
+        self.name, self.k, self.algo = f"SB3 {algo.upper()}", 1, algo
         self.env = gym.make(ENV_ID)
         zeros, ones = np.zeros(2), np.ones(2)
-        if algo == "ddpg":
-            cls, noise = DDPG, OrnsteinUhlenbeckActionNoise(zeros, 0.2 * ones)
-        else:
-            cls, noise = TD3, NormalActionNoise(zeros, 0.1 * ones)
+        cls, noise = {"ddpg": (DDPG, OrnsteinUhlenbeckActionNoise(zeros, 0.2 * ones)),
+                      "td3": (TD3, NormalActionNoise(zeros, 0.1 * ones)),
+                      "sac": (SAC, None)}[algo]
         self.model = cls("MlpPolicy", self.env, buffer_size=BUFFER,
                          learning_starts=LEARNING_STARTS, batch_size=BATCH, train_freq=1,
                          gradient_steps=1, action_noise=noise,
@@ -289,11 +302,11 @@ class SB3Bench(Bench):
 # --------------------------------------------------------------------------- profile
 PHASES = [  # (label, file suffix, function name) of the cumulative times reported
     ("loop step (total)", "train_throughput.py", "step"),
-    ("  learner.act", "actor_critic.py", "act"),
+    ("  learner.act", ("actor_critic.py", "sac.py"), "act"),
     ("    noise.sample", "noise.py", "sample"),
     ("  env.step", "vector_env.py", "step"),
     ("  learner.observe (replay add)", "actor_critic.py", "observe"),
-    ("  learner.update", "actor_critic.py", "update"),
+    ("  learner.update", ("actor_critic.py", "sac.py"), "update"),
     ("    replay sample", "replay.py", "sample"),
     ("    forward_keep (all nets)", "networks.py", "forward_keep"),
     ("    backward (all nets)", "networks.py", "backward"),
@@ -396,15 +409,19 @@ def _measure(benches: list[Bench], matmuls: list[MatmulBench], seconds: float,
     return {id(b): done[id(b)][0] / done[id(b)][1] for b in benches}
 
 
-def _check_targets(benches: list[Bench], rate: dict[int, float], base: float | None) -> bool:
+def _check_targets(benches: list[Bench], rate: dict[int, float], algo: str,
+                   targets: dict[int, float]) -> bool:
+    """PASS/FAIL lines for ours ``algo`` against SB3's (``BASELINE`` for ddpg)."""
     ok = True
     ours_rate = {(b.algo, b.k): rate[id(b)] for b in benches if isinstance(b, OursBench)}
-    for k, target in TARGETS.items():
-        what = f"ours ddpg K={k} >= {target:g}x {BASELINE} in agent-steps/s"
-        if base is None or ("ddpg", k) not in ours_rate:
+    name = BASELINE if algo == "ddpg" else f"SB3 {algo.upper()}"
+    base = next((rate[id(b)] for b in benches if b.name == name), None)
+    for k, target in targets.items():
+        what = f"ours {algo} K={k} >= {target:g}x {name} in agent-steps/s"
+        if base is None or (algo, k) not in ours_rate:
             print(f"SKIP: {what} (not measured)")
             continue
-        ratio = ours_rate["ddpg", k] / base
+        ratio = ours_rate[algo, k] / base
         passed = ratio >= target
         ok &= passed
         print(f"{'PASS' if passed else 'FAIL'}: {what}: {ratio:.2f}x (batch {BATCH}, "
@@ -426,7 +443,7 @@ def main(argv: list[str] | None = None) -> int:
     skip_sb3 = sb3_version is None
     uavtrack.register_envs()
     obs_dim = UAVTrackingVectorEnv(1, task=TASK).single_observation_space.shape[0]
-    flops = {algo: flop_per_row(obs_dim, 2, HIDDEN, algo) for algo in ("ddpg", "td3")}
+    flops = {algo: flop_per_row(obs_dim, 2, HIDDEN, algo) for algo in ("ddpg", "td3", "sac")}
 
     print(f"# {ENV_ID}, {seconds:g} s per row in {rounds} interleaved round(s), batch {BATCH}, "
           f"buffer {BUFFER:,}, hidden {list(HIDDEN)}, learning_starts {LEARNING_STARTS} + "
@@ -450,7 +467,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     benches: list[Bench] = []
     if not skip_sb3:
-        benches += [SB3Bench("ddpg"), SB3Bench("td3")]
+        benches += [SB3Bench("ddpg"), SB3Bench("td3"), SB3Bench("sac")]
     benches += [OursBench(algo, k) for algo, k in OURS]
     matmuls = matmul_benches()
     print(f"# set-up and warm-up: {time.perf_counter() - t0:.1f} s")
@@ -471,11 +488,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {b.name:<10} | {b.k:>3} | {BATCH:>5} | {r:>13,.0f} | {ratio:>11} | "
               f"{gflops:>7.2f} | {gflops / ceiling:>9.1%} | {gflops / peak:>6.1%} |")
 
-    ok = _check_targets(benches, rate, base)
-    if args.profile or (not ok and not args.quick):
-        for k in (1, 16):
-            print()
-            print(profile_loop("ddpg", k, min(seconds, 5.0)))
+    ok_ddpg = _check_targets(benches, rate, "ddpg", TARGETS)
+    ok_sac = _check_targets(benches, rate, "sac", SAC_TARGETS)
+    ok = ok_ddpg and ok_sac
+    for algo, passed in (("ddpg", ok_ddpg), ("sac", ok_sac)):
+        if args.profile or (not passed and not args.quick):
+            for k in (1, 16):
+                print()
+                print(profile_loop(algo, k, min(seconds, 5.0)))
     print(f"# total {time.perf_counter() - t0:.0f} s, load average {_load()} after the run")
     return 0 if ok or args.quick else 1
 

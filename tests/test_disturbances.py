@@ -262,6 +262,27 @@ def test_estimated_observation_and_checkpoint_round_trip():
         np.testing.assert_array_equal(x["target_estimate"], y["target_estimate"])
 
 
+def test_imu_observation_reports_the_airframe_response():
+    """'estimated-imu' = 'estimated' + [response accel / a_max, response yaw rate / omega_max]."""
+    kw = dict(ALL_ON, max_steps=60)
+    lagged = _world(2, observation="estimated-imu", **kw)
+    plain = _world(2, observation="estimated", **kw)
+    assert lagged.cfg.obs_dim == 17 and lagged.obs_high.shape == (17,)
+    action = np.array([[1.0, -0.5], [-0.25, 1.0]])
+    tau, dt = kw["actuator_lag"], lagged.cfg.dt
+    alpha = 1.0 - math.exp(-dt / tau)  # first-order lag, exact discretisation
+    for n in range(1, 6):
+        lagged.step(action)
+        plain.step(action)
+        np.testing.assert_array_equal(lagged.observation()[:, :15], plain.observation())
+        response = action * (1.0 - (1.0 - alpha) ** n)
+        np.testing.assert_allclose(lagged.observation()[:, 15:], response, rtol=1e-6)
+    # Without lag the airframe responds at once: the last command.
+    prompt = _world(2, observation="estimated-imu")
+    prompt.step(action)
+    np.testing.assert_allclose(prompt.observation()[:, 15:], action, rtol=1e-6)
+
+
 def test_field_env_passes_gymnasium_checks():
     import gymnasium as gym
     from gymnasium.utils.env_checker import check_env
@@ -271,5 +292,6 @@ def test_field_env_passes_gymnasium_checks():
     env = gym.make("uavtrack/ManeuverObstaclesField-v0")
     assert env.unwrapped.config.miss_probability == conditions("field")["miss_probability"]
     check_env(env.unwrapped, skip_render_check=True)
-    check_env(UAVTrackingEnv(task="obstacles", **conditions("field"), observation="estimated"),
-              skip_render_check=True)
+    for observation in ("estimated", "estimated-imu"):
+        check_env(UAVTrackingEnv(task="obstacles", **conditions("field"), observation=observation),
+                  skip_render_check=True)

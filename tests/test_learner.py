@@ -10,6 +10,7 @@ import pytest
 import safetensors.numpy
 import safetensors.torch
 import torch
+from _loop import _fill, _linear_system, _train
 from _nets import as_sequential
 from torch import nn
 
@@ -55,11 +56,11 @@ def test_algo_defaults():
             mn.learning_starts, mn.hidden, mn.ou_beta, mn.ou_sigma) == (
         1e-4, 1e-3, 0.99, 0.005, 128, 100_000, 2000, (64, 64), 0.1, 0.2)
     assert LearnerConfig(algo="td3", policy_delay=3, noise="mixed").policy_delay == 3
-    assert set(ALGO_DEFAULTS) == {"ddpg", "mn-ddpg", "td3"}
+    assert set(ALGO_DEFAULTS) == {"ddpg", "mn-ddpg", "td3", "ppo", "sac"}
 
 
 @pytest.mark.parametrize(("field", "value"), [
-    ("algo", "sac"), ("gamma", 1.5), ("gamma", 0.0), ("tau", 0.0), ("actor_lr", -1e-4),
+    ("algo", "a2c"), ("gamma", 1.5), ("gamma", 0.0), ("tau", 0.0), ("actor_lr", -1e-4),
     ("critic_lr", float("nan")), ("batch_size", 0), ("batch_size", 12.5), ("buffer_size", True),
     ("learning_starts", -1), ("noise", "pink"), ("ou_beta", 0.0), ("ou_sigma", -0.1),
     ("gauss_sigma0_sq", -1.0), ("gauss_delta", -0.1), ("policy_delay", 0),
@@ -242,14 +243,6 @@ def test_target_values_terminal_and_bootstrap(algo):
 
 
 # --- updates equal SB3's algorithm, written with autograd and torch.optim ---------------------
-def _fill(ac: ActorCritic, n: int, seed: int = 0) -> None:
-    rng = np.random.default_rng(seed)
-    k = ac.num_agents
-    for _ in range(n):
-        ac.observe(rng.normal(size=(k, OBS)), rng.uniform(-1, 1, (k, ACT)), rng.normal(size=k),
-                   rng.normal(size=(k, OBS)), rng.random(k) < 0.1)
-
-
 @pytest.mark.parametrize("algo", ["ddpg", "td3"])
 def test_updates_equal_reference_sb3_step(algo):
     cfg = LearnerConfig(algo=algo, batch_size=32, learning_starts=0, actor_lr=1e-3, tau=0.05)
@@ -304,38 +297,6 @@ def test_updates_equal_reference_sb3_step(algo):
 
 
 # --- independence -----------------------------------------------------------------------------
-def _linear_system(seed: int = 0):
-    rng = np.random.default_rng(seed)
-    a = 0.9 * np.eye(OBS) + 0.02 * rng.normal(size=(OBS, OBS))
-    b = 0.3 * rng.normal(size=(OBS, ACT))
-    return a.astype(np.float32), b.astype(np.float32)
-
-
-def _train(ac: ActorCritic, steps: int, active_until: np.ndarray, snapshot_at: int | None = None):
-    """Closed loop on independent copies of a linear system; returns a snapshot if asked."""
-    a_mat, b_mat = _linear_system()
-    k = ac.num_agents
-    obs = np.tile(np.linspace(-1, 1, OBS, dtype=np.float32), (k, 1))
-    snap = None
-    ac.episode_start()
-    for t in range(steps):
-        active = t < active_until
-        if t == snapshot_at:
-            snap = ac.state_dict(ALL_PARTS)
-        act = ac.act(obs, active=active)
-        # Row by row (not a matmul, whose rounding depends on the number of rows), so each
-        # agent's system evolves exactly as it would alone.
-        nxt = ((obs[:, None] * a_mat).sum(-1) + (act[:, None] * b_mat).sum(-1)).astype(np.float32)
-        rew = -(obs**2).sum(1)
-        ac.observe(obs, act, rew, nxt, np.zeros(k), active)
-        ac.update(active)
-        obs = nxt
-        if t % 100 == 99:  # new episode: OU reset, Gaussian schedule advances
-            obs = np.tile(np.linspace(-1, 1, OBS, dtype=np.float32), (k, 1))
-            ac.episode_start(active)
-    return snap
-
-
 def _cfg(algo, **kw):
     return LearnerConfig(**{"algo": algo, "batch_size": 64, "buffer_size": 5000,
                             "learning_starts": 64, **kw})

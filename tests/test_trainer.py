@@ -305,10 +305,13 @@ def best_run(tmp_path_factory):
 
 def test_validation_score_prefers_safe_snapshots_then_tracking():
     s = settings(keep_best=True, max_validation_collisions=0.25)
-    score = s.validation_score({"tracking_ratio": np.array([0.9, 0.8, 0.5, 0.95]),
-                                      "collided": np.array([0.0, 0.25, 0.5, 0.75])})
-    np.testing.assert_allclose(score, [0.9, 0.8, -1.5, -1.75])  # 0.25 is still acceptable
-    assert np.argsort(-score).tolist() == [0, 1, 2, 3]
+    score = s.validation_score({"tracking_ratio": np.array([0.9, 0.8, 0.5, 0.95, 0.02]),
+                                "collided": np.array([0.0, 0.25, 0.5, 0.55, 0.3]),
+                                "lost": np.array([0.0, 0.0, 0.0, 0.1, 0.7])})
+    # 0.25 is still acceptable; beyond the limit the fewest failures (collided + lost) win, so
+    # an untrained policy that loses the target in 70% of the episodes ranks last
+    np.testing.assert_allclose(score, [0.9, 0.8, -1.5, -1.65, -2.0])
+    assert np.argsort(-score).tolist() == [0, 1, 2, 3, 4]
 
 
 def test_keep_best_keeps_the_snapshot_with_the_best_validation_score(best_run):
@@ -337,7 +340,7 @@ def test_keep_best_keeps_the_snapshot_with_the_best_validation_score(best_run):
         mine = [r for r in rows if int(r[col["agent"]]) == i]
         scores = s.validation_score({m: np.array([float(r[col[f"validation_{m}"]])
                                                   for r in mine])
-                                     for m in ("tracking_ratio", "collided")})
+                                     for m in ("tracking_ratio", "collided", "lost")})
         best = [j for j, r in enumerate(mine) if r[col["best_so_far"]] == "1"][-1]
         assert int(mine[best][col["env_step"]]) == k["env_step"]
         assert scores[best] == pytest.approx(k["validation_score"]) == scores.max()

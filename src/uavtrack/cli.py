@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 
 __all__ = ["UsageError", "build_parser", "main", "make_config"]
 
-ALGO_CHOICES = ("ddpg", "mn-ddpg", "td3")
+ALGO_CHOICES = ("ddpg", "mn-ddpg", "td3", "ppo", "sac")
 _CONFIG_TABLES = {"world", "learner", "train"}
 _RUN_CONFIG_KEYS = ("world", "learners", "train")
 
@@ -215,6 +215,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", type=_config_file, default=None,
                    help="TOML file whose [world] table changes the test world (e.g. wind, "
                         "sensor noise, more obstacles), or a shipped condition set: 'field'")
+    p.add_argument("--flight3d", action="store_true",
+                   help="fly the task in the 3D flight simulator (uavtrack/Flight3D-v0: PyFlyt "
+                        "fixed-wing, same targets and obstacles; needs the flight extra)")
 
     p = sub.add_parser("plot", help="learning curves and a test episode of a run (PNG)")
     p.add_argument("run_dir", type=_existing_path, help="run directory")
@@ -261,10 +264,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transfer-algos", default="mn-ddpg,td3",
                    help="learners that E4 trains through the whole curriculum "
                         "(default: %(default)s)")
+    p.add_argument("--ray", action="store_true",
+                   help="train the experiments' runs side by side on Ray first, one trial "
+                        "each (the sweep engine; needs the sweep extra); the same results "
+                        "(default: one after another in this process)")
+    p.add_argument("--cpus", type=_positive_int, default=None,
+                   help="with --ray: CPUs of the local Ray (default: all of this machine's)")
+    p.add_argument("--address", default=None, metavar="HOST:PORT",
+                   help="with --ray: join this Ray cluster instead (docs/sweeps.md)")
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="torch CPU threads (default: 1; 2 helps only many seeds on an idle "
                         "machine)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("sweep", help="a sweep over world, learner, training or curriculum "
+                                     "settings on Ray Tune (needs the sweep extra)")
+    p.add_argument("sweep", nargs="?", default=None, metavar="SWEEP.toml",
+                   help="the sweep file: [sweep] seeds, metrics, ...; [base] a run or a "
+                        "curriculum; [space] the parameters (docs/sweeps.md); or a shipped "
+                        "one: 'quick'")
+    p.add_argument("--out", type=Path, default=None,
+                   help="sweep directory (default: runs/sweep-<name>)")
+    p.add_argument("--address", default=None, metavar="HOST:PORT",
+                   help="join the Ray cluster whose head listens there (`ray start --head "
+                        "--port PORT`) (default: start a local Ray on this machine)")
+    p.add_argument("--cpus", type=_positive_int, default=None,
+                   help="CPUs of the local Ray (default: all of this machine's)")
+    p.add_argument("--resume", type=_existing_path, default=None, metavar="DIR",
+                   help="continue an interrupted sweep: finished trials are kept, interrupted "
+                        "ones continue from their checkpoints")
 
     p = sub.add_parser("export", help="write one agent's actor for onboard use (NumPy or ONNX)")
     p.add_argument("checkpoint", type=_policy_source,
@@ -601,7 +629,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     stage = curriculum_final_stage(args.checkpoint)  # None unless a curriculum directory
     check_evaluation(cfg, k, args.episodes, "--episodes")  # sizes that cannot fit in memory
     seeds = test_seeds(args.episodes, args.first_seed)
-    result = evaluate(policy, cfg, k, seeds)
+    if args.flight3d:  # the same test seeds, flown by the fixed-wing through its autopilot
+        from uavtrack.env.flight3d import evaluate_flight
+
+        result = evaluate_flight(policy, cfg, k, seeds)
+    else:
+        result = evaluate(policy, cfg, k, seeds)
     per_agent = result.agent_means()
     groups = {a: np.array([i for i, b in enumerate(algos) if b == a]) for a in dict.fromkeys(algos)}
     summaries = {a: metrics_table({m: v[idx] for m, v in per_agent.items()})
@@ -612,12 +645,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                           "agents": algos,
                           "per_agent": {m: v.tolist() for m, v in per_agent.items()},
                           "summary": summaries[algos[0]] if len(groups) == 1 else summaries,
-                          **({"curriculum_stage": stage.name} if stage else {})},
+                          **({"curriculum_stage": stage.name} if stage else {}),
+                          **({"world": "flight3d"} if args.flight3d else {})},
                          indent=2))
     else:
         if stage is not None:
             print(f"{args.checkpoint} is a curriculum: evaluating its final stage '{stage.name}'")
-        print(f"{source}: {k} agent(s) x {len(seeds)} test episodes "
+        print(f"{source}: {k} agent(s) x {len(seeds)} test episodes"
+              f"{' in the 3D flight simulator' if args.flight3d else ''} "
               f"(seeds {seeds[0]}..{seeds[-1]}); across agents: mean, 95% bootstrap CI, IQM")
         for algo, rows in summaries.items():
             if len(groups) > 1:
@@ -715,11 +750,24 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if bad or not algos:
         raise UsageError(f"--transfer-algos must list some of {list(ALGO_CHOICES)}, "
                          f"got {args.transfer_algos!r}")
+    if (args.cpus is not None or args.address is not None) and not args.ray:
+        raise UsageError("--cpus and --address go with --ray")
+    if args.ray:
+        from uavtrack.sweep.reproduce import train_all
+
+        train_all(args.experiment, args.out, args.seeds, args.scale, algos,
+                  address=args.address, cpus=args.cpus)
     for path in run_experiments(args.experiment, args.out, num_seeds=args.seeds,
                                 scale=args.scale, progress=not args.no_progress,
                                 transfer_algos=algos):
         print(f"wrote {path}")
     return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from uavtrack.sweep.command import run_command
+
+    return run_command(args)
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -760,7 +808,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "train": cmd_train, "evaluate": cmd_evaluate, "plot": cmd_plot,
     "curriculum": cmd_curriculum, "reproduce": cmd_reproduce, "export": cmd_export,
-    "animate": cmd_animate}
+    "animate": cmd_animate, "sweep": cmd_sweep}
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -25,7 +25,7 @@ TASKS: dict[str, dict[str, Any]] = {
     "obstacles": {"target_motion": "random", "num_obstacles": 3},
 }
 TARGET_MOTIONS = ("cv", "ct", "random")
-OBSERVATION_MODES = {"paper": 12, "relative": 14, "estimated": 15}
+OBSERVATION_MODES = {"paper": 12, "relative": 14, "estimated": 15, "estimated-imu": 17}
 ESTIMATORS = ("none", "imm")
 # Fields that [world.randomize] may draw per episode (all are used only at reset or through
 # per-world values set there).
@@ -127,7 +127,10 @@ class WorldConfig:
     # --- observation (docs/model.md §3.1) ---
     observation: str = "paper"
     """'paper': the 12 values of model §3.1; 'relative': those plus the target's velocity relative
-    to the UAV in the UAV's body frame (14 values)."""
+    to the UAV in the UAV's body frame (14 values); 'estimated': D and phi_rel from the target
+    estimate, its relative velocity and uncertainty (15 values, §8.2); 'estimated-imu': those
+    plus the acceleration and yaw rate the airframe responds with, as an IMU measures them
+    (17 values, §8.2)."""
     position_scale: float = 1000.0
     """x and y are divided by this in the observation [m]. [R]"""
 
@@ -193,13 +196,18 @@ class WorldConfig:
     @property
     def obs_dim(self) -> int:
         # [x, y, v, phi_rel, D] + one reading per beam (+ 2 relative-velocity values, + 1
-        # estimate uncertainty).
+        # estimate uncertainty, + 2 IMU values).
         extra = OBSERVATION_MODES[self.observation] - OBSERVATION_MODES["paper"]
         return 5 + len(self.sensor_angles_deg) + extra
 
     @property
     def uses_estimator(self) -> bool:
-        return self.estimator == "imm" or self.observation == "estimated"
+        return self.estimator == "imm" or self.estimated_observation
+
+    @property
+    def estimated_observation(self) -> bool:
+        """The observation is built from the target estimate ('estimated', 'estimated-imu')."""
+        return self.observation in ("estimated", "estimated-imu")
 
     def upper(self, name: str) -> float:
         """The largest value field ``name`` takes in any episode (its randomize bound)."""

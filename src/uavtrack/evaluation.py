@@ -60,11 +60,14 @@ def evaluate(
     num_agents: int,
     seeds: list[int],
     record: bool = False,
+    make_world: Callable[[WorldConfig, int], TrackingWorld] | None = None,
 ) -> EvalResult:
-    """Run every agent on every test seed for one episode, without exploration noise."""
+    """Run every agent on every test seed for one episode, without exploration noise.
+    ``make_world(cfg, n)`` builds the n worlds (default :class:`TrackingWorld`; the 3D ones:
+    env/flight3d.py)."""
     k, e = num_agents, len(seeds)
     n = k * e
-    world = TrackingWorld(cfg, n)
+    world = (make_world or TrackingWorld)(cfg, n)
     world.reset_worlds(np.arange(n), [seeding.np_random(seeds[i % e])[0] for i in range(n)])
     stats = EpisodeStats(n, cfg)
     alive = np.ones(n, dtype=bool)

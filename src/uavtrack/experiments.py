@@ -24,6 +24,7 @@ import numpy as np
 from uavtrack import robustness
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.guidance import PursuitGuidance
+from uavtrack.agents.ppo import PPO_PARTS
 from uavtrack.config import WorldConfig, world_config
 from uavtrack.errors import DataError
 from uavtrack.evaluation import METRICS, evaluate, test_seeds
@@ -56,14 +57,18 @@ from uavtrack.train.trainer import train
 # in a collision), so 200 lies clearly between the start and the plateau.
 E4_THRESHOLD = 200.0
 E2_TEST_EPISODES = 50  # [P]
+E2_EPISODES = 300  # training episodes of E2's runs and of E4's runs from scratch [R]
+E4_EPISODES = 800
 FINAL_TEST_EPISODES = 200
 
 
 def scaled_curriculum(num_seeds: int, scale: float, algo: str = "mn-ddpg") -> Curriculum:
-    """The shipped curriculum with ``num_seeds`` seeds and every stage's episodes scaled."""
+    """The shipped curriculum with ``num_seeds`` seeds and every stage's episodes scaled; for
+    PPO the transfer stages carry its parts (its networks, log-std and observation statistics)."""
     base = load_curriculum(preset_path("curriculum"), list(range(num_seeds)))
-    stages = tuple(dataclasses.replace(s, episodes=max(1, round(s.episodes * scale)), algo=algo)
-                   for s in base.stages)
+    stages = tuple(dataclasses.replace(
+        s, episodes=max(1, round(s.episodes * scale)), algo=algo,
+        transfer=PPO_PARTS if algo == "ppo" and s.transfer else s.transfer) for s in base.stages)
     return dataclasses.replace(base, stages=stages)
 
 
@@ -216,12 +221,10 @@ def _ensure_curriculum(out: Path, num_seeds: int, scale: float, progress: bool,
     return curriculum, directory
 
 
-def _scratch_pair(out: Path, task: str, episodes: int, num_seeds: int, progress: bool,
-                  final_eval: int, keep_best: bool = False) -> Path:
-    """DDPG and MN-DDPG from scratch, trained side by side in one batch (shapes agree)."""
-    run_dir = out
-    if stage_done(run_dir):
-        return run_dir
+def scratch_pair(episodes: int, num_seeds: int, final_eval: int, keep_best: bool = False,
+                 progress: bool = False) -> tuple[list[LearnerConfig], TrainSettings]:
+    """DDPG and MN-DDPG from scratch side by side in one batch (shapes agree): the learners'
+    configs and the run's settings."""
     seeds = list(range(num_seeds))
     configs = [LearnerConfig(algo="ddpg")] * num_seeds + [LearnerConfig(algo="mn-ddpg")] * num_seeds
     # Agent seeds must be distinct; DDPG agent i and MN-DDPG agent i use seeds i and 1000 + i.
@@ -229,10 +232,47 @@ def _scratch_pair(out: Path, task: str, episodes: int, num_seeds: int, progress:
                              labels=("ddpg",) * num_seeds + ("mn-ddpg",) * num_seeds,
                              final_eval_episodes=final_eval, keep_best=keep_best,
                              progress=progress)
+    return configs, settings
+
+
+SCRATCH_EXTRA = {"experiment": "ddpg-vs-mn-ddpg"}
+
+
+def _scratch_pair(out: Path, task: str, episodes: int, num_seeds: int, progress: bool,
+                  final_eval: int, keep_best: bool = False) -> Path:
+    """DDPG and MN-DDPG from scratch, trained side by side in one batch (shapes agree)."""
+    run_dir = out
+    if stage_done(run_dir):
+        return run_dir
+    configs, settings = scratch_pair(episodes, num_seeds, final_eval, keep_best, progress)
     resume = any((run_dir / "checkpoints").glob("ckpt-*.json"))
     train(run_dir, world_config(task), configs, settings, resume=resume,
-          extra_config={"task": task, "experiment": "ddpg-vs-mn-ddpg"})
+          extra_config={"task": task, **SCRATCH_EXTRA})
     return run_dir
+
+
+def trainings(which: str, out: str | Path, num_seeds: int, scale: float,
+              transfer_algos: Sequence[str] = ("mn-ddpg", "td3")) -> dict[Path, Any]:
+    """Every training run of the experiments ``which`` ("e1" ... "e4", "all"), by directory:
+    a Curriculum, or (task, learner configs, settings) of a run. They are independent of
+    each other, so they may run side by side (``uavtrack reproduce --ray``: the sweep engine);
+    the experiments then find them finished and only evaluate and draw."""
+    out = Path(out)
+    names = PAPER_EXPERIMENTS if which == "all" else [which]
+    runs: dict[Path, Any] = {}
+    if {"e1", "e3", "e4"} & set(names):
+        runs[out / "curriculum-mn-ddpg"] = scaled_curriculum(num_seeds, scale)
+    if "e2" in names:
+        runs[out / "e2" / "run"] = ("cv", *scratch_pair(
+            max(1, round(E2_EPISODES * scale)), num_seeds, E2_TEST_EPISODES))
+    if "e4" in names:
+        base = scaled_curriculum(num_seeds, scale)
+        keep_best = stage_settings(base, base.stages[-1], False).keep_best
+        runs[out / "e4" / "scratch"] = ("obstacles", *scratch_pair(
+            max(1, round(E4_EPISODES * scale)), num_seeds, FINAL_TEST_EPISODES, keep_best))
+        for algo in transfer_algos:
+            runs[out / f"curriculum-{algo}"] = scaled_curriculum(num_seeds, scale, algo)
+    return runs
 
 
 def e1(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
@@ -249,7 +289,7 @@ def e1(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
 
 
 def e2(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
-    episodes = max(1, round(300 * scale))
+    episodes = max(1, round(E2_EPISODES * scale))
     run_dir = _scratch_pair(out / "run", "cv", episodes, num_seeds, progress, E2_TEST_EPISODES)
     curves = curves_by_label(run_dir / "metrics.csv", "return")
     fig = plot_curves(curves, out / "fig9_training_return.png",
@@ -300,7 +340,7 @@ def e3(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
 
 def e4(out: Path, num_seeds: int, scale: float, progress: bool,
        transfer_algos: Sequence[str] = ("mn-ddpg", "td3")) -> list[Path]:
-    episodes = max(1, round(800 * scale))
+    episodes = max(1, round(E4_EPISODES * scale))
     # The scratch runs choose their policies as the curriculum's final stage does.
     base = scaled_curriculum(num_seeds, scale)
     keep_best = stage_settings(base, base.stages[-1], progress).keep_best

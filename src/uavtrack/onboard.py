@@ -10,6 +10,10 @@ This module imports neither torch nor the training code, so an onboard computer 
 - ``STEM.json``: the card (:data:`CARD_FORMAT`): layer sizes, activations, the weights' file and
   layout, the observation layout and scaling, the action scaling, where it came from.
 
+A policy trained on normalised observations (PPO) has an ``observation_normalization`` entry
+in its card (mean, std, clip): :class:`NumpyActor` applies it first. Cards without it act on
+the observations as they are.
+
 Cards written before the ``layout`` key existed name their layers ``l0.weight``, ``l0.bias``,
 ... (same shapes); :meth:`NumpyActor.load` reads both.
 """
@@ -25,10 +29,23 @@ import numpy as np
 from uavtrack.errors import CheckpointError, UsageError
 from uavtrack.io import read_json
 
-__all__ = ["CARD_FORMAT", "SEQUENTIAL_LAYOUT", "NumpyActor", "card_path_of", "layer_names"]
+__all__ = ["CARD_FORMAT", "OBS_CLIP", "OBS_EPSILON", "SEQUENTIAL_LAYOUT", "NumpyActor",
+           "card_path_of", "frozen_normalizer", "layer_names"]
 
 CARD_FORMAT = "uavtrack-actor"
 SEQUENTIAL_LAYOUT = "torch.nn.Sequential"
+OBS_EPSILON = 1e-8
+"""Added to the running variance before the square root (SB3 VecNormalize's epsilon)."""
+OBS_CLIP = 10.0
+"""Normalised observations are clipped to +-this (SB3 VecNormalize's clip_obs)."""
+
+
+def frozen_normalizer(mean: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, std) float32 of running statistics (float64): a policy trained with observation
+    normalisation (PPO) acts on ``clip((obs - mean) / std, -OBS_CLIP, OBS_CLIP)``, computed in
+    float32 by the trainer, the torch loader, :class:`NumpyActor` and the ONNX graph alike."""
+    return (np.asarray(mean, dtype=np.float32),
+            np.sqrt(np.asarray(var, dtype=np.float64) + OBS_EPSILON).astype(np.float32))
 
 
 def layer_names(i: int, layout: str | None = SEQUENTIAL_LAYOUT) -> tuple[str, str]:
@@ -71,6 +88,24 @@ def _layers_from(tensors: Mapping[str, np.ndarray], card: Mapping[str, Any],
     return layers
 
 
+def _normalization(card: Mapping[str, Any], obs_dim: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.float32] | None:
+    """The card's observation normalisation as float32 (mean, std, clip), or None."""
+    spec = card.get("observation_normalization")
+    if spec is None:
+        return None
+    try:
+        mean, std = (np.array(spec[k], dtype=np.float32) for k in ("mean", "std"))
+        clip = np.float32(spec["clip"])
+    except (KeyError, TypeError, ValueError):
+        raise CheckpointError("the card's observation_normalization needs 'mean', 'std' and "
+                              "'clip'") from None
+    if mean.shape != (obs_dim,) or std.shape != (obs_dim,) or not np.all(std > 0):
+        raise CheckpointError(f"the card's observation_normalization needs {obs_dim} means and "
+                              f"{obs_dim} positive stds")
+    return mean, std, clip
+
+
 class NumpyActor:
     """An exported actor, run with NumPy only: ``NumpyActor.load(path)(obs) -> action``.
 
@@ -95,6 +130,9 @@ class NumpyActor:
         self._hidden, self._last = steps[:-1], steps[-1]
         self._last_row = self._last[2].reshape(1, self.act_dim)
         self._x = np.empty(self.obs_dim, dtype=np.float32)
+        self.obs_norm = _normalization(card, self.obs_dim)
+        """(mean, std, clip) of a policy trained on normalised observations (the card's
+        ``observation_normalization``, PPO), applied before the first layer; else None."""
 
     @classmethod
     def load(cls, path: str | Path) -> NumpyActor:
@@ -138,6 +176,9 @@ class NumpyActor:
         if x.shape[0] == 1 and x.ndim == 2:  # a batch of one: the same buffers
             return self._one(x[0], out, self._last_row)
         y = x.reshape(-1, self.obs_dim)
+        if self.obs_norm is not None:
+            mean, std, clip = self.obs_norm
+            y = np.clip((y - mean) / std, -clip, clip)
         last = len(self.layers) - 1
         for i, (w, b) in enumerate(self.layers):
             y = y @ w.T
@@ -154,7 +195,12 @@ class NumpyActor:
 
     def _one(self, x: np.ndarray, out: np.ndarray | None, result: np.ndarray) -> np.ndarray:
         """One observation x (obs_dim,); ``result``: the last buffer, or its (1, act_dim) view."""
-        if not x.flags.c_contiguous:
+        if self.obs_norm is not None:
+            mean, std, clip = self.obs_norm
+            np.subtract(x, mean, out=self._x)
+            np.divide(self._x, std, out=self._x)
+            x = np.clip(self._x, -clip, clip, out=self._x)
+        elif not x.flags.c_contiguous:
             np.copyto(self._x, x)
             x = self._x
         dot, add = np.dot, np.add

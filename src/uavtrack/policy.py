@@ -24,12 +24,19 @@ import torch
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes
 from uavtrack.errors import UsageError
 from uavtrack.io import atomic_write_bytes, atomic_write_json
-from uavtrack.onboard import CARD_FORMAT, SEQUENTIAL_LAYOUT, NumpyActor, layer_names
+from uavtrack.onboard import (
+    CARD_FORMAT,
+    OBS_CLIP,
+    SEQUENTIAL_LAYOUT,
+    NumpyActor,
+    frozen_normalizer,
+    layer_names,
+)
 from uavtrack.train import checkpoint as ckpt
 
-__all__ = ["EXPORT_FORMATS", "ONNX_OPSET", "LoadedPolicy", "NumpyActor", "actor_layers",
-           "actor_sequential", "curriculum_final_stage", "export_actor", "load_policy",
-           "resolve_policy_path"]
+__all__ = ["EXPORT_FORMATS", "ONNX_OPSET", "LoadedPolicy", "NumpyActor", "ObsNormalizer",
+           "actor_layers", "actor_sequential", "curriculum_final_stage", "export_actor",
+           "load_policy", "policy_module", "resolve_policy_path"]
 
 EXPORT_FORMATS = ("safetensors", "onnx")
 #: The ONNX opset of ``export_actor(..., format="onnx")``: fixed, so a file does not change with
@@ -84,6 +91,9 @@ class LoadedPolicy:
     actor: EnsembleMLP
     meta: dict[str, Any]
     path: Path
+    obs_norm: tuple[np.ndarray, np.ndarray] | None = None
+    """(mean, std) float32 (K, obs_dim) of a policy trained on normalised observations (PPO):
+    it acts on ``clip((obs - mean) / std, -10, 10)``; None: on the observations as they are."""
 
     @property
     def num_agents(self) -> int:
@@ -94,6 +104,9 @@ class LoadedPolicy:
         obs = np.asarray(obs, dtype=np.float32)
         k = self.num_agents
         x = torch.from_numpy(obs.reshape(k, -1, obs.shape[-1]))
+        if self.obs_norm is not None:
+            mean, std = (torch.from_numpy(a)[:, None] for a in self.obs_norm)
+            x = torch.clamp((x - mean) / std, -OBS_CLIP, OBS_CLIP)
         return self.actor(x).numpy().reshape(*obs.shape[:-1], -1)
 
 
@@ -113,7 +126,11 @@ def load_policy(path: str | Path, expect: dict[str, Any] | None = None) -> Loade
     weights = {n.removeprefix("actor."): t for n, t in state.tensors.items()
                if n.startswith("actor.")}
     actor.load_state_dict(weights, what=f"actor of {state.path}")
-    return LoadedPolicy(actor, meta, state.path)
+    norm = None
+    if "obs_norm.mean" in state.tensors:  # a PPO policy: its observation statistics
+        norm = frozen_normalizer(state.tensors["obs_norm.mean"].numpy(),
+                                 state.tensors["obs_norm.var"].numpy())
+    return LoadedPolicy(actor, meta, state.path, norm)
 
 
 def actor_layers(policy: LoadedPolicy, agent: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -125,6 +142,32 @@ def actor_layers(policy: LoadedPolicy, agent: int) -> list[tuple[np.ndarray, np.
     return [(np.ascontiguousarray(state[f"l{i}.weight"][0].numpy().T),
              np.ascontiguousarray(state[f"l{i}.bias"][0, 0].numpy()))
             for i in range(len(policy.actor.sizes) - 1)]
+
+
+class ObsNormalizer(torch.nn.Module):
+    """``clip((obs - mean) / std, -10, 10)``: the observation normalisation of a PPO policy, in
+    front of its actor in the ONNX graph."""
+
+    mean: torch.Tensor
+    std: torch.Tensor
+
+    def __init__(self, mean: np.ndarray, std: np.ndarray) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.from_numpy(np.array(mean, dtype=np.float32)))
+        self.register_buffer("std", torch.from_numpy(np.array(std, dtype=np.float32)))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.clamp((obs - self.mean) / self.std, -OBS_CLIP, OBS_CLIP)
+
+
+def policy_module(policy: LoadedPolicy, agent: int) -> torch.nn.Sequential:
+    """What agent ``agent`` computes from a raw observation: :func:`actor_sequential`, with an
+    :class:`ObsNormalizer` in front for a policy with observation normalisation."""
+    net = actor_sequential(policy, agent)
+    if policy.obs_norm is None:
+        return net
+    mean, std = (a[agent] for a in policy.obs_norm)
+    return torch.nn.Sequential(ObsNormalizer(mean, std), net).eval()
 
 
 def actor_sequential(policy: LoadedPolicy, agent: int) -> torch.nn.Sequential:
@@ -159,6 +202,9 @@ def _card(policy: LoadedPolicy, agent: int) -> dict[str, Any]:
         "action_scaling": {"a_max": world.get("a_max"), "omega_max": world.get("omega_max")},
         "source": {"checkpoint": str(policy.path), "agent": agent,
                    "seed": policy.meta.get("seeds", [None] * policy.num_agents)[agent]},
+        **({} if policy.obs_norm is None else {"observation_normalization": {
+            "mean": policy.obs_norm[0][agent].tolist(), "std": policy.obs_norm[1][agent].tolist(),
+            "clip": OBS_CLIP, "formula": "clip((obs - mean) / std, -clip, clip), float32"}}),
     }
 
 
@@ -182,7 +228,7 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
         onnx_path = out.with_name(out.name + ".onnx")
         card["onnx"] = {"file": onnx_path.name, "opset": ONNX_OPSET, "input": "obs",
                         "output": "action"}
-        atomic_write_bytes(onnx_path, _onnx_bytes(actor_sequential(policy, agent), card))
+        atomic_write_bytes(onnx_path, _onnx_bytes(policy_module(policy, agent), card))
     else:
         from safetensors.numpy import save
 

@@ -25,7 +25,9 @@ from uavtrack.env.world import TrackingWorld
 from uavtrack.errors import TrainingError
 
 if TYPE_CHECKING:
-    from uavtrack.agents.actor_critic import ActorCritic, Losses
+    from uavtrack.agents.actor_critic import Losses
+    from uavtrack.agents.learners import Learner
+    from uavtrack.agents.sac import SACLosses
 
 METRICS = ("return", "success", "tracking_ratio", "mean_distance", "collided", "lost",
            "mean_abs_accel", "length")
@@ -85,10 +87,10 @@ class LearningStep(NamedTuple):
     outcome: StepOutcome
     obs: np.ndarray
     """(K, obs_dim): what to act on next (a new episode's first observation where one ended)."""
-    losses: Losses
+    losses: Losses | SACLosses
 
 
-def learning_step(learner: ActorCritic, env: UAVTrackingVectorEnv, obs: np.ndarray,
+def learning_step(learner: Learner, env: UAVTrackingVectorEnv, obs: np.ndarray,
                   active: np.ndarray, env_step: int) -> LearningStep:
     """Act with exploration, step the worlds, store each active agent's transition, and give it
     one gradient step (docs/model.md §4.1). ``env_step`` (the step about to be taken, from 1)

@@ -38,7 +38,7 @@ from torch import Tensor
 from uavtrack.agents import state as saved
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes, critic_sizes, num_params
-from uavtrack.agents.noise import Noise, make_noise
+from uavtrack.agents.noise import Noise, NoNoise, make_noise
 from uavtrack.agents.optim import BatchedAdam
 from uavtrack.agents.replay import ReplayBuffer
 from uavtrack.agents.state import PARTS
@@ -76,14 +76,17 @@ def _seed_streams(seed: int) -> tuple[torch.Generator, torch.Generator, list[np.
     return actor_g, critic_g, [np.random.default_rng(s) for s in ss[2:]]
 
 
-class ActorCritic:
-    """K independent DDPG / MN-DDPG / TD3 agents trained in lockstep with batched tensors.
+class BatchedLearner:
+    """What every learner of K agents shares (ActorCritic here, SAC in sac.py): the checks of
+    the configs and seeds, the per-agent random streams, the replay buffer, the counters, and
+    the acting / storing / readiness interface the trainer drives.
 
-    configs: one LearnerConfig for all agents or one per agent; network shapes, batch size and
-    buffer size must agree (twin critics change shapes: TD3 and DDPG need separate learners).
-    All array arguments have a leading agent dimension K = len(seeds); ``active``/``mask``
-    arguments are (K,) bool arrays, None meaning all agents.
+    configs: one LearnerConfig for all agents or one per agent; the fields in ``shared`` (network
+    shapes, batch size, buffer size) must agree. Array arguments have a leading agent dimension
+    K = len(seeds); ``active``/``mask`` arguments are (K,) bool arrays, None meaning all agents.
     """
+
+    shared = ("hidden", "batch_size", "buffer_size", "twin_critics")
 
     def __init__(
         self,
@@ -102,7 +105,7 @@ class ActorCritic:
         cfgs = [configs] * k if isinstance(configs, LearnerConfig) else list(configs)
         if len(cfgs) != k:
             raise ValueError(f"got {len(cfgs)} configs for {k} seeds: pass one or one per seed")
-        for name in ("hidden", "batch_size", "buffer_size", "twin_critics"):
+        for name in self.shared:
             values = [getattr(c, name) for c in cfgs]
             bad = next((i for i, v in enumerate(values) if v != values[0]), None)
             if bad is not None:
@@ -114,67 +117,25 @@ class ActorCritic:
         self.obs_dim, self.act_dim, self.num_agents = obs_dim, act_dim, k
         self.configs, self.seeds = cfgs, seeds
         self.device = torch.device(device)
-        c0 = cfgs[0]
-        self.batch_size = c0.batch_size
-        self.copies = 2 if c0.twin_critics else 1
-
-        def per_agent(name: str, dtype: Any = np.float64) -> np.ndarray:
-            return np.array([getattr(c, name) for c in cfgs], dtype=dtype)
-
-        streams = [_seed_streams(s) for s in seeds]
-        # Each network and its target share one (2M, P) storage: rows [:M] online, [M:] target.
-        # The `*_pair` ensembles view the whole block and evaluate both in one pass.
-        a_sizes = actor_sizes(obs_dim, act_dim, c0.hidden)
-        c_sizes = critic_sizes(obs_dim, act_dim, c0.hidden)
-        nc, dev = self.copies, self.device
-        a_store = torch.zeros(2 * k, num_params(a_sizes), device=dev)
-        c_store = torch.zeros(2 * k * nc, num_params(c_sizes), device=dev)
-        self.actor = EnsembleMLP.init(
-            a_sizes, [s[0] for s in streams], output="tanh", flat=a_store[:k]
-        )
-        self.critic = EnsembleMLP.init(
-            c_sizes, [s[1] for s in streams], copies=nc, flat=c_store[: k * nc]
-        )
-        self.actor_target = EnsembleMLP(a_sizes, k, output="tanh", flat=a_store[k:])
-        self.critic_target = EnsembleMLP(c_sizes, k, copies=nc, flat=c_store[k * nc :])
-        self.actor_target.flat.copy_(self.actor.flat)
-        self.critic_target.flat.copy_(self.critic.flat)
-        self.actor_pair = EnsembleMLP(a_sizes, 2 * k, output="tanh", flat=a_store)
-        self.critic_pair = EnsembleMLP(c_sizes, 2 * k, copies=nc, flat=c_store)
-        # d(actor loss)/d(Q1) for the batch mean: -1/B everywhere.
-        self._dq1 = torch.full((k, c0.batch_size, 1), -1.0 / c0.batch_size, device=dev)
-        self.actor_optim = BatchedAdam(self.actor.flat, per_agent("actor_lr"))
-        self.critic_optim = BatchedAdam(self.critic.flat, np.repeat(per_agent("critic_lr"), nc))
-        self.actor.use_grad_buffer(self.actor_optim.grad)
-        self.critic.use_grad_buffer(self.critic_optim.grad)
-        self.buffer = ReplayBuffer(k, c0.buffer_size, obs_dim, act_dim, device=self.device,
-                                   gamma=per_agent("gamma"))
-        self.replay_rngs = [s[2][1] for s in streams]
-        self.smoothing_rngs = [s[2][2] for s in streams]
-        self.noise = _build_noise(cfgs, act_dim, [s[2][0] for s in streams])
-
-        # Per-agent hyperparameters: numpy for masks and counters, (K, 1, 1) / (M, 1) tensors
-        # where they enter tensor maths.
-        self.gamma = torch.tensor(per_agent("gamma"), dtype=torch.float32,
+        self.batch_size = cfgs[0].batch_size
+        self.streams = [_seed_streams(s) for s in seeds]
+        self.buffer = ReplayBuffer(k, cfgs[0].buffer_size, obs_dim, act_dim, device=self.device,
+                                   gamma=self.per_agent("gamma"))
+        self.replay_rngs = [s[2][1] for s in self.streams]
+        self.gamma = torch.tensor(self.per_agent("gamma"), dtype=torch.float32,
                                   device=self.device).view(k, 1, 1)
-        self.tau = per_agent("tau")
-        self.learning_starts = per_agent("learning_starts", np.int64)
-        self.start_when_full = per_agent("start_when_full", bool)
-        self.policy_delay = per_agent("policy_delay", np.int64)
-        self.target_policy_noise = per_agent("target_policy_noise")
-        self.target_noise_clip = per_agent("target_noise_clip")
-        # Soft-update weights tau * [actor step] for the actor's K rows then the critic's M rows,
-        # written into one buffer that the torch weights view (as in BatchedAdam).
-        self._soft_index = np.concatenate([np.arange(k), np.repeat(np.arange(k), nc)])
-        self._soft_tau = self.tau[self._soft_index].astype(np.float32)
-        self._soft_np = np.zeros((k + k * nc, 1), dtype=np.float32)
-        self._soft_cpu = torch.from_numpy(self._soft_np)
-        self._soft = self._soft_cpu if dev.type == "cpu" else self._soft_cpu.to(dev)
-        self._soft_actor, self._soft_critic = self._soft[:k], self._soft[k:]
+        self.tau = self.per_agent("tau")
+        self.learning_starts = self.per_agent("learning_starts", np.int64)
+        self.start_when_full = self.per_agent("start_when_full", bool)
         # Counters: transitions stored, critic updates, episodes started (-1: none yet).
         self.n_observed = np.zeros(k, dtype=np.int64)
         self.n_updates = np.zeros(k, dtype=np.int64)
         self.episode = np.full(k, -1, dtype=np.int64)
+        self.noise: Noise = NoNoise(k, act_dim)  # the subclass sets its exploration noise
+
+    def per_agent(self, name: str, dtype: Any = np.float64) -> np.ndarray:
+        """A config field of every agent as a (K,) array."""
+        return np.array([getattr(c, name) for c in self.configs], dtype=dtype)
 
     # --- acting -------------------------------------------------------------------------
     def _mask(self, mask: np.ndarray | None) -> np.ndarray:
@@ -186,8 +147,8 @@ class ActorCritic:
         return mask
 
     def policy(self, obs: Tensor) -> Tensor:
-        """Deterministic actions mu(s) (K, B, act_dim) for obs of shape (K, B, obs_dim)."""
-        return self.actor(obs)
+        """Deterministic actions (K, B, act_dim) for obs of shape (K, B, obs_dim)."""
+        raise NotImplementedError
 
     def policy_numpy(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic actions (K, ..., act_dim) for obs (K, ..., obs_dim), e.g. (K, E, 12)
@@ -199,19 +160,6 @@ class ActorCritic:
             )
         x = torch.from_numpy(obs.reshape(self.num_agents, -1, self.obs_dim)).to(self.device)
         return self.policy(x).cpu().numpy().reshape(*obs.shape[:-1], self.act_dim)
-
-    def act(
-        self, obs: np.ndarray, explore: bool = True, active: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Actions (K, act_dim) in [-1, 1]: mu(s), plus noise for the active agents if explore."""
-        x = torch.from_numpy(_float32(obs).reshape(self.num_agents, 1, self.obs_dim))
-        mu = self.policy(x.to(self.device)).view(self.num_agents, self.act_dim).cpu().numpy()
-        if not explore:
-            return mu
-        noise = self.noise.sample(None if active is None else self._mask(active))
-        action = np.add(mu, noise)
-        np.maximum(action, -1.0, out=action)  # np.clip, without its Python wrapper
-        return np.minimum(action, 1.0, out=action).astype(np.float32)
 
     def episode_start(
         self, mask: np.ndarray | None = None, episode_index: np.ndarray | None = None
@@ -252,6 +200,123 @@ class ActorCritic:
             return past_start
         return np.where(self.start_when_full, self.buffer.full, past_start)
 
+    # --- saved state (what it holds: agents/state.py) ------------------------------------
+    def state_dict(self, parts: Sequence[str] = PARTS) -> dict[str, Tensor]:
+        """Flat name -> tensor copies of ``parts`` (see agents/state.py)."""
+        return saved.state_dict(self, parts)
+
+    def load_state_dict(self, state: dict[str, Tensor], parts: Sequence[str] = PARTS) -> None:
+        """Load ``parts`` from ``state``; nothing is written unless every part fits."""
+        saved.load_state_dict(self, state, parts)
+
+    def part_views(self, part: str) -> dict[str, Tensor]:
+        """name -> live view (K leading) of one saved part's tensors (agents/state.py)."""
+        if part == "counters":
+            return {}
+        raise ValueError(f"unknown state part {part!r}; expected one of {saved.ALL_PARTS}")
+
+    def part_integers(self, part: str) -> dict[str, np.ndarray]:
+        """name -> (K,) int64 copy of one saved part's integers (counters, step counts)."""
+        if part == "counters":
+            return {f"counters.{n}": getattr(self, n).copy() for n in saved.COUNTERS}
+        return {}
+
+    def load_part_integers(self, part: str, ints: dict[str, np.ndarray]) -> None:
+        """Set what :meth:`part_integers` returns from ``ints`` (checked by the caller)."""
+        if part == "counters":
+            for n in saved.COUNTERS:
+                getattr(self, n)[:] = ints[f"counters.{n}"]
+            self.noise.set_episode(np.maximum(self.episode, 0))
+
+    def generators(self) -> dict[str, list[np.random.Generator]]:
+        """The numpy streams a resumed run must continue, by name, one per agent."""
+        return {"replay": self.replay_rngs,
+                **{f"noise.{n}": g for n, g in self.noise.generators().items()}}
+
+
+class ActorCritic(BatchedLearner):
+    """K independent DDPG / MN-DDPG / TD3 agents trained in lockstep with batched tensors.
+
+    configs: one LearnerConfig for all agents or one per agent; network shapes, batch size and
+    buffer size must agree (twin critics change shapes: TD3 and DDPG need separate learners).
+    All array arguments have a leading agent dimension K = len(seeds); ``active``/``mask``
+    arguments are (K,) bool arrays, None meaning all agents.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        configs: LearnerConfig | Sequence[LearnerConfig],
+        seeds: Sequence[int],
+        device: str | torch.device = "cpu",
+    ) -> None:
+        super().__init__(obs_dim, act_dim, configs, seeds, device)
+        k, cfgs, streams = self.num_agents, self.configs, self.streams
+        c0 = cfgs[0]
+        self.copies = 2 if c0.twin_critics else 1
+        per_agent = self.per_agent
+        # Each network and its target share one (2M, P) storage: rows [:M] online, [M:] target.
+        # The `*_pair` ensembles view the whole block and evaluate both in one pass.
+        a_sizes = actor_sizes(obs_dim, act_dim, c0.hidden)
+        c_sizes = critic_sizes(obs_dim, act_dim, c0.hidden)
+        nc, dev = self.copies, self.device
+        a_store = torch.zeros(2 * k, num_params(a_sizes), device=dev)
+        c_store = torch.zeros(2 * k * nc, num_params(c_sizes), device=dev)
+        self.actor = EnsembleMLP.init(
+            a_sizes, [s[0] for s in streams], output="tanh", flat=a_store[:k]
+        )
+        self.critic = EnsembleMLP.init(
+            c_sizes, [s[1] for s in streams], copies=nc, flat=c_store[: k * nc]
+        )
+        self.actor_target = EnsembleMLP(a_sizes, k, output="tanh", flat=a_store[k:])
+        self.critic_target = EnsembleMLP(c_sizes, k, copies=nc, flat=c_store[k * nc :])
+        self.actor_target.flat.copy_(self.actor.flat)
+        self.critic_target.flat.copy_(self.critic.flat)
+        self.actor_pair = EnsembleMLP(a_sizes, 2 * k, output="tanh", flat=a_store)
+        self.critic_pair = EnsembleMLP(c_sizes, 2 * k, copies=nc, flat=c_store)
+        # d(actor loss)/d(Q1) for the batch mean: -1/B everywhere.
+        self._dq1 = torch.full((k, c0.batch_size, 1), -1.0 / c0.batch_size, device=dev)
+        self.actor_optim = BatchedAdam(self.actor.flat, per_agent("actor_lr"))
+        self.critic_optim = BatchedAdam(self.critic.flat, np.repeat(per_agent("critic_lr"), nc))
+        self.actor.use_grad_buffer(self.actor_optim.grad)
+        self.critic.use_grad_buffer(self.critic_optim.grad)
+        self.smoothing_rngs = [s[2][2] for s in streams]
+        self.noise = _build_noise(cfgs, act_dim, [s[2][0] for s in streams])
+
+        # Per-agent hyperparameters: numpy for masks and counters, (K, 1, 1) / (M, 1) tensors
+        # where they enter tensor maths.
+        self.policy_delay = per_agent("policy_delay", np.int64)
+        self.target_policy_noise = per_agent("target_policy_noise")
+        self.target_noise_clip = per_agent("target_noise_clip")
+        # Soft-update weights tau * [actor step] for the actor's K rows then the critic's M rows,
+        # written into one buffer that the torch weights view (as in BatchedAdam).
+        self._soft_index = np.concatenate([np.arange(k), np.repeat(np.arange(k), nc)])
+        self._soft_tau = self.tau[self._soft_index].astype(np.float32)
+        self._soft_np = np.zeros((k + k * nc, 1), dtype=np.float32)
+        self._soft_cpu = torch.from_numpy(self._soft_np)
+        self._soft = self._soft_cpu if dev.type == "cpu" else self._soft_cpu.to(dev)
+        self._soft_actor, self._soft_critic = self._soft[:k], self._soft[k:]
+
+    # --- acting -------------------------------------------------------------------------
+    def policy(self, obs: Tensor) -> Tensor:
+        """Deterministic actions mu(s) (K, B, act_dim) for obs of shape (K, B, obs_dim)."""
+        return self.actor(obs)
+
+    def act(
+        self, obs: np.ndarray, explore: bool = True, active: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Actions (K, act_dim) in [-1, 1]: mu(s), plus noise for the active agents if explore."""
+        x = torch.from_numpy(_float32(obs).reshape(self.num_agents, 1, self.obs_dim))
+        mu = self.policy(x.to(self.device)).view(self.num_agents, self.act_dim).cpu().numpy()
+        if not explore:
+            return mu
+        noise = self.noise.sample(None if active is None else self._mask(active))
+        action = np.add(mu, noise)
+        np.maximum(action, -1.0, out=action)  # np.clip, without its Python wrapper
+        return np.minimum(action, 1.0, out=action).astype(np.float32)
+
+    # --- learning -----------------------------------------------------------------------
     def target_values(
         self, reward: Tensor, terminated: Tensor, next_obs: Tensor, mask: np.ndarray | None = None
     ) -> Tensor:
@@ -333,13 +398,39 @@ class ActorCritic:
         return Losses(critic_loss, actor_loss)
 
     # --- saved state (what it holds: agents/state.py) ------------------------------------
-    def state_dict(self, parts: Sequence[str] = PARTS) -> dict[str, Tensor]:
-        """Flat name -> tensor copies of ``parts`` (see agents/state.py)."""
-        return saved.state_dict(self, parts)
+    def _optimizer(self, part: str) -> tuple[BatchedAdam, EnsembleMLP, int]:
+        """The optimiser of a part, its network and its rows per agent (twins share a step
+        count)."""
+        if part == "actor_optim":
+            return self.actor_optim, self.actor, 1
+        return self.critic_optim, self.critic, self.copies
 
-    def load_state_dict(self, state: dict[str, Tensor], parts: Sequence[str] = PARTS) -> None:
-        """Load ``parts`` from ``state``; nothing is written unless every part fits."""
-        saved.load_state_dict(self, state, parts)
+    def part_views(self, part: str) -> dict[str, Tensor]:
+        nets = {"actor": self.actor, "critic": self.critic,
+                "actor_target": self.actor_target, "critic_target": self.critic_target}
+        if part in nets:
+            return {f"{part}.{n}": v for n, v in nets[part].named_views().items()}
+        if part in saved.OPTIM_PARTS:
+            opt, net, _ = self._optimizer(part)
+            return saved.moment_views(part, opt, net.named_views)
+        return super().part_views(part)
+
+    def part_integers(self, part: str) -> dict[str, np.ndarray]:
+        if part in saved.OPTIM_PARTS:
+            opt, _, copies = self._optimizer(part)
+            return {f"{part}.step": opt.steps[::copies].copy()}
+        return super().part_integers(part)
+
+    def load_part_integers(self, part: str, ints: dict[str, np.ndarray]) -> None:
+        if part in saved.OPTIM_PARTS:
+            opt, _, copies = self._optimizer(part)
+            opt.steps[:] = np.repeat(ints[f"{part}.step"], copies)
+        else:
+            super().load_part_integers(part, ints)
+
+    def generators(self) -> dict[str, list[np.random.Generator]]:
+        return {"replay": self.replay_rngs, "smoothing": self.smoothing_rngs,
+                **{f"noise.{n}": g for n, g in self.noise.generators().items()}}
 
 
 def _build_noise(
@@ -366,4 +457,4 @@ def _build_noise(
     )
 
 
-__all__ = ["ActorCritic", "Losses", "td_target"]
+__all__ = ["ActorCritic", "BatchedLearner", "Losses", "td_target"]

@@ -15,7 +15,7 @@ import numpy as np
 from uavtrack.agents.noise import NOISE_KINDS
 from uavtrack.errors import ConfigError
 
-ALGOS = ("ddpg", "mn-ddpg", "td3")
+ALGOS = ("ddpg", "mn-ddpg", "td3", "ppo", "sac")
 
 # Values of the config fields left as None, per algorithm. [P] paper, [R] our reconstruction.
 # - ddpg: OU noise only, the classic DDPG choice [R]; the Gaussian values are the paper's, used if
@@ -31,7 +31,33 @@ ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
                     policy_delay=1, target_policy_noise=0.0, target_noise_clip=0.0),
     "td3": dict(noise="gaussian", gauss_sigma0_sq=0.01, gauss_delta=0.0, twin_critics=True,
                 policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5),
+    # ppo (agents/ppo.py, docs/model.md §4.4 "PPO"): SB3's PPO defaults [R] for lr, epochs,
+    # clip range, GAE lambda, entropy and value coefficients, gradient norm and log-std; many
+    # worlds per agent and short rollouts instead of SB3's 1 x 2048 steps, with minibatches
+    # of 512 instead of 64 (measured: docs/model.md); the off-policy fields are unused.
+    "ppo": dict(noise="none", gauss_sigma0_sq=0.0, gauss_delta=0.0, twin_critics=False,
+                policy_delay=1, target_policy_noise=0.0, target_noise_clip=0.0,
+                n_worlds=64, n_steps=64, n_epochs=10, minibatch_size=512, lr=3e-4,
+                clip_range=0.2, gae_lambda=0.95, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5,
+                log_std_init=0.0, normalize_obs=True),
+    # sac (agents/sac.py, docs/model.md §4.4 "SAC"): SB3's SAC defaults [R]: one learning rate
+    # 3e-4 for actor, critic and entropy coefficient, twin critics, entropy coefficient learned
+    # from 1.0 toward the target entropy -|A| (target_entropy None); it explores by sampling
+    # its policy, with a standard normal eps (the "gaussian" noise stream at variance 1). The
+    # noise and TD3 fields are fixed at these values (SAC_FIXED); actor_lr, critic_lr unused.
+    "sac": dict(noise="gaussian", gauss_sigma0_sq=1.0, gauss_delta=0.0, twin_critics=True,
+                policy_delay=1, target_policy_noise=0.0, target_noise_clip=0.0, lr=3e-4,
+                ent_coef=1.0, learn_ent_coef=True),
 }
+SAC_FIXED = ("noise", "gauss_sigma0_sq", "gauss_delta", "twin_critics", "policy_delay",
+             "target_policy_noise", "target_noise_clip")
+"""LearnerConfig fields that SAC does not let change from ALGO_DEFAULTS["sac"]."""
+SAC_FIELDS = ("learn_ent_coef", "target_entropy")
+"""LearnerConfig fields of SAC only (it also uses lr and ent_coef): None for the others."""
+PPO_FIELDS = ("n_worlds", "n_steps", "n_epochs", "minibatch_size", "lr", "clip_range",
+              "clip_range_vf", "gae_lambda", "ent_coef", "vf_coef", "max_grad_norm",
+              "log_std_init", "normalize_obs")
+"""LearnerConfig fields of PPO only: None (unused) for the other algorithms."""
 
 
 @dataclass(frozen=True)
@@ -64,6 +90,27 @@ class LearnerConfig:
     policy_delay: int | None = None
     target_policy_noise: float | None = None
     target_noise_clip: float | None = None
+    # PPO only (None for the others; ALGO_DEFAULTS["ppo"]). Worlds per agent, steps per world
+    # and rollout, passes over it, minibatch size (must divide n_worlds * n_steps), Adam's lr.
+    n_worlds: int | None = None
+    n_steps: int | None = None
+    n_epochs: int | None = None
+    minibatch_size: int | None = None
+    lr: float | None = None
+    clip_range: float | None = None
+    clip_range_vf: float | None = None  # None: no value clipping (SB3's default)
+    gae_lambda: float | None = None
+    ent_coef: float | None = None
+    vf_coef: float | None = None
+    max_grad_norm: float | None = None
+    log_std_init: float | None = None
+    normalize_obs: bool | None = None  # running mean/var of the observations, as VecNormalize
+    # SAC only (None for the others; ALGO_DEFAULTS["sac"]); SAC also uses lr (actor, critic and
+    # entropy coefficient) and ent_coef (the entropy coefficient alpha: its initial value when
+    # learned, else its fixed value). learn_ent_coef: tune alpha toward target_entropy (SB3's
+    # ent_coef="auto"); target_entropy None: -act_dim (SB3's "auto").
+    learn_ent_coef: bool | None = None
+    target_entropy: float | None = None
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -102,6 +149,59 @@ class LearnerConfig:
         _check(self, "policy_delay", lambda v: v >= 1, ">= 1", integer=True)
         _check(self, "target_policy_noise", lambda v: v >= 0, ">= 0")
         _check(self, "target_noise_clip", lambda v: v >= 0, ">= 0")
+        _check_ppo(self)
+        _check_sac(self)
+
+
+def _check_ppo(cfg: LearnerConfig) -> None:
+    """The PPO fields: set (by ALGO_DEFAULTS) and valid for ppo, unset for the others."""
+    if cfg.algo != "ppo":
+        # lr and ent_coef are SAC's too (set by its defaults, checked by _check_sac)
+        for name in (n for n in PPO_FIELDS if n not in ALGO_DEFAULTS[cfg.algo]):
+            if getattr(cfg, name) is not None:
+                _fail(name, f"unset: it applies to algo 'ppo' only, not {cfg.algo!r}",
+                      getattr(cfg, name))
+        return
+    for name in ("n_worlds", "n_steps", "n_epochs", "minibatch_size"):
+        _check(cfg, name, lambda v: v >= 1, ">= 1", integer=True)
+    _check(cfg, "lr", lambda v: v > 0, "> 0")
+    _check(cfg, "clip_range", lambda v: v > 0, "> 0")
+    if cfg.clip_range_vf is not None:
+        _check(cfg, "clip_range_vf", lambda v: v > 0, "> 0 (or unset: no value clipping)")
+    _check(cfg, "gae_lambda", lambda v: 0 <= v <= 1, "in [0, 1]")
+    _check(cfg, "ent_coef", lambda v: v >= 0, ">= 0")
+    _check(cfg, "vf_coef", lambda v: v >= 0, ">= 0")
+    _check(cfg, "max_grad_norm", lambda v: v > 0, "> 0")
+    _check(cfg, "log_std_init", lambda v: True, "finite")
+    if not isinstance(cfg.normalize_obs, bool):
+        _fail("normalize_obs", "a bool", cfg.normalize_obs)
+    n_worlds, n_steps, minibatch = (int(getattr(cfg, n)) for n in
+                                    ("n_worlds", "n_steps", "minibatch_size"))  # checked above
+    rollout = n_worlds * n_steps
+    if rollout % minibatch != 0:
+        _fail("minibatch_size", f"a divisor of n_worlds * n_steps = {rollout}",
+              cfg.minibatch_size)
+
+
+def _check_sac(cfg: LearnerConfig) -> None:
+    """The SAC fields: valid for sac, unset for the others; SAC_FIXED as SAC's defaults."""
+    if cfg.algo != "sac":
+        for name in SAC_FIELDS:
+            if getattr(cfg, name) is not None:
+                _fail(name, f"unset: it applies to algo 'sac' only, not {cfg.algo!r}",
+                      getattr(cfg, name))
+        return
+    for name in SAC_FIXED:
+        want = ALGO_DEFAULTS["sac"][name]
+        if getattr(cfg, name) != want:
+            _fail(name, f"{want!r} (or unset) for algo 'sac', which explores by sampling its "
+                  "policy and has no policy delay or target smoothing", getattr(cfg, name))
+    _check(cfg, "lr", lambda v: v > 0, "> 0")
+    _check(cfg, "ent_coef", lambda v: v > 0, "> 0")
+    if not isinstance(cfg.learn_ent_coef, bool):
+        _fail("learn_ent_coef", "a bool", cfg.learn_ent_coef)
+    if cfg.target_entropy is not None:
+        _check(cfg, "target_entropy", lambda v: True, "finite (or unset: -act_dim)")
 
 
 def _fail(name: str, what: str, value: object) -> None:

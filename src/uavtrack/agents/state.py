@@ -1,4 +1,5 @@
-"""What a learner's saved state holds, and how it goes in and out of an :class:`ActorCritic`.
+"""What a learner's saved state holds, and how it goes in and out of a learner (``ActorCritic``,
+``SAC``: each names its part's tensors in ``part_views``; SAC's are listed in agents/sac.py).
 
 Tensors by name, each with the agent dimension K first (safetensors-ready CPU copies), by part:
 
@@ -16,7 +17,7 @@ what continuing a run needs of the optimiser and counters. A resumable run needs
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -27,7 +28,7 @@ from torch import Tensor
 from uavtrack.agents.networks import check_shapes
 
 if TYPE_CHECKING:
-    from uavtrack.agents.actor_critic import ActorCritic
+    from uavtrack.agents.actor_critic import BatchedLearner
     from uavtrack.agents.optim import BatchedAdam
 
 PARTS = ("actor", "critic", "actor_target", "critic_target")
@@ -70,105 +71,71 @@ class LearnerState:
 
 
 # --- networks, optimiser and counters -------------------------------------------------------
-def _optimizer(learner: ActorCritic, part: str) -> tuple[BatchedAdam, int]:
-    """The optimiser of a part and its rows per agent (twin critics share a step count)."""
-    if part == "actor_optim":
-        return learner.actor_optim, 1
-    return learner.critic_optim, learner.copies
+def moment_views(part: str, opt: BatchedAdam,
+                 named_views: Callable[[Tensor], dict[str, Tensor]]) -> dict[str, Tensor]:
+    """``<part>.exp_avg.<name>`` and ``<part>.exp_avg_sq.<name>``: live views of an optimiser's
+    moments, named as ``named_views`` names the parameter layout."""
+    out = {}
+    for moment, buf in (("exp_avg", opt.exp_avg), ("exp_avg_sq", opt.exp_avg_sq)):
+        out.update({f"{part}.{moment}.{n}": v for n, v in named_views(buf).items()})
+    return out
 
 
-def _views(learner: ActorCritic, part: str) -> dict[str, Tensor]:
-    """name -> live view (K leading) of one part's tensors."""
-    nets = {"actor": learner.actor, "critic": learner.critic,
-            "actor_target": learner.actor_target, "critic_target": learner.critic_target}
-    if part in nets:
-        return {f"{part}.{n}": v for n, v in nets[part].named_views().items()}
-    if part in OPTIM_PARTS:
-        net = learner.actor if part == "actor_optim" else learner.critic
-        opt, _ = _optimizer(learner, part)
-        out = {}
-        for moment, buf in (("exp_avg", opt.exp_avg), ("exp_avg_sq", opt.exp_avg_sq)):
-            out.update({f"{part}.{moment}.{n}": v for n, v in net.named_views(buf).items()})
-        return out
-    if part == "counters":
-        return {}
-    raise ValueError(f"unknown state part {part!r}; expected one of {ALL_PARTS}")
-
-
-def _integers(learner: ActorCritic, part: str) -> dict[str, np.ndarray]:
-    """name -> (K,) int64 copy of the part's counters."""
-    if part == "counters":
-        return {f"counters.{n}": getattr(learner, n).copy() for n in COUNTERS}
-    if part in OPTIM_PARTS:
-        opt, copies = _optimizer(learner, part)
-        return {f"{part}.step": opt.steps[::copies].copy()}
-    return {}
-
-
-def state_dict(learner: ActorCritic, parts: Sequence[str] = PARTS) -> dict[str, Tensor]:
+def state_dict(learner: BatchedLearner, parts: Sequence[str] = PARTS) -> dict[str, Tensor]:
     """Flat name -> tensor (see the module docstring), contiguous CPU copies."""
     state = {}
     for part in parts:
-        for n, v in _views(learner, part).items():
+        for n, v in learner.part_views(part).items():
             state[n] = v.cpu().clone(memory_format=torch.contiguous_format)
-        state.update({n: torch.from_numpy(a) for n, a in _integers(learner, part).items()})
+        state.update({n: torch.from_numpy(a) for n, a in learner.part_integers(part).items()})
     return state
 
 
-def load_state_dict(learner: ActorCritic, state: Mapping[str, Tensor],
+def load_state_dict(learner: BatchedLearner, state: Mapping[str, Tensor],
                     parts: Sequence[str] = PARTS) -> None:
     """Load the given parts from ``state`` (other names are ignored). Names and shapes are
     checked first; nothing is written unless every part fits."""
     plan = []
     for part in parts:
-        target = _views(learner, part)
+        target = learner.part_views(part)
         expected = {n: tuple(v.shape) for n, v in target.items()}
-        expected.update({n: (learner.num_agents,) for n in _integers(learner, part)})
-        given = {n: t for n, t in state.items() if n.startswith(part + ".")}
-        check_shapes(expected, given, f"ActorCritic.load_state_dict(part {part!r})")
+        expected.update({n: (learner.num_agents,) for n in learner.part_integers(part)})
+        # A part's tensors are those named after it, and any other name it declares (SAC's
+        # actor part also holds actor_log_std.* and log_ent_coef).
+        given = {n: t for n, t in state.items() if n.startswith(part + ".") or n in expected}
+        check_shapes(expected, given, f"{type(learner).__name__}.load_state_dict(part {part!r})")
         plan.append((part, target))
     for part, target in plan:
         for n, view in target.items():
             view.copy_(torch.as_tensor(state[n]).to(view.device, view.dtype))
-        ints = {n: np.asarray(torch.as_tensor(state[n]).cpu(), np.int64)
-                for n in _integers(learner, part)}
-        if part == "counters":
-            for n in COUNTERS:
-                getattr(learner, n)[:] = ints[f"counters.{n}"]
-            learner.noise.set_episode(np.maximum(learner.episode, 0))
-        elif part in OPTIM_PARTS:
-            opt, copies = _optimizer(learner, part)
-            opt.steps[:] = np.repeat(ints[f"{part}.step"], copies)
+        learner.load_part_integers(part, {
+            n: np.asarray(torch.as_tensor(state[n]).cpu(), np.int64)
+            for n in learner.part_integers(part)})
 
 
 # --- replay, noise and generators -----------------------------------------------------------
-def _generators(learner: ActorCritic) -> dict[str, list[np.random.Generator]]:
-    gens = {"replay": learner.replay_rngs, "smoothing": learner.smoothing_rngs}
-    gens.update({f"noise.{n}": g for n, g in learner.noise.generators().items()})
-    return gens
-
-
-def learner_state(learner: ActorCritic) -> LearnerState:
+def learner_state(learner: BatchedLearner) -> LearnerState:
     """Copies of the learner's replay buffers, noise state and generator states."""
     return LearnerState(
         counters={n: getattr(learner, n).copy() for n in COUNTERS},
         replay=learner.buffer.state_dict(),
         noise=learner.noise.state_arrays(),
         generators={name: [dict(g.bit_generator.state) for g in gens]
-                    for name, gens in _generators(learner).items()},
+                    for name, gens in learner.generators().items()},
     )
 
 
-def load_learner_state(learner: ActorCritic, state: LearnerState) -> None:
+def load_learner_state(learner: BatchedLearner, state: LearnerState) -> None:
     """Restore what :func:`learner_state` returned (ValueError naming what does not fit)."""
-    what = "ActorCritic.load_learner_state"
+    what = f"{type(learner).__name__}.load_learner_state"
     learner.buffer.load_state_dict(state.replay)
     counters = {f"counters.{n}": a for n, a in state.counters.items()}
-    check_shapes({n: (learner.num_agents,) for n in _integers(learner, "counters")}, counters, what)
+    check_shapes({n: (learner.num_agents,) for n in learner.part_integers("counters")}, counters,
+                 what)
     load_state_dict(learner, {n: torch.as_tensor(np.asarray(a)) for n, a in counters.items()},
                     ["counters"])
     learner.noise.load_state_arrays(state.noise)
-    gens = _generators(learner)
+    gens = learner.generators()
     if set(state.generators) != set(gens):
         raise ValueError(f"{what}: generator streams {sorted(state.generators)}, expected "
                          f"{sorted(gens)}")
@@ -181,7 +148,7 @@ def load_learner_state(learner: ActorCritic, state: LearnerState) -> None:
 
 
 # --- agents one by one ----------------------------------------------------------------------
-def agent_state(learner: ActorCritic, k: int, parts: Sequence[str] = PARTS) -> dict[str, Tensor]:
+def agent_state(learner: BatchedLearner, k: int, parts: Sequence[str] = PARTS) -> dict[str, Tensor]:
     """Agent k's state as a K=1 dict (same names, leading dimension 1)."""
     if not 0 <= k < learner.num_agents:
         raise IndexError(f"agent {k} out of range for {learner.num_agents} agents")

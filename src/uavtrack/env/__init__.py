@@ -10,12 +10,15 @@ ENV_IDS = {
 }
 # The final task under a shipped condition set (docs/model.md §8.3).
 CONDITION_IDS = {"field": ("obstacles", "uavtrack/ManeuverObstaclesField-v0")}
+# The 2D task flown in a flight simulator (env/flight3d.py; needs the flight extra).
+FLIGHT_IDS = {"obstacles": "uavtrack/Flight3D-v0", "maneuver": "uavtrack/Flight3DManeuver-v0"}
 
-__all__ = ["CONDITION_IDS", "ENV_IDS", "UAVTrackingEnv", "UAVTrackingVectorEnv", "register_envs"]
+__all__ = ["CONDITION_IDS", "ENV_IDS", "FLIGHT_IDS", "UAVTrackingEnv", "UAVTrackingVectorEnv",
+           "register_envs"]
 
 
 def register_envs() -> None:
-    """Register the three task ids with Gymnasium (done on ``import uavtrack``)."""
+    """Register the task ids with Gymnasium (done on ``import uavtrack``)."""
     import gymnasium as gym
 
     from uavtrack.config import conditions
@@ -33,3 +36,7 @@ def register_envs() -> None:
             max_episode_steps=400,
             kwargs=kwargs,
         )
+    for task, env_id in FLIGHT_IDS.items():
+        if env_id not in gym.registry:  # the module imports without PyFlyt
+            gym.register(id=env_id, entry_point="uavtrack.env.flight3d:Flight3DEnv",
+                         max_episode_steps=400, kwargs={"task": task})

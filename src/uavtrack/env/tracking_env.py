@@ -89,7 +89,8 @@ _DOC = r"""UAV tracking of a (maneuvering) ground target with obstacle avoidance
     ## Disturbances
     Off by default: gusts, GNSS error, range/bearing noise, missed detections, beam noise and
     dropouts, actuator lag, agile targets, domain randomisation, and the IMM target estimator
-    with observation ``"estimated"`` ({obs_dim_estimated} values), all WorldConfig fields
+    with observation ``"estimated"`` ({obs_dim_estimated} values; ``"estimated-imu"`` adds the
+    airframe's response, {obs_dim_imu} values), all WorldConfig fields
     (docs/model.md §8); `uavtrack/ManeuverObstaclesField-v0` is the final task under the
     "field" conditions.
 
@@ -108,6 +109,7 @@ def _doc() -> str:
         beams=f"{beams[0]:g}..{beams[-1]:g}", obs_dim=c.obs_dim,
         obs_dim_relative=c.replace(observation="relative").obs_dim,
         obs_dim_estimated=c.replace(observation="estimated").obs_dim,
+        obs_dim_imu=c.replace(observation="estimated-imu").obs_dim,
         n_obstacles=TASKS["obstacles"]["num_obstacles"])
 
 
@@ -137,13 +139,17 @@ class UAVTrackingEnv(gym.Env):
                               f"got {render_mode!r}")
         self.config = config
         self.render_mode = render_mode
-        self.world = TrackingWorld(config, 1)
+        self.world = self._make_world(config)
         high = self.world.obs_high
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._uav_track: list[np.ndarray] = []
         self._target_track: list[np.ndarray] = []
         self._window: dict = {}
+
+    def _make_world(self, config: WorldConfig) -> TrackingWorld:
+        """The one world this env holds (the 3D env, env/flight3d.py, flies another kind)."""
+        return TrackingWorld(config, 1)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

@@ -79,6 +79,7 @@ class TrackingWorld:
         self.misses = cfg.upper("miss_probability") > 0
         self.noisy_beams = cfg.upper("beam_noise") > 0 or cfg.upper("beam_dropout") > 0
         self.lagged = cfg.upper("actuator_lag") > 0
+        self.imu = cfg.observation == "estimated-imu"
         self.agile = cfg.upper("target_accel_max") > 0
         self.gust_phi = dist.gauss_markov_factor(cfg.dt, cfg.gust_time)
         self.gnss_phi = dist.gauss_markov_factor(cfg.dt, cfg.gnss_bias_time)
@@ -223,11 +224,13 @@ class TrackingWorld:
             self.actuator = dist.first_order_lag(self.actuator, np.stack([accel, yaw_rate], 1),
                                                  self.lag_alpha[:, None])
             response_accel, response_yaw = self.actuator[:, 0], self.actuator[:, 1]
+        elif self.imu:
+            self.actuator[:, 0], self.actuator[:, 1] = accel, yaw_rate
         wind = self.wind
         if self.gusty:
             self.gust = self.gust_phi * self.gust + self.gust_drive[self._rows, k]
             wind = wind + self.gust
-        self.uav = uav_step(self.uav, response_accel, response_yaw, wind, cfg)
+        self.uav = self._fly(response_accel, response_yaw, wind)
         turn = scheduled_turn_rate(self.seg_end, self.turn_rates, self.steps)
         if self.agile:
             target_accel = scheduled_turn_rate(self.seg_end, self.target_accels, self.steps)
@@ -257,14 +260,25 @@ class TrackingWorld:
         dx, dy = target[:, 0] - uav[:, 0], target[:, 1] - uav[:, 1]
         self.distance[idx] = np.hypot(dx, dy)
         self.phi_rel[idx] = wrap_angle(np.arctan2(dy, dx) - uav[:, HEADING])
-        self.readings[idx] = range_readings(uav[:, :2], uav[:, HEADING], self.obstacles[idx],
-                                            self.angles, self.cfg.sensor_range)
-        self.collided[idx] = collided(uav[:, :2], self.obstacles[idx])
+        self.readings[idx], self.collided[idx] = self._range_and_collision(idx)
         self.lost[idx] = self.distance[idx] > self.cfg.detection_range
         rows = self._rows[idx]
         self._measure(rows)
         if self.tracker is not None:
             self._estimate(rows, new_episode)
+
+    # The two places where the UAV meets its airframe and the obstacles; the 3D world
+    # (env/flight3d.py) replaces them with a flight simulator and its ray casts.
+    def _fly(self, accel: np.ndarray, yaw_rate: np.ndarray, wind: np.ndarray) -> np.ndarray:
+        """The UAV states (N, 4) after one step flying ``accel`` and ``yaw_rate`` in ``wind``."""
+        return uav_step(self.uav, accel, yaw_rate, wind, self.cfg)
+
+    def _range_and_collision(self, idx: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
+        """Range readings (K, B) and collision flags (K,) of the worlds ``idx``, now."""
+        uav = self.uav[idx]
+        return (range_readings(uav[:, :2], uav[:, HEADING], self.obstacles[idx], self.angles,
+                               self.cfg.sensor_range),
+                collided(uav[:, :2], self.obstacles[idx]))
 
     def _measure(self, rows: np.ndarray) -> None:
         """The UAV's measurements in ``rows``: target range and bearing (noisy, held through
@@ -315,7 +329,7 @@ class TrackingWorld:
         """(N, obs_dim) float32 observation of model §3.1, clipped to the observation space."""
         cfg = self.cfg
         distance, phi_rel = self.measured[:, 0], self.measured[:, 1]
-        if cfg.observation == "estimated":
+        if cfg.estimated_observation:
             distance, phi_rel, rel_velocity, sigma = self._estimated_geometry()
         n_beams = self.readings.shape[1]
         obs = np.empty((self.n, self.obs_high.shape[0]))  # float64 first, then one cast
@@ -333,9 +347,12 @@ class TrackingWorld:
                    - self.uav[:, SPEED] * np.sin(h))
             obs[:, 5 + n_beams] = (np.cos(h) * rvx + np.sin(h) * rvy) / cfg.v_max
             obs[:, 6 + n_beams] = (-np.sin(h) * rvx + np.cos(h) * rvy) / cfg.v_max
-        elif cfg.observation == "estimated":
+        elif cfg.estimated_observation:
             obs[:, 5 + n_beams : 7 + n_beams] = rel_velocity / cfg.v_max
             obs[:, 7 + n_beams] = sigma / (sigma + cfg.eligible_distance)
+        if cfg.observation == "estimated-imu":  # without lag, the response is the last command
+            obs[:, 8 + n_beams] = self.actuator[:, 0] / cfg.a_max
+            obs[:, 9 + n_beams] = self.actuator[:, 1] / cfg.omega_max
         obs = obs.astype(np.float32)
         np.maximum(obs, self._obs_low, out=obs)  # np.clip, without its Python wrapper
         return np.minimum(obs, self.obs_high, out=obs)
@@ -362,13 +379,13 @@ class TrackingWorld:
         max_d = (cfg.detection_range + step_d) / cfg.detection_range
         if cfg.upper("distance_noise") > 0:
             max_d += 6 * cfg.upper("distance_noise") / cfg.detection_range
-        if cfg.observation == "estimated":
+        if cfg.estimated_observation:
             max_d = max(max_d, 2.0)  # an estimate coasting through misses may stray further
         high = [reach, reach, 1.0, 1.0, max_d] + [1.0] * len(self.angles)
         if cfg.observation == "relative":
             high += [(cfg.v_max + target_speed) / cfg.v_max] * 2
-        elif cfg.observation == "estimated":
-            high += [2.0, 2.0, 1.0]
+        elif cfg.estimated_observation:
+            high += [2.0, 2.0, 1.0] + [1.0, 1.0] * (cfg.observation == "estimated-imu")
         return np.array(high, dtype=np.float32)
 
     # ------------------------------------------------------------------- info

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, NoReturn, TypeGuard
 
 from uavtrack.agents.config import ALGOS, LearnerConfig
+from uavtrack.agents.ppo import PPO_PARTS
 from uavtrack.agents.state import PARTS
 from uavtrack.config import TASKS, WorldConfig, world_config
 from uavtrack.env.sensors import check_placement
@@ -141,8 +142,9 @@ def _parse_stage(raw: Any, i: int, earlier: list[Stage], shared: dict[str, Any],
                                   or all(s.name != init_from for s in earlier)):
         fail(f"init_from {init_from!r} is not an earlier stage "
              f"(earlier: {[s.name for s in earlier]})")
-    transfer = _choice_list(raw, "transfer", PARTS if init_from else (), PARTS, init_from, fail)
-    keep = _choice_list(raw, "keep", (), KEEPABLE, init_from, fail)
+    parts = PPO_PARTS if algo == "ppo" else PARTS  # PPO's networks are its own
+    transfer = _choice_list(raw, "transfer", parts if init_from else (), parts, init_from, fail)
+    keep = _choice_list(raw, "keep", (), () if algo == "ppo" else KEEPABLE, init_from, fail)
     keep_best = raw.get("keep_best")
     if keep_best is not None and not isinstance(keep_best, bool):
         fail(f"keep_best must be true or false, got {keep_best!r}")
@@ -161,6 +163,13 @@ def _parse_stage(raw: Any, i: int, earlier: list[Stage], shared: dict[str, Any],
 
 def _check_fits(stage: Stage, source: Stage, fail: Callable[[str], NoReturn]) -> None:
     """The networks of ``source`` must fit ``stage``: else it fails after the earlier stage."""
+    if (source.algo == "ppo") != (stage.algo == "ppo"):
+        fail(f"cannot start from {source.name!r}: it trains {source.algo}, this stage "
+             f"{stage.algo}, and PPO transfers only to and from PPO (other networks)")
+    if (source.algo == "sac") != (stage.algo == "sac"):
+        fail(f"cannot start from {source.name!r}: it trains {source.algo}, this stage "
+             f"{stage.algo}, and SAC transfers only to and from SAC (a squashed-Gaussian actor "
+             "without a target, soft critics)")
     sides = [(s.world_config(), s.learner_config()) for s in (source, stage)]
     for what, get in (("obs_dim", lambda w, _: w.obs_dim),
                       ("observation", lambda w, _: w.observation),

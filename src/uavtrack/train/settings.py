@@ -28,9 +28,10 @@ class TrainSettings:
     validation episodes, checked at every evaluation and after the last episode, as SB3's
     EvalCallback keeps a best model; off: the last weights. Best: the highest tracking ratio
     among the snapshots that collide in at most ``max_validation_collisions`` of the episodes
-    (while none does: the fewest collisions). A policy trained at a constant learning rate
-    swings between more tracking and more collisions from one evaluation to the next; this
-    keeps the last swing from deciding the result."""
+    (while none does: the fewest failed episodes, collisions plus lost targets, so that an
+    untrained policy that loses the target instead of colliding is not kept). A policy
+    trained at a constant learning rate swings between more tracking and more collisions from
+    one evaluation to the next; this keeps the last swing from deciding the result."""
     validation_episodes: int = 300
     """Episodes per validation check (``keep_best``), on seeds disjoint from the test seeds.
     [R] (tuned with the limit below, docs/model.md §7.3)"""
@@ -87,9 +88,10 @@ class TrainSettings:
 
     def validation_score(self, means: dict[str, np.ndarray]) -> np.ndarray:
         """keep_best's ranking of snapshots from their validation means, (K,): the tracking
-        ratio (in [0, 1]) where the collision rate is acceptable, else -1 - collision rate."""
+        ratio (in [0, 1]) where the collision rate is acceptable, else -1 - the rate of failed
+        episodes (collided or lost)."""
         ok = means["collided"] <= self.max_validation_collisions
-        return np.where(ok, means["tracking_ratio"], -1.0 - means["collided"])
+        return np.where(ok, means["tracking_ratio"], -1.0 - means["collided"] - means["lost"])
 
 
 def check_device(device: str) -> None:

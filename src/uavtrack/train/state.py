@@ -5,7 +5,8 @@ holds a :class:`TrainingState`; this module is the one place that maps its field
 the checkpoint's three files (tensors, arrays, JSON meta):
 
 - ``networks`` -> tensors ``actor.*``, ``critic.*``, their targets, ``*_optim.*``
-  (agents/state.py);
+  (agents/state.py); PPO's: ``actor.*``, ``critic.*`` (its value network), ``log_std``,
+  ``obs_norm.*``, ``optim.*`` (agents/ppo.py);
 - ``best`` -> tensors ``best.<network name>``; scores, steps and episodes in ``meta["best"]``;
 - ``learner`` -> arrays ``counters.*``, ``replay.*``, ``noise.*``; generators in
   ``meta["learner_rngs"]``;
@@ -17,12 +18,13 @@ the checkpoint's three files (tensors, arrays, JSON meta):
 - ``policy`` -> meta ``obs_dim``, ``act_dim``, ``observation``, ``hidden``, ...
   (:func:`policy_meta`).
 
-A policy file (``policy.json`` + ``policy.safetensors``) holds the networks (``PARTS``) of every
-agent and the same policy meta.
+A policy file (``policy.json`` + ``policy.safetensors``) holds the networks (``PARTS``; PPO's
+``PPO_PARTS``) of every agent and the same policy meta.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +33,7 @@ import numpy as np
 import torch
 
 from uavtrack.agents.actor_critic import ActorCritic
+from uavtrack.agents.ppo import PPOLearner
 from uavtrack.agents.state import PARTS, LearnerState
 from uavtrack.train import checkpoint as ckpt
 
@@ -168,7 +171,7 @@ POLICY_META = ("obs_dim", "act_dim", "observation", "hidden", "twin_critics", "n
                "seeds", "algos", "config")
 
 
-def policy_meta(learner: ActorCritic, config: dict[str, Any]) -> dict[str, Any]:
+def policy_meta(learner: ActorCritic | PPOLearner, config: dict[str, Any]) -> dict[str, Any]:
     """What a loader needs to rebuild and check the networks."""
     return {
         "obs_dim": learner.obs_dim,
@@ -183,7 +186,9 @@ def policy_meta(learner: ActorCritic, config: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def save_policy(path: str | Path, learner: ActorCritic, config: dict[str, Any]) -> Path:
-    """Actor, critic and targets of every agent, as safetensors + JSON (no pickle)."""
+def save_policy(path: str | Path, learner: ActorCritic | PPOLearner, config: dict[str, Any],
+                parts: Sequence[str] = PARTS) -> Path:
+    """The networks (``parts``: actor, critic and targets; PPO's: actor, value, log-std and
+    observation statistics) of every agent, as safetensors + JSON (no pickle)."""
     meta = {"kind": "policy", **policy_meta(learner, config)}
-    return ckpt.save_checkpoint(path, learner.state_dict(PARTS), meta)
+    return ckpt.save_checkpoint(path, learner.state_dict(parts), meta)

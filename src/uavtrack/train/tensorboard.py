@@ -35,6 +35,7 @@ import numpy as np
 
 from uavtrack.agents.actor_critic import Losses
 from uavtrack.agents.noise import GaussianDecayNoise, MixedNoise, Noise, OrnsteinUhlenbeckNoise
+from uavtrack.agents.sac import SACLosses
 from uavtrack.errors import ConfigError
 from uavtrack.rollout import METRICS
 
@@ -127,7 +128,7 @@ class TensorBoardLog:
                 w.add_scalar(f"train/{name}", float(metrics[name][i]), step)
             w.add_scalar("train/noise_scale", float(noise[i]), step)
 
-    def losses(self, step: int, losses: Losses) -> None:
+    def losses(self, step: int, losses: Losses | SACLosses) -> None:
         """Add one gradient step's losses (NaN where none was computed); every
         :data:`LOSS_INTERVAL` env steps, log their means."""
         for name, values in (("critic", losses.critic_loss), ("actor", losses.actor_loss)):

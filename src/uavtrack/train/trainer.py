@@ -35,9 +35,17 @@ import numpy as np
 import torch
 
 from uavtrack import rundir
-from uavtrack.agents.actor_critic import ActorCritic, Losses
+from uavtrack.agents.actor_critic import Losses
 from uavtrack.agents.config import LearnerConfig
-from uavtrack.agents.state import OPTIM_PARTS, PARTS, learner_state, load_learner_state
+from uavtrack.agents.learners import Learner, make_learner
+from uavtrack.agents.sac import SACLosses
+from uavtrack.agents.state import (
+    OPTIM_PARTS,
+    PARTS,
+    LearnerState,
+    learner_state,
+    load_learner_state,
+)
 from uavtrack.config import WorldConfig
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
 from uavtrack.errors import CheckpointError, ConfigError, TrainingError
@@ -75,7 +83,7 @@ class TrainResult:
     returns: np.ndarray
     """(K, episodes) training return of every episode."""
     final: EvalResult
-    learner: ActorCritic
+    learner: Learner
 
 
 def resolved_config(world: WorldConfig, learners: Sequence[LearnerConfig],
@@ -93,6 +101,11 @@ def resolved_config(world: WorldConfig, learners: Sequence[LearnerConfig],
 class Trainer:
     """Owns the worlds, the learner, the metric files and the checkpoints of one run."""
 
+    parts: tuple[str, ...] = PARTS
+    """The learner's networks (policy file, kept snapshots, transfer)."""
+    optim_parts: tuple[str, ...] = OPTIM_PARTS
+    """What a training checkpoint adds to them."""
+
     def __init__(
         self,
         run_dir: str | Path,
@@ -100,7 +113,7 @@ class Trainer:
         learners: LearnerConfig | Sequence[LearnerConfig],
         settings: TrainSettings,
         init: ckpt.Checkpoint | None = None,
-        init_parts: Sequence[str] = PARTS,
+        init_parts: Sequence[str] | None = None,
         extra_config: dict[str, Any] | None = None,
     ) -> None:
         k = len(settings.seeds)
@@ -113,20 +126,20 @@ class Trainer:
         self.k = k
         self.labels = list(settings.labels) or [c.algo for c in self.cfgs]
         self.config = resolved_config(world, self.cfgs, settings, extra_config)
-        self.env = UAVTrackingVectorEnv(k, config=world, autoreset_mode="SameStep")
-        self.learner = ActorCritic(world.obs_dim, 2, self.cfgs, settings.seeds,
-                                   device=settings.device)
+        self.env, self.learner = self._build()
         if init is not None:
-            load_init(self.learner, init, init_parts, world)
+            load_init(self.learner, init, self.parts if init_parts is None else init_parts,
+                      world)
         # The loop's state (all of it in the resumable checkpoint, see train/state.py).
         self.step = 0
         self.wall = 0.0
         self.noise_offset = 0  # Gaussian schedule index of episode 0 (a continued schedule)
         self.episodes = np.zeros(k, dtype=np.int64)
         self.active = np.ones(k, dtype=bool)
-        self.obs = np.zeros((k, world.obs_dim), dtype=np.float32)
-        self.stats = EpisodeStats(k, world)
+        self.obs = np.zeros((self.env.num_envs, world.obs_dim), dtype=np.float32)
+        self.stats = EpisodeStats(self.env.num_envs, world)
         self.best: BestSnapshots | None = None  # keep_best: each agent's best snapshot so far
+        self._evaluated_at = -1  # the env step of the last evaluation
         self.metrics = AtomicCsvWriter(self.run_dir / "metrics.csv", EPISODE_COLUMNS)
         self.evals = AtomicCsvWriter(self.run_dir / "eval.csv", EVAL_COLUMNS)
         self.validations = AtomicCsvWriter(self.run_dir / "validation.csv", VALIDATION_COLUMNS)
@@ -136,6 +149,16 @@ class Trainer:
         self.tb: TensorBoardLog | None = None  # settings.tensorboard: opened by start/restore
         if settings.tensorboard:
             require_tensorboard()  # before any work: a one-line error naming what to install
+
+    def _build(self) -> tuple[UAVTrackingVectorEnv, Any]:
+        """The training worlds (one per agent) and the learner."""
+        env = UAVTrackingVectorEnv(self.k, config=self.world_cfg, autoreset_mode="SameStep")
+        return env, make_learner(self.world_cfg.obs_dim, 2, self.cfgs, self.settings.seeds,
+                                 device=self.settings.device)
+
+    def _world_seeds(self) -> list[int | None]:
+        """The seed of each training world's first reset: world k, agent k's seed."""
+        return list(self.settings.seeds)
 
     # ------------------------------------------------------------------ public
     def start(self) -> None:
@@ -156,7 +179,7 @@ class Trainer:
         remove_events(self.run_dir)
         if self.settings.tensorboard:
             self.tb = TensorBoardLog(self.run_dir, self.labels, self.settings.seeds)
-        self.obs, _ = self.env.reset(seed=list(self.settings.seeds))
+        self.obs, _ = self.env.reset(seed=self._world_seeds())
         self.learner.episode_start(self.active, self.episodes + self.noise_offset)
         self._evaluate()
 
@@ -170,11 +193,9 @@ class Trainer:
         signal.signal(signal.SIGINT, self._on_sigint)
         try:
             while self.active.any():
-                finished = self._iteration()
-                self.wall = time.perf_counter() - t0
-                if finished.any():
-                    self._record_episodes(finished, bar)
-                if self.step % s.eval_interval == 0:
+                before = self.step
+                self._advance(bar, t0)
+                if self.step // s.eval_interval > before // s.eval_interval:
                     self._evaluate()
                 if self.step - last_ckpt >= s.checkpoint_interval:
                     self.save_checkpoint()
@@ -189,12 +210,20 @@ class Trainer:
                 self.tb.flush()
         if self.tb is not None:
             self.tb.flush_losses(self.step)  # the last, shorter loss window
-        if s.keep_best and self.step % s.eval_interval != 0:
+        if s.keep_best and self._evaluated_at != self.step:
             self._validate()  # the last weights are a candidate too
         self.metrics.flush()
         self.evals.flush()
         self.save_checkpoint()
         return self.finish()
+
+    def _advance(self, bar: Any, t0: float) -> None:
+        """One step of the loop: an environment step and a gradient step for every active
+        agent (PPO: a rollout and its update, train/on_policy.py)."""
+        finished = self._iteration()
+        self.wall = time.perf_counter() - t0
+        if finished.any():
+            self._record_episodes(finished, bar)
 
     def finish(self) -> TrainResult:
         """Save the run's policy and evaluate it on the test seeds.
@@ -211,7 +240,7 @@ class Trainer:
         if s.keep_best and self.best is not None:
             last = evaluate(self.learner.policy_numpy, self.world_cfg, self.k, seeds)
             record["last_weights"] = self._agent_records(last.agent_means())
-            self.learner.load_state_dict(self.best.networks, PARTS)
+            self.learner.load_state_dict(self.best.networks, self.parts)
             record["kept"] = [
                 {"seed": seed, "env_step": int(self.best.env_step[i]),
                  "episode": int(self.best.episode[i]),
@@ -219,7 +248,7 @@ class Trainer:
                 for i, seed in enumerate(s.seeds)]
             record["validation_seeds"] = {"first": validation_seeds(1)[0],
                                           "count": s.validation_episodes}
-        save_policy(self.run_dir / "policy", self.learner, self.config)
+        save_policy(self.run_dir / "policy", self.learner, self.config, self.parts)
         final = evaluate(self.learner.policy_numpy, self.world_cfg, self.k, seeds)
         record["agents"] = self._agent_records(final.agent_means())
         atomic_write_json(self.run_dir / "final_eval.json", record)
@@ -250,15 +279,7 @@ class Trainer:
     def _record_episodes(self, finished: np.ndarray, bar: Any) -> None:
         metrics = self.stats.metrics()
         for i in np.flatnonzero(finished):
-            ep = int(self.episodes[i])
-            self.returns[i, ep] = metrics["return"][i]
-            self.metrics.append([
-                i, self.settings.seeds[i], self.labels[i], ep, self.step, metrics["return"][i],
-                int(metrics["length"][i]), int(metrics["success"][i]),
-                metrics["tracking_ratio"][i], metrics["mean_distance"][i],
-                int(metrics["collided"][i]), int(metrics["lost"][i]),
-                metrics["mean_abs_accel"][i], round(self.wall, 3),
-            ])
+            self._append_episode(int(i), int(i), metrics)
         if self.tb is not None:  # before episode_start: the noise scale of this episode
             self.tb.episode(self.step, np.flatnonzero(finished), metrics,
                             noise_scale(self.learner.noise))
@@ -266,10 +287,14 @@ class Trainer:
         self.episodes += finished
         self.active &= self.episodes < self.settings.episodes
         self.learner.episode_start(finished & self.active, self.episodes + self.noise_offset)
+        self._report_progress(bar, int(finished.sum()))
+
+    def _report_progress(self, bar: Any, episodes: int) -> None:
+        """After ``episodes`` finished episodes: live metrics and the progress bar."""
         if self.wall - self._flushed_at > 10.0:  # live metrics for watchers, cheaply
             self.metrics.flush()
             self._flushed_at = self.wall
-        bar.update(int(finished.sum()))
+        bar.update(episodes)
         recent = self.metrics.tail(20 * self.k)
         ret, succ = (np.mean([float(r[EPISODE_COLUMNS.index(c)]) for r in recent])
                      for c in ("return", "success"))
@@ -277,8 +302,20 @@ class Trainer:
                             f"{self.step * self.k / max(self.wall, 1e-9):.0f} agent-steps/s",
                             refresh=False)
 
+    def _append_episode(self, agent: int, world: int, metrics: dict[str, np.ndarray]) -> None:
+        """The metrics.csv row of the episode that ``world`` of ``agent`` just finished."""
+        ep = int(self.episodes[agent])
+        m = {name: v[world] for name, v in metrics.items()}
+        self.returns[agent, ep] = m["return"]
+        self.metrics.append([
+            agent, self.settings.seeds[agent], self.labels[agent], ep, self.step, m["return"],
+            int(m["length"]), int(m["success"]), m["tracking_ratio"], m["mean_distance"],
+            int(m["collided"]), int(m["lost"]), m["mean_abs_accel"], round(self.wall, 3),
+        ])
+
     def _evaluate(self) -> None:
         s = self.settings
+        self._evaluated_at = self.step
         result = evaluate(self.learner.policy_numpy, self.world_cfg, self.k,
                           test_seeds(s.eval_episodes))
         means = result.agent_means()
@@ -308,7 +345,7 @@ class Trainer:
             self.tb.evaluation("validation", self.step, {**means, "score": score})
         if not better.any():
             return
-        state = self.learner.state_dict(PARTS)
+        state = self.learner.state_dict(self.parts)
         if best is None:
             best = self.best = BestSnapshots(state, np.full(self.k, -np.inf),
                                              np.full(self.k, -1, dtype=np.int64),
@@ -321,7 +358,7 @@ class Trainer:
         best.env_step[better] = self.step
         best.episode[better] = self.episodes[better]
 
-    def _guard(self, losses: Losses, learned: np.ndarray) -> None:
+    def _guard(self, losses: Losses | SACLosses, learned: np.ndarray) -> None:
         """Stop on the first non-finite loss, naming the step and the quantity.
 
         ``learned`` (K,) marks the agents that took a gradient step: the learner reports NaN
@@ -330,8 +367,8 @@ class Trainer:
         """
         taken = {"critic_loss": learned,
                  "actor_loss": learned & (self.learner.n_updates % self.learner.policy_delay == 0)}
-        for name, values in losses._asdict().items():
-            mask = taken[name]
+        for name, mask in taken.items():  # SAC's entropy terms are finite where these are
+            values = getattr(losses, name)
             if not np.all(np.isfinite(values[mask])):
                 bad = np.flatnonzero(mask & ~np.isfinite(values))
                 raise TrainingError(f"non-finite {name} at env step {self.step} for agents "
@@ -353,8 +390,8 @@ class Trainer:
     def state(self) -> TrainingState:
         """Everything needed to continue this run exactly (copies)."""
         return TrainingState(
-            networks=self.learner.state_dict(PARTS + OPTIM_PARTS),
-            learner=learner_state(self.learner),
+            networks=self.learner.state_dict(self.parts + self.optim_parts),
+            learner=self._learner_state(),
             world=self.env.world.state_arrays(),
             env_rngs=[ckpt.numpy_rng_state(g) for g in self.env.np_random_list],
             progress=Progress(
@@ -367,6 +404,12 @@ class Trainer:
             policy=policy_meta(self.learner, self.config),
         )
 
+    def _learner_state(self) -> LearnerState:
+        return learner_state(self.learner)
+
+    def _load_learner_state(self, state: LearnerState) -> None:
+        load_learner_state(self.learner, state)
+
     def _csv_records(self) -> dict[str, dict[str, Any]]:
         """Size and sha256 of the rows of each CSV a checkpoint covers (checked on resume)."""
         writers = [self.metrics, self.evals] + ([self.validations] if self.settings.keep_best
@@ -375,7 +418,7 @@ class Trainer:
 
     def save_checkpoint(self) -> Path:
         """Save :meth:`state` atomically as ``checkpoints/ckpt-<step>``; prune old ones."""
-        for name, t in self.learner.state_dict(PARTS).items():
+        for name, t in self.learner.state_dict(self.parts).items():
             if not torch.isfinite(t).all():
                 raise TrainingError(f"non-finite parameter {name} at env step {self.step}; "
                                     f"{self._kept()}")
@@ -394,8 +437,8 @@ class Trainer:
 
     def restore(self, state: TrainingState) -> None:
         """Continue from a state written by :meth:`save_checkpoint`."""
-        self.learner.load_state_dict(state.networks, PARTS + OPTIM_PARTS)
-        load_learner_state(self.learner, state.learner)
+        self.learner.load_state_dict(state.networks, self.parts + self.optim_parts)
+        self._load_learner_state(state.learner)
         self.best = state.best
         self.env.world.load_state_arrays(state.world)
         self.env.np_random_list[:] = [ckpt.restore_numpy_rng(s) for s in state.env_rngs]
@@ -410,6 +453,8 @@ class Trainer:
         self.evals = AtomicCsvWriter(self.run_dir / "eval.csv", EVAL_COLUMNS, resume=True)
         self.metrics.truncate(p.metrics_rows)
         self.evals.truncate(p.eval_rows)
+        col_step = EVAL_COLUMNS.index("env_step")
+        self._evaluated_at = max((int(r[col_step]) for r in self.evals.rows), default=-1)
         if self.settings.keep_best:
             self.validations = AtomicCsvWriter(self.run_dir / "validation.csv",
                                                VALIDATION_COLUMNS, resume=True)
@@ -421,6 +466,20 @@ class Trainer:
         if self.settings.tensorboard:  # what was logged after the checkpoint is hidden
             self.tb = TensorBoardLog(self.run_dir, self.labels, self.settings.seeds,
                                      purge_step=self.step + 1)
+
+
+def trainer_class(learners: LearnerConfig | Sequence[LearnerConfig]) -> type[Trainer]:
+    """The loop that trains these learners: PPO's on-policy one (train/on_policy.py) or this
+    module's off-policy one; the two kinds cannot share a run."""
+    algos = [c.algo for c in ([learners] if isinstance(learners, LearnerConfig) else learners)]
+    if "ppo" not in algos:
+        return Trainer
+    if set(algos) != {"ppo"}:
+        raise ConfigError(f"ppo agents cannot train side by side with off-policy ones, got "
+                          f"{algos}: train them in separate runs")
+    from uavtrack.train.on_policy import PPOTrainer
+
+    return PPOTrainer
 
 
 def _progress(total: int, done: int, enabled: bool) -> Any:
@@ -436,7 +495,7 @@ def train(
     learners: LearnerConfig | Sequence[LearnerConfig],
     settings: TrainSettings,
     init: ckpt.Checkpoint | None = None,
-    init_parts: Sequence[str] = PARTS,
+    init_parts: Sequence[str] | None = None,
     resume: bool = False,
     extra_config: dict[str, Any] | None = None,
     carry: ckpt.Checkpoint | None = None,
@@ -445,12 +504,14 @@ def train(
 ) -> TrainResult:
     """Train (or, with ``resume``, continue) a run in ``run_dir``.
 
-    ``init``: a policy to start from (``init_parts`` of it); ``carry`` + ``keep``: what else to
+    ``init``: a policy to start from (``init_parts`` of it, default all the learner's
+    networks); ``carry`` + ``keep``: what else to
     take over from an earlier run's training checkpoint (train/transfer.py); ``resume_from``:
     the checkpoint to continue from when the caller has already loaded it (implies resume).
     """
     with rundir.run_lock(run_dir):  # one writer per run directory (re-entrant in a process)
-        trainer = Trainer(run_dir, world, learners, settings, init, init_parts, extra_config)
+        trainer = trainer_class(learners)(run_dir, world, learners, settings, init, init_parts,
+                                          extra_config)
         if resume or resume_from is not None:
             latest = resume_from or ckpt.latest_good_checkpoint(Path(run_dir) / "checkpoints",
                                                                 "ckpt-*")

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from uavtrack.agents.actor_critic import ActorCritic
+from uavtrack.agents.ppo import PPOLearner
 from uavtrack.agents.state import OPTIM_PARTS
 from uavtrack.config import WorldConfig
 from uavtrack.errors import CheckpointError
@@ -26,10 +27,23 @@ from uavtrack.train.state import TrainingState
 KEEPABLE = ("optimizer", "replay", "noise_schedule")
 
 
-def load_init(learner: ActorCritic, init: ckpt.Checkpoint, parts: Sequence[str],
+def load_init(learner: ActorCritic | PPOLearner, init: ckpt.Checkpoint, parts: Sequence[str],
               world: WorldConfig) -> None:
     """Start ``learner`` from a saved policy: agent k from agent k, or all from a single one."""
     meta = init.meta
+    theirs = list(dict.fromkeys(str(a) for a in meta.get("algos") or []))  # each name once
+    ours = learner.configs[0].algo
+    if ("ppo" in theirs) != (ours == "ppo"):
+        # PPO's networks (a value function of obs only, a log-std, observation statistics)
+        # are not the off-policy learners' (critics of obs and action, targets).
+        raise CheckpointError(f"{init.path} holds a {'/'.join(theirs) or 'unknown'} policy; a "
+                              f"{ours} run cannot start from it: PPO transfers only to and from "
+                              "PPO")
+    if ("sac" in theirs) != (ours == "sac"):
+        # SAC's actor has a log-std head and its alpha, and no target; its critics are soft.
+        raise CheckpointError(f"{init.path} holds a {'/'.join(theirs) or 'unknown'} policy; a "
+                              f"{ours} run cannot start from it: SAC transfers only to and from "
+                              "SAC")
     ckpt.check_compatible(meta, {"obs_dim": world.obs_dim, "act_dim": 2,
                                  "observation": world.observation,
                                  "hidden": list(learner.configs[0].hidden),

@@ -1,0 +1,111 @@
+"""``uavtrack sweep``: validate, run (or resume) on Ray, write the results."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from uavtrack.errors import UsageError
+from uavtrack.sweep.spec import SweepPlan, load_sweep, parse_sweep
+
+PLAN = "sweep.json"
+
+
+def _resumed_plan(args: argparse.Namespace) -> tuple[SweepPlan, Path]:
+    from uavtrack.errors import ConfigError
+    from uavtrack.io import read_json, read_toml
+
+    out = Path(args.resume)
+    saved = out / PLAN
+    if not saved.is_file():
+        raise UsageError(f"{out} is not a sweep directory (no {PLAN})")
+    if args.out is not None:
+        raise UsageError("--out cannot be used with --resume: a resumed sweep stays in its "
+                         "directory")
+    record = read_json(saved, ConfigError)
+    if not isinstance(record, dict) or not isinstance(record.get("file"), dict):
+        raise ConfigError(f"{saved}: not a sweep plan (no 'file' table)")
+    if args.sweep is not None and read_toml(sweep_file(args.sweep)) != record["file"]:
+        raise UsageError(f"{args.sweep} differs from the sweep file {out} started with; a "
+                         "resumed sweep keeps its file (start a new sweep to change it)")
+    # The saved source holds the base as resolved then (its --config file read in).
+    plan = parse_sweep(record["source"], str(record.get("where", saved)))
+    return plan, out
+
+
+SHIPPED = ("quick",)
+"""Sweep files in presets/sweeps/, by name."""
+
+
+def sweep_file(text: str) -> Path:
+    """A sweep file, or the name of a shipped one."""
+    from importlib import resources
+
+    path = Path(text)
+    if not path.is_file() and text in SHIPPED:
+        return Path(str(resources.files("uavtrack") / "presets" / "sweeps" / f"{text}.toml"))
+    if not path.is_file():
+        raise UsageError(f"sweep file {text!r} does not exist (shipped: {', '.join(SHIPPED)})")
+    return path
+
+
+def _new_plan(args: argparse.Namespace) -> tuple[SweepPlan, Path]:
+    if args.sweep is None:
+        raise UsageError("give a sweep file (SWEEP.toml), or --resume DIR")
+    args.sweep = sweep_file(args.sweep)
+    plan = load_sweep(args.sweep)
+    return plan, args.out or Path("runs") / f"sweep-{plan.name}"
+
+
+def _create(out: Path, plan: SweepPlan, sweep_file: Path) -> None:
+    """Lock a new sweep directory and write its plan."""
+    from uavtrack import rundir
+    from uavtrack.io import atomic_write_json, read_toml
+    from uavtrack.limits import check_output_dir
+
+    check_output_dir(out)
+    rundir.acquire(out)  # one driver per sweep directory
+    if rundir.visible_entries(out):
+        raise UsageError(f"{out} already holds files; choose another --out, or continue that "
+                         "sweep with --resume")
+    atomic_write_json(out / PLAN, {"file": read_toml(sweep_file), **plan.to_dict()})
+
+
+def run_command(args: argparse.Namespace, log: Any = print) -> int:
+    from uavtrack import rundir
+    from uavtrack.sweep.driver import import_ray, probe_address, run_sweep
+    from uavtrack.sweep.results import write_results
+
+    if args.cpus is not None and args.address is not None:
+        raise UsageError("--cpus sizes a local Ray; a cluster (--address) has its own")
+    # Everything is checked before anything is written: the file, the cluster, Ray itself.
+    plan, out = _resumed_plan(args) if args.resume is not None else _new_plan(args)
+    if args.address is not None:
+        probe_address(args.address)  # seconds, before Ray's own long wait
+    import_ray()
+    if args.resume is not None:
+        rundir.acquire(out)
+    else:
+        _create(out, plan, args.sweep)
+    packed = "seeds" if all(len(g.configs) == 1 for g in plan.groups) else "network shapes"
+    log(f"sweep {plan.name}: {len(plan.configurations)} configurations x {len(plan.seeds)} "
+        f"seeds in {len(plan.groups)} trials (packed by {packed}), {plan.cpus_per_trial:g} CPU "
+        f"each, on {args.address or 'a local Ray'} -> {out}"
+        + (" (resuming)" if args.resume is not None else ""))
+    outcome = run_sweep(plan, out, address=args.address, cpus=args.cpus,
+                        resume=args.resume is not None, log=log)
+    for path in write_results(plan, out, outcome.records):
+        log(f"wrote {path}")
+    failed = outcome.failed()
+    unfinished = [n for n, r in outcome.records.items() if r["status"] in ("running", "missing")]
+    for name, error in failed.items():
+        if name not in unfinished:
+            log(f"trial {name} failed: {error}")
+    done = len(plan.groups) - len(failed)
+    log(f"sweep {plan.name}: {done}/{len(plan.groups)} trials done"
+        + (f", {len(failed) - len(unfinished)} failed (see {out / 'trials'})"
+           if len(failed) > len(unfinished) else "")
+        + (f", {len(unfinished)} not finished (continue with uavtrack sweep --resume {out})"
+           if unfinished else ""))
+    return 130 if unfinished else 1 if failed else 0

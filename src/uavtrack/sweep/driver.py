@@ -1,0 +1,349 @@
+"""The sweep driver on Ray Tune: one Tune trial per packed group, resumable, fault tolerant.
+
+Why Tune drives a grid of groups rather than sampling the space itself: every configuration is
+expanded and validated before Ray starts (uavtrack.sweep.spec), and configurations are packed
+into seed-batched groups, which Tune's searchers know nothing of. Tune then does what a
+distributed engine is for: placing trials on the cluster's nodes by their declared resources,
+retrying a trial lost to a crash or a lost node (``FailureConfig(max_failures)``), and
+restoring an interrupted experiment (``Tuner.restore``). Trials keep their own checkpoints
+in their run directories (train/checkpoint.py), so a retried or restored trial continues from
+its last checkpoint instead of starting again.
+
+Sweep directory::
+
+    sweep.json           the plan: the sweep file's content, every configuration and group
+    runs/NAME/           one ordinary run (or curriculum) directory per group
+    trials/NAME.json     each trial's record: status, attempts (node, pid, resumed from), error
+    ray/                 Tune's experiment state (what --resume restores)
+    results.csv, results.md, fig_*.png   the results (uavtrack.sweep.results)
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import socket
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from uavtrack.errors import UsageError
+from uavtrack.sweep.spec import SweepPlan
+from uavtrack.sweep.trial import read_record, run_group
+
+PROBE_TIMEOUT_S = 5.0
+"""How long ``--address`` may take to accept a connection before the sweep gives up."""
+LOCAL_OBJECT_STORE_BYTES = 100 * 2**20
+"""A local Ray's object store: trials pass only small dicts, so the minimum-ish size."""
+EXPERIMENT = "tune"
+_STANDARD_RESOURCES = ("CPU", "GPU", "memory", "object_store_memory", "accelerator_type")
+
+Log = Callable[[str], None]
+
+
+@dataclass
+class SweepOutcome:
+    records: dict[str, dict[str, Any]]
+    """Each group's trial record (status "done", "failed", "error" or "missing")."""
+
+    def failed(self) -> dict[str, str]:
+        return {name: str(r.get("error") or r["status"]) for name, r in self.records.items()
+                if r["status"] != "done"}
+
+
+def import_ray() -> Any:
+    """Ray, or a one-line UsageError saying how to install it."""
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no network calls of its own
+    os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")  # results are ours
+    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
+    try:
+        import ray
+        import ray.tune  # noqa: F401
+    except ImportError as e:
+        raise UsageError(f"uavtrack sweep needs Ray Tune ({e}); install it with "
+                         "pip install 'uavtrack[sweep]'") from None
+    return ray
+
+
+def probe_address(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:
+    """A UsageError within ``timeout`` seconds unless ``HOST:PORT`` accepts a connection:
+    ``ray.init`` itself would wait far longer for an unreachable cluster."""
+    host, sep, port_text = address.rpartition(":")
+    if not sep or not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
+        raise UsageError(f"--address must be HOST:PORT of a Ray head (its GCS port, 6379 "
+                         f"unless `ray start --head --port` chose another), got {address!r}")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port_text)), timeout=timeout):
+            pass
+    except OSError as e:
+        why = "timed out" if isinstance(e, TimeoutError) else (e.strerror or str(e))
+        raise UsageError(f"cannot reach a Ray cluster at {address}: {why}; start one with "
+                         f"`ray start --head --port {port_text}` there, or leave out "
+                         "--address to run on this machine") from None
+
+
+def _custom_resources(ray: Any, node_id: str) -> list[str]:
+    """The node's resources other than Ray's own (labels such as {"node_b": 1})."""
+    for node in ray.nodes():
+        if node.get("NodeID") == node_id:
+            return sorted(k for k in node.get("Resources", {})
+                          if k not in _STANDARD_RESOURCES and not k.startswith("node:"))
+    return []
+
+
+def train_group(config: dict[str, Any]) -> dict[str, Any]:
+    """What one Tune trial does: train its group (``config["group"]``), record the node."""
+    import ray
+
+    ctx = ray.get_runtime_context()
+    node_id = ctx.get_node_id()
+    node = {"node_id": node_id, "node_ip": ray.util.get_node_ip_address(),
+            "node_resources": _custom_resources(ray, node_id)}
+    record = run_group(config["group"], config["out"], node, threads=config["threads"])
+    return {"status": record["status"], "error": record.get("error") or "", "node_id": node_id,
+            "done": True}
+
+
+def trainable_class() -> type:
+    """Tune's class trainable around :func:`train_group`: a class, not a function trainable,
+    because a class trainable's ``step`` runs in the actor's main thread, where training may
+    install its Ctrl-C handler (a function trainable runs in a thread of its own)."""
+    from ray import tune
+
+    class SweepTrial(tune.Trainable):
+        def setup(self, config: dict[str, Any]) -> None:
+            self.group_config = config
+
+        def step(self) -> dict[str, Any]:
+            return train_group(self.group_config)
+
+        # The run directory holds the trial's checkpoints (train/checkpoint.py): a restarted
+        # trial continues from them, so Tune's own checkpoint of a trial is empty.
+        def save_checkpoint(self, checkpoint_dir: str) -> dict[str, Any]:
+            return {}
+
+        def load_checkpoint(self, checkpoint: Any) -> None:
+            pass
+
+    return SweepTrial
+
+
+def trial_name(trial: Any) -> str:
+    """A trial's name and directory: its group's (Tune's default spells out the config)."""
+    return str(trial.config["group"]["name"])
+
+
+def _progress_callback(total: int, log: Log) -> Any:
+    from ray.tune import Callback
+
+    class Progress(Callback):
+        """One line per change: trials done / running / pending (and failed)."""
+
+        def __init__(self) -> None:
+            self.last: tuple[int, ...] | None = None
+
+        def _show(self, trials: list[Any]) -> None:
+            status = [t.status for t in trials]
+            failed = sum(s == "ERROR" or (s == "TERMINATED" and (t.last_result or {}).get(
+                "status") == "failed") for s, t in zip(status, trials, strict=True))
+            done = status.count("TERMINATED") + status.count("ERROR")
+            running = status.count("RUNNING")
+            counts = (done, running, total - done - running, failed)
+            if counts != self.last:
+                self.last = counts
+                log(f"sweep: {done}/{total} trials done, {running} running, "
+                    f"{counts[2]} pending" + (f", {failed} failed" if failed else ""))
+
+        def on_trial_start(self, iteration: int, trials: list[Any], trial: Any,
+                           **info: Any) -> None:
+            self._show(trials)
+
+        def on_trial_complete(self, iteration: int, trials: list[Any], trial: Any,
+                              **info: Any) -> None:
+            self._show(trials)
+
+        def on_trial_error(self, iteration: int, trials: list[Any], trial: Any,
+                           **info: Any) -> None:
+            self._show(trials)
+
+        def on_experiment_end(self, trials: list[Any], **info: Any) -> None:
+            self._show(trials)
+
+        def on_trial_recover(self, iteration: int, trials: list[Any], trial: Any,
+                             **info: Any) -> None:
+            log(f"sweep: trial {trial_name(trial)} failed ({_error_line(trial)}); retried "
+                f"({trial.num_failures} of at most {trial.max_failures} retries)")
+            self._show(trials)
+
+    return Progress()
+
+
+def _error_line(trial: Any) -> str:
+    """The last line of a trial's error (the exception), or what Tune says when it has none."""
+    try:
+        error = trial.get_error()
+    except Exception:  # noqa: BLE001  # a report line must not stop the sweep
+        error = None
+    lines = str(error).strip().splitlines() if error is not None else []
+    return lines[-1] if lines else "no error recorded"
+
+
+def _init_ray(ray: Any, address: str | None, cpus: int | None, temp_dir: str | None) -> None:
+    debug = bool(os.environ.get("UAVTRACK_DEBUG"))
+    if not debug:  # each failure is one line of the progress log, not Tune's traceback
+        logging.getLogger("ray.tune").setLevel(logging.CRITICAL)
+    common = {"logging_level": logging.DEBUG if debug else logging.ERROR,
+              "log_to_driver": debug, "include_dashboard": False}
+    if address is not None:
+        ray.init(address=address, **{k: v for k, v in common.items()
+                                     if k != "include_dashboard"})
+    else:
+        ray.init(num_cpus=cpus or os.cpu_count() or 1,
+                 object_store_memory=LOCAL_OBJECT_STORE_BYTES, _temp_dir=temp_dir, **common)
+
+
+SESSION = "local-ray.json"
+"""In the sweep's ray/ folder while a local Ray runs: its temp dir and the driver's pid."""
+
+
+def end_orphans(out: Path) -> list[int]:
+    """End what a killed driver's local Ray left running: a driver killed with SIGKILL takes
+    its Ray down with it, except two idle agent processes (DashboardAgent, RuntimeEnvAgent)
+    that Ray 2.61 leaves behind. They are this sweep's by their open files in the session's
+    temp dir, which no other process has open; they hold no work. Returns the pids ended
+    (Linux /proc; none elsewhere)."""
+    import json
+    import signal
+
+    path = out / "ray" / SESSION
+    try:
+        session = json.loads(path.read_text())
+        temp_dir, driver = str(session["temp_dir"]), int(session["driver_pid"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    if driver != os.getpid() and _alive(driver):
+        raise UsageError(f"the sweep's driver (pid {driver}) is still running")
+    ended = []
+    for pid in _pids_with_files_in(temp_dir):
+        with _suppress_os_error():
+            os.kill(pid, signal.SIGKILL)  # SIGTERM makes them wait for a raylet that is gone
+            ended.append(pid)
+    shutil.rmtree(temp_dir, ignore_errors=True)
+    path.unlink(missing_ok=True)
+    return ended
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _suppress_os_error() -> Any:
+    import contextlib
+
+    return contextlib.suppress(OSError)
+
+
+def _pids_with_files_in(directory: str) -> list[int]:
+    prefix = directory.rstrip("/") + "/"
+    pids = []
+    proc = Path("/proc")
+    for entry in proc.iterdir() if proc.is_dir() else []:
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        with _suppress_os_error():
+            if any(os.readlink(fd).startswith(prefix) for fd in (entry / "fd").iterdir()):
+                pids.append(int(entry.name))
+    return pids
+
+
+def run_sweep(plan: SweepPlan, out: str | Path, address: str | None = None,
+              cpus: int | None = None, resume: bool = False, log: Log = print) -> SweepOutcome:
+    """Run (``resume``: continue) ``plan`` in ``out`` on a local Ray with ``cpus`` CPUs, or
+    on the cluster at ``address``. Finished groups are not trained again."""
+    out = Path(out).resolve()
+    errors = run_groups([g.to_dict() for g in plan.groups], out, address, cpus, resume,
+                        plan.cpus_per_trial, plan.max_failures, log)
+    return SweepOutcome(_records(plan, out, errors))
+
+
+def run_groups(groups: list[dict[str, Any]], out: Path, address: str | None = None,
+               cpus: int | None = None, resume: bool = False, cpus_per_trial: float = 1.0,
+               max_failures: int = 2, log: Log = print,
+               experiment: str = EXPERIMENT) -> dict[str, str]:
+    """One Tune trial per group (a Group as a dict; ``run_dir`` in it places its run
+    directory, else ``out/runs/NAME``), records under ``out/trials``, Tune's state under
+    ``out/ray/EXPERIMENT``; the Ray errors of the trials that ended in one, by group."""
+    if address is not None:
+        probe_address(address)
+    for pid in end_orphans(out):
+        log(f"sweep: ended pid {pid}, left running by the killed driver's local Ray")
+    ray = import_ray()
+    from ray import tune
+
+    threads = max(1, int(cpus_per_trial))
+    run = tune.with_resources(trainable_class(), {"cpu": cpus_per_trial})
+    storage = out / "ray"
+    # A short temp dir: Ray's socket paths must fit the 107-byte limit of Unix sockets.
+    temp_dir = None if address is not None else tempfile.mkdtemp(prefix="uavtrack-ray-",
+                                                                 dir="/tmp")
+    try:
+        if temp_dir is not None:
+            from uavtrack.io import atomic_write_json
+
+            storage.mkdir(parents=True, exist_ok=True)
+            atomic_write_json(storage / SESSION, {"temp_dir": temp_dir,
+                                                  "driver_pid": os.getpid()})
+        _init_ray(ray, address, cpus, temp_dir)
+        restore = resume and tune.Tuner.can_restore(str(storage / experiment))
+        if resume:
+            log("sweep: restoring Tune's experiment state" if restore else
+                "sweep: Tune saved no state before the driver stopped; every trial starts "
+                "again, finished runs are kept and interrupted ones resume from their "
+                "checkpoints")
+        if restore:
+            tuner = tune.Tuner.restore(str(storage / experiment), run, resume_unfinished=True,
+                                       resume_errored=True)
+        else:  # a fresh sweep, or one killed before Tune saved its state: finished runs skip
+            tuner = tune.Tuner(
+                run,
+                param_space={"group": tune.grid_search(groups), "out": str(out),
+                             "threads": threads},
+                tune_config=tune.TuneConfig(trial_name_creator=trial_name,
+                                            trial_dirname_creator=trial_name),
+                run_config=tune.RunConfig(
+                    name=experiment, storage_path=str(storage), verbose=0,
+                    failure_config=tune.FailureConfig(max_failures=max_failures),
+                    callbacks=[_progress_callback(len(groups), log)]))
+        grid = tuner.fit()
+        errors = {}
+        for i in range(len(grid)):
+            result = grid[i]
+            if result.error is not None and result.config:
+                msg = str(result.error).strip().splitlines()
+                errors[result.config["group"]["name"]] = msg[-1] if msg else "trial error"
+    finally:
+        ray.shutdown()
+        if temp_dir is not None:
+            shutil.rmtree(temp_dir, ignore_errors=True)
+            (storage / SESSION).unlink(missing_ok=True)
+    return errors
+
+
+def _records(plan: SweepPlan, out: Path, errors: dict[str, str]) -> dict[str, dict[str, Any]]:
+    records = {}
+    for g in plan.groups:
+        record = read_record(out, g.name) or {"group": g.name, "attempts": [],
+                                              "status": "missing"}
+        if g.name in errors and record.get("status") != "done":
+            record = {**record, "status": "error", "error": errors[g.name]}
+        records[g.name] = record
+    return records

@@ -1,0 +1,211 @@
+"""A sweep's results: per configuration, every metric across seeds (mean, 95% bootstrap CI,
+IQM) from its run's final_eval.json, and the training episodes until the periodic evaluation
+return stays above the sweep's threshold; as CSV and markdown, and PNG figures (each metric
+against a swept parameter with its CI band; a heatmap over two parameters)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from uavtrack.errors import UavtrackError
+from uavtrack.experiments import _agent_rows, _eval_curve
+from uavtrack.io import AtomicCsvWriter, atomic_write_text
+from uavtrack.plots import save_figure
+from uavtrack.stats import first_sustained_episode, summarize
+from uavtrack.sweep.spec import SweepPlan
+from uavtrack.sweep.trial import run_dir
+
+STATS = ("mean", "ci_low", "ci_high", "iqm")
+
+
+def final_run_dir(plan: SweepPlan, out: Path, group: dict[str, Any]) -> Path:
+    """The run whose policy is the group's result: the run, or a curriculum's final stage."""
+    directory = run_dir(out, group)
+    if plan.kind == "curriculum":
+        stages = group["payload"]["data"]["stage"]
+        return directory / stages[-1].get("name", f"stage{len(stages)}")
+    return directory
+
+
+def collect(plan: SweepPlan, out: Path, records: dict[str, dict[str, Any]]
+            ) -> list[dict[str, Any]]:
+    """One row per configuration: its parameters, status, seeds and statistics."""
+    rows = []
+    for group in plan.groups:
+        record = records.get(group.name, {})
+        for config_name, label in zip(group.configs, group.labels, strict=True):
+            c = next(c for c in plan.configurations if c.name == config_name)
+            row: dict[str, Any] = {"config": c.name, **c.params, "group": group.name,
+                                   "status": record.get("status", "missing"),
+                                   "error": record.get("error") or ""}
+            if row["status"] == "done":
+                try:
+                    row.update(_statistics(plan, final_run_dir(plan, out, group.to_dict()),
+                                           label, plan.pretrain_episodes.get(c.name, 0)))
+                except (UavtrackError, OSError, KeyError, ValueError) as e:
+                    row.update(status="unreadable", error=str(e).splitlines()[0])
+            rows.append(row)
+    return rows
+
+
+def _statistics(plan: SweepPlan, directory: Path, label: str | None,
+                pretrain: int) -> dict[str, Any]:
+    agents = [r for r in _agent_rows(directory) if label is None or r.get("label") == label]
+    row: dict[str, Any] = {"seeds": len(agents)}
+    for m in plan.metrics:
+        s = summarize([float(r[m]) for r in agents])
+        row.update({f"{m}_{k}": s[k] for k in STATS})
+    episodes, returns = _eval_curve(directory / "eval.csv", label)
+    firsts = [first_sustained_episode(r, plan.threshold, episodes=e)
+              for e, r in zip(episodes, returns, strict=True)]
+    reached = [f for f in firsts if f is not None]
+    row["threshold_reached"] = f"{len(reached)}/{len(firsts)}"
+    row["episodes_to_threshold"] = float(np.median(reached)) if reached else math.nan
+    if plan.kind == "curriculum":  # counted with the pre-training stages too
+        row["episodes_to_threshold_incl_pretraining"] = (
+            row["episodes_to_threshold"] + pretrain)
+    return row
+
+
+def _columns(plan: SweepPlan, rows: list[dict[str, Any]]) -> list[str]:
+    cols = ["config", *plan.params, "group", "status", "seeds"]
+    cols += [f"{m}_{k}" for m in plan.metrics for k in STATS]
+    cols += ["threshold_reached", "episodes_to_threshold"]
+    if plan.kind == "curriculum":
+        cols.append("episodes_to_threshold_incl_pretraining")
+    return [*cols, "error"]
+
+
+def write_results(plan: SweepPlan, out: str | Path,
+                  records: dict[str, dict[str, Any]]) -> list[Path]:
+    """results.csv, results.md and the figures; the paths written."""
+    out = Path(out)
+    rows = collect(plan, out, records)
+    cols = _columns(plan, rows)
+    with AtomicCsvWriter(out / "results.csv", cols) as w:
+        for row in rows:
+            w.append([_cell(row.get(c, "")) for c in cols])
+    written = [out / "results.csv", _markdown(plan, out, rows)]
+    done = [r for r in rows if r["status"] == "done"]
+    if plan.params and done:
+        written += [_figure(plan, out, done, m) for m in plan.metrics]
+    return written
+
+
+def _cell(value: Any) -> Any:
+    if isinstance(value, float):
+        return "" if math.isnan(value) else f"{value:.6g}"
+    return value
+
+
+def _markdown(plan: SweepPlan, out: Path, rows: list[dict[str, Any]]) -> Path:
+    head = ["config", *plan.params, "seeds", *plan.metrics,
+            f"episodes to eval return >= {plan.threshold:g}"]
+    lines = [f"# Sweep {plan.name}", "",
+             f"{len(plan.configurations)} configurations x {len(plan.seeds)} seeds in "
+             f"{len(plan.groups)} trials. Per configuration, across seeds: mean [95% bootstrap "
+             "CI] (IQM) of the final policy's test metrics; episodes to threshold: the median "
+             "over the seeds that reached it of the first training episode from which the "
+             "periodic evaluation return stays at or above it"
+             + (" (after the pre-training stages; with them in brackets)"
+                if plan.kind == "curriculum" else "") + ".", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        params = [_short(r.get(p)) for p in plan.params]
+        if r["status"] != "done":
+            cells = [r["config"], *params, "-", f"{r['status']}: {r['error']}"] + [""] * (
+                len(plan.metrics))
+        else:
+            cells = [r["config"], *params, str(r["seeds"])]
+            cells += [f"{r[m + '_mean']:.3f} [{r[m + '_ci_low']:.3f}, {r[m + '_ci_high']:.3f}] "
+                      f"({r[m + '_iqm']:.3f})" for m in plan.metrics]
+            cells.append(_threshold_cell(r))
+        lines.append("| " + " | ".join(cells) + " |")
+    return atomic_write_text(out / "results.md", "\n".join(lines) + "\n")
+
+
+def _threshold_cell(r: dict[str, Any]) -> str:
+    value = r["episodes_to_threshold"]
+    if math.isnan(value):
+        return f"never ({r['threshold_reached']})"
+    incl = r.get("episodes_to_threshold_incl_pretraining")
+    return f"{value:.0f}" + (f" [{incl:.0f}]" if incl is not None else "") + (
+        f" ({r['threshold_reached']} seeds)")
+
+
+def _short(value: Any) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def _numeric(values: list[Any]) -> bool:
+    return all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+
+
+def _figure(plan: SweepPlan, out: Path, rows: list[dict[str, Any]], metric: str) -> Path:
+    """One parameter: the metric against it, mean with its CI band (one line per value of a
+    second parameter, if any). Two or more: a heatmap of the mean over the first two (averaged
+    over the others), beside the line plot."""
+    p = plan.params
+    heat = len(p) >= 2
+    fig = Figure(figsize=(11 if heat else 6, 4.2), dpi=100)
+    axes = fig.subplots(1, 2 if heat else 1, squeeze=False)[0]
+    line_ax = axes[0]
+    values = [r[p[0]] for r in rows]
+    numeric = _numeric(values)
+    categories = sorted(set(values), key=_sort_key)
+    # One line per value of a second parameter while there are few (a grid), else one.
+    split = len(p) >= 2 and len({repr(r.get(p[1])) for r in rows}) <= 6
+    series = sorted({r.get(p[1]) for r in rows}, key=_sort_key) if split else [None]
+    for key in series:
+        sub = [r for r in rows if not split or r.get(p[1]) == key]
+        x = np.array([float(r[p[0]]) if numeric else categories.index(r[p[0]]) for r in sub])
+        order = np.argsort(x, kind="stable")
+        stat = {k: np.array([sub[i][f"{metric}_{k}"] for i in order])
+                for k in ("mean", "ci_low", "ci_high")}
+        line_ax.plot(x[order], stat["mean"], marker="o",
+                     label=f"{p[1]} = {_short(key)}" if split else None)
+        line_ax.fill_between(x[order], stat["ci_low"], stat["ci_high"], alpha=0.2)
+    if not numeric:
+        line_ax.set_xticks(range(len(categories)), [_short(c) for c in categories])
+    elif len(categories) <= 10:  # a grid: its values as ticks (default ticks of 1e-4 collide)
+        line_ax.set_xticks([float(c) for c in categories], [_short(c) for c in categories])
+    line_ax.set_xlabel(p[0])
+    line_ax.set_ylabel(f"{metric} (mean, 95% bootstrap CI)")
+    if split:
+        line_ax.legend(fontsize=8)
+        _heatmap(axes[1], rows, p, metric)
+    fig.suptitle(f"{plan.name}: {metric}, {len(plan.seeds)} seeds per configuration")
+    fig.tight_layout()
+    return save_figure(fig, out / f"fig_{metric}.png")
+
+
+def _heatmap(ax: Any, rows: list[dict[str, Any]], p: tuple[str, ...], metric: str) -> None:
+    xs = sorted({r[p[0]] for r in rows}, key=_sort_key)
+    ys = sorted({r[p[1]] for r in rows}, key=_sort_key)
+    grid = np.full((len(ys), len(xs)), np.nan)
+    for j, y in enumerate(ys):
+        for i, x in enumerate(xs):
+            cell = [r[f"{metric}_mean"] for r in rows if r[p[0]] == x and r[p[1]] == y]
+            if cell:  # averaged over any further parameters
+                grid[j, i] = float(np.mean(cell))
+    image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+    ax.set_xticks(range(len(xs)), [_short(v) for v in xs])
+    ax.set_yticks(range(len(ys)), [_short(v) for v in ys])
+    ax.set_xlabel(p[0])
+    ax.set_ylabel(p[1])
+    for j in range(len(ys)):
+        for i in range(len(xs)):
+            if not math.isnan(grid[j, i]):
+                ax.text(i, j, f"{grid[j, i]:.3g}", ha="center", va="center", fontsize=8,
+                        color="white")
+    ax.figure.colorbar(image, ax=ax, label=f"{metric} (mean)")
+    ax.set_title("mean" + (" (averaged over the other parameters)" if len(p) > 2 else ""))
+
+
+def _sort_key(value: Any) -> tuple[int, Any]:
+    return (0, value) if isinstance(value, int | float) else (1, repr(value))

@@ -1,0 +1,147 @@
+"""One sweep trial: train one packed group into its run directory, resuming where it stopped.
+
+This is what a Ray worker runs (uavtrack.sweep.driver wraps it); it needs no Ray itself, so the
+same function trains a group in the driver's process too. A group's run directory is an
+ordinary run (or curriculum) directory: ``uavtrack evaluate``, ``plot`` and ``train --resume``
+(``curriculum --resume``) work on it. What the sweep adds lives beside it: ``trials/NAME.json``,
+the trial's record (status, every attempt with its node, the checkpoint it resumed from, the
+error of a failed one).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from uavtrack.errors import TrainingError, UavtrackError, UsageError
+from uavtrack.io import atomic_write_json, read_json
+
+LOCK_WAIT_S = 120.0
+"""How long a trial waits for its run directory's lock: a worker of a driver that was killed
+(its Ray cluster going down with it) may take a few seconds to exit and drop it."""
+
+
+def run_dir(out: Path, group: dict[str, Any]) -> Path:
+    """``out/runs/NAME``, or where the group's ``run_dir`` says (``reproduce --ray``)."""
+    return Path(group["run_dir"]) if group.get("run_dir") else out / "runs" / group["name"]
+
+
+def record_path(out: Path, name: str) -> Path:
+    return out / "trials" / f"{name}.json"
+
+
+def read_record(out: Path, name: str) -> dict[str, Any] | None:
+    path = record_path(out, name)
+    if not path.is_file():
+        return None
+    try:
+        record = read_json(path)
+    except UavtrackError:  # a record is only a log: a damaged one starts again
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def run_group(group: dict[str, Any], out: str | Path, node: dict[str, Any] | None = None,
+              threads: int = 1, log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Train ``group`` (a :class:`~uavtrack.sweep.spec.Group` as a dict) under ``out``; its
+    trial record. A finished run is not trained again; a run with a checkpoint resumes from
+    it. A :class:`UavtrackError` of the run (a non-finite loss, a damaged checkpoint) is
+    recorded as the trial's failure and returned, not raised: it would fail the same way
+    again, and retries are for crashes and lost nodes, which raise."""
+    from uavtrack import rundir
+    from uavtrack.cli import _set_threads
+
+    out = Path(out)
+    directory = run_dir(out, group)
+    record = read_record(out, group["name"]) or {"group": group["name"],
+                                                 "configs": group["configs"], "attempts": []}
+    attempt: dict[str, Any] = {"started": time.time(), "pid": os.getpid(),
+                               "host": socket.gethostname(), **(node or {})}
+    record["attempts"].append(attempt)
+    record_path(out, group["name"]).parent.mkdir(parents=True, exist_ok=True)
+    record.update(status="running", error=None, run_dir=os.path.relpath(directory, out))
+    atomic_write_json(record_path(out, group["name"]), record)
+    _set_threads(threads)
+    t0 = time.perf_counter()
+    try:
+        _lock(directory)
+        try:
+            attempt.update(_train(group["payload"], directory, log))
+        finally:
+            rundir.release(directory)
+        record["status"] = "done"
+    except TrainingError as e:
+        record.update(status="failed", error=f"training stopped: {_first_line(e)}")
+    except UavtrackError as e:
+        record.update(status="failed", error=_first_line(e))
+    attempt["wall_s"] = round(time.perf_counter() - t0, 3)
+    atomic_write_json(record_path(out, group["name"]), record)
+    return record
+
+
+def _first_line(e: BaseException) -> str:
+    return str(e).splitlines()[0] if str(e) else type(e).__name__
+
+
+def _lock(directory: Path) -> None:
+    from uavtrack import rundir
+
+    deadline = time.monotonic() + LOCK_WAIT_S
+    while True:
+        try:
+            rundir.acquire(directory)
+            return
+        except UsageError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(1.0)
+
+
+def _train(payload: dict[str, Any], directory: Path,
+           log: Callable[[str], None] | None) -> dict[str, Any]:
+    """Train (or continue) the run; what this attempt did."""
+    from uavtrack.train import checkpoint as ckpt
+    from uavtrack.train.curriculum import stage_done
+
+    if payload["kind"] == "curriculum":
+        return _train_curriculum(payload, directory, log)
+    if stage_done(directory):
+        return {"action": "finished earlier"}
+    from uavtrack.sweep.spec import build_run
+    from uavtrack.train.trainer import train
+
+    world, learners, settings = build_run(payload)
+    latest = ckpt.latest_good_checkpoint(directory / "checkpoints", "ckpt-*")
+    extra = {"task": payload["task"], "init": None, "sweep": {"group": directory.name},
+             **payload.get("extra", {})}
+    train(directory, world, learners, settings, resume_from=latest, extra_config=extra)
+    return {"action": "resumed" if latest else "trained",
+            "resumed_from": latest.path.name if latest else None}
+
+
+def _train_curriculum(payload: dict[str, Any], directory: Path,
+                      log: Callable[[str], None] | None) -> dict[str, Any]:
+    from uavtrack import rundir
+    from uavtrack.sweep.spec import build_curriculum
+    from uavtrack.train.curriculum import run_curriculum, stage_done
+
+    curriculum = build_curriculum(payload)
+    final = directory / curriculum.stages[-1].name
+    if stage_done(final):
+        return {"action": "finished earlier"}
+    resumed = [p.name for p in directory.glob("*/checkpoints/ckpt-*.json")]
+    done = [s.name for s in curriculum.stages if stage_done(directory / s.name)]
+    rundir.write_marker(directory, "curriculum")
+    record = directory / "curriculum.json"
+    if not record.is_file():  # as `uavtrack curriculum` writes it: --resume and evaluate read it
+        atomic_write_json(record, {"file": "sweep", "source": payload["data"],
+                                   "resolved": curriculum.to_dict()})
+    # No report.md (its figures and animation cost minutes): `uavtrack curriculum --resume
+    # DIR` on the finished directory writes it.
+    run_curriculum(curriculum, directory, progress=False, log=log or (lambda _: None))
+    return {"action": "resumed" if resumed or done else "trained",
+            "stages_done_before": done, "resumed_from": sorted(resumed)[-1] if resumed else None}

@@ -1,0 +1,135 @@
+"""Training K PPO agents, each in ``n_worlds`` worlds of one batched world (docs/model.md §4.4).
+
+The run directory is the off-policy trainer's (train/trainer.py: config.json, metrics.csv with
+one row per finished episode and the same columns, eval.csv, validation.csv with ``keep_best``,
+resumable checkpoints, policy.json/.safetensors, final_eval.json); :class:`PPOTrainer` is a
+:class:`~uavtrack.train.trainer.Trainer` with another loop. What differs:
+
+- the K agents' worlds are one :class:`UAVTrackingVectorEnv` of K * W worlds (agent k owns
+  worlds ``k W .. (k + 1) W - 1``); world w of agent k starts from the seed
+  ``SeedSequence([s_k, w]).generate_state(1, uint64)``, and continues from its own generator;
+- one iteration: ``n_steps`` batched env steps (every world acts once per step), then
+  ``n_epochs`` passes of minibatch updates (agents/ppo.py);
+- ``env_step`` (metrics.csv, eval.csv, ``eval_interval``, ``checkpoint_interval``) counts each
+  agent's transitions, W per batched step, as for the off-policy learners (one per step);
+  evaluations and checkpoints happen at the first iteration end past each interval;
+- ``episodes`` is each agent's budget of finished episodes over all its worlds; the agent stops
+  at the env step where it finishes the last one (its running episodes and that iteration's
+  update are dropped). Episodes that end at the same step are counted in world order;
+- a truncated episode (400 steps) is bootstrapped: its last reward gets ``gamma V(final obs)``
+  added (SB3's trick); a terminated one is not.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from uavtrack.agents.ppo import PPO_OPTIM_PARTS, PPO_PARTS, PPOLearner, Rollout
+from uavtrack.agents.state import LearnerState
+from uavtrack.env.vector_env import UAVTrackingVectorEnv
+from uavtrack.errors import TrainingError
+from uavtrack.rollout import step_env
+from uavtrack.train.trainer import Trainer
+
+
+def world_seeds(seed: int, worlds: int) -> list[int]:
+    """The first-reset seeds of an agent's ``worlds`` training worlds (module docstring)."""
+    return [int(np.random.SeedSequence([int(seed), w]).generate_state(1, np.uint64)[0])
+            for w in range(worlds)]
+
+
+class PPOTrainer(Trainer):
+    """The PPO loop in the off-policy trainer's run directory; see the module docstring."""
+
+    parts = PPO_PARTS
+    optim_parts = PPO_OPTIM_PARTS
+    learner: PPOLearner
+
+    def _build(self) -> tuple[UAVTrackingVectorEnv, PPOLearner]:
+        learner = PPOLearner(self.world_cfg.obs_dim, 2, self.cfgs, self.settings.seeds,
+                             device=self.settings.device)
+        env = UAVTrackingVectorEnv(self.k * learner.n_worlds, config=self.world_cfg,
+                                   autoreset_mode="SameStep")
+        self.rollout = Rollout.empty(learner.n_steps, env.num_envs, self.world_cfg.obs_dim, 2)
+        self._gamma = np.repeat(learner.gamma, learner.n_worlds).astype(np.float32)
+        return env, learner
+
+    def _world_seeds(self) -> list[int | None]:
+        w = self.learner.n_worlds
+        return [s for seed in self.settings.seeds for s in world_seeds(seed, w)]
+
+    def _learner_state(self) -> LearnerState:
+        return self.learner.learner_state()
+
+    def _load_learner_state(self, state: LearnerState) -> None:
+        self.learner.load_learner_state(state)
+
+    def start(self) -> None:
+        super().start()
+        self.learner.observe(self.obs, self.active)
+
+    # --------------------------------------------------------------------------- the loop
+    def _advance(self, bar: Any, t0: float) -> None:
+        """One rollout in every world, then the update of the agents still active (the
+        loop itself: Trainer.run)."""
+        learner, buf = self.learner, self.rollout
+        w = learner.n_worlds
+        for t in range(learner.n_steps):
+            acting = learner.act(self.obs)
+            if not np.all(np.isfinite(acting.action)):
+                bad = np.unique(np.flatnonzero(~np.isfinite(acting.action).all(axis=1)) // w)
+                raise TrainingError(f"non-finite action at env step {self.step + w} for agents "
+                                    f"{bad.tolist()}")
+            self.obs, out = step_env(self.env, acting.action)
+            reward = out.reward.astype(np.float32)
+            learner.observe(self.obs, self.active)  # statistics first, as VecNormalize
+            if out.truncated.any():  # bootstrap through the time limit (SB3's trick)
+                final = learner.values(learner.normalized(out.next_obs))
+                cut = out.truncated
+                reward[cut] += self._gamma[cut] * final[cut]
+            buf.obs[t], buf.actions[t], buf.values[t] = acting.obs, acting.sample, acting.value
+            buf.log_probs[t], buf.rewards[t], buf.dones[t] = acting.log_prob, reward, out.done
+            self.step += w
+            self.wall = time.perf_counter() - t0
+            live = np.repeat(self.active, w)
+            self.stats.add(out, acting.action, live)
+            if (out.done & live).any():
+                self._record_worlds(out.done & live, bar)
+            if not self.active.any():
+                return
+        advantages, returns = learner.advantages(buf, learner.normalized(self.obs))
+        losses = learner.update(buf, advantages, returns, self.active)
+        for name, values in losses.items():
+            bad = np.flatnonzero(self.active & ~np.isfinite(values))
+            if bad.size:
+                raise TrainingError(f"non-finite {name} at env step {self.step} for agents "
+                                    f"{bad.tolist()}; {self._kept()}")
+            if self.tb is not None:  # the iteration's mean, per agent that learned
+                for i in np.flatnonzero(self.active):
+                    self.tb.writers[i].add_scalar(f"loss/{name}", float(values[i]), self.step)
+
+    def _exploration(self) -> np.ndarray:
+        """Each agent's exploration scale (K,): its mean policy std (TensorBoard noise_scale)."""
+        return self.learner.log_std().exp().mean(1).cpu().numpy()
+
+    def _record_worlds(self, finished: np.ndarray, bar: Any) -> None:
+        """metrics.csv rows of the episodes that ended in the worlds of ``finished`` (N,),
+        up to each agent's budget."""
+        metrics = self.stats.metrics()
+        w, budget = self.learner.n_worlds, self.settings.episodes
+        counted = 0
+        for i in np.flatnonzero(finished):
+            agent = int(i) // w
+            if self.episodes[agent] < budget:
+                self._append_episode(agent, int(i), metrics)
+                self.episodes[agent] += 1
+                counted += 1
+                if self.tb is not None:  # TensorBoardLog indexes its arrays by agent
+                    row = {name: np.full(self.k, v[i]) for name, v in metrics.items()}
+                    self.tb.episode(self.step, [agent], row, self._exploration())
+        self.stats.clear(finished)
+        self.active &= self.episodes < budget
+        self._report_progress(bar, counted)
