@@ -33,14 +33,7 @@ from uavtrack.agents import (
 OBS, ACT = 12, 2
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    # These networks are far too small to gain from intra-op threads, and on a shared machine a
-    # second OpenMP thread that loses its core stalls every op: one thread keeps tests fast.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 # --- config -----------------------------------------------------------------------------------
