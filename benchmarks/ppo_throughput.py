@@ -49,14 +49,14 @@ class Ours:
                                  checkpoint_interval=10**12, progress=False)
         self.trainer = PPOTrainer(root / f"k{k}", world_config("cv"), cfg, settings)
         self.trainer.start()
-        self.trainer._ppo_iteration(_NoBar(), 0.0)  # warm-up
+        self.trainer._advance(_NoBar(), 0.0)  # warm-up
 
     def run(self, iterations: int) -> tuple[float, float]:
         t = self.trainer
         before = t.step
         start = time.perf_counter()
         for _ in range(iterations):
-            t._ppo_iteration(_NoBar(), 0.0)
+            t._advance(_NoBar(), 0.0)
         return (t.step - before) * self.k, time.perf_counter() - start
 
 
