@@ -39,7 +39,7 @@ from torch import Tensor
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes, check_shapes, num_params
 from uavtrack.agents.optim import BatchedAdam
-from uavtrack.agents.state import LearnerState
+from uavtrack.agents.state import LearnerState, restore_generators
 from uavtrack.errors import ConfigError
 from uavtrack.onboard import OBS_CLIP, frozen_normalizer
 
@@ -505,16 +505,8 @@ class PPOLearner:
 
     def load_learner_state(self, state: LearnerState) -> None:
         """Restore :meth:`learner_state` (ValueError naming what does not fit)."""
-        gens = self._generators()
-        if set(state.generators) != set(gens):
-            raise ValueError(f"PPO learner state: generator streams {sorted(state.generators)}, "
-                             f"expected {sorted(gens)}")
-        for name, states in state.generators.items():
-            if len(states) != self.num_agents:
-                raise ValueError(f"PPO learner state: {len(states)} {name!r} generator states "
-                                 f"for {self.num_agents} agents")
-            for g, st in zip(gens[name], states, strict=True):
-                g.bit_generator.state = dict(st)
+        restore_generators(self._generators(), state.generators, self.num_agents,
+                           "PPO learner state")
         self.n_updates[:] = state.counters["n_updates"]
 
     def _generators(self) -> dict[str, list[np.random.Generator]]:

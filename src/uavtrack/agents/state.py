@@ -135,14 +135,20 @@ def load_learner_state(learner: BatchedLearner, state: LearnerState) -> None:
     load_state_dict(learner, {n: torch.as_tensor(np.asarray(a)) for n, a in counters.items()},
                     ["counters"])
     learner.noise.load_state_arrays(state.noise)
-    gens = learner.generators()
-    if set(state.generators) != set(gens):
-        raise ValueError(f"{what}: generator streams {sorted(state.generators)}, expected "
-                         f"{sorted(gens)}")
-    for name, states in state.generators.items():
-        if len(states) != learner.num_agents:
+    restore_generators(learner.generators(), state.generators, learner.num_agents, what)
+
+
+def restore_generators(gens: dict[str, list[np.random.Generator]],
+                       saved: dict[str, list[dict[str, Any]]], num_agents: int,
+                       what: str) -> None:
+    """Set each named stream's per-agent generators to their saved states (ValueError naming
+    what does not fit: other stream names, or not one state per agent)."""
+    if set(saved) != set(gens):
+        raise ValueError(f"{what}: generator streams {sorted(saved)}, expected {sorted(gens)}")
+    for name, states in saved.items():
+        if len(states) != num_agents:
             raise ValueError(f"{what}: {len(states)} {name!r} generator states for "
-                             f"{learner.num_agents} agents")
+                             f"{num_agents} agents")
         for g, st in zip(gens[name], states, strict=True):
             g.bit_generator.state = dict(st)
 
