@@ -273,8 +273,15 @@ def test_numpy_rng_round_trip_through_json(tmp_path, bit_generator):
         lambda g: g.random(7),
         lambda g: g.normal(size=7),
         lambda g: g.integers(0, 10**18, size=4),
+        lambda g: g.spawn(2)[1].random(3),  # children come from the seed sequence
     ):
         np.testing.assert_array_equal(draw(restored), draw(gen))
+
+
+def test_numpy_rng_state_from_before_seed_sequences_still_loads():
+    gen = np.random.default_rng(3)
+    old = {k: v for k, v in ck.numpy_rng_state(gen).items() if k != "seed_seq"}
+    np.testing.assert_array_equal(ck.restore_numpy_rng(old).random(4), gen.random(4))
 
 
 def test_numpy_rng_state_keeps_128_bit_ints_exact():

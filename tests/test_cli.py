@@ -222,6 +222,19 @@ def test_corrupted_init_checkpoint_names_the_file(cli_run, tiny_toml, tmp_path):
     assert str(weights) in line and "truncated" in line
 
 
+def test_init_from_a_shipped_policy_says_it_holds_the_actor_only(tiny_toml, tmp_path, capsys):
+    rc, _, err = _main(_train_args(tiny_toml, tmp_path / "o", "--task", "obstacles", "--seeds",
+                                   "0-4", "--init", "pretrained:final"))
+    assert rc == 2
+    line = _one_line_error(err, "train")
+    assert "lacks ['actor_target', 'critic', 'critic_target']" in line
+    assert "a shipped policy holds the actor only" in line
+    with pytest.raises(SystemExit) as caught:  # argparse's own exit
+        main(_train_args(tiny_toml, tmp_path / "p", "--init", "pursuit"))
+    assert caught.value.code == 2
+    assert "'pursuit' is a guidance law" in _one_line_error(capsys.readouterr().err, "train")
+
+
 def test_resume_of_a_directory_that_is_no_run(tmp_path):
     rc, _, err = _main(["train", "--resume", str(tmp_path)])
     assert rc == 2 and "is not a run directory" in _one_line_error(err, "train")

@@ -254,6 +254,29 @@ def curriculum_configs(draw: st.DrawFn) -> str:
     return _toml(data)
 
 
+@st.composite
+def sweep_configs(draw: st.DrawFn) -> str:
+    """A sweep file: mostly valid tables with a wrong key or value now and then."""
+    dimension = draw(_pick([[1e-4, 3e-4], [3], [], "x", {"grid": [0.01]}, {"uniform": [1, 0]},
+                            {"loguniform": [-1, 1]}, {"choice": []}, {"bogus": [1]}]))
+    data: dict[str, Any] = {
+        "sweep": draw(_table({"seeds": [[0], "0-1", [], "x", [-1], "1-0"],
+                              "metrics": [["return"], [], ["bogus"]],
+                              "pack": ["seeds", "shapes", "x"], "samples": [1, 0, -1, "x"],
+                              "cpus_per_trial": [1, 0, -1, 1e12], "threshold": [200.0, "x"]},
+                             {"seeds": [0]})),
+        "base": {"task": draw(_pick(["cv", "obstacles", "x"])),
+                 "algo": draw(_pick(["ddpg", "mn-ddpg", "sac", "x"])),
+                 "train": draw(_table({"episodes": [1, 0, -1], "seeds": [[0]]},
+                                      {"episodes": 1}))},
+        "space": {draw(_pick(["learner.actor_lr", "world.num_obstacles", "learner.bogus",
+                              "train.seeds", "world", "stage.final.episodes"])): dimension},
+    }
+    if draw(st.booleans()):
+        data[draw(_pick(["bogus", "space", "base"]))] = draw(_pick(["oops", 1, {"x": 1}]))
+    return _toml(data)
+
+
 def _mostly(options: list[Any], good: int = 1) -> st.SearchStrategy[Any]:
     """One of ``options``: one of the first ``good`` (valid) ones three times in four, so that
     an example usually makes one mistake, not five (and the valid paths are walked too)."""
@@ -271,7 +294,7 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
     """One command line, the files it needs, and a fault to inject."""
     command = draw(_pick(["demo", "train", "train", "train", "evaluate", "evaluate", "plot",
                           "curriculum", "curriculum", "reproduce", "export", "animate",
-                          "resume", "resume", "curriculum_resume", "bogus"]))
+                          "resume", "resume", "curriculum_resume", "sweep", "bogus"]))
     s: dict[str, Any] = {"command": command, "fault": draw(_pick(FAULTS)),
                          "out": draw(_mostly(OUT_KINDS, 2)), "damage": draw(_pick(DAMAGES)),
                          "source": draw(_pick(["run", "run", "curriculum", "stage"])),
@@ -339,6 +362,13 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
                 *_maybe(draw, "--seeds", _pick(["0", "-1", "1e12", "x", "1000000000000"])),
                 *_maybe(draw, "--transfer-algos", _pick(["", "banana", "td3,x", ","])),
                 "--out", "{out}", "--no-progress"]
+    elif command == "sweep":  # a closed --address: every valid sweep stops before Ray
+        s["config"] = draw(sweep_configs())
+        target = draw(_pick([["{config}"], ["{config}"], ["{missing}"], ["{file}"], ["quick"],
+                             ["--resume", "{damaged}"], []]))
+        argv = ["sweep", *target, *([] if "--resume" in target else ["--out", "{out}"]),
+                "--address", draw(_pick(["127.0.0.1:1", "127.0.0.1:1", "nohostport",
+                                         "127.0.0.1:0", "[::1]:1", "x:99999"]))]
     elif command == "export":
         argv = ["export", draw(_pick(["{damaged}", "{damaged}", "{missing}", "{file}",
                                       "pretrained:nope"])),

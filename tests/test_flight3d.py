@@ -307,6 +307,82 @@ def test_evaluation_in_3d_equals_the_env_and_does_not_depend_on_batching(capsys,
     assert out["world"] == "flight3d" and out["test_seeds"] == {"first": 1_000_000, "count": 1}
 
 
+# ------------------------------------------------------------------------- training in 3D
+@needs_flight
+def test_training_in_3d_from_a_2d_run_resumes_deterministically(tmp_path):
+    import shutil
+
+    from uavtrack.agents.config import LearnerConfig
+    from uavtrack.cli import main
+    from uavtrack.io import read_csv, read_json
+    from uavtrack.train import checkpoint as ckpt
+    from uavtrack.train.settings import TrainSettings
+    from uavtrack.train.trainer import train
+
+    (tmp_path / "short.toml").write_text("[world]\nmax_steps = 60\n[train]\neval_episodes = 1"
+                                         "\nfinal_eval_episodes = 2\n")
+    common = ["--task", "obstacles", "--seeds", "0,1", "--config", str(tmp_path / "short.toml"),
+              "--no-progress"]
+    assert main(["train", *common, "--episodes", "2", "--out", str(tmp_path / "2d")]) == 0
+    assert main(["train", *common, "--episodes", "4", "--flight3d", "--init",
+                 str(tmp_path / "2d"), "--checkpoint-interval", "50", "--eval-interval", "100",
+                 "--out", str(tmp_path / "3d")]) == 0
+    run = tmp_path / "3d"
+    config = read_json(run / "config.json")
+    assert config["flight3d"]["altitude"] == 50.0 and config["init"] == str(tmp_path / "2d")
+    head, rows = read_csv(run / "metrics.csv")
+    assert sorted((r[0], r[3]) for r in rows) == [(a, e) for a in "01" for e in "0123"]
+    first = sorted((run / "checkpoints").glob("ckpt-*.json"))[0]
+    # Resumed from its first checkpoint, twice: the interrupted episodes start again, and the
+    # same checkpoint gives the same rest of the run.
+    again = []
+    for copy in ("a", "b"):
+        shutil.copytree(run, tmp_path / copy)
+        latest = ckpt.latest_good_checkpoint(tmp_path / copy / "checkpoints", first.stem)
+        assert latest is not None
+        world = world_config("obstacles", max_steps=60)
+        settings = TrainSettings(episodes=4, seeds=(0, 1), eval_interval=100,
+                                 checkpoint_interval=10**9, eval_episodes=1,
+                                 final_eval_episodes=2, progress=False)
+        train(tmp_path / copy, world, LearnerConfig(algo="mn-ddpg"), settings,
+              resume_from=latest, extra_config={"flight3d": config["flight3d"]})
+        again.append(read_csv(tmp_path / copy / "metrics.csv")[1])
+    strip = [[r[:-1] for r in rows] for rows in again]  # wall_time aside
+    assert strip[0] == strip[1] and len(strip[0]) == 8
+    # PPO's many worlds per agent do not fly in 3D: one line, before any file is written.
+    assert main(["train", *common, "--algo", "ppo", "--flight3d", "--out",
+                 str(tmp_path / "ppo")]) == 2
+    assert not (tmp_path / "ppo" / "config.json").exists()
+
+
+@needs_flight
+def test_e7_flies_every_policy_in_3d(tmp_path):
+    from uavtrack.cli import main
+    from uavtrack.env.flight3d import evaluate_flight
+    from uavtrack.evaluation import test_seeds
+    from uavtrack.io import read_json
+    from uavtrack.policy import load_policy
+
+    assert main(["reproduce", "e7", "--seeds", "2", "--scale", "0.04", "--out", str(tmp_path),
+                 "--no-progress"]) == 0
+    record = read_json(tmp_path / "e7" / "e7.json")
+    assert record["order"] == ["2D policy, zero-shot", "pursuit guidance", "fine-tuned in 3D",
+                               "trained in 3D from scratch"]
+    assert record["test_seeds"] == {"first": 1_000_000, "count": 2}
+    run = tmp_path / "e7" / "fine-tuned"
+    config = read_json(run / "config.json")
+    assert config["init"].endswith("curriculum-mn-ddpg/final") and "flight3d" in config
+    # The run's final evaluation flew in 3D: the same numbers as flying its policy there.
+    world = world_config("obstacles")
+    again = evaluate_flight(load_policy(run), world, 2, test_seeds(2)).agent_means()
+    tracking = [a["tracking_ratio"] for a in read_json(run / "final_eval.json")["agents"]]
+    np.testing.assert_allclose(tracking, again["tracking_ratio"], rtol=1e-12)
+    assert record["results"]["fine-tuned in 3D"]["tracking_ratio"]["mean"] == pytest.approx(
+        float(np.mean(tracking)))
+    assert (tmp_path / "e7" / "trajectory.png").stat().st_size > 20_000
+    assert (tmp_path / "e7" / "table.md").read_text().count("| ") >= 4
+
+
 # ----------------------------------------------------------------------- without the extra
 def test_missing_extra_is_a_one_line_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "pybullet", None)  # import pybullet now fails
@@ -317,7 +393,7 @@ def test_missing_extra_is_a_one_line_error(monkeypatch):
     assert "uavtrack/Flight3D-v0 needs the flight extra: pip install 'uavtrack[flight]'" in message
 
 
-def test_missing_extra_on_the_command_line(monkeypatch, capsys):
+def test_missing_extra_on_the_command_line(monkeypatch, capsys, tmp_path):
     from uavtrack.cli import main
 
     monkeypatch.setitem(sys.modules, "pybullet", None)
@@ -325,3 +401,7 @@ def test_missing_extra_on_the_command_line(monkeypatch, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert err.startswith("uavtrack evaluate: error: the 3D environment needs the flight extra")
+    assert main(["train", "--flight3d", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--flight3d needs the flight extra" in err
+    assert not (tmp_path / "run").exists()

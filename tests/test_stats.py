@@ -6,7 +6,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from uavtrack.stats import bootstrap_ci, first_sustained_episode, iqm, summarize
+from uavtrack.stats import (
+    bootstrap_ci,
+    bootstrap_diff_ci,
+    first_sustained_episode,
+    iqm,
+    summarize,
+)
 
 
 def _trim_mean_by_hand(values, proportion=0.25):
@@ -43,6 +49,20 @@ def test_bootstrap_ci_of_known_sample_matches_normal_approximation():
     normal_half_width = 1.959964 * sample.std(ddof=1) / math.sqrt(sample.size)
     assert (high - low) / 2 == pytest.approx(normal_half_width, rel=0.1)
     assert (low + high) / 2 == pytest.approx(sample.mean(), abs=0.1 * normal_half_width)
+
+
+def test_bootstrap_diff_ci_matches_normal_approximation_of_two_samples():
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(5.0, 2.0, size=60), rng.normal(3.0, 1.0, size=40)
+    low, high = bootstrap_diff_ci(a, b)
+    diff = a.mean() - b.mean()
+    se = math.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+    assert (high - low) / 2 == pytest.approx(1.959964 * se, rel=0.1)
+    assert (low + high) / 2 == pytest.approx(diff, abs=0.1 * se)
+    assert bootstrap_diff_ci(a, b, seed=1) == bootstrap_diff_ci(a, b, seed=1)
+    assert bootstrap_diff_ci([2.0, 2.0], [0.5]) == (1.5, 1.5)  # nothing to resample
+    with pytest.raises(ValueError, match="b is empty"):
+        bootstrap_diff_ci(a, [])
 
 
 def test_bootstrap_ci_is_reproducible_and_confidence_widens():

@@ -105,6 +105,38 @@ def test_an_unreachable_address_is_one_line_and_exit_2(
     assert "--address must be HOST:PORT" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("banner", [b"", b"SSH-2.0-OpenSSH_9.6\r\n"])
+def test_an_address_that_is_not_a_ray_head_is_one_line_within_seconds(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], banner: bytes) -> None:
+    import threading
+    import time
+
+    path = _write(tmp_path, BASE + '[space]\n"learner.tau" = [0.01]\n')
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+    port = server.getsockname()[1]
+
+    def answer() -> None:  # a service that is not gRPC: silent, or an SSH banner
+        conn, _ = server.accept()
+        with conn:
+            conn.sendall(banner)
+            time.sleep(8)
+
+    threading.Thread(target=answer, daemon=True).start()
+    t0 = time.monotonic()
+    try:
+        assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--address",
+                     f"127.0.0.1:{port}"]) == 2
+    finally:
+        server.close()
+    assert time.monotonic() - t0 < 7
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert f"127.0.0.1:{port} accepts connections but is not a Ray head" in err
+    assert not (tmp_path / "out").exists()
+
+
 def test_without_ray_the_sweep_says_how_to_install_it(
         tmp_path: Path, capsys: pytest.CaptureFixture[str],
         monkeypatch: pytest.MonkeyPatch) -> None:
@@ -161,17 +193,18 @@ def test_nested_space_tables_are_dotted_paths(tmp_path: Path) -> None:
     assert curriculum.params == ("stage.final.episodes", "stage.N1.world.num_obstacles")
     stages = curriculum.groups[0].payload["data"]["stage"]
     assert stages[2]["episodes"] == 5 and stages[0]["world"] == {"num_obstacles": 2}
-    assert curriculum.pretrain_episodes == {"c000": 80}  # quick: 40 + 40 before the final
+    assert curriculum.pretrain_episodes == {"c000": {"final": 80}}  # quick: 40 + 40 first
 
 
 def test_resume_keeps_its_sweep_file_and_directory(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from uavtrack.io import read_toml
     from uavtrack.sweep import load_sweep
-    from uavtrack.sweep.command import _create
+    from uavtrack.sweep.command import create
 
     path = _write(tmp_path, BASE + '[space]\n"learner.tau" = [0.01]\n')
     out = tmp_path / "out"
-    _create(out, load_sweep(path), path)
+    create(out, load_sweep(path), read_toml(path))
     other = _write(tmp_path, BASE + '[space]\n"learner.tau" = [0.02]\n', "other.toml")
     assert main(["sweep", str(other), "--resume", str(out)]) == 2
     assert "differs from the sweep file" in capsys.readouterr().err

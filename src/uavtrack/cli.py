@@ -126,6 +126,13 @@ def _policy_source(text: str) -> Path:
     return Path(text) if text == "pursuit" else _existing_path(text)
 
 
+def _policy_file(text: str) -> Path:
+    """A saved policy: a run, a checkpoint or 'pretrained:NAME'."""
+    if text == "pursuit":
+        raise argparse.ArgumentTypeError("'pursuit' is a guidance law, not a saved policy")
+    return _policy_source(text)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (no usage block): ``uavtrack train: error: ...``."""
 
@@ -167,9 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: [train] seeds of --config, else 0)")
     p.add_argument("--out", type=Path, default=None,
                    help="run directory (default: runs/<task>-<algo>)")
-    p.add_argument("--init", type=_existing_path, default=None,
-                   help="start from a saved policy (a run directory or its policy.json): "
-                        "actor, critic and targets")
+    p.add_argument("--init", type=_policy_file, default=None,
+                   help="start from a saved policy (a run directory, its policy.json, or "
+                        "pretrained:NAME): actor, critic and targets (a shipped policy holds "
+                        "the actor only)")
     p.add_argument("--config", type=_config_file, default=None,
                    help="TOML file with [world], [learner] and [train] tables of overrides, "
                         "or a shipped condition set: 'field'")
@@ -193,6 +201,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also log live metrics for TensorBoard under RUN_DIR/tensorboard, one "
                         "run per agent (needs the tensorboard package; [train] tensorboard; "
                         "with --resume: from the checkpoint on) (default: off)")
+    p.add_argument("--flight3d", action="store_true", default=None,
+                   help="train in the 3D flight simulator (uavtrack/Flight3D-v0: the task's "
+                        "targets and obstacles, flown by the PyFlyt fixed-wing through its "
+                        "autopilot; evaluations there too; needs the flight extra; about 150 "
+                        "steps/s a world; a resumed run starts its interrupted episodes again) "
+                        "(default: the 2D world)")
     p.add_argument("--device", default=None, help="torch device, e.g. cpu or cuda (default: cpu)")
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="torch CPU threads (default: 1; 2 helps only many seeds on an idle "
@@ -249,13 +263,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "machine)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    p = sub.add_parser("reproduce", help="the paper's experiments E1-E4 and E5, robustness "
-                                         "(figures and tables)")
-    p.add_argument("experiment", choices=("e1", "e2", "e3", "e4", "e5", "all"),
+    p = sub.add_parser("reproduce", help="the paper's experiments E1-E4; E5 robustness, E6 "
+                                         "where noise and transfer pay off, E7 sim-to-sim "
+                                         "transfer (figures, tables)")
+    p.add_argument("experiment", choices=("e1", "e2", "e3", "e4", "e5", "e6", "e7", "all"),
                    help="e1-e4: the paper's experiments; e5: robustness (docs/model.md §8); "
-                        "all: e1-e4")
-    p.add_argument("--seeds", type=_positive_int, default=5,
-                   help="training seeds per learner (default: %(default)s)")
+                        "e6: learners x agility and clutter, on the sweep engine "
+                        "(docs/results/e6); e7: the 2D policy in the 3D simulator, zero-shot "
+                        "and fine-tuned (needs the flight extra); all: e1-e4")
+    p.add_argument("--seeds", type=_positive_int, default=None,
+                   help="training seeds per learner (default: 5; e6: its sweep files' 10)")
     p.add_argument("--out", type=Path, default=Path("runs/reproduce"),
                    help="output directory (default: %(default)s)")
     p.add_argument("--scale", type=float, default=1.0,
@@ -269,9 +286,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "each (the sweep engine; needs the sweep extra); the same results "
                         "(default: one after another in this process)")
     p.add_argument("--cpus", type=_positive_int, default=None,
-                   help="with --ray: CPUs of the local Ray (default: all of this machine's)")
+                   help="with --ray or e6: CPUs of the local Ray (default: all of this "
+                        "machine's)")
     p.add_argument("--address", default=None, metavar="HOST:PORT",
-                   help="with --ray: join this Ray cluster instead (docs/sweeps.md)")
+                   help="with --ray or e6: join this Ray cluster instead (docs/sweeps.md)")
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="torch CPU threads (default: 1; 2 helps only many seeds on an idle "
                         "machine)")
@@ -282,7 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sweep", nargs="?", default=None, metavar="SWEEP.toml",
                    help="the sweep file: [sweep] seeds, metrics, ...; [base] a run or a "
                         "curriculum; [space] the parameters (docs/sweeps.md); or a shipped "
-                        "one: 'quick'")
+                        "one: 'quick', or E6's e6-scratch, e6-curriculum, e6-fast-scratch, "
+                        "e6-fast-curriculum")
     p.add_argument("--out", type=Path, default=None,
                    help="sweep directory (default: runs/sweep-<name>)")
     p.add_argument("--address", default=None, metavar="HOST:PORT",
@@ -504,22 +523,32 @@ def cmd_train(args: argparse.Namespace) -> int:
         from uavtrack.train.tensorboard import require_tensorboard
 
         require_tensorboard()  # before the run directory is made
-    out = args.out or Path("runs") / f"{args.task}-{args.algo}"
+    flight = None
+    if args.flight3d:  # before the run directory is made
+        import dataclasses
+
+        from uavtrack.env.flight3d import FlightConfig, require_flight
+
+        require_flight("--flight3d")
+        flight = dataclasses.asdict(FlightConfig())
+    out = args.out or Path("runs") / f"{args.task}-{args.algo}{'-3d' if args.flight3d else ''}"
     _check_out(out, args.force)
     init = None
     if args.init is not None:
         init = ckpt.load_checkpoint(resolve_policy_path(args.init))
     extra = {"task": args.task, "init": str(args.init) if args.init else None,
              "command": ["uavtrack", *args.argv]}
-    print(f"training {len(settings.seeds)} x {args.algo} on '{args.task}' for {settings.episodes} "
-          f"episodes -> {out}")
+    if flight is not None:
+        extra["flight3d"] = flight
+    print(f"training {len(settings.seeds)} x {args.algo} on '{args.task}'"
+          f"{' in 3D' if args.flight3d else ''} for {settings.episodes} episodes -> {out}")
     result = train(out, world, learner, settings, init=init, extra_config=extra)
     _print_final(result)
     return 0
 
 
 _RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "eval_interval",
-                 "checkpoint_interval", "keep_best", "device", "out", "force")
+                 "checkpoint_interval", "keep_best", "device", "out", "force", "flight3d")
 """train options a resumed run takes from its config.json: given with --resume, refused.
 --no-progress, --threads and --tensorboard apply (they do not change the run's results)."""
 
@@ -743,21 +772,35 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     _set_threads(args.threads)
     if not 0 < args.scale <= 10:
         raise UsageError(f"--scale must be in (0, 10], got {args.scale}")
-    if args.seeds > MAX_SEEDS:
+    if args.seeds is not None and args.seeds > MAX_SEEDS:
         raise UsageError(f"--seeds must be at most {MAX_SEEDS}, got {args.seeds}")
     algos = [a.strip() for a in args.transfer_algos.split(",") if a.strip()]
     bad = [a for a in algos if a not in ALGO_CHOICES]
     if bad or not algos:
         raise UsageError(f"--transfer-algos must list some of {list(ALGO_CHOICES)}, "
                          f"got {args.transfer_algos!r}")
+    if args.cpus is not None and args.address is not None:
+        raise UsageError("--cpus sizes a local Ray; a cluster (--address) has its own")
+    if args.experiment == "e6":  # always on the sweep engine
+        from uavtrack.sweep.driver import import_ray, probe_address
+        from uavtrack.sweep.e6 import e6
+
+        if args.address is not None:
+            probe_address(args.address)
+        import_ray()
+        for path in e6(args.out / "e6", args.seeds, args.scale, not args.no_progress,
+                       cpus=args.cpus, address=args.address):
+            print(f"wrote {path}")
+        return 0
     if (args.cpus is not None or args.address is not None) and not args.ray:
-        raise UsageError("--cpus and --address go with --ray")
+        raise UsageError("--cpus and --address go with --ray (or e6)")
+    num_seeds = 5 if args.seeds is None else args.seeds
     if args.ray:
         from uavtrack.sweep.reproduce import train_all
 
-        train_all(args.experiment, args.out, args.seeds, args.scale, algos,
+        train_all(args.experiment, args.out, num_seeds, args.scale, algos,
                   address=args.address, cpus=args.cpus)
-    for path in run_experiments(args.experiment, args.out, num_seeds=args.seeds,
+    for path in run_experiments(args.experiment, args.out, num_seeds=num_seeds,
                                 scale=args.scale, progress=not args.no_progress,
                                 transfer_algos=algos):
         print(f"wrote {path}")

@@ -407,8 +407,15 @@ def _eval_curve(path: Path, label: str | None) -> tuple[list[np.ndarray], list[n
     return episodes, returns
 
 
-PAPER_EXPERIMENTS = ["e1", "e2", "e3", "e4"]  # "all": the paper's; E5 (ours) on its own
-EXPERIMENTS = {"e1": e1, "e2": e2, "e3": e3, "e4": e4, "e5": robustness.e5}
+def e7(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
+    """E7, sim-to-sim transfer (uavtrack.sim_to_sim; needs the flight extra)."""
+    from uavtrack.sim_to_sim import e7 as run
+
+    return run(out, num_seeds, scale, progress)
+
+
+PAPER_EXPERIMENTS = ["e1", "e2", "e3", "e4"]  # "all": the paper's; E5, E7 (ours) on their own
+EXPERIMENTS = {"e1": e1, "e2": e2, "e3": e3, "e4": e4, "e5": robustness.e5, "e7": e7}
 
 
 def run_experiments(which: str, out: str | Path, num_seeds: int = 5, scale: float = 1.0,

@@ -96,6 +96,23 @@ def bootstrap_ci(
     return float(low), float(high)
 
 
+def bootstrap_diff_ci(
+    a: ArrayLike, b: ArrayLike, confidence: float = 0.95, n_boot: int = 10_000, seed: int = 0,
+) -> tuple[float, float]:
+    """Percentile bootstrap CI ``(low, high)`` of ``mean(a) - mean(b)`` for two independent
+    samples (e.g. the seeds of two learners), each resampled with replacement on its own side
+    ``n_boot`` times from one generator seeded with ``seed``."""
+    x, y = _finite_1d(a, "a"), _finite_1d(b, "b")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    rng = np.random.default_rng(seed)
+    diff = (x[rng.integers(0, x.size, (n_boot, x.size))].mean(axis=1)
+            - y[rng.integers(0, y.size, (n_boot, y.size))].mean(axis=1))
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(diff, [alpha, 1.0 - alpha])
+    return float(low), float(high)
+
+
 def summarize(
     values: ArrayLike, confidence: float = 0.95, n_boot: int = 10_000, seed: int = 0
 ) -> dict[str, float | int]:

@@ -116,6 +116,18 @@ class FlightConfig:
                               f"number of control steps in dt={dt}")
         return k
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], where: str = "flight3d") -> FlightConfig:
+        """The config ``dataclasses.asdict`` wrote (a run's config.json); ConfigError naming
+        an unknown key."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        gain_names = {f.name for f in dataclasses.fields(AutopilotGains)}
+        gains = data.get("gains", {})
+        bad = sorted(set(data) - names) + sorted(f"gains.{k}" for k in set(gains) - gain_names)
+        if bad:
+            raise ConfigError(f"{where}: unknown key(s) {bad}")
+        return cls(**{**data, "gains": AutopilotGains(**gains)})
+
 
 class FlightWorld(TrackingWorld):
     """N tracking worlds whose UAVs fly in pybullet, one simulation (Aviary) each.
@@ -300,7 +312,13 @@ class FlightWorld(TrackingWorld):
         return info
 
     def state_arrays(self) -> dict[str, np.ndarray]:
-        raise UsageError("a 3D world has no checkpoints: its state lives in pybullet")
+        """Nothing: the flight's state lives in pybullet and PyFlyt. A 3D training run resumed
+        from a checkpoint starts the episodes it was in again (Trainer.restore)."""
+        return {}
+
+    def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        if arrays:
+            raise UsageError("a 3D world cannot take a 2D world's state")
 
     def close(self) -> None:
         for av in self.aviaries:
@@ -502,7 +520,7 @@ class Flight3DEnv(UAVTrackingEnv):
 
 
 def _draw_3d(ax: Any, uav: np.ndarray, altitude: np.ndarray, target: np.ndarray,
-             obstacles: np.ndarray, held: float) -> None:
+             obstacles: np.ndarray, held: float, label: str = "UAV") -> None:
     """The flown track in 3D above the target's ground track, the cylinders up to twice the
     held altitude."""
     angle = np.linspace(0.0, 2.0 * np.pi, 24)
@@ -512,7 +530,7 @@ def _draw_3d(ax: Any, uav: np.ndarray, altitude: np.ndarray, target: np.ndarray,
                         np.stack([np.zeros_like(xs), np.full_like(xs, 2 * held)]),
                         color="tab:red", alpha=0.3, linewidth=0)
     ax.plot(target[:, 0], target[:, 1], np.zeros(len(target)), color="tab:orange", label="target")
-    ax.plot(uav[:, 0], uav[:, 1], altitude, color="tab:blue", label="UAV")
+    ax.plot(uav[:, 0], uav[:, 1], altitude, color="tab:blue", label=label)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("altitude [m]")

@@ -16,6 +16,7 @@ Autoreset: ``autoreset_mode="NextStep"`` (Gymnasium's default) or ``"SameStep"``
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -44,8 +45,11 @@ class UAVTrackingVectorEnv(VectorEnv):
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
         max_episode_steps: int | None = None,
+        make_world: Callable[[WorldConfig, int], TrackingWorld] | None = None,
         **overrides: Any,
     ) -> None:
+        """``make_world(config, n)`` builds the n worlds (default :class:`TrackingWorld`; the
+        3D ones: env/flight3d.py)."""
         if not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
         if max_episode_steps is not None:
@@ -67,7 +71,7 @@ class UAVTrackingVectorEnv(VectorEnv):
         self.config = config
         self.render_mode = render_mode
         self.num_envs = int(num_envs)
-        self.world = TrackingWorld(config, self.num_envs)
+        self.world = (make_world or TrackingWorld)(config, self.num_envs)
         high = self.world.obs_high
         self.single_observation_space = spaces.Box(-high, high, dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -77,6 +81,9 @@ class UAVTrackingVectorEnv(VectorEnv):
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
         # Tracks of the current episodes, for rgb_array rendering only.
         self._tracks: list[list[np.ndarray]] = []
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self.world.close()
 
     @property
     def np_random_list(self) -> list[np.random.Generator]:

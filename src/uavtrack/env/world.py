@@ -411,6 +411,9 @@ class TrackingWorld:
         return info
 
     # ------------------------------------------------------------ checkpoints
+    def close(self) -> None:
+        """Free what the worlds hold outside Python (nothing here; the 3D worlds' simulators)."""
+
     def state_arrays(self) -> dict[str, np.ndarray]:
         """Copies of every array that holds the worlds' state (for checkpoints)."""
         arrays = {n: np.array(getattr(self, n)) for n in (*STATE_ARRAYS, *DISTURBANCE_ARRAYS)}

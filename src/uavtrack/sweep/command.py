@@ -34,7 +34,7 @@ def _resumed_plan(args: argparse.Namespace) -> tuple[SweepPlan, Path]:
     return plan, out
 
 
-SHIPPED = ("quick",)
+SHIPPED = ("quick", "e6-scratch", "e6-curriculum", "e6-fast-scratch", "e6-fast-curriculum")
 """Sweep files in presets/sweeps/, by name."""
 
 
@@ -58,10 +58,10 @@ def _new_plan(args: argparse.Namespace) -> tuple[SweepPlan, Path]:
     return plan, args.out or Path("runs") / f"sweep-{plan.name}"
 
 
-def _create(out: Path, plan: SweepPlan, sweep_file: Path) -> None:
-    """Lock a new sweep directory and write its plan."""
+def create(out: Path, plan: SweepPlan, data: dict[str, Any]) -> None:
+    """Lock a new sweep directory and write its plan (``data``: the sweep file's content)."""
     from uavtrack import rundir
-    from uavtrack.io import atomic_write_json, read_toml
+    from uavtrack.io import atomic_write_json
     from uavtrack.limits import check_output_dir
 
     check_output_dir(out)
@@ -69,7 +69,7 @@ def _create(out: Path, plan: SweepPlan, sweep_file: Path) -> None:
     if rundir.visible_entries(out):
         raise UsageError(f"{out} already holds files; choose another --out, or continue that "
                          "sweep with --resume")
-    atomic_write_json(out / PLAN, {"file": read_toml(sweep_file), **plan.to_dict()})
+    atomic_write_json(out / PLAN, {"file": data, **plan.to_dict()})
 
 
 def run_command(args: argparse.Namespace, log: Any = print) -> int:
@@ -87,7 +87,9 @@ def run_command(args: argparse.Namespace, log: Any = print) -> int:
     if args.resume is not None:
         rundir.acquire(out)
     else:
-        _create(out, plan, args.sweep)
+        from uavtrack.io import read_toml
+
+        create(out, plan, read_toml(args.sweep))
     packed = "seeds" if all(len(g.configs) == 1 for g in plan.groups) else "network shapes"
     log(f"sweep {plan.name}: {len(plan.configurations)} configurations x {len(plan.seeds)} "
         f"seeds in {len(plan.groups)} trials (packed by {packed}), {plan.cpus_per_trial:g} CPU "

@@ -76,13 +76,38 @@ def probe_address(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:
         raise UsageError(f"--address must be HOST:PORT of a Ray head (its GCS port, 6379 "
                          f"unless `ray start --head --port` chose another), got {address!r}")
     try:
-        with socket.create_connection((host.strip("[]"), int(port_text)), timeout=timeout):
-            pass
+        with socket.create_connection((host.strip("[]"), int(port_text)), timeout=timeout) as s:
+            answer = _http2_answer(s)
     except OSError as e:
         why = "timed out" if isinstance(e, TimeoutError) else (e.strerror or str(e))
         raise UsageError(f"cannot reach a Ray cluster at {address}: {why}; start one with "
                          f"`ray start --head --port {port_text}` there, or leave out "
                          "--address to run on this machine") from None
+    if len(answer) < 4 or answer[3] != _HTTP2_SETTINGS:
+        raise UsageError(f"{address} accepts connections but is not a Ray head (its GCS speaks "
+                         f"gRPC; this answered {answer[:16]!r}); give the port `ray start "
+                         "--head --port` chose (6379 by default)")
+
+
+_HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
+_HTTP2_SETTINGS = 0x04
+"""Frame type of the SETTINGS frame an HTTP/2 (gRPC) server opens its side with."""
+
+
+def _http2_answer(sock: socket.socket) -> bytes:
+    """The first bytes a server sends after the HTTP/2 client preface ([] if it closes or stays
+    silent until the socket's timeout: not a gRPC server, which Ray's GCS is)."""
+    sock.sendall(_HTTP2_PREFACE)
+    data = b""
+    try:
+        while len(data) < 9:  # a frame header: length (3), type (1), flags (1), stream (4)
+            chunk = sock.recv(9 - len(data))
+            if not chunk:
+                break
+            data += chunk
+    except TimeoutError:
+        pass
+    return data
 
 
 def _custom_resources(ray: Any, node_id: str) -> list[str]:

@@ -23,33 +23,53 @@ from uavtrack.sweep.trial import run_dir
 STATS = ("mean", "ci_low", "ci_high", "iqm")
 
 
-def final_run_dir(plan: SweepPlan, out: Path, group: dict[str, Any]) -> Path:
-    """The run whose policy is the group's result: the run, or a curriculum's final stage."""
+def result_runs(plan: SweepPlan, out: Path, group: dict[str, Any]
+                ) -> dict[str | None, Path]:
+    """The runs whose policies are the group's results: the run (key None), or a curriculum's
+    final stages by name (one, or the ends of its branches)."""
     directory = run_dir(out, group)
     if plan.kind == "curriculum":
-        stages = group["payload"]["data"]["stage"]
-        return directory / stages[-1].get("name", f"stage{len(stages)}")
-    return directory
+        from uavtrack.sweep.spec import build_curriculum
+
+        return {s.name: directory / s.name
+                for s in build_curriculum(group["payload"]).final_stages()}
+    return {None: directory}
+
+
+def branching(plan: SweepPlan) -> bool:
+    """A curriculum with several final stages: its table gets a row per final stage."""
+    return any(len(stages) > 1 for stages in plan.pretrain_episodes.values())
+
+
+def row_params(plan: SweepPlan) -> tuple[str, ...]:
+    """The columns that tell the rows apart: the swept parameters (and the final stage)."""
+    return (*plan.params, "stage") if branching(plan) else plan.params
 
 
 def collect(plan: SweepPlan, out: Path, records: dict[str, dict[str, Any]]
             ) -> list[dict[str, Any]]:
-    """One row per configuration: its parameters, status, seeds and statistics."""
+    """One row per configuration (and final stage): its parameters, status, seeds and
+    statistics."""
     rows = []
     for group in plan.groups:
         record = records.get(group.name, {})
+        runs = result_runs(plan, out, group.to_dict())
         for config_name, label in zip(group.configs, group.labels, strict=True):
             c = next(c for c in plan.configurations if c.name == config_name)
-            row: dict[str, Any] = {"config": c.name, **c.params, "group": group.name,
-                                   "status": record.get("status", "missing"),
-                                   "error": record.get("error") or ""}
-            if row["status"] == "done":
-                try:
-                    row.update(_statistics(plan, final_run_dir(plan, out, group.to_dict()),
-                                           label, plan.pretrain_episodes.get(c.name, 0)))
-                except (UavtrackError, OSError, KeyError, ValueError) as e:
-                    row.update(status="unreadable", error=str(e).splitlines()[0])
-            rows.append(row)
+            pretrain = plan.pretrain_episodes.get(c.name, {})
+            for stage, directory in runs.items():
+                row: dict[str, Any] = {"config": c.name, **c.params, "group": group.name,
+                                       "status": record.get("status", "missing"),
+                                       "error": record.get("error") or ""}
+                if branching(plan):
+                    row["stage"] = stage
+                if row["status"] == "done":
+                    try:
+                        row.update(_statistics(plan, directory, label,
+                                               pretrain.get(stage or "", 0)))
+                    except (UavtrackError, OSError, KeyError, ValueError) as e:
+                        row.update(status="unreadable", error=str(e).splitlines()[0])
+                rows.append(row)
     return rows
 
 
@@ -73,7 +93,7 @@ def _statistics(plan: SweepPlan, directory: Path, label: str | None,
 
 
 def _columns(plan: SweepPlan, rows: list[dict[str, Any]]) -> list[str]:
-    cols = ["config", *plan.params, "group", "status", "seeds"]
+    cols = ["config", *row_params(plan), "group", "status", "seeds"]
     cols += [f"{m}_{k}" for m in plan.metrics for k in STATS]
     cols += ["threshold_reached", "episodes_to_threshold"]
     if plan.kind == "curriculum":
@@ -92,7 +112,7 @@ def write_results(plan: SweepPlan, out: str | Path,
             w.append([_cell(row.get(c, "")) for c in cols])
     written = [out / "results.csv", _markdown(plan, out, rows)]
     done = [r for r in rows if r["status"] == "done"]
-    if plan.params and done:
+    if row_params(plan) and done:
         written += [_figure(plan, out, done, m) for m in plan.metrics]
     return written
 
@@ -104,7 +124,7 @@ def _cell(value: Any) -> Any:
 
 
 def _markdown(plan: SweepPlan, out: Path, rows: list[dict[str, Any]]) -> Path:
-    head = ["config", *plan.params, "seeds", *plan.metrics,
+    head = ["config", *row_params(plan), "seeds", *plan.metrics,
             f"episodes to eval return >= {plan.threshold:g}"]
     lines = [f"# Sweep {plan.name}", "",
              f"{len(plan.configurations)} configurations x {len(plan.seeds)} seeds in "
@@ -116,7 +136,7 @@ def _markdown(plan: SweepPlan, out: Path, rows: list[dict[str, Any]]) -> Path:
                 if plan.kind == "curriculum" else "") + ".", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        params = [_short(r.get(p)) for p in plan.params]
+        params = [_short(r.get(p)) for p in row_params(plan)]
         if r["status"] != "done":
             cells = [r["config"], *params, "-", f"{r['status']}: {r['error']}"] + [""] * (
                 len(plan.metrics))
@@ -150,7 +170,7 @@ def _figure(plan: SweepPlan, out: Path, rows: list[dict[str, Any]], metric: str)
     """One parameter: the metric against it, mean with its CI band (one line per value of a
     second parameter, if any). Two or more: a heatmap of the mean over the first two (averaged
     over the others), beside the line plot."""
-    p = plan.params
+    p = row_params(plan)
     heat = len(p) >= 2
     fig = Figure(figsize=(11 if heat else 6, 4.2), dpi=100)
     axes = fig.subplots(1, 2 if heat else 1, squeeze=False)[0]

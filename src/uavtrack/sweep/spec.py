@@ -129,8 +129,9 @@ class SweepPlan:
     max_failures: int = 2
     threshold: float = 200.0
     name: str = "sweep"
-    pretrain_episodes: dict[str, int] = field(default_factory=dict)
-    """Curriculum base: each configuration's episodes before its final stage."""
+    pretrain_episodes: dict[str, dict[str, int]] = field(default_factory=dict)
+    """Curriculum base: per configuration, each final stage's pre-training episodes (the
+    stages along its init_from chain)."""
 
     @property
     def params(self) -> tuple[str, ...]:
@@ -474,9 +475,9 @@ def build_curriculum(payload: dict[str, Any]) -> Any:
     return curriculum
 
 
-def _pretrain_episodes(payload: dict[str, Any]) -> int:
-    stages = build_curriculum(payload).stages
-    return int(sum(s.episodes for s in stages[:-1]))
+def _pretrain_episodes(payload: dict[str, Any]) -> dict[str, int]:
+    curriculum = build_curriculum(payload)
+    return {s.name: curriculum.pretraining_episodes(s.name) for s in curriculum.final_stages()}
 
 
 def pack_shapes(configs: Sequence[Configuration], payloads: dict[str, dict[str, Any]],

@@ -336,10 +336,21 @@ def _decode_state(value: Any) -> Any:
     return value
 
 
+_SEED_SEQ = "seed_seq"
+
+
 def numpy_rng_state(gen: np.random.Generator) -> dict[str, Any]:
     """The exact state of ``gen`` as JSON-able data (big ints stay Python ints, which JSON
-    stores exactly; arrays are tagged with their dtype)."""
-    return _encode_state(gen.bit_generator.state)
+    stores exactly; arrays are tagged with their dtype), with its seed sequence: what
+    ``gen.spawn`` draws children from (the 3D worlds' simulator noise), which the bit
+    generator's state does not hold."""
+    state = _encode_state(gen.bit_generator.state)
+    seq = gen.bit_generator.seed_seq
+    if isinstance(seq, np.random.SeedSequence):
+        state[_SEED_SEQ] = {"entropy": seq.entropy, "spawn_key": list(seq.spawn_key),
+                            "pool_size": seq.pool_size,
+                            "n_children_spawned": seq.n_children_spawned}
+    return state
 
 
 def restore_numpy_rng(state: Mapping[str, Any]) -> np.random.Generator:
@@ -347,9 +358,14 @@ def restore_numpy_rng(state: Mapping[str, Any]) -> np.random.Generator:
     name = state.get("bit_generator") if isinstance(state, Mapping) else None
     if name not in _BIT_GENERATORS:
         raise ValueError(f"unsupported numpy bit generator state: {name!r}")
-    bit_generator = getattr(np.random, name)()
+    state = dict(state)
+    seq = state.pop(_SEED_SEQ, None)  # absent in checkpoints from before it was kept
     try:
-        bit_generator.state = _decode_state(dict(state))
+        bit_generator = getattr(np.random, name)(
+            None if seq is None else np.random.SeedSequence(
+                seq["entropy"], spawn_key=tuple(seq["spawn_key"]), pool_size=seq["pool_size"],
+                n_children_spawned=seq["n_children_spawned"]))
+        bit_generator.state = _decode_state(state)
     except (TypeError, ValueError, KeyError) as exc:
         raise ValueError(f"invalid {name} state: {exc}") from exc
     return np.random.Generator(bit_generator)

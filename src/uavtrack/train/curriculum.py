@@ -68,6 +68,21 @@ class Curriculum:
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
+    def final_stages(self) -> tuple[Stage, ...]:
+        """The stages no other stage starts from: the last one, and the ends of any branches
+        (stages may start from any earlier one, so one pre-training can feed several)."""
+        sources = {s.init_from for s in self.stages}
+        return tuple(s for s in self.stages if s.name not in sources)
+
+    def pretraining_episodes(self, name: str) -> int:
+        """Episodes of the stages that stage ``name`` starts from, along its init_from chain."""
+        by_name = {s.name: s for s in self.stages}
+        total, source = 0, by_name[name].init_from
+        while source is not None:
+            total += by_name[source].episodes
+            source = by_name[source].init_from
+        return total
+
 
 def preset_path(name: str) -> Path:
     if name not in PRESETS:

@@ -30,7 +30,7 @@ import numpy as np
 from uavtrack.agents.ppo import PPO_OPTIM_PARTS, PPO_PARTS, PPOLearner, Rollout
 from uavtrack.agents.state import LearnerState
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
-from uavtrack.errors import TrainingError
+from uavtrack.errors import ConfigError, TrainingError
 from uavtrack.rollout import step_env
 from uavtrack.train.trainer import Trainer
 
@@ -49,6 +49,9 @@ class PPOTrainer(Trainer):
     learner: PPOLearner
 
     def _build(self) -> tuple[UAVTrackingVectorEnv, PPOLearner]:
+        if self.flight is not None:
+            raise ConfigError("PPO does not train in 3D: its many worlds per agent would each "
+                              "be a flight simulation; use ddpg, mn-ddpg, td3 or sac")
         learner = PPOLearner(self.world_cfg.obs_dim, 2, self.cfgs, self.settings.seeds,
                              device=self.settings.device)
         env = UAVTrackingVectorEnv(self.k * learner.n_worlds, config=self.world_cfg,

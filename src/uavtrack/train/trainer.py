@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import signal
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,6 +48,7 @@ from uavtrack.agents.state import (
 )
 from uavtrack.config import WorldConfig
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
+from uavtrack.env.world import TrackingWorld
 from uavtrack.errors import CheckpointError, ConfigError, TrainingError
 from uavtrack.evaluation import EvalResult, evaluate, test_seeds, validation_seeds
 from uavtrack.io import AtomicCsvWriter, atomic_write_json, check_csv_record
@@ -126,6 +127,7 @@ class Trainer:
         self.k = k
         self.labels = list(settings.labels) or [c.algo for c in self.cfgs]
         self.config = resolved_config(world, self.cfgs, settings, extra_config)
+        self.flight = _flight(self.config)
         self.env, self.learner = self._build()
         if init is not None:
             load_init(self.learner, init, self.parts if init_parts is None else init_parts,
@@ -152,13 +154,32 @@ class Trainer:
 
     def _build(self) -> tuple[UAVTrackingVectorEnv, Any]:
         """The training worlds (one per agent) and the learner."""
-        env = UAVTrackingVectorEnv(self.k, config=self.world_cfg, autoreset_mode="SameStep")
+        env = UAVTrackingVectorEnv(self.k, config=self.world_cfg, autoreset_mode="SameStep",
+                                   make_world=self._make_world())
         return env, make_learner(self.world_cfg.obs_dim, 2, self.cfgs, self.settings.seeds,
                                  device=self.settings.device)
 
     def _world_seeds(self) -> list[int | None]:
         """The seed of each training world's first reset: world k, agent k's seed."""
         return list(self.settings.seeds)
+
+    def _make_world(self) -> Callable[[WorldConfig, int], TrackingWorld] | None:
+        """The worlds' builder: None (the 2D world), or the 3D worlds of ``flight3d``."""
+        if self.flight is None:
+            return None
+        from uavtrack.env.flight3d import FlightWorld
+
+        flight = self.flight
+        return lambda cfg, n: FlightWorld(cfg, n, flight)
+
+    def _fly(self, seeds: list[int]) -> EvalResult:
+        """The current policy on these test or validation seeds, in the run's world."""
+        if self.flight is None:
+            return evaluate(self.learner.policy_numpy, self.world_cfg, self.k, seeds)
+        from uavtrack.env.flight3d import evaluate_flight
+
+        return evaluate_flight(self.learner.policy_numpy, self.world_cfg, self.k, seeds,
+                               self.flight)
 
     # ------------------------------------------------------------------ public
     def start(self) -> None:
@@ -238,7 +259,7 @@ class Trainer:
             "policy": "best on validation" if s.keep_best else "last weights",
         }
         if s.keep_best and self.best is not None:
-            last = evaluate(self.learner.policy_numpy, self.world_cfg, self.k, seeds)
+            last = self._fly(seeds)
             record["last_weights"] = self._agent_records(last.agent_means())
             self.learner.load_state_dict(self.best.networks, self.parts)
             record["kept"] = [
@@ -249,7 +270,7 @@ class Trainer:
             record["validation_seeds"] = {"first": validation_seeds(1)[0],
                                           "count": s.validation_episodes}
         save_policy(self.run_dir / "policy", self.learner, self.config, self.parts)
-        final = evaluate(self.learner.policy_numpy, self.world_cfg, self.k, seeds)
+        final = self._fly(seeds)
         record["agents"] = self._agent_records(final.agent_means())
         atomic_write_json(self.run_dir / "final_eval.json", record)
         if self.tb is not None:
@@ -316,8 +337,7 @@ class Trainer:
     def _evaluate(self) -> None:
         s = self.settings
         self._evaluated_at = self.step
-        result = evaluate(self.learner.policy_numpy, self.world_cfg, self.k,
-                          test_seeds(s.eval_episodes))
+        result = self._fly(test_seeds(s.eval_episodes))
         means = result.agent_means()
         for i in range(self.k):
             self.evals.append([i, s.seeds[i], self.labels[i], self.step, int(self.episodes[i])]
@@ -330,8 +350,7 @@ class Trainer:
 
     def _validate(self) -> None:
         """keep_best: snapshot every agent whose validation score beats its best so far."""
-        result = evaluate(self.learner.policy_numpy, self.world_cfg, self.k,
-                          validation_seeds(self.settings.validation_episodes))
+        result = self._fly(validation_seeds(self.settings.validation_episodes))
         means = result.agent_means()
         score = self.settings.validation_score(means)
         best = self.best
@@ -445,6 +464,10 @@ class Trainer:
         p = state.progress
         self.obs, self.episodes, self.active = p.obs.copy(), p.episodes.copy(), p.active.copy()
         self.stats.load_state(p.stats)
+        if self.flight is not None:  # the flight's state was not saved: new episodes
+            self.obs, _ = self.env.reset()
+            self.stats = EpisodeStats(self.env.num_envs, self.world_cfg)
+            self.learner.episode_start(self.active, self.episodes + self.noise_offset)
         self.step, self.wall, self.noise_offset = p.step, p.wall, p.noise_offset
         for name, record in (p.csv_files or {}).items():  # a damaged CSV: an error, not a gap
             check_csv_record(self.run_dir / name, record)
@@ -466,6 +489,20 @@ class Trainer:
         if self.settings.tensorboard:  # what was logged after the checkpoint is hidden
             self.tb = TensorBoardLog(self.run_dir, self.labels, self.settings.seeds,
                                      purge_step=self.step + 1)
+
+
+def _flight(config: dict[str, Any]) -> Any:
+    """The run's 3D flight settings (``flight3d`` in its config: a FlightConfig as a dict), or
+    None: the 2D world."""
+    data = config.get("flight3d")
+    if data is None:
+        return None
+    from uavtrack.env.flight3d import FlightConfig, require_flight
+
+    require_flight("training in 3D")
+    if not isinstance(data, dict):
+        raise ConfigError(f"flight3d must be a table of FlightConfig fields, got {data!r}")
+    return FlightConfig.from_dict(data)
 
 
 def trainer_class(learners: LearnerConfig | Sequence[LearnerConfig]) -> type[Trainer]:
@@ -522,4 +559,7 @@ def train(
             if carry is not None and keep:
                 trainer.noise_offset = carry_over(trainer.learner, carry, keep)
             trainer.start()
-        return trainer.run()
+        try:
+            return trainer.run()
+        finally:
+            trainer.env.close()  # the 3D worlds' simulators

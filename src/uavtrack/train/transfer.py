@@ -50,6 +50,12 @@ def load_init(learner: ActorCritic | PPOLearner, init: ckpt.Checkpoint, parts: S
                                  "twin_critics": bool(learner.configs[0].twin_critics)},
                           checkpoint=str(init.path))
     tensors = init.tensors
+    missing = sorted({n.split(".")[0] for n in learner.state_dict(parts)}
+                     - {n.split(".")[0] for n in tensors})
+    if missing:
+        raise CheckpointError(
+            f"{init.path} lacks {missing}: start from a training run's directory (a shipped "
+            "policy holds the actor only, for flying; fine-tuning needs the critic too)")
     n = int(meta.get("num_agents", 1))
     if n != learner.num_agents:
         if n != 1:
