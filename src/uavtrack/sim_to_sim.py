@@ -30,7 +30,7 @@ from uavtrack.experiments import _ensure_curriculum
 from uavtrack.io import atomic_write_json, atomic_write_text, read_json
 from uavtrack.plots import save_figure
 from uavtrack.policy import load_policy
-from uavtrack.stats import bootstrap_ci
+from uavtrack.robustness import _summary as _ci_summary
 from uavtrack.train.curriculum import stage_done
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.trainer import train
@@ -63,8 +63,9 @@ def e7(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
                   init=source if "fine" in label else None)
     t_train = time.perf_counter() - t0
     seeds = test_seeds(tests)
+    zero_shot = _loaded(source)
     policies: dict[str, tuple[Callable[[WorldConfig], Policy], int]] = {
-        "2D policy, zero-shot": _loaded(source), "pursuit guidance": (PursuitGuidance, 1)}
+        "2D policy, zero-shot": zero_shot, "pursuit guidance": (PursuitGuidance, 1)}
     results: dict[str, dict[str, dict[str, float]]] = {}
     for label, (make, k) in policies.items():
         metrics = evaluate_flight(make(world), world, k, seeds, flight).metrics
@@ -85,7 +86,7 @@ def e7(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
     written = [atomic_write_json(out / "e7.json", record)]
     written += _tables(out, results, tests, episodes)
     written.append(trajectory_figure(out / "trajectory.png", {
-        "2D policy, zero-shot": _loaded(source)[0](world),
+        "2D policy, zero-shot": zero_shot[0](world),
         "fine-tuned in 3D": _loaded(runs["fine-tuned in 3D"])[0](world),
         "pursuit guidance": PursuitGuidance(world)}, world, flight))
     return written
@@ -121,8 +122,7 @@ def _summaries(metrics: dict[str, np.ndarray], k: int) -> dict[str, dict[str, fl
 
 
 def _summary(values: np.ndarray) -> dict[str, float]:
-    low, high = bootstrap_ci(values)
-    return {"mean": float(values.mean()), "ci_low": low, "ci_high": high, "n": int(values.size)}
+    return {**_ci_summary(values), "n": int(values.size)}
 
 
 def _line(r: dict[str, dict[str, float]]) -> str:

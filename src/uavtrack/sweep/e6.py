@@ -158,9 +158,8 @@ def _cell(plan: SweepPlan, run: Path, label: str | None, pretraining: int) -> Ce
     config = read_json(run / "config.json")
     world = {k: config["world"][k] for k in ("target_omega_max", "num_obstacles",
                                              "target_speed")}
-    index = [i for i, lbl in enumerate(config["train"]["labels"] or [None] * len(
-        config["learners"])) if label is None or lbl == label]
-    algo = config["learners"][index[0]]["algo"]
+    labels = config["train"]["labels"]
+    algo = config["learners"][labels.index(label) if label is not None else 0]["algo"]
     method = f"{ALGO_NAMES.get(algo, algo)} " + (
         "+ curriculum" if plan.kind == "curriculum" else "from scratch")
     agents = [r for r in _agent_rows(run) if label is None or r.get("label") == label]
@@ -173,17 +172,11 @@ def _cell(plan: SweepPlan, run: Path, label: str | None, pretraining: int) -> Ce
 
 
 def _methods(cells: list[Cell]) -> list[str]:
-    seen: dict[str, None] = {}
-    for c in cells:
-        seen.setdefault(c.method, None)
-    return sorted(seen, key=lambda m: ("curriculum" in m, "MN" in m, m))
+    return sorted({c.method for c in cells}, key=lambda m: ("curriculum" in m, "MN" in m, m))
 
 
 def _conditions(cells: list[Cell]) -> list[str]:
-    seen: dict[str, None] = {}
-    for c in cells:
-        seen.setdefault(c.condition, None)
-    return list(seen)
+    return list(dict.fromkeys(c.condition for c in cells))  # in the cells' order
 
 
 def _cell_record(c: Cell) -> dict[str, Any]:
