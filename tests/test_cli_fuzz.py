@@ -361,6 +361,7 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
                 "--scale", draw(_pick(["0", "-1", "nan", "inf", "11", "1e12", "x"])),
                 *_maybe(draw, "--seeds", _pick(["0", "-1", "1e12", "x", "1000000000000"])),
                 *_maybe(draw, "--transfer-algos", _pick(["", "banana", "td3,x", ","])),
+                *_maybe(draw, "--scratch-algos", _pick(["", "ddpg", "sac,sac", "sac,x"])),
                 "--out", "{out}", "--no-progress"]
     elif command == "sweep":  # a closed --address: every valid sweep stops before Ray
         s["config"] = draw(sweep_configs())

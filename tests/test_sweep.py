@@ -235,7 +235,9 @@ def local_sweep(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subproc
 def test_local_sweep_trains_every_trial_and_writes_the_results(local_sweep) -> None:
     out, proc, stdout, stderr = local_sweep
     assert proc.returncode == 1, stderr  # one trial failed
-    assert "sweep: 0/3 trials done, 0 running, 3 pending" in stdout
+    # 2 CPUs: two trials run at once, the third waits (a trial counts from its start).
+    assert "sweep: 0/3 trials done, 1 running, 2 pending" in stdout
+    assert "sweep: 0/3 trials done, 2 running, 1 pending" in stdout
     assert "sweep: 3/3 trials done, 0 running, 0 pending, 1 failed" in stdout
     rows = {r["config"]: r for r in _rows(out / "results.csv")}
     assert set(rows) == {"c000", "c001", "c002"}
@@ -470,19 +472,18 @@ def test_reproduce_ray_groups_train_exactly_the_experiments_runs(tmp_path: Path)
     from uavtrack.sweep.spec import build_curriculum, build_run
     from uavtrack.sweep.trial import run_dir
 
-    runs = trainings("all", tmp_path, 3, 0.1, ("mn-ddpg", "td3"))
-    made = groups("all", tmp_path, 3, 0.1, ("mn-ddpg", "td3"))
+    runs = trainings("all", tmp_path, 3, 0.1, ("mn-ddpg", "td3"), ("sac", "ppo"))
+    made = groups("all", tmp_path, 3, 0.1, ("mn-ddpg", "td3"), ("sac", "ppo"))
     # Longest first (few CPUs: the last run started decides the wall time).
     assert [g["name"] for g in made] == ["curriculum-mn-ddpg", "curriculum-td3", "e4-scratch",
-                                         "e2-run"]
+                                         "e4-scratch-sac", "e4-scratch-ppo", "e2-run"]
     for group in made:
         directory = run_dir(tmp_path / "sweep", group)
         expected = runs[directory]
         if group["payload"]["kind"] == "curriculum":
             assert build_curriculum(group["payload"]) == expected
         else:
-            task, configs, settings = expected
             world, learners, built = build_run(group["payload"])
-            assert (group["payload"]["task"], learners) == (task, configs)
-            assert built == settings
-            assert world == world_config(task)
+            assert (group["payload"]["task"], learners) == (expected.task, expected.learners)
+            assert built == expected.settings
+            assert world == world_config(expected.task)

@@ -281,6 +281,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transfer-algos", default="mn-ddpg,td3",
                    help="learners that E4 trains through the whole curriculum "
                         "(default: %(default)s)")
+    p.add_argument("--scratch-algos", default="",
+                   help="learners that E4 also trains from scratch on the final task besides "
+                        "DDPG and MN-DDPG, one run each (e.g. sac,ppo; default: none)")
     p.add_argument("--ray", action="store_true",
                    help="train the experiments' runs side by side on Ray first, one trial "
                         "each (the sweep engine; needs the sweep extra); the same results "
@@ -779,6 +782,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if bad or not algos:
         raise UsageError(f"--transfer-algos must list some of {list(ALGO_CHOICES)}, "
                          f"got {args.transfer_algos!r}")
+    scratch = [a.strip() for a in args.scratch_algos.split(",") if a.strip()]
+    more = [a for a in ALGO_CHOICES if a not in ("ddpg", "mn-ddpg")]
+    if any(a not in more for a in scratch) or len(set(scratch)) < len(scratch):
+        raise UsageError(f"--scratch-algos must list some of {more} (DDPG and MN-DDPG always "
+                         f"train), each once, got {args.scratch_algos!r}")
+    if scratch and args.experiment not in ("e4", "all"):
+        raise UsageError(f"--scratch-algos goes with e4 or all (E4's learners), not "
+                         f"{args.experiment}")
     if args.cpus is not None and args.address is not None:
         raise UsageError("--cpus sizes a local Ray; a cluster (--address) has its own")
     if args.experiment == "e6":  # always on the sweep engine
@@ -799,10 +810,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         from uavtrack.sweep.reproduce import train_all
 
         train_all(args.experiment, args.out, num_seeds, args.scale, algos,
-                  address=args.address, cpus=args.cpus)
+                  address=args.address, cpus=args.cpus, scratch_algos=scratch)
     for path in run_experiments(args.experiment, args.out, num_seeds=num_seeds,
                                 scale=args.scale, progress=not args.no_progress,
-                                transfer_algos=algos):
+                                transfer_algos=algos, scratch_algos=scratch):
         print(f"wrote {path}")
     return 0
 

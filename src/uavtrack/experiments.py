@@ -5,7 +5,8 @@
 | E1 | Fig. 6-8   | trajectory, distance and speed of the N1, N2 and final policies       |
 | E2 | Fig. 9, 10 | DDPG vs MN-DDPG on sub-task 1: training return; 50 test episodes      |
 | E3 | Fig. 11    | N1 on sub-task 2 without fine-tuning, against N2                      |
-| E4 | Fig. 12    | final task: DDPG, MN-DDPG from scratch vs MN-DDPG/TD3 + transfer      |
+| E4 | Fig. 12    | final task: DDPG, MN-DDPG (optionally SAC, PPO) from scratch vs       |
+|    |            | MN-DDPG/TD3 + transfer                                                |
 
 Every experiment writes PNG figures and a markdown + CSV table into its folder. Runs are
 resumable like the curriculum: a finished training run is not repeated, so ``reproduce all``
@@ -17,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -221,10 +222,22 @@ def _ensure_curriculum(out: Path, num_seeds: int, scale: float, progress: bool,
     return curriculum, directory
 
 
-def scratch_pair(episodes: int, num_seeds: int, final_eval: int, keep_best: bool = False,
-                 progress: bool = False) -> tuple[list[LearnerConfig], TrainSettings]:
-    """DDPG and MN-DDPG from scratch side by side in one batch (shapes agree): the learners'
-    configs and the run's settings."""
+SCRATCH_EXTRA = {"experiment": "ddpg-vs-mn-ddpg"}
+
+
+class ScratchRun(NamedTuple):
+    """A training run from scratch of the experiments: its task, learners and settings, and
+    what its config.json records besides."""
+
+    task: str
+    learners: list[LearnerConfig]
+    settings: TrainSettings
+    extra: dict[str, str]
+
+
+def scratch_pair(task: str, episodes: int, num_seeds: int, final_eval: int,
+                 keep_best: bool = False, progress: bool = False) -> ScratchRun:
+    """DDPG and MN-DDPG from scratch side by side in one batch (shapes agree)."""
     seeds = list(range(num_seeds))
     configs = [LearnerConfig(algo="ddpg")] * num_seeds + [LearnerConfig(algo="mn-ddpg")] * num_seeds
     # Agent seeds must be distinct; DDPG agent i and MN-DDPG agent i use seeds i and 1000 + i.
@@ -232,44 +245,64 @@ def scratch_pair(episodes: int, num_seeds: int, final_eval: int, keep_best: bool
                              labels=("ddpg",) * num_seeds + ("mn-ddpg",) * num_seeds,
                              final_eval_episodes=final_eval, keep_best=keep_best,
                              progress=progress)
-    return configs, settings
+    return ScratchRun(task, configs, settings, SCRATCH_EXTRA)
 
 
-SCRATCH_EXTRA = {"experiment": "ddpg-vs-mn-ddpg"}
+def scratch_single(algo: str, task: str, episodes: int, num_seeds: int, final_eval: int,
+                   keep_best: bool, progress: bool = False) -> ScratchRun:
+    """One more learner from scratch (E4's SAC and PPO rows), agents 0..num_seeds-1, in a
+    run of its own: its networks or its loop differ from the DDPG pair's."""
+    settings = TrainSettings(episodes=episodes, seeds=tuple(range(num_seeds)),
+                             labels=(algo,) * num_seeds, final_eval_episodes=final_eval,
+                             keep_best=keep_best, progress=progress)
+    return ScratchRun(task, [LearnerConfig(algo=algo)] * num_seeds, settings,
+                      {"experiment": f"e4-{algo}-from-scratch"})
 
 
-def _scratch_pair(out: Path, task: str, episodes: int, num_seeds: int, progress: bool,
-                  final_eval: int, keep_best: bool = False) -> Path:
-    """DDPG and MN-DDPG from scratch, trained side by side in one batch (shapes agree)."""
-    run_dir = out
+def _train_scratch(run_dir: Path, run: ScratchRun) -> Path:
+    """Train ``run`` into ``run_dir`` unless it is finished (resumed from its checkpoint)."""
     if stage_done(run_dir):
         return run_dir
-    configs, settings = scratch_pair(episodes, num_seeds, final_eval, keep_best, progress)
     resume = any((run_dir / "checkpoints").glob("ckpt-*.json"))
-    train(run_dir, world_config(task), configs, settings, resume=resume,
-          extra_config={"task": task, **SCRATCH_EXTRA})
+    train(run_dir, world_config(run.task), run.learners, run.settings, resume=resume,
+          extra_config={"task": run.task, **run.extra})
     return run_dir
 
 
+def _e4_scratch(num_seeds: int, scale: float, scratch_algos: Sequence[str],
+                progress: bool = False) -> dict[str, ScratchRun]:
+    """E4's runs from scratch by directory name: the DDPG/MN-DDPG pair, then one run per
+    learner of ``scratch_algos``; they choose their policies as the curriculum's final stage
+    does, with the same episode budget."""
+    episodes = max(1, round(E4_EPISODES * scale))
+    base = scaled_curriculum(num_seeds, scale)
+    keep_best = stage_settings(base, base.stages[-1], False).keep_best
+    runs = {"scratch": scratch_pair("obstacles", episodes, num_seeds, FINAL_TEST_EPISODES,
+                                    keep_best, progress)}
+    for algo in scratch_algos:
+        runs[f"scratch-{algo}"] = scratch_single(algo, "obstacles", episodes, num_seeds,
+                                                 FINAL_TEST_EPISODES, keep_best, progress)
+    return runs
+
+
 def trainings(which: str, out: str | Path, num_seeds: int, scale: float,
-              transfer_algos: Sequence[str] = ("mn-ddpg", "td3")) -> dict[Path, Any]:
+              transfer_algos: Sequence[str] = ("mn-ddpg", "td3"),
+              scratch_algos: Sequence[str] = ()) -> dict[Path, Curriculum | ScratchRun]:
     """Every training run of the experiments ``which`` ("e1" ... "e4", "all"), by directory:
-    a Curriculum, or (task, learner configs, settings) of a run. They are independent of
-    each other, so they may run side by side (``uavtrack reproduce --ray``: the sweep engine);
-    the experiments then find them finished and only evaluate and draw."""
+    a Curriculum or a ScratchRun. They are independent of each other, so they may run side
+    by side (``uavtrack reproduce --ray``: the sweep engine); the experiments then find them
+    finished and only evaluate and draw."""
     out = Path(out)
     names = PAPER_EXPERIMENTS if which == "all" else [which]
-    runs: dict[Path, Any] = {}
+    runs: dict[Path, Curriculum | ScratchRun] = {}
     if {"e1", "e3", "e4"} & set(names):
         runs[out / "curriculum-mn-ddpg"] = scaled_curriculum(num_seeds, scale)
     if "e2" in names:
-        runs[out / "e2" / "run"] = ("cv", *scratch_pair(
-            max(1, round(E2_EPISODES * scale)), num_seeds, E2_TEST_EPISODES))
+        runs[out / "e2" / "run"] = scratch_pair(
+            "cv", max(1, round(E2_EPISODES * scale)), num_seeds, E2_TEST_EPISODES)
     if "e4" in names:
-        base = scaled_curriculum(num_seeds, scale)
-        keep_best = stage_settings(base, base.stages[-1], False).keep_best
-        runs[out / "e4" / "scratch"] = ("obstacles", *scratch_pair(
-            max(1, round(E4_EPISODES * scale)), num_seeds, FINAL_TEST_EPISODES, keep_best))
+        for name, run in _e4_scratch(num_seeds, scale, scratch_algos).items():
+            runs[out / "e4" / name] = run
         for algo in transfer_algos:
             runs[out / f"curriculum-{algo}"] = scaled_curriculum(num_seeds, scale, algo)
     return runs
@@ -289,8 +322,9 @@ def e1(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
 
 
 def e2(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
-    episodes = max(1, round(E2_EPISODES * scale))
-    run_dir = _scratch_pair(out / "run", "cv", episodes, num_seeds, progress, E2_TEST_EPISODES)
+    run_dir = _train_scratch(out / "run", scratch_pair(
+        "cv", max(1, round(E2_EPISODES * scale)), num_seeds, E2_TEST_EPISODES,
+        progress=progress))
     curves = curves_by_label(run_dir / "metrics.csv", "return")
     fig = plot_curves(curves, out / "fig9_training_return.png",
                       title=f"E2: sub-task 1 (CV target), {num_seeds} seeds each")
@@ -339,13 +373,13 @@ def e3(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
 
 
 def e4(out: Path, num_seeds: int, scale: float, progress: bool,
-       transfer_algos: Sequence[str] = ("mn-ddpg", "td3")) -> list[Path]:
+       transfer_algos: Sequence[str] = ("mn-ddpg", "td3"),
+       scratch_algos: Sequence[str] = ()) -> list[Path]:
     episodes = max(1, round(E4_EPISODES * scale))
-    # The scratch runs choose their policies as the curriculum's final stage does.
-    base = scaled_curriculum(num_seeds, scale)
-    keep_best = stage_settings(base, base.stages[-1], progress).keep_best
-    scratch = _scratch_pair(out / "scratch", "obstacles", episodes, num_seeds, progress,
-                            FINAL_TEST_EPISODES, keep_best)
+    runs = _e4_scratch(num_seeds, scale, scratch_algos, progress)
+    keep_best = runs["scratch"].settings.keep_best
+    scratch_runs = {name: _train_scratch(out / name, run) for name, run in runs.items()}
+    scratch = scratch_runs.pop("scratch")
     transfer_runs = {}
     pretrain = {}
     for algo in transfer_algos:
@@ -357,6 +391,11 @@ def e4(out: Path, num_seeds: int, scale: float, progress: bool,
     curves = curves_by_label(scratch / "metrics.csv", "return")
     groups = _per_label(_agent_rows(scratch))
     evals = {label: _eval_curve(scratch / "eval.csv", label) for label in curves}
+    for run_dir in scratch_runs.values():  # one learner each, labelled with its name
+        for label, curve in curves_by_label(run_dir / "metrics.csv", "return").items():
+            curves[label] = curve
+            evals[label] = _eval_curve(run_dir / "eval.csv", label)
+        groups.update(_per_label(_agent_rows(run_dir)))
     offsets = {label: 0 for label in curves}
     for label, run_dir in transfer_runs.items():
         curves[label] = next(iter(curves_by_label(run_dir / "metrics.csv", "return").values()))
@@ -420,17 +459,20 @@ EXPERIMENTS = {"e1": e1, "e2": e2, "e3": e3, "e4": e4, "e5": robustness.e5, "e7"
 
 def run_experiments(which: str, out: str | Path, num_seeds: int = 5, scale: float = 1.0,
                     progress: bool = True,
-                    transfer_algos: Sequence[str] = ("mn-ddpg", "td3")) -> list[Path]:
+                    transfer_algos: Sequence[str] = ("mn-ddpg", "td3"),
+                    scratch_algos: Sequence[str] = ()) -> list[Path]:
     """Run E1-E5 (``which`` = "e1" ... "e5", or "all": E1-E4) into ``out``; returns the files
     written.
 
-    ``transfer_algos``: the learners E4 runs through the whole curriculum.
+    ``transfer_algos``: the learners E4 runs through the whole curriculum; ``scratch_algos``:
+    those it trains from scratch besides DDPG and MN-DDPG (e.g. SAC, PPO).
     """
     out = Path(out)
     names = PAPER_EXPERIMENTS if which == "all" else [which]
     written: list[Path] = []
     for name in names:
-        extra = {"transfer_algos": tuple(transfer_algos)} if name == "e4" else {}
+        extra = ({"transfer_algos": tuple(transfer_algos), "scratch_algos": tuple(scratch_algos)}
+                 if name == "e4" else {})
         written += EXPERIMENTS[name](out / name, num_seeds, scale, progress, **extra)
     return written
 

@@ -170,8 +170,9 @@ def _progress_callback(total: int, log: Log) -> Any:
         def __init__(self) -> None:
             self.last: tuple[int, ...] | None = None
 
-        def _show(self, trials: list[Any]) -> None:
-            status = [t.status for t in trials]
+        def _show(self, trials: list[Any], starting: Any = None) -> None:
+            # Tune calls on_trial_start before it marks the trial RUNNING.
+            status = ["RUNNING" if t is starting else t.status for t in trials]
             failed = sum(s == "ERROR" or (s == "TERMINATED" and (t.last_result or {}).get(
                 "status") == "failed") for s, t in zip(status, trials, strict=True))
             done = status.count("TERMINATED") + status.count("ERROR")
@@ -184,7 +185,7 @@ def _progress_callback(total: int, log: Log) -> Any:
 
         def on_trial_start(self, iteration: int, trials: list[Any], trial: Any,
                            **info: Any) -> None:
-            self._show(trials)
+            self._show(trials, starting=trial)
 
         def on_trial_complete(self, iteration: int, trials: list[Any], trial: Any,
                               **info: Any) -> None:

@@ -14,12 +14,15 @@ import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from uavtrack.errors import TrainingError
 from uavtrack.sweep.driver import Log, run_groups
 from uavtrack.sweep.trial import read_record
 from uavtrack.train.curriculum import Curriculum
+
+if TYPE_CHECKING:
+    from uavtrack.experiments import ScratchRun
 
 
 def curriculum_data(curriculum: Curriculum) -> dict[str, Any]:
@@ -30,20 +33,22 @@ def curriculum_data(curriculum: Curriculum) -> dict[str, Any]:
 
 
 def groups(which: str, out: Path, num_seeds: int, scale: float,
-           transfer_algos: Sequence[str]) -> list[dict[str, Any]]:
+           transfer_algos: Sequence[str], scratch_algos: Sequence[str] = ()
+           ) -> list[dict[str, Any]]:
     """The experiments' training runs as sweep groups (uavtrack.sweep.spec.Group dicts)."""
-    from uavtrack.experiments import SCRATCH_EXTRA, trainings
+    from uavtrack.experiments import trainings
 
     result = []
-    for directory, run in trainings(which, out, num_seeds, scale, transfer_algos).items():
+    for directory, run in trainings(which, out, num_seeds, scale, transfer_algos,
+                                    scratch_algos).items():
         if isinstance(run, Curriculum):
             payload: dict[str, Any] = {"kind": "curriculum", "data": curriculum_data(run)}
         else:
-            task, configs, settings = run
-            train = {k: v for k, v in dataclasses.asdict(settings).items() if k != "progress"}
-            payload = {"kind": "run", "task": task, "world": {},
-                       "learners": [dataclasses.asdict(c) for c in configs], "train": train,
-                       "extra": SCRATCH_EXTRA}
+            train = {k: v for k, v in dataclasses.asdict(run.settings).items()
+                     if k != "progress"}
+            payload = {"kind": "run", "task": run.task, "world": {},
+                       "learners": [dataclasses.asdict(c) for c in run.learners],
+                       "train": train, "extra": run.extra}
         name = os.path.relpath(directory, out).replace(os.sep, "-")
         result.append({"name": name, "configs": [name], "labels": [None], "payload": payload,
                        "run_dir": str(directory.resolve()), "cost": _cost(run)})
@@ -52,22 +57,22 @@ def groups(which: str, out: Path, num_seeds: int, scale: float,
     return sorted(result, key=lambda g: -g["cost"])
 
 
-def _cost(run: Any) -> float:
+def _cost(run: Curriculum | ScratchRun) -> float:
     """A run's relative training time: episodes x agents ** 0.25 (one iteration of 10 agents
     costs about 1.2x one of 5: benchmarks/reproduce_profile.py)."""
     if isinstance(run, Curriculum):
         return float(sum(s.episodes for s in run.stages) * len(run.seeds) ** 0.25)
-    settings = run[2]
-    return float(settings.episodes * len(settings.seeds) ** 0.25)
+    return float(run.settings.episodes * len(run.settings.seeds) ** 0.25)
 
 
 def train_all(which: str, out: str | Path, num_seeds: int, scale: float,
               transfer_algos: Sequence[str], address: str | None = None,
-              cpus: int | None = None, log: Log = print) -> None:
+              cpus: int | None = None, log: Log = print,
+              scratch_algos: Sequence[str] = ()) -> None:
     """Train every run of ``which`` on Ray (records under ``out/sweep``); a TrainingError
     naming the runs that failed."""
     out = Path(out).resolve()
-    todo = groups(which, out, num_seeds, scale, transfer_algos)
+    todo = groups(which, out, num_seeds, scale, transfer_algos, scratch_algos)
     if not todo:  # E5: its own runs train in sequence
         log(f"reproduce: {which} has no runs for --ray; they train one after another")
         return
