@@ -769,6 +769,11 @@ def _saved_curriculum_source(saved: Path) -> dict[str, Any]:
     return source
 
 
+def _names(text: str) -> list[str]:
+    """A comma-separated option's names, blanks dropped."""
+    return [a.strip() for a in text.split(",") if a.strip()]
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from uavtrack.experiments import run_experiments
 
@@ -777,12 +782,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         raise UsageError(f"--scale must be in (0, 10], got {args.scale}")
     if args.seeds is not None and args.seeds > MAX_SEEDS:
         raise UsageError(f"--seeds must be at most {MAX_SEEDS}, got {args.seeds}")
-    algos = [a.strip() for a in args.transfer_algos.split(",") if a.strip()]
+    algos = _names(args.transfer_algos)
     bad = [a for a in algos if a not in ALGO_CHOICES]
     if bad or not algos:
         raise UsageError(f"--transfer-algos must list some of {list(ALGO_CHOICES)}, "
                          f"got {args.transfer_algos!r}")
-    scratch = [a.strip() for a in args.scratch_algos.split(",") if a.strip()]
+    scratch = _names(args.scratch_algos)
     more = [a for a in ALGO_CHOICES if a not in ("ddpg", "mn-ddpg")]
     if any(a not in more for a in scratch) or len(set(scratch)) < len(scratch):
         raise UsageError(f"--scratch-algos must list some of {more} (DDPG and MN-DDPG always "
