@@ -173,6 +173,32 @@ def test_the_lock_is_refused_in_process_and_reentrant(tmp_path: Path) -> None:
     assert proc.returncode == 0
 
 
+def test_a_refused_writer_waits_for_the_holders_pid(tmp_path: Path) -> None:
+    # The holder has the flock but writes its pid 0.3 s later, over a killed holder's pid:
+    # the refusal must name the live holder, never "?" or the dead pid.
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait(timeout=60)
+    (tmp_path / ".lock").write_text(f"{dead.pid}\n")
+    holder = subprocess.Popen(
+        [sys.executable, "-c",
+         "import fcntl, os, sys, time\n"
+         f"fd = os.open({str(tmp_path / '.lock')!r}, os.O_RDWR)\n"
+         "fcntl.flock(fd, fcntl.LOCK_EX)\n"
+         "print('held', flush=True)\n"
+         "time.sleep(0.3)\n"
+         "os.pwrite(fd, f'{os.getpid()}\\n'.encode(), 0)\n"
+         "os.ftruncate(fd, len(f'{os.getpid()}\\n'))\n"
+         "sys.stdin.read()\n"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline() == "held\n"
+        with pytest.raises(UsageError, match=rf"is locked by pid {holder.pid} "):
+            with run_lock(tmp_path):
+                pass
+    finally:
+        holder.communicate(input="", timeout=60)
+
+
 def test_a_killed_run_resumes_without_a_lock_complaint(configs: dict[str, Path],
                                                        tmp_path: Path) -> None:
     out = tmp_path / "run"

@@ -174,17 +174,38 @@ def acquire(directory: str | Path) -> None:
     except OSError as e:
         os.close(fd)
         raise UsageError(f"cannot lock run directory {d}: {e.strerror or e}") from None
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    stamp = f"{os.getpid()}\n".encode()
+    os.pwrite(fd, stamp, 0)  # write before truncating: the file is never empty while held
+    os.ftruncate(fd, len(stamp))
     _held[key] = (fd, 1)
 
 
-def _read_pid(fd: int) -> str:
+def _read_pid(fd: int, wait_s: float = 2.0) -> str:
+    """The holder's pid, waiting for it: a holder that has just taken the lock writes it a
+    moment later, over an empty file or a killed holder's pid."""
+    import time
+
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            text = os.pread(fd, 64, 0).decode(errors="replace").strip()
+        except OSError:
+            text = ""
+        if text.isdigit() and _alive(int(text)):
+            return text
+        if time.monotonic() >= deadline:
+            return text or "?"
+        time.sleep(0.01)
+
+
+def _alive(pid: int) -> bool:
     try:
-        text = os.pread(fd, 64, 0).decode(errors="replace").strip()
-    except OSError:
-        text = ""
-    return text or "?"
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # exists, another user's
+    return True
 
 
 def release(directory: str | Path) -> None:
@@ -197,6 +218,7 @@ def release(directory: str | Path) -> None:
         _held[key] = (fd, depth - 1)
         return
     del _held[key]
+    os.ftruncate(fd, 0)  # no stale pid for the next one refused
     os.close(fd)  # closing the only descriptor drops the flock
 
 
