@@ -19,7 +19,9 @@ reaches the quality stops learning, a job stops when all its seeds have or at ``
 seconds. A seed's time is its own job's clock: for ours that clock is shared by all the
 batched seeds, for SB3 each seed has its own process (a core to itself), which favours SB3.
 Per learner: the median over the seeds (not reached if more than half never reach it within
-the budget), and the ratio of each SB3 learner's median to its uavtrack counterpart's.
+the budget), and the ratio of each SB3 learner's median to its uavtrack counterpart's; where
+SB3's median is not reached but ours is, the ratio's lower bound budget / ours (SB3's median
+seed needs more than the budget).
 Goals: some uavtrack learner under 300 s from scratch; each uavtrack learner >= 3x faster than
 its SB3 counterpart.
 
@@ -290,19 +292,26 @@ def summarize(results: list[dict[str, Any]]) -> dict[str, Any]:
     for row in rows.values():
         row["median_s"] = _median_time(row["reached_s"])
         row["n_reached"] = sum(t is not None for t in row["reached_s"])
-    ratios = {}
-    for row in rows.values():
+    ratios, at_least = {}, {}
+    for key, row in rows.items():
         if row["side"] != "sb3":
             continue
         ours = rows.get(f"ours {COUNTERPART[row['algo']]}")
-        if ours is not None:
-            ratios[row["algo"]] = (None if ours["median_s"] is None or row["median_s"] is None
-                                   else round(row["median_s"] / ours["median_s"], 2))
+        if ours is None:
+            continue
+        ratios[row["algo"]] = (None if ours["median_s"] is None or row["median_s"] is None
+                               else round(row["median_s"] / ours["median_s"], 2))
+        if ours["median_s"] is not None and row["median_s"] is None:
+            # SB3's median seed had not reached the quality after the whole budget: its time
+            # exceeds the budget, so the ratio exceeds budget / ours.
+            budget = min(r["budget"] for r in results if f"{r['side']} {r['algo']}" == key)
+            at_least[row["algo"]] = round(budget / ours["median_s"], 2)
     fastest = min((r["median_s"] for r in rows.values()
                    if r["side"] == "ours" and r["algo"] != "curriculum"
                    and r["median_s"] is not None), default=None)
     return {"quality": QUALITY, "validation_episodes": VALIDATION_EPISODES, "rows": rows,
-            "sb3_over_ours": ratios, "fastest_ours_from_scratch_s": fastest,
+            "sb3_over_ours": ratios, "sb3_over_ours_at_least": at_least,
+            "fastest_ours_from_scratch_s": fastest,
             "goal_under_300s": fastest is not None and fastest < GOAL_SECONDS}
 
 
@@ -318,8 +327,15 @@ def markdown(summary: dict[str, Any], header: str) -> str:
         pre = f" (incl. {row['pretrain_s']:.0f} s pre-training)" if row["pretrain_s"] else ""
         lines.append(f"| {row['side']} {row['algo']}{pre} | {row['n_reached']}/"
                      f"{len(row['seeds'])} | {med} | {times} | {steps} | {best} |")
+    bound = summary.get("sb3_over_ours_at_least", {})
+
+    def ratio(algo: str, v: float | None) -> str:
+        if v is not None:
+            return f"{v:.2f}x"
+        return f"> {bound[algo]:.2f}x (SB3 not reached by the median)" if algo in bound else "n/a"
+
     lines += ["", "SB3 median / ours median: " + (", ".join(
-        f"{a}: {'n/a' if v is None else f'{v:.2f}x'}" for a, v in summary["sb3_over_ours"].items())
+        f"{a}: {ratio(a, v)}" for a, v in summary["sb3_over_ours"].items())
         or "none measured"),
         f"Fastest uavtrack learner from scratch: {summary['fastest_ours_from_scratch_s']} s "
         f"(goal < {GOAL_SECONDS:.0f} s: {'met' if summary['goal_under_300s'] else 'not met'})"]
@@ -370,6 +386,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{args.out} holds an earlier run: pass --resume or another --out", file=sys.stderr)
         return 2
     todo = [s for s in specs if s["name"] not in done]
+    earlier = len(done)
     (args.out / "jobs").mkdir(parents=True, exist_ok=True)
     print(f"time to quality: {len(todo)} jobs ({len(done)} done earlier), {args.workers} at a "
           f"time, budget {args.budget:.0f} s, seeds {args.seeds}, load {os.getloadavg()[0]:.1f}",
@@ -386,7 +403,10 @@ def main(argv: list[str] | None = None) -> int:
     from uavtrack.io import atomic_write_json, atomic_write_text
 
     atomic_write_json(args.out / "summary.json", summary)
-    text = markdown(summary, f"Time to quality ({summary['command']}; {summary['wall_s']:.0f} s)")
+    summary["jobs"] = {"run": len(todo), "finished_earlier": earlier}
+    ran = f"{summary['wall_s']:.0f} s for {len(todo)} jobs" + (
+        f", {earlier} finished earlier (their times: job_wall_s)" if earlier else "")
+    text = markdown(summary, f"Time to quality ({summary['command']}; {ran})")
     atomic_write_text(args.out / "summary.md", text)
     print(text)
     return 0

@@ -206,7 +206,7 @@ def _pick(options: list[Any]) -> st.SearchStrategy[Any]:
 def _table(draw: st.DrawFn, values: dict[str, list[Any]], base: dict[str, Any]
            ) -> dict[str, Any]:
     table = dict(base)
-    count = draw(_mostly([0, 1, 2, 3], 2))
+    count = min(draw(_mostly([0, 1, 2, 3], 2)), len(values))  # unique keys: no more than there are
     for key in draw(st.lists(_pick(sorted(values)), min_size=count, max_size=count,
                              unique=True)):
         table[key] = draw(_pick(values[key]))
@@ -339,6 +339,7 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
                 *_maybe(draw, "--first-seed", _mostly(SEED_TEXTS, 2)),
                 *_maybe(draw, "--task", _mostly(["cv", "maneuver", "obstacles", "x"], 3), 3),
                 *_maybe(draw, "--config", _pick(["{config}", "{missing}", "{file}"])),
+                *draw(_pick([[], [], [], ["--grid"], ["--grid", "--flight3d"]])),
                 *draw(_pick([[], ["--json"]]))]
     elif command == "plot":
         argv = ["plot", draw(_pick(["{damaged}", "{damaged}", "{missing}", "{file}"])),

@@ -44,4 +44,4 @@ def test_scratch_algos_are_checked_before_anything_runs(capsys) -> None:
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "--scratch-algos" in err[0] and repr(bad) in err[0]
     assert main(["reproduce", "e2", "--scratch-algos", "sac"]) == 2
-    assert "--scratch-algos goes with e4 or all" in capsys.readouterr().err
+    assert "--scratch-algos goes with e4, e5 or all" in capsys.readouterr().err

@@ -192,9 +192,9 @@ def test_a_refused_writer_waits_for_the_holders_pid(tmp_path: Path) -> None:
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout is not None and holder.stdout.readline() == "held\n"
-        with pytest.raises(UsageError, match=rf"is locked by pid {holder.pid} "):
-            with run_lock(tmp_path):
-                pass
+        with (pytest.raises(UsageError, match=rf"is locked by pid {holder.pid} "),
+              run_lock(tmp_path)):
+            pass
     finally:
         holder.communicate(input="", timeout=60)
 

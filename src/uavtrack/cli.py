@@ -27,6 +27,8 @@ from uavtrack.errors import ConfigError, CurriculumError, TrainingError, Uavtrac
 from uavtrack.evaluation import TEST_SEED_OFFSET, VALIDATION_SEED_OFFSET
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from uavtrack.config import WorldConfig
     from uavtrack.evaluation import Policy
     from uavtrack.train.checkpoint import Checkpoint
@@ -232,6 +234,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flight3d", action="store_true",
                    help="fly the task in the 3D flight simulator (uavtrack/Flight3D-v0: PyFlyt "
                         "fixed-wing, same targets and obstacles; needs the flight extra)")
+    p.add_argument("--grid", action="store_true",
+                   help="fly E5's robustness grid instead of one world: wind, gusts, GNSS, "
+                        "sensor noise, missed detections, beams, actuator lag, clutter, agile "
+                        "targets and 'field', one at a time on top of the test world; one row "
+                        "per condition")
 
     p = sub.add_parser("plot", help="learning curves and a test episode of a run (PNG)")
     p.add_argument("run_dir", type=_existing_path, help="run directory")
@@ -283,7 +290,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: %(default)s)")
     p.add_argument("--scratch-algos", default="",
                    help="learners that E4 also trains from scratch on the final task besides "
-                        "DDPG and MN-DDPG, one run each (e.g. sac,ppo; default: none)")
+                        "DDPG and MN-DDPG, one run each (e.g. sac,ppo; default: none); with e5, "
+                        "E5 flies them over its grid too")
     p.add_argument("--ray", action="store_true",
                    help="train the experiments' runs side by side on Ray first, one trial "
                         "each (the sweep engine; needs the sweep extra); the same results "
@@ -657,10 +665,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from uavtrack.policy import curriculum_final_stage
     from uavtrack.report import format_table, metrics_table
 
+    if args.grid and args.flight3d:
+        raise UsageError("--grid flies the 2D world's conditions; leave out --flight3d")
     policy, cfg, k, source, algos = _evaluation_subject(args)
     stage = curriculum_final_stage(args.checkpoint)  # None unless a curriculum directory
     check_evaluation(cfg, k, args.episodes, "--episodes")  # sizes that cannot fit in memory
     seeds = test_seeds(args.episodes, args.first_seed)
+    groups = {a: np.array([i for i, b in enumerate(algos) if b == a]) for a in dict.fromkeys(algos)}
+    if args.grid:
+        return _evaluate_grid(args, policy, cfg, k, source, groups, seeds)
     if args.flight3d:  # the same test seeds, flown by the fixed-wing through its autopilot
         from uavtrack.env.flight3d import evaluate_flight
 
@@ -668,7 +681,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     else:
         result = evaluate(policy, cfg, k, seeds)
     per_agent = result.agent_means()
-    groups = {a: np.array([i for i, b in enumerate(algos) if b == a]) for a in dict.fromkeys(algos)}
     summaries = {a: metrics_table({m: v[idx] for m, v in per_agent.items()})
                  for a, idx in groups.items()}
     if args.json:
@@ -690,6 +702,39 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             if len(groups) > 1:
                 print(f"\n{algo} ({len(groups[algo])} agents):")
             print(format_table(rows))
+    return 0
+
+
+def _evaluate_grid(args: argparse.Namespace, policy: Policy, cfg: WorldConfig, k: int,
+                   source: str, groups: dict[str, np.ndarray], seeds: list[int]) -> int:
+    """``evaluate --grid``: one row per E5 condition (on top of ``cfg``) and learner."""
+    from uavtrack.agents.guidance import PursuitGuidance
+    from uavtrack.robustness import METRICS, condition_grid, fly_grid, grid_row
+
+    grid = condition_grid()
+    rows: dict[str, dict[str, Any]] = {a: {} for a in groups}
+    # Pursuit guidance is built for each condition's world; a learned policy is what it is.
+    make = PursuitGuidance if isinstance(policy, PursuitGuidance) else lambda _cfg: policy
+    for name, metrics in fly_grid(make, cfg.to_dict(), k, seeds, grid):
+        for algo, idx in groups.items():
+            rows[algo][name] = grid_row(metrics, idx)
+    if args.json:
+        print(json.dumps({"policy": source, "task_config": cfg.to_dict(),
+                          "test_seeds": {"first": seeds[0], "count": len(seeds)},
+                          "conditions": grid, "grid": rows if len(groups) > 1
+                          else rows[next(iter(groups))]}, indent=2))
+        return 0
+    print(f"{source}: {k} agent(s) x {len(seeds)} test episodes per condition (seeds "
+          f"{seeds[0]}..{seeds[-1]}); mean [95% bootstrap CI] across agents (one agent: "
+          "across episodes)")
+    for algo, per in rows.items():
+        if len(groups) > 1:
+            print(f"\n{algo} ({len(groups[algo])} agents):")
+        print("| condition | " + " | ".join(METRICS) + " |\n|---|" + "---|" * len(METRICS))
+        for name, r in per.items():
+            print(f"| {name} | " + " | ".join(
+                f"{r[m]['mean']:.3f} [{r[m]['ci_low']:.3f}, {r[m]['ci_high']:.3f}]"
+                for m in METRICS) + " |")
     return 0
 
 
@@ -792,8 +837,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if any(a not in more for a in scratch) or len(set(scratch)) < len(scratch):
         raise UsageError(f"--scratch-algos must list some of {more} (DDPG and MN-DDPG always "
                          f"train), each once, got {args.scratch_algos!r}")
-    if scratch and args.experiment not in ("e4", "all"):
-        raise UsageError(f"--scratch-algos goes with e4 or all (E4's learners), not "
+    if scratch and args.experiment not in ("e4", "e5", "all"):
+        raise UsageError(f"--scratch-algos goes with e4, e5 or all (E4's learners), not "
                          f"{args.experiment}")
     if args.cpus is not None and args.address is not None:
         raise UsageError("--cpus sizes a local Ray; a cluster (--address) has its own")

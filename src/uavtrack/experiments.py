@@ -259,7 +259,7 @@ def scratch_single(algo: str, task: str, episodes: int, num_seeds: int, final_ev
                       {"experiment": f"e4-{algo}-from-scratch"})
 
 
-def _train_scratch(run_dir: Path, run: ScratchRun) -> Path:
+def train_scratch(run_dir: Path, run: ScratchRun) -> Path:
     """Train ``run`` into ``run_dir`` unless it is finished (resumed from its checkpoint)."""
     if stage_done(run_dir):
         return run_dir
@@ -269,7 +269,7 @@ def _train_scratch(run_dir: Path, run: ScratchRun) -> Path:
     return run_dir
 
 
-def _e4_scratch(num_seeds: int, scale: float, scratch_algos: Sequence[str],
+def e4_scratch_runs(num_seeds: int, scale: float, scratch_algos: Sequence[str],
                 progress: bool = False) -> dict[str, ScratchRun]:
     """E4's runs from scratch by directory name: the DDPG/MN-DDPG pair, then one run per
     learner of ``scratch_algos``; they choose their policies as the curriculum's final stage
@@ -301,10 +301,14 @@ def trainings(which: str, out: str | Path, num_seeds: int, scale: float,
         runs[out / "e2" / "run"] = scratch_pair(
             "cv", max(1, round(E2_EPISODES * scale)), num_seeds, E2_TEST_EPISODES)
     if "e4" in names:
-        for name, run in _e4_scratch(num_seeds, scale, scratch_algos).items():
+        for name, run in e4_scratch_runs(num_seeds, scale, scratch_algos).items():
             runs[out / "e4" / name] = run
         for algo in transfer_algos:
             runs[out / f"curriculum-{algo}"] = scaled_curriculum(num_seeds, scale, algo)
+    if "e5" in names:  # E5's rows for E4's extra learners (its curricula train in E5 itself)
+        for name, run in e4_scratch_runs(num_seeds, scale, scratch_algos).items():
+            if name != "scratch":
+                runs[out / "e4" / name] = run
     return runs
 
 
@@ -322,7 +326,7 @@ def e1(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
 
 
 def e2(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
-    run_dir = _train_scratch(out / "run", scratch_pair(
+    run_dir = train_scratch(out / "run", scratch_pair(
         "cv", max(1, round(E2_EPISODES * scale)), num_seeds, E2_TEST_EPISODES,
         progress=progress))
     curves = curves_by_label(run_dir / "metrics.csv", "return")
@@ -376,9 +380,9 @@ def e4(out: Path, num_seeds: int, scale: float, progress: bool,
        transfer_algos: Sequence[str] = ("mn-ddpg", "td3"),
        scratch_algos: Sequence[str] = ()) -> list[Path]:
     episodes = max(1, round(E4_EPISODES * scale))
-    runs = _e4_scratch(num_seeds, scale, scratch_algos, progress)
+    runs = e4_scratch_runs(num_seeds, scale, scratch_algos, progress)
     keep_best = runs["scratch"].settings.keep_best
-    scratch_runs = {name: _train_scratch(out / name, run) for name, run in runs.items()}
+    scratch_runs = {name: train_scratch(out / name, run) for name, run in runs.items()}
     scratch = scratch_runs.pop("scratch")
     transfer_runs = {}
     pretrain = {}
@@ -465,14 +469,17 @@ def run_experiments(which: str, out: str | Path, num_seeds: int = 5, scale: floa
     written.
 
     ``transfer_algos``: the learners E4 runs through the whole curriculum; ``scratch_algos``:
-    those it trains from scratch besides DDPG and MN-DDPG (e.g. SAC, PPO).
+    those it trains from scratch besides DDPG and MN-DDPG (e.g. SAC, PPO), which E5 flies over
+    its grid too.
     """
     out = Path(out)
     names = PAPER_EXPERIMENTS if which == "all" else [which]
     written: list[Path] = []
     for name in names:
-        extra = ({"transfer_algos": tuple(transfer_algos), "scratch_algos": tuple(scratch_algos)}
-                 if name == "e4" else {})
+        extra: dict[str, Any] = ({"transfer_algos": tuple(transfer_algos)} if name == "e4"
+                                 else {})
+        if name in ("e4", "e5"):
+            extra["scratch_algos"] = tuple(scratch_algos)
         written += EXPERIMENTS[name](out / name, num_seeds, scale, progress, **extra)
     return written
 

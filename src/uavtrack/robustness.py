@@ -2,10 +2,13 @@
 
 Policies: the clean curriculum's final policy (``presets/curriculum.toml``), the robust policy
 (``presets/field.toml``: the target estimate, randomised disturbances), the same robust training
-on the raw measurements (no estimator), and pursuit guidance (§4.4) on the raw measurements and
-on the estimate. Conditions: the clean final task, one disturbance at a time at two levels, and
-the "field" set (§8.3). Every policy flies the same test episodes (seeds 1,000,000+) of every
-condition: ``num_seeds`` agents (pursuit: one) x ``FINAL_TEST_EPISODES``.
+on the raw measurements (no estimator), pursuit guidance (§4.4) on the raw measurements and
+on the estimate, and optionally (``scratch_algos``) E4's learners trained from scratch in the
+clean world (its ``e4/scratch-ALGO`` runs, e.g. SAC and PPO). Conditions: the clean final task,
+one disturbance at a time at two levels, and the "field" set (§8.3). Every policy flies the same
+test episodes (seeds 1,000,000+) of every condition: ``num_seeds`` agents (pursuit: one) x
+``FINAL_TEST_EPISODES``. :func:`fly_grid` flies any policy over the grid
+(``uavtrack evaluate POLICY --grid``).
 
 Writes ``table.csv`` / ``table.md`` (mean and 95% bootstrap CI across seeds, pursuit across
 episodes), ``heatmap.png`` (policy x condition: tracking ratio and collision rate) and
@@ -16,14 +19,14 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from uavtrack.agents.guidance import PursuitGuidance
-from uavtrack.config import conditions, world_config
+from uavtrack.config import TASKS, WorldConfig, conditions, world_config
 from uavtrack.evaluation import Policy, evaluate, test_seeds
 from uavtrack.io import atomic_write_json, atomic_write_text
 from uavtrack.plots import save_figure
@@ -59,8 +62,34 @@ CONDITIONS: dict[str, dict[str, Any]] = {
 }
 
 
-def _conditions() -> dict[str, dict[str, Any]]:
+def condition_grid() -> dict[str, dict[str, Any]]:
+    """E5's conditions by name: [world] fields on top of a policy's test world."""
     return {**CONDITIONS, "field": conditions("field")}
+
+
+GridRow = dict[str, dict[str, float]]
+"""One condition's result: metric -> {"mean", "ci_low", "ci_high"}."""
+
+
+def fly_grid(make: Callable[[WorldConfig], Policy], world: Mapping[str, Any], k: int,
+             seeds: list[int], grid: Mapping[str, Mapping[str, Any]] | None = None
+             ) -> Iterator[tuple[str, dict[str, np.ndarray]]]:
+    """The policy ``make(cfg)`` (``k`` agents) on the episodes ``seeds`` under every condition
+    of ``grid`` (default: :func:`condition_grid`), the condition's fields on top of ``world``
+    (WorldConfig fields): (condition, metric -> (k, episodes) values), one at a time."""
+    for name, fields in (condition_grid() if grid is None else grid).items():
+        cfg = world_config(**{**world, **fields})
+        yield name, evaluate(make(cfg), cfg, k, seeds).metrics
+
+
+def grid_row(metrics: Mapping[str, np.ndarray], agents: np.ndarray | None = None) -> GridRow:
+    """Mean and 95% bootstrap CI of each of METRICS across the agents (all, or the indices
+    ``agents``), one value per agent; a single agent's across its episodes."""
+    row = {}
+    for m in METRICS:
+        v = metrics[m] if agents is None else metrics[m][agents]
+        row[m] = _summary(v.mean(axis=1) if v.shape[0] > 1 else v[0])
+    return row
 
 
 def scaled_preset(name: str, num_seeds: int, scale: float,
@@ -74,8 +103,12 @@ def scaled_preset(name: str, num_seeds: int, scale: float,
     return dataclasses.replace(base, stages=stages)
 
 
-def _trained(out: Path, num_seeds: int, scale: float, progress: bool) -> dict[str, Path]:
-    """The three curricula E5 compares (trained unless finished): final-stage directories."""
+def _trained(out: Path, num_seeds: int, scale: float, progress: bool,
+             scratch_algos: Sequence[str] = ()) -> dict[str, Path]:
+    """The three curricula E5 compares and E4's runs from scratch of ``scratch_algos`` (each
+    trained unless finished): policy directories by label."""
+    from uavtrack.experiments import e4_scratch_runs, train_scratch
+
     runs = {"clean curriculum": ("curriculum", "curriculum-mn-ddpg", None),
             "robust (estimate)": ("field", "curriculum-field", None),
             "robust (raw)": ("field", "curriculum-field-raw", {"observation": "paper"})}
@@ -85,6 +118,10 @@ def _trained(out: Path, num_seeds: int, scale: float, progress: bool) -> dict[st
         directory = out.parent / folder
         run_curriculum(curriculum, directory, progress=progress)
         finals[label] = directory / curriculum.stages[-1].name
+    for name, run in e4_scratch_runs(num_seeds, scale, scratch_algos, progress).items():
+        if name != "scratch":  # the DDPG/MN-DDPG pair: the curriculum's row stands for them
+            finals[f"{run.learners[0].algo.upper()} (clean, from scratch)"] = train_scratch(
+                out.parent / "e4" / name, run)
     return finals
 
 
@@ -106,25 +143,22 @@ def _always(policy: Policy) -> Callable[[Any], Policy]:
     return make
 
 
-def e5(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
+def e5(out: Path, num_seeds: int, scale: float, progress: bool,
+       scratch_algos: Sequence[str] = ()) -> list[Path]:
     """Train what is missing, fly the grid, write the table, heatmap and JSON."""
     t0 = time.perf_counter()
-    finals = _trained(out, num_seeds, scale, progress)
+    finals = _trained(out, num_seeds, scale, progress, scratch_algos)
     t_train = time.perf_counter() - t0
     out.mkdir(parents=True, exist_ok=True)
     seeds = test_seeds(FINAL_TEST_EPISODES)
-    grid = _conditions()
-    results: dict[str, dict[str, dict[str, Any]]] = {}
+    grid = condition_grid()
+    results: dict[str, dict[str, GridRow]] = {}
     for label, (observation, make, k) in _policies(finals).items():
         results[label] = {}
-        for name, fields in grid.items():
-            cfg = world_config("obstacles", **fields, observation=observation)
-            metrics = evaluate(make(cfg), cfg, k, seeds).metrics
-            # Across seeds (one value per agent); pursuit has one agent: across episodes.
-            samples = {m: v.mean(axis=1) if k > 1 else v[0] for m, v in metrics.items()}
-            results[label][name] = {m: _summary(samples[m]) for m in METRICS}
+        world = {**TASKS["obstacles"], "observation": observation}
+        for name, metrics in fly_grid(make, world, k, seeds, grid):
+            r = results[label][name] = grid_row(metrics)
             if progress:
-                r = results[label][name]
                 print(f"[e5] {label:<20} {name:<14} tracking {r['tracking_ratio']['mean']:.3f}"
                       f" collisions {r['collided']['mean']:.3f}")
     wall = {"training_s": round(t_train, 1), "evaluation_s": round(time.perf_counter() - t0
@@ -145,7 +179,7 @@ def _summary(values: np.ndarray) -> dict[str, float]:
     return {"mean": float(values.mean()), "ci_low": low, "ci_high": high}
 
 
-def _tables(out: Path, results: dict[str, dict[str, dict[str, Any]]]) -> list[Path]:
+def _tables(out: Path, results: dict[str, dict[str, GridRow]]) -> list[Path]:
     rows = ["policy,condition," + ",".join(f"{m},{m}_ci_low,{m}_ci_high" for m in METRICS)]
     conditions_ = list(next(iter(results.values())))
     md = ["| policy | " + " | ".join(conditions_) + " |",
@@ -167,7 +201,7 @@ def _tables(out: Path, results: dict[str, dict[str, dict[str, Any]]]) -> list[Pa
     return [csv_path, md_path]
 
 
-def _heatmap(path: Path, results: dict[str, dict[str, dict[str, Any]]]) -> Path:
+def _heatmap(path: Path, results: dict[str, dict[str, GridRow]]) -> Path:
     from matplotlib.figure import Figure
 
     labels = list(results)
