@@ -402,8 +402,8 @@ def main(argv: list[str] | None = None) -> int:
     summary["command"] = " ".join(["python", "benchmarks/time_to_quality.py", *sys.argv[1:]])
     from uavtrack.io import atomic_write_json, atomic_write_text
 
-    atomic_write_json(args.out / "summary.json", summary)
     summary["jobs"] = {"run": len(todo), "finished_earlier": earlier}
+    atomic_write_json(args.out / "summary.json", summary)
     ran = f"{summary['wall_s']:.0f} s for {len(todo)} jobs" + (
         f", {earlier} finished earlier (their times: job_wall_s)" if earlier else "")
     text = markdown(summary, f"Time to quality ({summary['command']}; {ran})")

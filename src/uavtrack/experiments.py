@@ -270,7 +270,7 @@ def train_scratch(run_dir: Path, run: ScratchRun) -> Path:
 
 
 def e4_scratch_runs(num_seeds: int, scale: float, scratch_algos: Sequence[str],
-                progress: bool = False) -> dict[str, ScratchRun]:
+                    progress: bool = False) -> dict[str, ScratchRun]:
     """E4's runs from scratch by directory name: the DDPG/MN-DDPG pair, then one run per
     learner of ``scratch_algos``; they choose their policies as the curriculum's final stage
     does, with the same episode budget."""
