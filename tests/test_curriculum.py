@@ -103,6 +103,14 @@ def test_shipped_presets_parse():
     assert [s.keep_best for s in full.stages] == [None, None, True]
     quick = load_curriculum(preset_path("quick"), seeds=[7])
     assert [s.episodes for s in quick.stages] == [40, 40, 60] and quick.seeds == (7,)
+    # "flight" is "field" in a world that brakes and responds like the 3D fixed-wing
+    field, flight = (load_curriculum(preset_path(n)) for n in ("field", "flight"))
+    for a, b in zip(field.stages, flight.stages, strict=True):
+        assert (a.name, a.task, a.episodes, a.transfer) == (b.name, b.task, b.episodes, b.transfer)
+        changed = {k for k in {*a.world, *b.world} if a.world.get(k) != b.world.get(k)}
+        assert changed == {"brake_max", "randomize"} and b.world["brake_max"] == 1.5
+        assert b.world["randomize"] == {**a.world["randomize"],
+                                        "actuator_lag": {"low": 0.2, "high": 0.6}}
     with pytest.raises(CurriculumError, match="unknown preset 'slow'"):
         preset_path("slow")
     with pytest.raises(CurriculumError, match="does not exist"):

@@ -130,6 +130,28 @@ def test_actuator_lag_is_a_first_order_response():
         assert world.uav[0, 3] == pytest.approx(speed, rel=1e-12)
 
 
+def test_brake_max_limits_the_deceleration_only():
+    world = _world(1, brake_max=1.5, max_steps=30, uav_speed0=30.0)
+    for _ in range(4):  # full brake: -1.5 m/s^2, not -a_max = -5
+        world.step(np.array([[-1.0, 0.0]]))
+    assert world.uav[0, 3] == pytest.approx(30.0 - 4 * 1.5 * 0.1, rel=1e-12)
+    world.step(np.array([[1.0, 0.0]]))  # thrust is unchanged: +a_max
+    assert world.uav[0, 3] == pytest.approx(29.4 + 5.0 * 0.1, rel=1e-12)
+    # with a lag, the lag follows the deceleration the airframe can give
+    lagged = _world(1, brake_max=1.5, actuator_lag=0.2, max_steps=30, observation="estimated-imu")
+    lagged.step(np.array([[-1.0, 0.0]]))
+    alpha = 1.0 - math.exp(-0.1 / 0.2)
+    assert lagged.actuator[0, 0] == pytest.approx(-1.5 * alpha, rel=1e-12)
+    assert lagged.observation()[0, -2] == pytest.approx(-1.5 * alpha / 5.0, rel=1e-6)
+
+
+def test_brake_max_at_a_max_changes_nothing():
+    plain, same = _world(3, seed=4, **ALL_ON), _world(3, seed=4, brake_max=5.0, **ALL_ON)
+    for a, b in zip(_run(plain, 60, (-1.0, 0.5)), _run(same, 60, (-1.0, 0.5)), strict=True):
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
 def test_agile_target_changes_speed_within_bounds():
     world = _world(30, target_accel_max=2.0, target_speed_min=12.0, target_speed_max=28.0,
                    max_steps=400, num_obstacles=0)

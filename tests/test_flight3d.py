@@ -366,8 +366,17 @@ def test_e7_flies_every_policy_in_3d(tmp_path):
     assert main(["reproduce", "e7", "--seeds", "2", "--scale", "0.04", "--out", str(tmp_path),
                  "--no-progress"]) == 0
     record = read_json(tmp_path / "e7" / "e7.json")
-    assert record["order"] == ["2D policy, zero-shot", "pursuit guidance", "fine-tuned in 3D",
-                               "trained in 3D from scratch"]
+    assert record["order"] == ["2D policy, zero-shot", "pursuit guidance",
+                               "2D policy for the airframe, zero-shot", "fine-tuned in 3D",
+                               "trained in 3D from scratch",
+                               "2D policy for the airframe, fine-tuned in 3D"]
+    # the airframe's policy: the flight preset in 2D, fine-tuned on its own observation
+    airframe = read_json(tmp_path / "e7" / "fine-tuned-airframe" / "config.json")
+    assert airframe["init"].endswith("curriculum-flight/final")
+    assert airframe["world"]["observation"] == "estimated"
+    assert airframe["learners"][0]["noise"] == "gaussian"
+    flight_stage = read_json(tmp_path / "curriculum-flight" / "final" / "config.json")
+    assert flight_stage["world"]["brake_max"] == 1.5
     assert record["test_seeds"] == {"first": 1_000_000, "count": 2}
     run = tmp_path / "e7" / "fine-tuned"
     config = read_json(run / "config.json")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -9,8 +10,8 @@ import pytest
 import torch
 
 from uavtrack.agents import PARTS, ActorCritic, LearnerConfig
-from uavtrack.config import world_config
-from uavtrack.errors import TrainingError
+from uavtrack.config import conditions, world_config
+from uavtrack.errors import ConfigError, TrainingError
 from uavtrack.evaluation import (
     METRICS,
     TEST_SEED_OFFSET,
@@ -348,6 +349,29 @@ def test_keep_best_keeps_the_snapshot_with_the_best_validation_score(best_run):
     assert [a["seed"] for a in record["last_weights"]] == [0, 1]
     final = best_run.final.agent_means()
     assert [a["return"] for a in record["agents"]] == pytest.approx(final["return"].tolist())
+
+
+def test_keep_best_can_validate_under_a_condition_set(tmp_path):
+    """validation_conditions = "field": the kept snapshots are scored under the field
+    conditions, not in the run's own (here clean) world."""
+    s = settings(episodes=4, keep_best=True, validation_episodes=4,
+                 validation_conditions="field")
+    d = train(tmp_path / "run", NEAR, LEARNER, s).run_dir
+    kept = json.loads((d / "final_eval.json").read_text())["kept"]
+    field = dataclasses.replace(NEAR, **conditions("field"))
+    policy = load_policy(d / "policy.json")
+    under_field = evaluate(policy, field, 2, validation_seeds(4)).agent_means()
+    np.testing.assert_allclose(s.validation_score(under_field),
+                               [k["validation_score"] for k in kept], rtol=1e-12)
+    # the run's own world scores the same policy differently: the option made the difference
+    assert not np.allclose(s.validation_score(_validation_means(policy, 2, 4)),
+                           [k["validation_score"] for k in kept])
+    assert json.loads((d / "config.json").read_text())["train"]["validation_conditions"] == "field"
+
+
+def test_validation_conditions_must_be_a_shipped_condition_set():
+    with pytest.raises(ConfigError, match="validation_conditions.*'windy'"):
+        settings(validation_conditions="windy")
 
 
 def test_keep_best_snapshots_all_four_networks_together(best_run):

@@ -1,6 +1,8 @@
 """Experiment E7, sim-to-sim transfer (docs/model.md §9): the 2D curriculum's final policy in
 the 3D flight simulator, zero-shot and fine-tuned there, against pursuit guidance flown through
-the same autopilot and a policy trained in 3D from scratch with the same budget.
+the same autopilot and a policy trained in 3D from scratch with the same budget; and the 2D
+policy trained for the airframe (``presets/flight.toml``: the robust preset in a 2D world that
+brakes and responds like the fixed-wing), zero-shot and fine-tuned with little exploration.
 
 Every policy flies the same test episodes (seeds 1,000,000+) of the final task in 3D:
 ``num_seeds`` agents (pursuit: one) x ``TEST_EPISODES`` (the 2D experiments fly 200; a 3D
@@ -31,7 +33,8 @@ from uavtrack.io import atomic_write_json, atomic_write_text, read_json
 from uavtrack.plots import save_figure
 from uavtrack.policy import load_policy
 from uavtrack.robustness import _summary as _ci_summary
-from uavtrack.train.curriculum import stage_done
+from uavtrack.robustness import scaled_preset
+from uavtrack.train.curriculum import run_curriculum, stage_done
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.trainer import train
 
@@ -40,7 +43,12 @@ FINE_TUNE_EPISODES = 60
 EVAL_EPISODES = 5  # the periodic evaluation during 3D training (every 10,000 env steps)
 METRICS = ("success", "tracking_ratio", "collided", "lost", "return")
 FIGURE_SEED = 1_000_000
-COLORS = ("tab:blue", "tab:green", "tab:purple")  # the first: _draw_3d's UAV colour
+COLORS = ("tab:blue", "tab:green", "tab:orange", "tab:purple")  # the first: _draw_3d's UAV
+AIRFRAME = "2D policy for the airframe"
+LOW_NOISE = LearnerConfig(algo="mn-ddpg", noise="gaussian", gauss_sigma0_sq=0.01,
+                          gauss_delta=0.0, actor_lr=3e-5)
+"""Fine-tuning a policy that already flies the airframe: constant Gaussian noise of std 0.1, no
+OU noise, a third of the actor's learning rate (docs/results/e7/fine_tune_low_noise.toml)."""
 
 
 def e7(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
@@ -52,27 +60,39 @@ def e7(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
     t0 = time.perf_counter()
     curriculum, directory = _ensure_curriculum(out.parent, num_seeds, scale, progress)
     source = directory / curriculum.stages[-1].name
+    matched = scaled_preset("flight", num_seeds, scale)
+    run_curriculum(matched, out.parent / "curriculum-flight", progress=progress)
+    matched_source = out.parent / "curriculum-flight" / matched.stages[-1].name
     world = world_config("obstacles")
+    matched_world = world_config("obstacles",
+                                 observation=matched.stages[-1].world_config().observation)
     flight = FlightConfig()
     episodes = max(1, round(FINE_TUNE_EPISODES * scale))
     tests = max(1, round(TEST_EPISODES * scale))
-    runs = {"fine-tuned in 3D": out / "fine-tuned", "trained in 3D from scratch": out / "scratch"}
-    for label, run in runs.items():
-        _train_3d(run, world, flight, num_seeds, episodes, tests,
-                  max(1, round(EVAL_EPISODES * scale)),
-                  init=source if "fine" in label else None)
+    # label -> (run, the 2D policy it starts from, its world, its learner)
+    runs: dict[str, tuple[Path, Path | None, WorldConfig, LearnerConfig]] = {
+        "fine-tuned in 3D": (out / "fine-tuned", source, world, LearnerConfig(algo="mn-ddpg")),
+        "trained in 3D from scratch": (out / "scratch", None, world,
+                                       LearnerConfig(algo="mn-ddpg")),
+        f"{AIRFRAME}, fine-tuned in 3D": (out / "fine-tuned-airframe", matched_source,
+                                          matched_world, LOW_NOISE)}
+    for run, init, run_world, learner in runs.values():
+        _train_3d(run, run_world, learner, flight, num_seeds, episodes, tests,
+                  max(1, round(EVAL_EPISODES * scale)), init=init)
     t_train = time.perf_counter() - t0
     seeds = test_seeds(tests)
-    zero_shot = _loaded(source)
-    policies: dict[str, tuple[Callable[[WorldConfig], Policy], int]] = {
-        "2D policy, zero-shot": zero_shot, "pursuit guidance": (PursuitGuidance, 1)}
+    zero_shot, matched_zero_shot = _loaded(source), _loaded(matched_source)
+    policies: dict[str, tuple[Callable[[WorldConfig], Policy], int, WorldConfig]] = {
+        "2D policy, zero-shot": (*zero_shot, world),
+        "pursuit guidance": (PursuitGuidance, 1, world),
+        f"{AIRFRAME}, zero-shot": (*matched_zero_shot, matched_world)}
     results: dict[str, dict[str, dict[str, float]]] = {}
-    for label, (make, k) in policies.items():
-        metrics = evaluate_flight(make(world), world, k, seeds, flight).metrics
+    for label, (make, k, flown) in policies.items():
+        metrics = evaluate_flight(make(flown), flown, k, seeds, flight).metrics
         results[label] = _summaries(metrics, k)
         if progress:
             print(f"[e7] {label}: {_line(results[label])}")
-    for label, run in runs.items():  # their final evaluation: the same test seeds in 3D
+    for label, (run, *_) in runs.items():  # their final evaluation: the same test seeds in 3D
         rows = read_json(run / "final_eval.json")["agents"]
         results[label] = {m: _summary(np.array([float(r[m]) for r in rows])) for m in METRICS}
         if progress:
@@ -81,19 +101,24 @@ def e7(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
             "evaluation_s": round(time.perf_counter() - t0 - t_train, 1)}
     record = {"test_seeds": {"first": seeds[0], "count": tests}, "num_seeds": num_seeds,
               "scale": scale, "budget_episodes": episodes, "source": str(source),
+              "airframe_source": str(matched_source),
               "flight": dataclasses.asdict(flight), "results": results, "wall_time": wall,
-              "runs": {k: str(v) for k, v in runs.items()}, "order": list(results)}
+              "runs": {k: str(v[0]) for k, v in runs.items()}, "order": list(results)}
     written = [atomic_write_json(out / "e7.json", record)]
     written += _tables(out, results, tests, episodes)
-    written.append(trajectory_figure(out / "trajectory.png", {
-        "2D policy, zero-shot": zero_shot[0](world),
-        "fine-tuned in 3D": _loaded(runs["fine-tuned in 3D"])[0](world),
-        "pursuit guidance": PursuitGuidance(world)}, world, flight))
+    figure: dict[str, tuple[Policy, WorldConfig]] = {
+        "2D policy, zero-shot": (zero_shot[0](world), world),
+        "fine-tuned in 3D": (_loaded(runs["fine-tuned in 3D"][0])[0](world), world),
+        f"{AIRFRAME}, fine-tuned": (
+            _loaded(runs[f"{AIRFRAME}, fine-tuned in 3D"][0])[0](matched_world), matched_world),
+        "pursuit guidance": (PursuitGuidance(world), world)}
+    written.append(trajectory_figure(out / "trajectory.png", figure, flight))
     return written
 
 
-def _train_3d(run: Path, world: WorldConfig, flight: Any, num_seeds: int, episodes: int,
-              tests: int, eval_episodes: int, init: Path | None) -> None:
+def _train_3d(run: Path, world: WorldConfig, learner: LearnerConfig, flight: Any,
+              num_seeds: int, episodes: int, tests: int, eval_episodes: int,
+              init: Path | None) -> None:
     """A 3D training run (trained unless finished; resumed from a checkpoint if there is one)."""
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
@@ -106,7 +131,7 @@ def _train_3d(run: Path, world: WorldConfig, flight: Any, num_seeds: int, episod
     latest = ckpt.latest_good_checkpoint(run / "checkpoints", "ckpt-*")
     start = None if init is None or latest is not None else ckpt.load_checkpoint(
         resolve_policy_path(init))
-    train(run, world, LearnerConfig(algo="mn-ddpg"), settings, init=start, resume_from=latest,
+    train(run, world, learner, settings, init=start, resume_from=latest,
           extra_config={"task": "obstacles", "init": None if init is None else str(init),
                         "flight3d": dataclasses.asdict(flight)})
 
@@ -176,15 +201,17 @@ def fly_episode(policy: Policy, world: WorldConfig, flight: Any, seed: int
             "collided": np.array(bool(rows[-1]["collided"]))}
 
 
-def trajectory_figure(path: Path, policies: dict[str, Policy], world: WorldConfig,
+def trajectory_figure(path: Path, policies: dict[str, tuple[Policy, WorldConfig]],
                       flight: Any, seed: int = FIGURE_SEED) -> Path:
-    """Test seed ``seed`` in 3D for each policy: the flown tracks above the target's ground
-    track among the cylinders, and distance, speed and altitude against time."""
+    """Test seed ``seed`` in 3D for each (policy, its world: the observation it flies on):
+    the flown tracks above the target's ground track among the cylinders, and distance, speed
+    and altitude against time."""
     from matplotlib.figure import Figure
 
     from uavtrack.env.flight3d import _draw_3d
 
-    flights = {label: fly_episode(p, world, flight, seed) for label, p in policies.items()}
+    flights = {label: fly_episode(p, w, flight, seed) for label, (p, w) in policies.items()}
+    world = next(iter(policies.values()))[1]  # the task's fields are the same in each
     fig = Figure(figsize=(14, 8), dpi=90)
     grid = fig.add_gridspec(3, 2, width_ratios=(1.3, 1.0))
     ax3d = fig.add_subplot(grid[:, 0], projection="3d")

@@ -220,12 +220,14 @@ class TrackingWorld:
         k = np.minimum(self.steps, cfg.max_steps)  # this step's row of the noise
 
         response_accel, response_yaw = accel, yaw_rate
+        if cfg.brake_max > 0:  # an airframe that slows by drag alone brakes less than it pushes
+            response_accel = np.maximum(accel, -cfg.brake_max)
         if self.lagged:  # the airframe follows its commands with a first-order lag
-            self.actuator = dist.first_order_lag(self.actuator, np.stack([accel, yaw_rate], 1),
-                                                 self.lag_alpha[:, None])
+            self.actuator = dist.first_order_lag(
+                self.actuator, np.stack([response_accel, yaw_rate], 1), self.lag_alpha[:, None])
             response_accel, response_yaw = self.actuator[:, 0], self.actuator[:, 1]
         elif self.imu:
-            self.actuator[:, 0], self.actuator[:, 1] = accel, yaw_rate
+            self.actuator[:, 0], self.actuator[:, 1] = response_accel, yaw_rate
         wind = self.wind
         if self.gusty:
             self.gust = self.gust_phi * self.gust + self.gust_drive[self._rows, k]

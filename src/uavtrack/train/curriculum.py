@@ -29,7 +29,7 @@ from uavtrack.train.settings import TrainSettings, check_device
 from uavtrack.train.trainer import TrainResult, train
 from uavtrack.train.transfer import KEEPABLE, stage_sources
 
-PRESETS = ("curriculum", "quick", "field")
+PRESETS = ("curriculum", "quick", "field", "flight")
 _STAGE_KEYS = {"name", "task", "episodes", "algo", "init_from", "transfer", "keep", "keep_best",
                "learner", "world"}
 _TOP_KEYS = {"seeds", "algo", "eval_episodes", "learner", "world", "train", "stage"}

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uavtrack.config import CONDITIONS
 from uavtrack.errors import ConfigError
 
 
@@ -38,6 +39,10 @@ class TrainSettings:
     max_validation_collisions: float = 0.015
     """Collision rate on the validation episodes above which a snapshot is not kept while one
     below it exists. [R] (tuned, see docs/results, "Tuning for the quality target")"""
+    validation_conditions: str | None = None
+    """keep_best: a shipped condition set (e.g. "field") the validation episodes fly under,
+    in place of the run's own world and its randomisation: snapshots are then chosen for the
+    conditions the policy is meant for. None: the run's world."""
     checkpoint_interval: int = 20_000
     """Environment steps between resumable checkpoints."""
     keep_checkpoints: int = 2
@@ -83,6 +88,10 @@ class TrainSettings:
         if isinstance(c, bool) or not isinstance(c, int | float) or not 0 <= c <= 1:
             raise ConfigError(f"TrainSettings.max_validation_collisions must be a fraction in "
                              f"[0, 1], got {c!r}")
+        v = self.validation_conditions
+        if v is not None and (not isinstance(v, str) or v not in CONDITIONS):
+            raise ConfigError(f"TrainSettings.validation_conditions must be one of "
+                              f"{list(CONDITIONS)}, got {v!r}")
         if self.labels and len(self.labels) != len(self.seeds):
             raise ConfigError(f"TrainSettings.labels needs one label per seed, got {self.labels}")
 

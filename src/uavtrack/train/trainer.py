@@ -46,7 +46,7 @@ from uavtrack.agents.state import (
     learner_state,
     load_learner_state,
 )
-from uavtrack.config import WorldConfig
+from uavtrack.config import WorldConfig, conditions
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
 from uavtrack.env.world import TrackingWorld
 from uavtrack.errors import CheckpointError, ConfigError, TrainingError
@@ -172,14 +172,22 @@ class Trainer:
         flight = self.flight
         return lambda cfg, n: FlightWorld(cfg, n, flight)
 
-    def _fly(self, seeds: list[int]) -> EvalResult:
-        """The current policy on these test or validation seeds, in the run's world."""
+    def _fly(self, seeds: list[int], world: WorldConfig | None = None) -> EvalResult:
+        """The current policy on these test or validation seeds, in ``world`` (default: the
+        run's world)."""
+        world = self.world_cfg if world is None else world
         if self.flight is None:
-            return evaluate(self.learner.policy_numpy, self.world_cfg, self.k, seeds)
+            return evaluate(self.learner.policy_numpy, world, self.k, seeds)
         from uavtrack.env.flight3d import evaluate_flight
 
-        return evaluate_flight(self.learner.policy_numpy, self.world_cfg, self.k, seeds,
-                               self.flight)
+        return evaluate_flight(self.learner.policy_numpy, world, self.k, seeds, self.flight)
+
+    def _validation_world(self) -> WorldConfig:
+        """keep_best's world: the run's, or its task under ``validation_conditions``."""
+        name = self.settings.validation_conditions
+        if name is None:
+            return self.world_cfg
+        return dataclasses.replace(self.world_cfg, randomize={}, **conditions(name))
 
     # ------------------------------------------------------------------ public
     def start(self) -> None:
@@ -350,7 +358,8 @@ class Trainer:
 
     def _validate(self) -> None:
         """keep_best: snapshot every agent whose validation score beats its best so far."""
-        result = self._fly(validation_seeds(self.settings.validation_episodes))
+        result = self._fly(validation_seeds(self.settings.validation_episodes),
+                           self._validation_world())
         means = result.agent_means()
         score = self.settings.validation_score(means)
         best = self.best
