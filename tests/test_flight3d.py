@@ -245,6 +245,21 @@ def test_deterministic_under_a_seed():
     b.close()
 
 
+@needs_flight
+def test_brake_max_is_the_2d_stand_in_and_leaves_the_airframe_alone():
+    """A policy trained with brake_max flies the 3D airframe as it brakes by itself."""
+    from uavtrack.env.flight3d import Flight3DEnv
+
+    def episode(env):
+        env.reset(seed=5)
+        return np.array([env.step(np.array([-1.0, 0.3]))[4]["uav"] for _ in range(15)])
+
+    plain, limited = Flight3DEnv(), Flight3DEnv(brake_max=1.5)
+    np.testing.assert_array_equal(episode(plain), episode(limited))
+    plain.close()
+    limited.close()
+
+
 # ----------------------------------------------------------------------- Gymnasium, info
 @needs_flight
 def test_gymnasium_checker_render_and_info():

@@ -43,7 +43,7 @@ FINE_TUNE_EPISODES = 60
 EVAL_EPISODES = 5  # the periodic evaluation during 3D training (every 10,000 env steps)
 METRICS = ("success", "tracking_ratio", "collided", "lost", "return")
 FIGURE_SEED = 1_000_000
-COLORS = ("tab:blue", "tab:green", "tab:orange", "tab:purple")  # the first: _draw_3d's UAV
+COLORS = ("tab:blue", "tab:green", "tab:brown", "tab:purple")  # first: _draw_3d's UAV
 AIRFRAME = "2D policy for the airframe"
 LOW_NOISE = LearnerConfig(algo="mn-ddpg", noise="gaussian", gauss_sigma0_sq=0.01,
                           gauss_delta=0.0, actor_lr=3e-5)

@@ -143,7 +143,9 @@ class FlightWorld(TrackingWorld):
         require_flight()
         self.flight = flight or FlightConfig()  # before super(): the observation bound uses it
         self.substeps = self.flight.substeps(cfg.dt)
-        super().__init__(cfg, num_worlds)
+        # brake_max stands in for this airframe's drag braking in 2D; here the airframe brakes
+        # as it does, so a policy trained with it flies the same 3D world as any other.
+        super().__init__(dataclasses.replace(cfg, brake_max=0.0), num_worlds)
         n = num_worlds
         self.aviaries: list[Any] = [None] * n
         self.pilots = [Autopilot(1.0 / self.flight.control_hz, self.flight.gains)

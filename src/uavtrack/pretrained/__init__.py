@@ -2,7 +2,9 @@
 
 - ``final``: the shipped curriculum's final policy (``uavtrack curriculum``), clean world;
 - ``field``: the robust policy (``uavtrack curriculum --preset field``), trained on the target
-  estimate under randomised disturbances (docs/model.md §8).
+  estimate under randomised disturbances (docs/model.md §8);
+- ``flight``: the policy for the 3D fixed-wing (``uavtrack curriculum --preset flight``): the
+  robust preset in a 2D world that brakes and responds like the airframe (docs/model.md §9).
 
 Each is the actors of all five seeds of its run (``policy.json`` + ``policy.safetensors``, a
 uavtrack policy checkpoint holding the ``actor`` part) with ``provenance.json``: the command,
@@ -26,10 +28,11 @@ from typing import Any
 
 from uavtrack.errors import CheckpointError, UsageError
 
-NAMES = ("final", "field")
+NAMES = ("final", "field", "flight")
 PREFIX = "pretrained:"
 SOURCES = {"final": "uavtrack curriculum --out runs/curriculum --threads 1",
-           "field": "uavtrack curriculum --preset field --out runs/curriculum-field --threads 1"}
+           "field": "uavtrack curriculum --preset field --out runs/curriculum-field --threads 1",
+           "flight": "uavtrack curriculum --preset flight --out runs/curriculum-flight --threads 1"}
 """The commands that trained the shipped policies (then ``python -m uavtrack.pretrained``)."""
 
 
