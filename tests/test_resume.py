@@ -114,13 +114,17 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(reference, tmp_path: Path)
     out = tmp_path / "interrupted"
     proc = _cli(*_train_args(out, config, 200))
     _wait_for_checkpoints(out, 1, proc)
-    before = {p.name for p in (out / "checkpoints").glob("ckpt-*.json")}
+    # (name, write time): a Ctrl-C that lands in the step of a periodic checkpoint rewrites
+    # that checkpoint under the same name (on a busy machine it does)
+    def written() -> set[tuple[str, int]]:
+        return {(p.name, p.stat().st_mtime_ns) for p in (out / "checkpoints").glob("ckpt-*.json")}
+
+    before = written()
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
     assert "interrupted" in err and "Traceback" not in err
-    after = {p.name for p in (out / "checkpoints").glob("ckpt-*.json")}
-    assert after - before, "Ctrl-C did not write a fresh checkpoint"
+    assert written() - before, "Ctrl-C did not write a fresh checkpoint"
 
 
 def test_resume_of_a_directory_without_checkpoints_is_a_clear_error(tmp_path: Path) -> None:
