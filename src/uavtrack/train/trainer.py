@@ -123,6 +123,9 @@ class Trainer:
             raise ConfigError(f"got {len(self.cfgs)} learner configs for {k} seeds")
         self.run_dir = Path(run_dir)
         self.world_cfg = world
+        name = settings.validation_conditions  # keep_best's world: the run's, or its task there
+        self.validation_cfg = world if name is None else dataclasses.replace(
+            world, randomize={}, **conditions(name))
         self.settings = settings
         self.k = k
         self.labels = list(settings.labels) or [c.algo for c in self.cfgs]
@@ -181,13 +184,6 @@ class Trainer:
         from uavtrack.env.flight3d import evaluate_flight
 
         return evaluate_flight(self.learner.policy_numpy, world, self.k, seeds, self.flight)
-
-    def _validation_world(self) -> WorldConfig:
-        """keep_best's world: the run's, or its task under ``validation_conditions``."""
-        name = self.settings.validation_conditions
-        if name is None:
-            return self.world_cfg
-        return dataclasses.replace(self.world_cfg, randomize={}, **conditions(name))
 
     # ------------------------------------------------------------------ public
     def start(self) -> None:
@@ -359,7 +355,7 @@ class Trainer:
     def _validate(self) -> None:
         """keep_best: snapshot every agent whose validation score beats its best so far."""
         result = self._fly(validation_seeds(self.settings.validation_episodes),
-                           self._validation_world())
+                           self.validation_cfg)
         means = result.agent_means()
         score = self.settings.validation_score(means)
         best = self.best
