@@ -103,12 +103,20 @@ def test_shipped_presets_parse():
     assert [s.keep_best for s in full.stages] == [None, None, True]
     quick = load_curriculum(preset_path("quick"), seeds=[7])
     assert [s.episodes for s in quick.stages] == [40, 40, 60] and quick.seeds == (7,)
-    # "flight" is "field" in a world that brakes and responds like the 3D fixed-wing
-    field, flight = (load_curriculum(preset_path(n)) for n in ("field", "flight"))
+    # the robust preset: the curriculum's stages, a longer final stage at halved learning rates,
+    # its snapshot chosen under the field conditions
+    field = load_curriculum(preset_path("field"))
+    assert [(s.name, s.task, s.episodes) for s in field.stages] == [
+        ("N1", "cv", 300), ("N2", "maneuver", 300), ("final", "obstacles", 1200)]
+    assert field.stages[-1].learner == {"actor_lr": 5e-5, "critic_lr": 5e-4}
+    assert field.train["validation_conditions"] == "field"
+    assert all(s.world["observation"] == "estimated-imu" for s in field.stages)
+    # "flight": the earlier robust preset in a world that brakes and responds like the 3D
+    # fixed-wing; the same disturbance ranges but a longer lag
+    flight = load_curriculum(preset_path("flight"))
     for a, b in zip(field.stages, flight.stages, strict=True):
-        assert (a.name, a.task, a.episodes, a.transfer) == (b.name, b.task, b.episodes, b.transfer)
-        changed = {k for k in {*a.world, *b.world} if a.world.get(k) != b.world.get(k)}
-        assert changed == {"brake_max", "randomize"} and b.world["brake_max"] == 1.5
+        assert (a.name, a.task, a.transfer) == (b.name, b.task, b.transfer)
+        assert b.world["brake_max"] == 1.5 and b.world["observation"] == "estimated"
         assert b.world["randomize"] == {**a.world["randomize"],
                                         "actuator_lag": {"low": 0.2, "high": 0.6}}
     with pytest.raises(CurriculumError, match="unknown preset 'slow'"):

@@ -38,6 +38,7 @@ def test_ship_writes_the_actors_and_their_provenance(run, tmp_path):
     assert state.meta["parts"] == ["actor"] and state.meta["num_agents"] == 2
     record = json.loads((folder / "provenance.json").read_text())
     assert record["name"] == "field" and record["command"].startswith("uavtrack curriculum")
+    assert record["curriculum_file"] is None  # a run of `train`, not of a curriculum
     final = json.loads((run.run_dir / "final_eval.json").read_text())
     assert record["test"]["agents"] == final["agents"]
     obs = np.random.default_rng(0).uniform(-1, 1, (2, 7, 12)).astype(np.float32)

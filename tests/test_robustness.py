@@ -49,7 +49,7 @@ def test_e5_flies_every_policy_on_every_condition(tmp_path, monkeypatch):
     # the robust runs differ only in what they observe
     raw = json.loads((tmp_path / "curriculum-field-raw" / "final" / "config.json").read_text())
     est = json.loads((tmp_path / "curriculum-field" / "final" / "config.json").read_text())
-    assert raw["world"]["observation"] == "paper" and est["world"]["observation"] == "estimated"
+    assert raw["world"]["observation"] == "paper" and est["world"]["observation"] == "estimated-imu"
     assert raw["world"]["randomize"] == est["world"]["randomize"] != {}
     assert np.isfinite(record["wall_time"]["evaluation_s"])
     # With E4's PPO from scratch: one more row, trained into e4/scratch-ppo; the rest unchanged.

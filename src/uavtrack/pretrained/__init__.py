@@ -79,10 +79,13 @@ def ship(name: str, run_dir: str | Path, into: Path | None = None) -> Path:
     meta = {**state.meta, "parts": ["actor"]}
     ckpt.save_checkpoint(target / "policy", actor, meta)
     final_eval = read_json(stem.parent / "final_eval.json", CheckpointError)
+    curriculum = Path(run_dir) / "curriculum.json"  # the file the run was trained from
     record = {
         "name": name,
         "command": SOURCES.get(name),
         "run": str(Path(run_dir)),
+        "curriculum_file": (read_json(curriculum, CheckpointError).get("file")
+                            if curriculum.is_file() else None),
         "stage_dir": str(stem.parent),
         "commit": _commit(),
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
