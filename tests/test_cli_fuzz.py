@@ -133,6 +133,7 @@ WORLD_VALUES: dict[str, list[Any]] = {
     "wind_speed": [0.0, 5.0, -1.0, math.nan, 1e12],
     "miss_probability": [0.0, 0.5, 1.0, -0.1],
     "brake_max": [0.0, 1.5, -1.0, math.nan],
+    "collision_margin": [0.0, 0.8, -0.5, math.inf],
     "randomize": [{}, {"wind_speed": [0.0, 5.0]}, {"wind_speed": [5.0, 0.0]},
                   {"max_steps": [1, 2]}, {"bogus": 1}, {"wind_speed": "x"},
                   {"gnss_noise": [0.0, 1e12]}, {"beam_dropout": [0.0, 2.0]}, "oops", 3],

@@ -246,16 +246,18 @@ def test_deterministic_under_a_seed():
 
 
 @needs_flight
-def test_brake_max_is_the_2d_stand_in_and_leaves_the_airframe_alone():
-    """A policy trained with brake_max flies the 3D airframe as it brakes by itself."""
+def test_2d_stand_ins_leave_the_airframe_alone():
+    """A policy trained with brake_max and collision_margin flies the 3D airframe as it brakes
+    and touches by itself."""
     from uavtrack.env.flight3d import Flight3DEnv
 
     def episode(env):
         env.reset(seed=5)
         return np.array([env.step(np.array([-1.0, 0.3]))[4]["uav"] for _ in range(15)])
 
-    plain, limited = Flight3DEnv(), Flight3DEnv(brake_max=1.5)
+    plain, limited = Flight3DEnv(), Flight3DEnv(brake_max=1.5, collision_margin=0.8)
     np.testing.assert_array_equal(episode(plain), episode(limited))
+    assert limited.unwrapped.world.cfg.collision_margin == 0.0
     plain.close()
     limited.close()
 

@@ -147,6 +147,21 @@ def test_collision_is_strictly_inside():
     assert not collided(np.zeros((2, 2)), np.zeros((2, 0, 3))).any()
 
 
+def test_collision_margin_widens_every_obstacle_by_it():
+    # a centre 5 m from an edge: clear of it with no margin or 4.9 m, touching with 5.1 m
+    obstacles = np.array([[[10.0, 0.0, 5.0], [0.0, 30.0, 2.0]]])
+    pos = np.array([[0.0, 0.0]])
+    assert [collided(pos, obstacles, m)[0] for m in (0.0, 4.9, 5.1)] == [False, False, True]
+    env = UAVTrackingEnv(task="obstacles", collision_margin=0.8)
+    env.reset(seed=3)
+    world = env.unwrapped.world
+    x, y, heading = world.uav[0, :3]
+    world.obstacles[0, 0] = [x + 10.5 * math.cos(heading), y + 10.5 * math.sin(heading), 10.0]
+    readings, hit = world._range_and_collision(slice(None))
+    assert hit[0]  # 0.5 m from the edge: inside the 0.8 m margin
+    assert readings[0, FRONT] == pytest.approx(0.5, abs=1e-9)  # beams: from the centre
+
+
 # ------------------------------------------------------------------------ obstacle placement
 def _target_path(env, steps):
     """The target's states for ``steps`` steps (it ignores the UAV; the raw env keeps going)."""

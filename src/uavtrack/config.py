@@ -170,6 +170,10 @@ class WorldConfig:
     brake_max: float = 0.0
     """Largest deceleration the airframe responds with [m/s^2] (a fixed-wing slows by drag:
     about 1.2-1.7 in the 3D world, docs/model.md §9); 0: a_max, as it accelerates."""
+    collision_margin: float = 0.0
+    """Clearance [m] the UAV's centre must keep from an obstacle's edge: a collision when it is
+    nearer a centre than the radius plus this (a half wing span, or a margin to train with);
+    0: the UAV is a point. The range readings still measure from the centre."""
     target_accel_max: float = 0.0
     """Agile targets: each CV/CT segment of the random target also accelerates at a rate
     uniform in +-this [m/s^2], its speed kept in [target_speed_min, target_speed_max]."""
@@ -280,7 +284,8 @@ overflows; every real value is far below."""
 _NON_NEGATIVE = ("v_min", "target_omega_max", "obstacle_radius_min", "obstacle_gap",
                  "obstacle_lateral", "obstacle_along_min", "xi1", "xi2", "wind_speed",
                  "distance_noise", "bearing_noise", "gust_intensity", "gnss_noise",
-                 "gnss_bias", "beam_noise", "actuator_lag", "brake_max", "target_accel_max",
+                 "gnss_bias", "beam_noise", "actuator_lag", "brake_max", "collision_margin",
+                 "target_accel_max",
                  "uav_heading_spread_deg",
                  "target_bearing_spread_deg", "target_heading_spread_deg", "num_obstacles")
 

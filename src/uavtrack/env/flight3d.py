@@ -143,9 +143,11 @@ class FlightWorld(TrackingWorld):
         require_flight()
         self.flight = flight or FlightConfig()  # before super(): the observation bound uses it
         self.substeps = self.flight.substeps(cfg.dt)
-        # brake_max stands in for this airframe's drag braking in 2D; here the airframe brakes
-        # as it does, so a policy trained with it flies the same 3D world as any other.
-        super().__init__(dataclasses.replace(cfg, brake_max=0.0), num_worlds)
+        # brake_max and collision_margin stand in for this airframe's drag braking and wing span
+        # in 2D; here the airframe brakes and touches as it does, so a policy trained with them
+        # flies the same 3D world as any other.
+        super().__init__(dataclasses.replace(cfg, brake_max=0.0, collision_margin=0.0),
+                         num_worlds)
         n = num_worlds
         self.aviaries: list[Any] = [None] * n
         self.pilots = [Autopilot(1.0 / self.flight.control_hz, self.flight.gains)

@@ -52,12 +52,14 @@ def range_readings(
     return readings
 
 
-def collided(position: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
-    """True where the UAV is nearer an obstacle centre than its radius. Shapes (N, 2), (N, M, 3)."""
+def collided(position: np.ndarray, obstacles: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """True where the UAV is nearer an obstacle centre than its radius plus ``margin``. Shapes
+    (N, 2), (N, M, 3)."""
     if obstacles.shape[1] == 0:
         return np.zeros(position.shape[0], dtype=bool)
     d2 = (obstacles[:, :, 0] - position[:, 0:1]) ** 2 + (obstacles[:, :, 1] - position[:, 1:2]) ** 2
-    return (d2 < obstacles[:, :, 2] ** 2).any(axis=1)
+    reach = obstacles[:, :, 2] + margin if margin else obstacles[:, :, 2]
+    return (d2 < reach ** 2).any(axis=1)
 
 
 def place_obstacles(

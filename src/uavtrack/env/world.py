@@ -280,7 +280,7 @@ class TrackingWorld:
         uav = self.uav[idx]
         return (range_readings(uav[:, :2], uav[:, HEADING], self.obstacles[idx], self.angles,
                                self.cfg.sensor_range),
-                collided(uav[:, :2], self.obstacles[idx]))
+                collided(uav[:, :2], self.obstacles[idx], self.cfg.collision_margin))
 
     def _measure(self, rows: np.ndarray) -> None:
         """The UAV's measurements in ``rows``: target range and bearing (noisy, held through
