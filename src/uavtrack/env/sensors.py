@@ -58,8 +58,7 @@ def collided(position: np.ndarray, obstacles: np.ndarray, margin: float = 0.0) -
     if obstacles.shape[1] == 0:
         return np.zeros(position.shape[0], dtype=bool)
     d2 = (obstacles[:, :, 0] - position[:, 0:1]) ** 2 + (obstacles[:, :, 1] - position[:, 1:2]) ** 2
-    reach = obstacles[:, :, 2] + margin if margin else obstacles[:, :, 2]
-    return (d2 < reach ** 2).any(axis=1)
+    return (d2 < (obstacles[:, :, 2] + margin) ** 2).any(axis=1)  # r + 0.0 is r, bit for bit
 
 
 def place_obstacles(
