@@ -369,6 +369,23 @@ def test_keep_best_can_validate_under_a_condition_set(tmp_path):
     assert json.loads((d / "config.json").read_text())["train"]["validation_conditions"] == "field"
 
 
+def test_validation_under_a_condition_set_judges_contact_not_the_training_margin(tmp_path):
+    """A collision margin is a device to train with: snapshots validated under "field" are
+    judged by what they touch."""
+    near_obstacles = world_config("obstacles", max_steps=60, obstacle_along_min=30.0,
+                                  obstacle_along_max=80.0, collision_margin=15.0)
+    s = settings(episodes=2, keep_best=True, validation_episodes=6,
+                 validation_conditions="field")
+    d = train(tmp_path / "run", near_obstacles, LEARNER, s).run_dir
+    kept = [k["validation_score"] for k in json.loads((d / "final_eval.json").read_text())["kept"]]
+    policy = load_policy(d / "policy.json")
+    field = dataclasses.replace(near_obstacles, **conditions("field"))
+    contact, margin = (evaluate(policy, dataclasses.replace(field, collision_margin=m), 2,
+                                validation_seeds(6)).agent_means() for m in (0.0, 15.0))
+    np.testing.assert_allclose(s.validation_score(contact), kept, rtol=1e-12)
+    assert np.all(margin["collided"] > contact["collided"])  # the margin would have counted more
+
+
 def test_validation_conditions_must_be_a_shipped_condition_set():
     with pytest.raises(ConfigError, match="validation_conditions.*'windy'"):
         settings(validation_conditions="windy")

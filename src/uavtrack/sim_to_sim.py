@@ -2,7 +2,8 @@
 the 3D flight simulator, zero-shot and fine-tuned there, against pursuit guidance flown through
 the same autopilot and a policy trained in 3D from scratch with the same budget; and the 2D
 policy trained for the airframe (``presets/flight.toml``: the robust preset in a 2D world that
-brakes and responds like the fixed-wing), zero-shot and fine-tuned with little exploration.
+brakes, responds and touches like the fixed-wing), zero-shot and fine-tuned with little
+exploration.
 
 Every policy flies the same test episodes (seeds 1,000,000+) of the final task in 3D:
 ``num_seeds`` agents (pursuit: one) x ``TEST_EPISODES`` (the 2D experiments fly 200; a 3D

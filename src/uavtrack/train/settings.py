@@ -42,7 +42,8 @@ class TrainSettings:
     validation_conditions: str | None = None
     """keep_best: a shipped condition set (e.g. "field") the validation episodes fly under,
     in place of the run's own world and its randomisation: snapshots are then chosen for the
-    conditions the policy is meant for. None: the run's world."""
+    conditions the policy is meant for, and a collision is contact (no ``collision_margin``).
+    None: the run's world."""
     checkpoint_interval: int = 20_000
     """Environment steps between resumable checkpoints."""
     keep_checkpoints: int = 2

@@ -123,9 +123,11 @@ class Trainer:
             raise ConfigError(f"got {len(self.cfgs)} learner configs for {k} seeds")
         self.run_dir = Path(run_dir)
         self.world_cfg = world
-        name = settings.validation_conditions  # keep_best's world: the run's, or its task there
+        # keep_best's world: the run's own, or the named conditions, where a snapshot is
+        # judged by what it touches (a collision margin is a device to train with)
+        name = settings.validation_conditions
         self.validation_cfg = world if name is None else dataclasses.replace(
-            world, randomize={}, **conditions(name))
+            world, randomize={}, collision_margin=0.0, **conditions(name))
         self.settings = settings
         self.k = k
         self.labels = list(settings.labels) or [c.algo for c in self.cfgs]
