@@ -118,9 +118,10 @@ def test_plot_writes_pngs(cli_run, capsys):
 
 
 def test_export_writes_a_numpy_actor(cli_run, capsys, tmp_path):
-    assert main(["export", str(cli_run[0]), "--agent", "1", "--out", str(tmp_path / "a")]) == 0
+    out = tmp_path / "deploy" / "a"  # a folder that does not exist yet
+    assert main(["export", str(cli_run[0]), "--agent", "1", "--out", str(out)]) == 0
     assert "NumpyActor.load" in capsys.readouterr().out
-    actor = NumpyActor.load(tmp_path / "a.json")
+    actor = NumpyActor.load(out.with_suffix(".json"))
     assert actor.card["source"]["seed"] == 1
     assert actor([[0.0] * 12]).shape == (1, 2)
 

@@ -222,6 +222,7 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
     if format not in EXPORT_FORMATS:
         raise UsageError(f"format must be one of {list(EXPORT_FORMATS)}, got {format!r}")
     out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)  # --out deployment/actor: the folder too
     layers = actor_layers(policy, agent)
     card = _card(policy, agent)
     if format == "onnx":
