@@ -262,6 +262,33 @@ def test_2d_stand_ins_leave_the_airframe_alone():
     limited.close()
 
 
+@needs_flight
+def test_the_imu_observation_reads_the_airframe_not_the_command():
+    """observation "estimated-imu" in 3D: the last two values are the airframe's change of
+    airspeed and heading over the step (an IMU-aided filter's reading), which lags the command;
+    in 2D without lag they would be the command itself."""
+    from uavtrack.env.flight3d import Flight3DEnv
+
+    env = Flight3DEnv(task="maneuver", observation="estimated-imu", detection_range=1e4)
+    obs, info = env.reset(seed=3)
+    np.testing.assert_array_equal(obs[-2:], [0.0, 0.0])
+    cfg, command = env.unwrapped.world.cfg, np.array([0.6, -0.8])
+    rows = [info["uav"]]
+    for _ in range(12):
+        obs, _, _, _, info = env.step(command)
+        rows.append(info["uav"])
+        before, after = rows[-2], rows[-1]
+        accel = (after[3] - before[3]) / cfg.dt
+        yaw_rate = np.angle(np.exp(1j * (after[2] - before[2]))) / cfg.dt
+        np.testing.assert_allclose(obs[-2:], np.clip([accel / cfg.a_max,
+                                                      yaw_rate / cfg.omega_max], -1, 1),
+                                   atol=1e-6)
+    env.close()
+    assert abs(obs[-1] - command[1]) < 0.2  # settled in the commanded turn after 1.2 s ...
+    first = np.angle(np.exp(1j * (rows[1][2] - rows[0][2]))) / cfg.dt / cfg.omega_max
+    assert abs(first) < 0.5 * abs(command[1])  # ... which the airframe rolled into
+
+
 # ----------------------------------------------------------------------- Gymnasium, info
 @needs_flight
 def test_gymnasium_checker_render_and_info():

@@ -26,7 +26,7 @@ import numpy as np
 
 from uavtrack.config import TASKS, WorldConfig
 from uavtrack.env.autopilot import Autopilot, AutopilotGains
-from uavtrack.env.dynamics import HEADING, SPEED, X, Y
+from uavtrack.env.dynamics import HEADING, SPEED, X, Y, wrap_angle
 from uavtrack.env.render import draw_world, figure_to_rgb, show_human
 from uavtrack.env.tracking_env import UAVTrackingEnv
 from uavtrack.env.world import TrackingWorld
@@ -157,6 +157,7 @@ class FlightWorld(TrackingWorld):
         self.altitude = np.zeros(n)
         self.vertical_speed = np.zeros(n)
         self.attitude = np.zeros((n, 3))
+        self.response = np.zeros((n, 2))  # the airframe's acceleration and yaw rate last step
         self.air_wind = np.zeros((n, 3))  # the wind each simulation blows this step
         self.contact = np.zeros(n, dtype=bool)  # touched an obstacle since the reset
         self.crashed = np.zeros(n, dtype=bool)  # touched the ground
@@ -167,6 +168,7 @@ class FlightWorld(TrackingWorld):
         ``i`` is rebuilt around them; its motor noise comes from a child of ``rng`` (spawning
         draws nothing, so the 2D draws of the next episode are unchanged too)."""
         super().reset_world(i, rng, sense=False)
+        self.response[i] = 0.0
         self._build_scene(i, rng.spawn(1)[0])
         if sense:
             self._sense(np.array([i]), new_episode=True)
@@ -248,7 +250,13 @@ class FlightWorld(TrackingWorld):
             rates, euler, air, climb, z = self._airframe(i)
             uav[i] = (drone.state[3, 0], drone.state[3, 1], euler[2], air[0])
             self.altitude[i], self.vertical_speed[i], self.attitude[i] = z, climb, euler
+            # what an IMU-aided navigation filter reads: the change of airspeed and heading
+            self.response[i] = ((uav[i, SPEED] - airspeed) / cfg.dt,
+                                wrap_angle(uav[i, HEADING] - self.uav[i, HEADING]) / cfg.dt)
         return uav
+
+    def _imu(self) -> np.ndarray:
+        return self.response
 
     def _airframe(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
         """Body rates, Euler angles, velocity relative to the air in the body frame, climb
@@ -425,8 +433,10 @@ _DOC = r"""The tracking task of the 2D world flown by PyFlyt's fixed-wing in pyb
 
     ## Observation space
     The 2D world's (`observation` mode, 12 values for "paper"), the speed being the forward
-    airspeed and the heading the yaw; `altitude_observation=True` appends the altitude error /
-    {f.altitude_scale:g} m and the vertical speed / {f.vz_scale:g} m/s, each clipped to +-1.
+    airspeed and the heading the yaw ("estimated-imu": its last two values the airframe's
+    change of airspeed and heading over the step); `altitude_observation=True` appends the
+    altitude error / {f.altitude_scale:g} m and the vertical speed / {f.vz_scale:g} m/s, each
+    clipped to +-1.
 
     ## Rewards, starting state, episode end
     As in 2D (docs/model.md §1.4, §3.3, §3.4); the UAV starts level at its 2D start, at the

@@ -269,6 +269,11 @@ class TrackingWorld:
         if self.tracker is not None:
             self._estimate(rows, new_episode)
 
+    def _imu(self) -> np.ndarray:
+        """(N, 2): the acceleration and yaw rate the airframe responds with, as an IMU measures
+        them; the point airframe responds with its (lagged) commands."""
+        return self.actuator
+
     # The two places where the UAV meets its airframe and the obstacles; the 3D world
     # (env/flight3d.py) replaces them with a flight simulator and its ray casts.
     def _fly(self, accel: np.ndarray, yaw_rate: np.ndarray, wind: np.ndarray) -> np.ndarray:
@@ -353,8 +358,9 @@ class TrackingWorld:
             obs[:, 5 + n_beams : 7 + n_beams] = rel_velocity / cfg.v_max
             obs[:, 7 + n_beams] = sigma / (sigma + cfg.eligible_distance)
         if cfg.observation == "estimated-imu":  # without lag, the response is the last command
-            obs[:, 8 + n_beams] = self.actuator[:, 0] / cfg.a_max
-            obs[:, 9 + n_beams] = self.actuator[:, 1] / cfg.omega_max
+            imu = self._imu()
+            obs[:, 8 + n_beams] = imu[:, 0] / cfg.a_max
+            obs[:, 9 + n_beams] = imu[:, 1] / cfg.omega_max
         obs = obs.astype(np.float32)
         np.maximum(obs, self._obs_low, out=obs)  # np.clip, without its Python wrapper
         return np.minimum(obs, self.obs_high, out=obs)
