@@ -93,6 +93,25 @@ def test_evaluate_run_prints_json(cli_run, capsys):
     assert other["per_agent"]["return"] != result["per_agent"]["return"]
 
 
+def test_evaluate_counts_contact_not_the_training_margin(tiny_toml, capsys, tmp_path):
+    """A policy trained with a collision margin is tested on contact, unless --config asks."""
+    margin = tmp_path / "margin.toml"
+    margin.write_text(tiny_toml.read_text().replace("max_steps = 20", "max_steps = 60\n"
+        "obstacle_along_min = 30.0\nobstacle_along_max = 80.0\ncollision_margin = 20.0"))
+    run_dir = tmp_path / "run"
+    rc, _, err = _main(_train_args(margin, run_dir, "--task", "obstacles", "--seeds", "0"))
+    assert rc == 0, err
+    assert json.loads((run_dir / "config.json").read_text())["world"]["collision_margin"] == 20.0
+    results = []
+    for extra in ([], ["--config", str(margin)]):
+        assert main(["evaluate", str(run_dir), "--episodes", "8", "--json", *extra]) == 0
+        results.append(json.loads(capsys.readouterr().out))
+    contact, with_margin = results
+    assert contact["task_config"]["collision_margin"] == 0.0
+    assert with_margin["task_config"]["collision_margin"] == 20.0
+    assert contact["per_agent"]["collided"][0] < with_margin["per_agent"]["collided"][0]
+
+
 def test_evaluate_pursuit_baseline(capsys, tmp_path):
     assert main(["evaluate", "pursuit", "--task", "cv", "--episodes", "4", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)

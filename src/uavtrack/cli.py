@@ -643,10 +643,11 @@ def _evaluation_subject(args: argparse.Namespace
     task = args.task or run_cfg.get("task") or _table(run_cfg, "stage").get("task")
     if task is None:
         raise UsageError(f"{args.checkpoint}: cannot tell its task; pass --task")
-    # The policy's training world, but the task's own target and obstacles, and no training
-    # randomisation (the test conditions are what --config says); --config goes on top.
+    # The policy's training world, but the task's own target and obstacles, no training
+    # randomisation (the test conditions are what --config says) and a collision on contact
+    # (a collision margin is a device to train with); --config goes on top.
     trained = {k: v for k, v in _table(run_cfg, "world").items()
-               if k not in ("target_motion", "num_obstacles", "randomize")}
+               if k not in ("target_motion", "num_obstacles", "randomize", "collision_margin")}
     where = f"world of {policy.path}" + (f" with {args.config}" if args.config else "")
     cfg = _world(task, {**trained, **overrides}, where)
     if cfg.obs_dim != policy.meta["obs_dim"]:
