@@ -9,7 +9,9 @@
 
 Each is the actors of all five seeds of its run (``policy.json`` + ``policy.safetensors``, a
 uavtrack policy checkpoint holding the ``actor`` part) with ``provenance.json``: the command,
-commit, date and test metrics. ``uavtrack evaluate pretrained:field --config field`` flies one;
+commit, date and test metrics (the run's own final evaluation: in its training world, its
+randomised disturbances and collision margin included; ``uavtrack evaluate`` tests on contact
+under the conditions it is given). ``uavtrack evaluate pretrained:field --config field`` flies one;
 ``load_policy("pretrained:field")`` loads it in Python. They hold no critic, so they cannot
 seed ``train --init`` (use a run directory for that).
 
