@@ -111,15 +111,18 @@ def test_shipped_presets_parse():
     assert field.stages[-1].learner == {"actor_lr": 5e-5, "critic_lr": 5e-4}
     assert field.train["validation_conditions"] == "field"
     assert all(s.world["observation"] == "estimated-imu" for s in field.stages)
-    # "flight": the earlier robust preset in a world that brakes, responds and touches like the
-    # 3D fixed-wing; the same disturbance ranges but a longer lag
+    # "flight": the robust preset in a world that brakes, responds and touches like the 3D
+    # fixed-wing; the same stages and disturbance ranges but a longer lag, snapshots chosen in
+    # the run's own world
     flight = load_curriculum(preset_path("flight"))
     for a, b in zip(field.stages, flight.stages, strict=True):
-        assert (a.name, a.task, a.transfer) == (b.name, b.task, b.transfer)
-        assert b.world["brake_max"] == 1.5 and b.world["observation"] == "estimated"
+        assert (a.name, a.task, a.transfer, a.episodes, a.learner) == (
+            b.name, b.task, b.transfer, b.episodes, b.learner)
+        assert b.world["brake_max"] == 1.5 and b.world["observation"] == "estimated-imu"
         assert b.world["collision_margin"] == 3.0 and "collision_margin" not in a.world
         assert b.world["randomize"] == {**a.world["randomize"],
                                         "actuator_lag": {"low": 0.2, "high": 0.6}}
+    assert flight.train == {}
     with pytest.raises(CurriculumError, match="unknown preset 'slow'"):
         preset_path("slow")
     with pytest.raises(CurriculumError, match="does not exist"):

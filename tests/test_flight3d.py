@@ -417,10 +417,11 @@ def test_e7_flies_every_policy_in_3d(tmp_path):
     # the airframe's policy: the flight preset in 2D, fine-tuned on its own observation
     airframe = read_json(tmp_path / "e7" / "fine-tuned-airframe" / "config.json")
     assert airframe["init"].endswith("curriculum-flight/final")
-    assert airframe["world"]["observation"] == "estimated"
+    assert airframe["world"]["observation"] == "estimated-imu"
     assert airframe["learners"][0]["noise"] == "gaussian"
     flight_stage = read_json(tmp_path / "curriculum-flight" / "final" / "config.json")
     assert flight_stage["world"]["brake_max"] == 1.5
+    assert flight_stage["world"]["collision_margin"] == 3.0
     assert record["test_seeds"] == {"first": 1_000_000, "count": 2}
     run = tmp_path / "e7" / "fine-tuned"
     config = read_json(run / "config.json")

@@ -4,7 +4,7 @@
 - ``field``: the robust policy (``uavtrack curriculum --preset field``), trained on the target
   estimate under randomised disturbances (docs/model.md §8);
 - ``flight``: the policy for the 3D fixed-wing (``uavtrack curriculum --preset flight``): the
-  first robust preset in a 2D world that brakes, responds and touches like the airframe
+  robust preset in a 2D world that brakes, responds and touches like the airframe
   (docs/model.md §9).
 
 Each is the actors of all five seeds of its run (``policy.json`` + ``policy.safetensors``, a
