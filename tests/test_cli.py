@@ -112,6 +112,21 @@ def test_evaluate_counts_contact_not_the_training_margin(tiny_toml, capsys, tmp_
     assert contact["per_agent"]["collided"][0] < with_margin["per_agent"]["collided"][0]
 
 
+def test_the_airframe_condition_set_is_the_2d_world_of_the_fixed_wing(capsys):
+    """--config airframe: drag braking and the roll-in lag of docs/model.md §9, nothing else."""
+    from uavtrack.agents.guidance import PursuitGuidance
+    from uavtrack.config import world_config
+    from uavtrack.evaluation import evaluate, test_seeds
+
+    assert main(["evaluate", "pursuit", "--task", "obstacles", "--config", "airframe",
+                 "--episodes", "4", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    world = world_config("obstacles", brake_max=1.5, actuator_lag=0.4)
+    assert result["task_config"] == json.loads(json.dumps(world.to_dict()))
+    again = evaluate(PursuitGuidance(world), world, 1, test_seeds(4)).agent_means()
+    assert result["per_agent"]["return"] == pytest.approx(again["return"].tolist(), rel=1e-12)
+
+
 def test_evaluate_pursuit_baseline(capsys, tmp_path):
     assert main(["evaluate", "pursuit", "--task", "cv", "--episodes", "4", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)

@@ -182,7 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "the actor only)")
     p.add_argument("--config", type=_config_file, default=None,
                    help="TOML file with [world], [learner] and [train] tables of overrides, "
-                        "or a shipped condition set: 'field'")
+                        "or a shipped condition set: 'field', 'airframe'")
     p.add_argument("--resume", type=_existing_path, default=None, metavar="RUN_DIR",
                    help="continue an interrupted run from its last good checkpoint; one "
                         "stopped before its first checkpoint starts again (all other options "
@@ -230,7 +230,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--config", type=_config_file, default=None,
                    help="TOML file whose [world] table changes the test world (e.g. wind, "
-                        "sensor noise, more obstacles), or a shipped condition set: 'field'")
+                        "sensor noise, more obstacles), or a shipped condition set: 'field' "
+                        "or 'airframe' (the 2D world braking and lagging as the 3D fixed-wing)")
     p.add_argument("--flight3d", action="store_true",
                    help="fly the task in the 3D flight simulator (uavtrack/Flight3D-v0: PyFlyt "
                         "fixed-wing, same targets and obstacles; needs the flight extra)")
@@ -352,7 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: %(default)s)")
     p.add_argument("--config", type=_config_file, default=None,
                    help="TOML file whose [world] table changes the world, or a shipped "
-                        "condition set: 'field' (as for evaluate)")
+                        "condition set: 'field', 'airframe' (as for evaluate)")
     p.add_argument("--agent", type=int, default=0,
                    help="which agent of a multi-seed run flies (default: 0)")
     p.add_argument("--every", type=_positive_int, default=2,

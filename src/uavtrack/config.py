@@ -416,7 +416,7 @@ def randomize_bounds(name: str, spec: Any) -> list[float]:
                       f"numbers, got {spec!r}")
 
 
-CONDITIONS = ("field",)
+CONDITIONS = ("field", "airframe")
 """Shipped condition sets (``presets/conditions/<name>.toml``), e.g. ``--config field``."""
 
 
