@@ -22,9 +22,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from uavtrack import __version__
-from uavtrack.config import TASKS
+from uavtrack.config import CONDITIONS, TASKS
 from uavtrack.errors import ConfigError, CurriculumError, TrainingError, UavtrackError, UsageError
 from uavtrack.evaluation import TEST_SEED_OFFSET, VALIDATION_SEED_OFFSET
+
+SHIPPED_CONDITIONS = ", ".join(f"'{c}'" for c in CONDITIONS)
 
 if TYPE_CHECKING:
     import numpy as np
@@ -95,7 +97,7 @@ def _existing_file(text: str) -> Path:
 
 def _config_file(text: str) -> Path:
     """A TOML file, or the name of a shipped condition set (e.g. 'field')."""
-    from uavtrack.config import CONDITIONS, conditions_path
+    from uavtrack.config import conditions_path
 
     path = Path(text)
     if not path.is_file() and text in CONDITIONS:
@@ -182,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "the actor only)")
     p.add_argument("--config", type=_config_file, default=None,
                    help="TOML file with [world], [learner] and [train] tables of overrides, "
-                        "or a shipped condition set: 'field', 'airframe'")
+                        f"or a shipped condition set: {SHIPPED_CONDITIONS}")
     p.add_argument("--resume", type=_existing_path, default=None, metavar="RUN_DIR",
                    help="continue an interrupted run from its last good checkpoint; one "
                         "stopped before its first checkpoint starts again (all other options "
@@ -230,8 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--config", type=_config_file, default=None,
                    help="TOML file whose [world] table changes the test world (e.g. wind, "
-                        "sensor noise, more obstacles), or a shipped condition set: 'field' "
-                        "or 'airframe' (the 2D world braking and lagging as the 3D fixed-wing)")
+                        "sensor noise, more obstacles), or a shipped condition set: "
+                        f"{SHIPPED_CONDITIONS} (docs/model.md §8.3, §9)")
     p.add_argument("--flight3d", action="store_true",
                    help="fly the task in the 3D flight simulator (uavtrack/Flight3D-v0: PyFlyt "
                         "fixed-wing, same targets and obstacles; needs the flight extra)")
@@ -353,7 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: %(default)s)")
     p.add_argument("--config", type=_config_file, default=None,
                    help="TOML file whose [world] table changes the world, or a shipped "
-                        "condition set: 'field', 'airframe' (as for evaluate)")
+                        f"condition set: {SHIPPED_CONDITIONS} (as for evaluate)")
     p.add_argument("--agent", type=int, default=0,
                    help="which agent of a multi-seed run flies (default: 0)")
     p.add_argument("--every", type=_positive_int, default=2,
