@@ -13,13 +13,14 @@ from uavtrack import UAVTrackingEnv, UAVTrackingVectorEnv
 from uavtrack.cli import main
 from uavtrack.config import RANDOMIZABLE, WorldConfig, world_config
 from uavtrack.env import disturbances as dist
+from uavtrack.env.dynamics import uav_step
 from uavtrack.env.world import TrackingWorld
 from uavtrack.errors import ConfigError
 
 ALL_ON = dict(wind_speed=3.0, gust_intensity=1.5, gnss_noise=0.5, gnss_bias=1.5,
               distance_noise=3.0, bearing_noise=0.035, miss_probability=0.2, miss_burst=5.0,
-              beam_noise=1.0, beam_dropout=0.05, actuator_lag=0.2, target_accel_max=1.0,
-              target_omega_max=0.6)
+              beam_noise=1.0, beam_dropout=0.05, actuator_lag=0.2, actuator_delay=0.2,
+              target_accel_max=1.0, target_omega_max=0.6)
 
 
 def _world(n: int, seed: int = 0, **kw) -> TrackingWorld:
@@ -130,6 +131,37 @@ def test_actuator_lag_is_a_first_order_response():
         assert world.uav[0, 3] == pytest.approx(speed, rel=1e-12)
 
 
+def test_actuator_delay_flies_the_command_of_that_many_steps_ago():
+    delayed, plain = _world(1, actuator_delay=0.2, max_steps=30), _world(1, max_steps=30)
+    expect = delayed.uav.copy()
+    commands = [(1.0, 0.5), (-0.4, -1.0), (0.2, 0.3), (0.0, 0.0), (0.0, 0.0)]
+    for k, command in enumerate(commands):
+        delayed.step(np.array([command]))
+        if k < 2:  # straight at constant speed until the first command arrives
+            expect = uav_step(expect, np.zeros(1), np.zeros(1), np.zeros((1, 2)), delayed.cfg)
+            np.testing.assert_array_equal(delayed.uav, expect)
+        else:  # then the plain world's flight, two steps late
+            plain.step(np.array([commands[k - 2]]))
+            np.testing.assert_allclose(delayed.uav[:, 2:], plain.uav[:, 2:], rtol=1e-12)
+    # a delay rounds to whole steps, and a lag follows the delayed command
+    assert _world(1, actuator_delay=0.26).delay[0] == 3
+    lagged = _world(1, actuator_delay=0.1, actuator_lag=0.2, max_steps=30)
+    lagged.step(np.array([[1.0, 0.0]]))
+    assert lagged.actuator[0, 0] == 0.0
+    lagged.step(np.array([[0.0, 0.0]]))
+    assert lagged.actuator[0, 0] == pytest.approx(5.0 * (1.0 - math.exp(-0.1 / 0.2)), rel=1e-12)
+
+
+def test_actuator_delay_is_drawn_per_episode_in_whole_steps():
+    cfg = world_config("obstacles", randomize={"actuator_delay": {"low": 0.1, "high": 0.3}})
+    world = TrackingWorld(cfg, 200)
+    world.reset_worlds(np.arange(200), [np.random.default_rng(i) for i in range(200)])
+    assert world.commands.shape == (200, 3, 2)
+    counts = np.bincount(world.delay, minlength=4)
+    assert counts[0] == 0 and counts[2] == pytest.approx(100, abs=25)
+    assert counts[1] == pytest.approx(50, abs=20) and counts[3] == pytest.approx(50, abs=20)
+
+
 def test_brake_max_limits_the_deceleration_only():
     world = _world(1, brake_max=1.5, max_steps=30, uav_speed0=30.0)
     for _ in range(4):  # full brake: -1.5 m/s^2, not -a_max = -5
@@ -181,6 +213,8 @@ def test_randomize_draws_per_episode_within_the_ranges_and_reproducibly():
     ({"gnss_noise": -1.0}, r"WorldConfig\.gnss_noise must be >= 0, got -1\.0"),
     ({"miss_probability": 1.5}, r"WorldConfig\.miss_probability must be in \[0, 1\)"),
     ({"beam_dropout": -0.1}, r"WorldConfig\.beam_dropout must be in \[0, 1\]"),
+    ({"actuator_delay": -0.1}, r"WorldConfig\.actuator_delay must be >= 0, got -0\.1"),
+    ({"actuator_delay": 1e9}, r"WorldConfig\.actuator_delay must not exceed the episode"),
     ({"randomize": {"dt": [0.1]}}, r"WorldConfig\.randomize\.dt: cannot be randomised"),
     ({"randomize": {"wind_speed": {"low": 5, "high": 1}}},
      r"WorldConfig\.randomize\.wind_speed: low 5 > high 1"),
@@ -286,7 +320,7 @@ def test_estimated_observation_and_checkpoint_round_trip():
 
 def test_imu_observation_reports_the_airframe_response():
     """'estimated-imu' = 'estimated' + [response accel / a_max, response yaw rate / omega_max]."""
-    kw = dict(ALL_ON, max_steps=60)
+    kw = dict(ALL_ON, max_steps=60, actuator_delay=0.0)
     lagged = _world(2, observation="estimated-imu", **kw)
     plain = _world(2, observation="estimated", **kw)
     assert lagged.cfg.obs_dim == 17 and lagged.obs_high.shape == (17,)

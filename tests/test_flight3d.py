@@ -102,6 +102,19 @@ def test_autopilot_follows_yaw_rate_commands(speed, omega, expected, max_sink):
 
 
 @needs_flight
+def test_a_turn_command_starts_to_act_after_a_dead_time():
+    # From straight flight at 20 m/s, a full-rate turn command: over the first two steps the
+    # heading moves by less than a tenth of the commanded rate (the ailerons first build the
+    # bank; measured -0.02, -0.02 of it), then the yaw rate builds up (measured 0.10, 0.35,
+    # 0.59, 0.77 of the rate over the next four steps): the 0.2 s dead time that
+    # ``actuator_delay`` gives the 2D world (docs/model.md §9).
+    rows = fly([(0.0, 0.0)] * 20 + [(0.0, 1.0)] * 6, uav_speed0=20.0)
+    rate = np.diff(np.unwrap(rows[19:, 1])) / 0.1 / (math.pi / 4)
+    assert np.all(np.abs(rate[:2]) < 0.1)
+    assert rate[3] > 0.2 and rate[5] > 0.6
+
+
+@needs_flight
 def test_mean_wind_blows_through_pyflyt_and_carries_the_airframe():
     # 5 m/s of wind from the episode's draw (the 2D world's). Flying straight for 4 s, the
     # ground track minus the air track (airspeed along the heading) is the wind: within

@@ -31,7 +31,7 @@ ESTIMATORS = ("none", "imm")
 # per-world values set there).
 RANDOMIZABLE = ("wind_speed", "gust_intensity", "gnss_noise", "gnss_bias", "distance_noise",
                 "bearing_noise", "miss_probability", "beam_noise", "beam_dropout",
-                "actuator_lag", "target_omega_max", "target_accel_max")
+                "actuator_lag", "actuator_delay", "target_omega_max", "target_accel_max")
 
 
 @dataclass(frozen=True)
@@ -167,6 +167,11 @@ class WorldConfig:
     actuator_lag: float = 0.0
     """Time constant of a first-order response of acceleration and yaw rate to their commands
     [s]; 0: immediate."""
+    actuator_delay: float = 0.0
+    """Dead time between a command and the start of the airframe's response [s], rounded to
+    whole steps (a fixed-wing's roll-in starts 0.2 s after the command, docs/model.md §9; or a
+    companion computer's latency): the airframe flies the command of that many steps ago, and
+    straight at constant speed over the first steps of an episode; 0: none."""
     brake_max: float = 0.0
     """Largest deceleration the airframe responds with [m/s^2] (a fixed-wing slows by drag:
     about 1.2-1.7 in the 3D world, docs/model.md §9); 0: a_max, as it accelerates."""
@@ -284,7 +289,8 @@ overflows; every real value is far below."""
 _NON_NEGATIVE = ("v_min", "target_omega_max", "obstacle_radius_min", "obstacle_gap",
                  "obstacle_lateral", "obstacle_along_min", "xi1", "xi2", "wind_speed",
                  "distance_noise", "bearing_noise", "gust_intensity", "gnss_noise",
-                 "gnss_bias", "beam_noise", "actuator_lag", "brake_max", "collision_margin",
+                 "gnss_bias", "beam_noise", "actuator_lag", "actuator_delay", "brake_max",
+                 "collision_margin",
                  "target_accel_max",
                  "uav_heading_spread_deg",
                  "target_bearing_spread_deg", "target_heading_spread_deg", "num_obstacles")
@@ -329,6 +335,8 @@ _RULES: tuple[tuple[str, Callable[[WorldConfig], bool], str], ...] = (
      "must be >= miss_probability / (1 - miss_probability) = "
      "{c.miss_probability}/(1 - {c.miss_probability}) for a Gilbert-Elliott chain"),
     ("beam_dropout", lambda c: not 0.0 <= c.beam_dropout <= 1.0, "must be in [0, 1]"),
+    ("actuator_delay", lambda c: round(c.actuator_delay / c.dt) > c.max_steps,
+     "must not exceed the episode, max_steps * dt = {c.max_steps} * {c.dt} s"),
     ("target_speed_max", lambda c: c.target_speed_max < c.target_speed_min,
      "must be >= target_speed_min={c.target_speed_min}"),
     ("target_speed", lambda c: c.target_accel_max > 0

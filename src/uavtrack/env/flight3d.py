@@ -451,8 +451,8 @@ _DOC = r"""The tracking task of the 2D world flown by PyFlyt's fixed-wing in pyb
     beside a 3D view; "human"), `altitude`, `altitude_observation`, `airbrake_cda` (an
     airbrake's drag area, m^2; 0, none, by default), and any WorldConfig field as a keyword.
     Gusts and mean wind blow through PyFlyt's wind-field hook; the other disturbances of
-    docs/model.md §8 act on the measurements as in 2D (`actuator_lag` on the commands, on top
-    of the airframe's own response).
+    docs/model.md §8 act on the measurements as in 2D (`actuator_lag` and `actuator_delay` on
+    the commands, on top of the airframe's own response).
     """
 
 

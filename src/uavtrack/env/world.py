@@ -45,8 +45,8 @@ STATE_ARRAYS = ("uav", "target", "obstacles", "wind", "seg_end", "turn_rates", "
                 "steps", "distance", "phi_rel", "readings", "collided", "lost")
 DISTURBANCE_ARRAYS = ("gust", "gust_drive", "gnss_bias", "gnss_drive", "position", "missing",
                       "miss_u", "miss_enter", "miss_leave", "beam_noise", "beam_lost",
-                      "observed_readings", "actuator", "lag_alpha", "target_accels",
-                      "measured")
+                      "observed_readings", "actuator", "lag_alpha", "commands", "delay",
+                      "target_accels", "measured")
 
 
 class TrackingWorld:
@@ -79,6 +79,7 @@ class TrackingWorld:
         self.misses = cfg.upper("miss_probability") > 0
         self.noisy_beams = cfg.upper("beam_noise") > 0 or cfg.upper("beam_dropout") > 0
         self.lagged = cfg.upper("actuator_lag") > 0
+        delay_max = round(cfg.upper("actuator_delay") / cfg.dt)
         self.imu = cfg.observation == "estimated-imu"
         self.agile = cfg.upper("target_accel_max") > 0
         self.gust_phi = dist.gauss_markov_factor(cfg.dt, cfg.gust_time)
@@ -97,6 +98,9 @@ class TrackingWorld:
         self.observed_readings = self.readings.copy()
         self.actuator = np.zeros((n, 2))  # acceleration and yaw rate as the airframe responds
         self.lag_alpha = np.ones(n)
+        # The commands of the last delay_max steps, oldest first, and each world's delay [steps].
+        self.commands = np.zeros((n, delay_max, 2))
+        self.delay = np.zeros(n, dtype=np.int64)
         self.target_accels = np.zeros((n, segments if self.agile else 0))
         self.measured = np.zeros((n, 2))  # [D, phi_rel] as last measured (held through misses)
         self.tracker = _make_tracker(cfg, n) if cfg.uses_estimator else None
@@ -197,6 +201,8 @@ class TrackingWorld:
         self.missing[i] = False  # the target is in sight when the episode starts
         self.actuator[i] = 0.0
         self.lag_alpha[i] = dist.lag_alpha(cfg.dt, cfg.actuator_lag)
+        self.commands[i] = 0.0  # straight at constant speed until the first command arrives
+        self.delay[i] = round(cfg.actuator_delay / cfg.dt)
 
     def reset_worlds(self, worlds: np.ndarray, rngs: list[np.random.Generator]) -> None:
         """:meth:`reset_world` for each index in ``worlds`` (with ``rngs[i]``), sensing once."""
@@ -220,14 +226,19 @@ class TrackingWorld:
         k = np.minimum(self.steps, cfg.max_steps)  # this step's row of the noise
 
         response_accel, response_yaw = accel, yaw_rate
+        if self.commands.shape[1]:  # the airframe flies the commands of ``delay`` steps ago
+            queue = np.concatenate([self.commands, np.stack([accel, yaw_rate], 1)[:, None]], 1)
+            response_accel, response_yaw = queue[self._rows, -1 - self.delay].T
+            self.commands = queue[:, 1:]
         if cfg.brake_max > 0:  # an airframe that slows by drag alone brakes less than it pushes
-            response_accel = np.maximum(accel, -cfg.brake_max)
+            response_accel = np.maximum(response_accel, -cfg.brake_max)
         if self.lagged:  # the airframe follows its commands with a first-order lag
             self.actuator = dist.first_order_lag(
-                self.actuator, np.stack([response_accel, yaw_rate], 1), self.lag_alpha[:, None])
+                self.actuator, np.stack([response_accel, response_yaw], 1),
+                self.lag_alpha[:, None])
             response_accel, response_yaw = self.actuator[:, 0], self.actuator[:, 1]
         elif self.imu:
-            self.actuator[:, 0], self.actuator[:, 1] = response_accel, yaw_rate
+            self.actuator[:, 0], self.actuator[:, 1] = response_accel, response_yaw
         wind = self.wind
         if self.gusty:
             self.gust = self.gust_phi * self.gust + self.gust_drive[self._rows, k]
