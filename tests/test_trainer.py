@@ -386,9 +386,28 @@ def test_validation_under_a_condition_set_judges_contact_not_the_training_margin
     assert np.all(margin["collided"] > contact["collided"])  # the margin would have counted more
 
 
-def test_validation_conditions_must_be_a_shipped_condition_set():
+def test_validation_conditions_must_be_a_shipped_condition_set_or_world_fields():
     with pytest.raises(ConfigError, match="validation_conditions.*'windy'"):
         settings(validation_conditions="windy")
+    with pytest.raises(ConfigError, match="validation_conditions: .*actuator_delay must be >= 0"):
+        settings(validation_conditions={"actuator_delay": -0.2})
+    with pytest.raises(ConfigError, match="validation_conditions: .*unknown.*'gale'"):
+        settings(validation_conditions={"gale": 1.0})
+
+
+def test_keep_best_can_validate_under_a_table_of_world_fields(tmp_path):
+    """The same as a shipped set, from the fields themselves: "field" spelled out."""
+    named = settings(episodes=3, keep_best=True, validation_episodes=4,
+                     validation_conditions="field")
+    spelled = dataclasses.replace(named, validation_conditions=conditions("field"))
+    runs = [train(tmp_path / name, NEAR, LEARNER, s).run_dir
+            for name, s in (("named", named), ("spelled", spelled))]
+    kept = [json.loads((d / "final_eval.json").read_text())["kept"] for d in runs]
+    assert [k["validation_score"] for k in kept[0]] == [k["validation_score"] for k in kept[1]]
+    clean = train(tmp_path / "clean", NEAR, LEARNER,
+                  dataclasses.replace(named, validation_conditions=None)).run_dir
+    own = json.loads((clean / "final_eval.json").read_text())["kept"]
+    assert [k["validation_score"] for k in own] != [k["validation_score"] for k in kept[0]]
 
 
 def test_keep_best_snapshots_all_four_networks_together(best_run):

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from uavtrack.config import CONDITIONS
+from uavtrack.config import CONDITIONS, world_config
 from uavtrack.errors import ConfigError
 
 
@@ -39,11 +40,12 @@ class TrainSettings:
     max_validation_collisions: float = 0.015
     """Collision rate on the validation episodes above which a snapshot is not kept while one
     below it exists. [R] (tuned, see docs/results, "Tuning for the quality target")"""
-    validation_conditions: str | None = None
-    """keep_best: a shipped condition set (e.g. "field") the validation episodes fly under,
-    in place of the run's own world and its randomisation: snapshots are then chosen for the
-    conditions the policy is meant for, and a collision is contact (no ``collision_margin``).
-    None: the run's world."""
+    validation_conditions: str | dict[str, Any] | None = None
+    """keep_best: a shipped condition set (e.g. "field") or a table of world fields (e.g.
+    ``{brake_max = 1.5, actuator_delay = 0.2}``) the validation episodes fly under, in place of
+    the run's own world and its randomisation: snapshots are then chosen for the conditions the
+    policy is meant for, and a collision is contact (no ``collision_margin``, unless the table
+    sets one). None: the run's world."""
     checkpoint_interval: int = 20_000
     """Environment steps between resumable checkpoints."""
     keep_checkpoints: int = 2
@@ -89,10 +91,7 @@ class TrainSettings:
         if isinstance(c, bool) or not isinstance(c, int | float) or not 0 <= c <= 1:
             raise ConfigError(f"TrainSettings.max_validation_collisions must be a fraction in "
                              f"[0, 1], got {c!r}")
-        v = self.validation_conditions
-        if v is not None and (not isinstance(v, str) or v not in CONDITIONS):
-            raise ConfigError(f"TrainSettings.validation_conditions must be one of "
-                              f"{list(CONDITIONS)}, got {v!r}")
+        _check_validation_conditions(self.validation_conditions)
         if self.labels and len(self.labels) != len(self.seeds):
             raise ConfigError(f"TrainSettings.labels needs one label per seed, got {self.labels}")
 
@@ -122,3 +121,15 @@ def check_device(device: str) -> None:
     if parsed.type == "cuda" and (parsed.index or 0) >= torch.cuda.device_count():
         raise ConfigError(f"device {device!r}: this machine has {torch.cuda.device_count()} "
                           "CUDA device(s)")
+
+
+def _check_validation_conditions(v: Any) -> None:
+    """A shipped condition set's name, a table of valid world fields, or None."""
+    if isinstance(v, dict):
+        try:
+            world_config(**v)
+        except ConfigError as e:
+            raise ConfigError(f"TrainSettings.validation_conditions: {e}") from None
+    elif v is not None and (not isinstance(v, str) or v not in CONDITIONS):
+        raise ConfigError(f"TrainSettings.validation_conditions must be one of "
+                          f"{list(CONDITIONS)} or a table of world fields, got {v!r}")

@@ -125,9 +125,10 @@ class Trainer:
         self.world_cfg = world
         # keep_best's world: the run's own, or the named conditions, where a snapshot is
         # judged by what it touches (a collision margin is a device to train with)
-        name = settings.validation_conditions
-        self.validation_cfg = world if name is None else dataclasses.replace(
-            world, randomize={}, collision_margin=0.0, **conditions(name))
+        chosen = settings.validation_conditions
+        self.validation_cfg = world if chosen is None else dataclasses.replace(
+            world, randomize={}, collision_margin=0.0,
+            **(conditions(chosen) if isinstance(chosen, str) else chosen))
         self.settings = settings
         self.k = k
         self.labels = list(settings.labels) or [c.algo for c in self.cfgs]
