@@ -113,7 +113,7 @@ def test_shipped_presets_parse():
     assert all(s.world["observation"] == "estimated-imu" for s in field.stages)
     # "flight": the robust preset in a world that brakes, responds and touches like the 3D
     # fixed-wing; the same stages and disturbance ranges but a longer lag, snapshots chosen in
-    # the run's own world
+    # the matched 2D world "airframe"
     flight = load_curriculum(preset_path("flight"))
     for a, b in zip(field.stages, flight.stages, strict=True):
         assert (a.name, a.task, a.transfer, a.episodes, a.learner) == (
@@ -122,7 +122,7 @@ def test_shipped_presets_parse():
         assert b.world["collision_margin"] == 3.0 and "collision_margin" not in a.world
         assert b.world["randomize"] == {**a.world["randomize"],
                                         "actuator_lag": {"low": 0.2, "high": 0.6}}
-    assert flight.train == {}
+    assert flight.train == {"validation_conditions": "airframe", "max_validation_collisions": 0.05}
     with pytest.raises(CurriculumError, match="unknown preset 'slow'"):
         preset_path("slow")
     with pytest.raises(CurriculumError, match="does not exist"):
