@@ -123,8 +123,9 @@ class Trainer:
             raise ConfigError(f"got {len(self.cfgs)} learner configs for {k} seeds")
         self.run_dir = Path(run_dir)
         self.world_cfg = world
-        # keep_best's world: the run's own, or the named conditions, where a snapshot is
-        # judged by what it touches (a collision margin is a device to train with)
+        # keep_best's world: the run's own, or the given conditions (a shipped set's name or a
+        # table of world fields), where a snapshot is judged by what it touches (a collision
+        # margin is a device to train with)
         chosen = settings.validation_conditions
         self.validation_cfg = world if chosen is None else dataclasses.replace(
             world, randomize={}, collision_margin=0.0,
