@@ -20,7 +20,7 @@ from uavtrack.errors import ConfigError
 ALL_ON = dict(wind_speed=3.0, gust_intensity=1.5, gnss_noise=0.5, gnss_bias=1.5,
               distance_noise=3.0, bearing_noise=0.035, miss_probability=0.2, miss_burst=5.0,
               beam_noise=1.0, beam_dropout=0.05, actuator_lag=0.2, actuator_delay=0.2,
-              target_accel_max=1.0, target_omega_max=0.6)
+              target_accel_max=1.0, target_omega_max=0.6, observed_commands=2)
 
 
 def _world(n: int, seed: int = 0, **kw) -> TrackingWorld:
@@ -162,6 +162,29 @@ def test_actuator_delay_is_drawn_per_episode_in_whole_steps():
     assert counts[1] == pytest.approx(50, abs=20) and counts[3] == pytest.approx(50, abs=20)
 
 
+def test_observed_commands_are_the_last_actions_sent_newest_first():
+    """``observed_commands = k`` appends the last k actions (clipped to [-1, 1]) to the
+    observation, zeros at the start of an episode; the values before them are unchanged."""
+    kw = dict(ALL_ON, max_steps=60, observation="estimated-imu", observed_commands=0)
+    world, plain = _world(2, **dict(kw, observed_commands=3)), _world(2, **kw)
+    assert world.cfg.obs_dim == 17 + 6 and world.obs_high.shape == (23,)
+    np.testing.assert_array_equal(world.observation()[:, 17:], 0.0)
+    sent = [np.array([[1.5, -0.5], [0.25, 1.0]]), np.array([[-0.3, 0.2], [0.0, -2.0]]),
+            np.array([[0.7, 0.7], [-1.0, 0.4]]), np.array([[0.1, -0.9], [0.6, 0.6]])]
+    for n, action in enumerate(sent, start=1):
+        world.step(action)
+        plain.step(action)
+        obs = world.observation()
+        np.testing.assert_array_equal(obs[:, :17], plain.observation())
+        newest_first = [np.clip(a, -1.0, 1.0) for a in sent[:n][::-1][:3]]
+        newest_first += [np.zeros((2, 2))] * (3 - len(newest_first))
+        np.testing.assert_allclose(obs[:, 17:], np.concatenate(newest_first, 1), rtol=1e-6)
+    # a new episode starts with none sent
+    world.reset_worlds(np.array([1]), [np.random.default_rng(9)] * 2)
+    np.testing.assert_array_equal(world.observation()[1, 17:], 0.0)
+    assert np.any(world.observation()[0, 17:] != 0.0)
+
+
 def test_brake_max_limits_the_deceleration_only():
     world = _world(1, brake_max=1.5, max_steps=30, uav_speed0=30.0)
     for _ in range(4):  # full brake: -1.5 m/s^2, not -a_max = -5
@@ -215,6 +238,9 @@ def test_randomize_draws_per_episode_within_the_ranges_and_reproducibly():
     ({"beam_dropout": -0.1}, r"WorldConfig\.beam_dropout must be in \[0, 1\]"),
     ({"actuator_delay": -0.1}, r"WorldConfig\.actuator_delay must be >= 0, got -0\.1"),
     ({"actuator_delay": 1e9}, r"WorldConfig\.actuator_delay must not exceed the episode"),
+    ({"observed_commands": -1}, r"WorldConfig\.observed_commands must be >= 0, got -1"),
+    ({"observed_commands": 2.5}, r"WorldConfig\.observed_commands"),
+    ({"observed_commands": 500}, r"WorldConfig\.observed_commands must not exceed the episode"),
     ({"randomize": {"dt": [0.1]}}, r"WorldConfig\.randomize\.dt: cannot be randomised"),
     ({"randomize": {"wind_speed": {"low": 5, "high": 1}}},
      r"WorldConfig\.randomize\.wind_speed: low 5 > high 1"),
@@ -258,7 +284,8 @@ def test_batched_worlds_with_every_disturbance_equal_single_envs():
 
 def test_world_state_round_trip_continues_exactly():
     a = _world(6, seed=3, **ALL_ON)
-    _run(a, 25)
+    _run(a, 24)
+    _run(a, 1, (0.8, -0.6))  # a command the observation still holds after the load
     b = TrackingWorld(a.cfg, 6)
     b.load_state_arrays(a.state_arrays())
     ra, rb = _run(a, 40, (0.5, -0.3)), _run(b, 40, (0.5, -0.3))
@@ -304,7 +331,8 @@ def test_estimate_beats_the_raw_measurement_on_the_field_conditions():
 
 
 def test_estimated_observation_and_checkpoint_round_trip():
-    cfg = world_config("obstacles", **dict(ALL_ON, observation="estimated"), max_steps=60)
+    cfg = world_config("obstacles", **dict(ALL_ON, observation="estimated", observed_commands=0),
+                       max_steps=60)
     assert cfg.obs_dim == 15 and cfg.uses_estimator
     a = TrackingWorld(cfg, 3)
     a.reset_worlds(np.arange(3), [np.random.default_rng(i) for i in range(3)])
@@ -320,7 +348,7 @@ def test_estimated_observation_and_checkpoint_round_trip():
 
 def test_imu_observation_reports_the_airframe_response():
     """'estimated-imu' = 'estimated' + [response accel / a_max, response yaw rate / omega_max]."""
-    kw = dict(ALL_ON, max_steps=60, actuator_delay=0.0)
+    kw = dict(ALL_ON, max_steps=60, actuator_delay=0.0, observed_commands=0)
     lagged = _world(2, observation="estimated-imu", **kw)
     plain = _world(2, observation="estimated", **kw)
     assert lagged.cfg.obs_dim == 17 and lagged.obs_high.shape == (17,)

@@ -302,6 +302,25 @@ def test_the_imu_observation_reads_the_airframe_not_the_command():
     assert abs(first) < 0.5 * abs(command[1])  # ... which the airframe rolled into
 
 
+@needs_flight
+def test_observed_commands_come_before_the_altitude_values():
+    """observed_commands in 3D: the commands sent, newest first, between the 2D world's values
+    and the altitude error and vertical speed."""
+    from uavtrack.env.flight3d import Flight3DEnv
+
+    env = Flight3DEnv(task="maneuver", observation="estimated-imu", observed_commands=2,
+                      altitude_observation=True, detection_range=1e4)
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (17 + 4 + 2,) == env.observation_space.shape
+    np.testing.assert_array_equal(obs[17:21], 0.0)
+    first, second = np.array([0.6, -0.8]), np.array([-0.2, 0.4])
+    env.step(first)
+    obs, *_ = env.step(second)
+    np.testing.assert_allclose(obs[17:21], np.concatenate([second, first]), rtol=1e-6)
+    assert abs(obs[21]) < 0.1  # altitude held within 10% of its scale
+    env.close()
+
+
 # ----------------------------------------------------------------------- Gymnasium, info
 @needs_flight
 def test_gymnasium_checker_render_and_info():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -84,6 +85,24 @@ def test_exported_card_holds_sizes_and_scaling(run, tmp_path):
     assert card["action_scaling"] == {"a_max": WORLD.a_max, "omega_max": WORLD.omega_max}
     assert card["source"]["agent"] == 1 and card["source"]["seed"] == 8
     assert card["weights"] == "a.safetensors"
+
+
+def test_a_policy_that_observes_its_commands_says_so_and_flies_with_them(run, tmp_path, capsys):
+    from uavtrack.cli import main
+
+    world = dataclasses.replace(WORLD, observed_commands=2)
+    settings = TrainSettings(episodes=1, seeds=(3,), eval_interval=1000, eval_episodes=1,
+                             final_eval_episodes=1, progress=False)
+    trained = train(tmp_path / "cmd", world, LEARNER, settings)
+    card = json.loads(export_actor(load_policy(trained.run_dir), 0, tmp_path / "a").read_text())
+    assert card["sizes"][0] == 12 + 4 and card["observed_commands"] == 2
+    plain = json.loads(export_actor(load_policy(run.run_dir), 0, tmp_path / "b").read_text())
+    assert "observed_commands" not in plain
+    # evaluate rebuilds the run's world, commands included
+    assert main(["evaluate", str(trained.run_dir), "--task", "maneuver", "--episodes", "2",
+                 "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["task_config"]["observed_commands"] == 2
 
 
 def test_export_rejects_a_missing_agent_and_numpy_actor_a_foreign_card(run, tmp_path):

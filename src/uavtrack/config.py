@@ -131,6 +131,10 @@ class WorldConfig:
     estimate, its relative velocity and uncertainty (15 values, §8.2); 'estimated-imu': those
     plus the acceleration and yaw rate the airframe responds with, as an IMU measures them
     (17 values, §8.2)."""
+    observed_commands: int = 0
+    """The policy's last this-many actions (as sent, in [-1, 1], newest first) appended to the
+    observation (2 values each): what is still on its way to an airframe with a dead time or a
+    lag (``actuator_delay``, ``actuator_lag``); 0: none."""
     position_scale: float = 1000.0
     """x and y are divided by this in the observation [m]. [R]"""
 
@@ -208,9 +212,9 @@ class WorldConfig:
     @property
     def obs_dim(self) -> int:
         # [x, y, v, phi_rel, D] + one reading per beam (+ 2 relative-velocity values, + 1
-        # estimate uncertainty, + 2 IMU values).
+        # estimate uncertainty, + 2 IMU values) + 2 per observed command.
         extra = OBSERVATION_MODES[self.observation] - OBSERVATION_MODES["paper"]
-        return 5 + len(self.sensor_angles_deg) + extra
+        return 5 + len(self.sensor_angles_deg) + extra + 2 * self.observed_commands
 
     @property
     def uses_estimator(self) -> bool:
@@ -293,7 +297,8 @@ _NON_NEGATIVE = ("v_min", "target_omega_max", "obstacle_radius_min", "obstacle_g
                  "collision_margin",
                  "target_accel_max",
                  "uav_heading_spread_deg",
-                 "target_bearing_spread_deg", "target_heading_spread_deg", "num_obstacles")
+                 "target_bearing_spread_deg", "target_heading_spread_deg", "num_obstacles",
+                 "observed_commands")
 
 # Checks between fields, in order: (field named in the error, is_bad(config), why). ``why`` is
 # formatted with the config as ``c``, e.g. "must be below v_max={c.v_max}".
@@ -328,6 +333,8 @@ _RULES: tuple[tuple[str, Callable[[WorldConfig], bool], str], ...] = (
      f"must be one of {TARGET_MOTIONS}"),
     ("observation", lambda c: c.observation not in OBSERVATION_MODES,
      f"must be one of {tuple(OBSERVATION_MODES)}"),
+    ("observed_commands", lambda c: c.observed_commands > c.max_steps,
+     "must not exceed the episode, max_steps = {c.max_steps}"),
     ("estimator", lambda c: c.estimator not in ESTIMATORS, f"must be one of {ESTIMATORS}"),
     ("miss_probability", lambda c: not 0.0 <= c.miss_probability < 1.0, "must be in [0, 1)"),
     ("miss_burst", lambda c: c.miss_burst < 1.0, "must be >= 1 (steps)"),

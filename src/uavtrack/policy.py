@@ -196,6 +196,9 @@ def _card(policy: LoadedPolicy, agent: int) -> dict[str, Any]:
         "activation": "relu",
         "output": "tanh",
         "observation": policy.meta.get("observation", "paper"),
+        # the last k commands sent, newest first, after the mode's values (2k values)
+        **({"observed_commands": world["observed_commands"]}
+           if world.get("observed_commands") else {}),
         "observation_scaling": {k: world.get(k) for k in (
             "position_scale", "v_min", "v_max", "detection_range", "sensor_range",
             "sensor_angles_deg")},

@@ -46,7 +46,7 @@ STATE_ARRAYS = ("uav", "target", "obstacles", "wind", "seg_end", "turn_rates", "
 DISTURBANCE_ARRAYS = ("gust", "gust_drive", "gnss_bias", "gnss_drive", "position", "missing",
                       "miss_u", "miss_enter", "miss_leave", "beam_noise", "beam_lost",
                       "observed_readings", "actuator", "lag_alpha", "commands", "delay",
-                      "target_accels", "measured")
+                      "target_accels", "measured", "past_actions")
 
 
 class TrackingWorld:
@@ -101,6 +101,7 @@ class TrackingWorld:
         # The commands of the last delay_max steps, oldest first, and each world's delay [steps].
         self.commands = np.zeros((n, delay_max, 2))
         self.delay = np.zeros(n, dtype=np.int64)
+        self.past_actions = np.zeros((n, cfg.observed_commands, 2))  # newest first, observed
         self.target_accels = np.zeros((n, segments if self.agile else 0))
         self.measured = np.zeros((n, 2))  # [D, phi_rel] as last measured (held through misses)
         self.tracker = _make_tracker(cfg, n) if cfg.uses_estimator else None
@@ -203,6 +204,7 @@ class TrackingWorld:
         self.lag_alpha[i] = dist.lag_alpha(cfg.dt, cfg.actuator_lag)
         self.commands[i] = 0.0  # straight at constant speed until the first command arrives
         self.delay[i] = round(cfg.actuator_delay / cfg.dt)
+        self.past_actions[i] = 0.0
 
     def reset_worlds(self, worlds: np.ndarray, rngs: list[np.random.Generator]) -> None:
         """:meth:`reset_world` for each index in ``worlds`` (with ``rngs[i]``), sensing once."""
@@ -224,6 +226,8 @@ class TrackingWorld:
         accel, yaw_rate = u[:, 0] * cfg.a_max, u[:, 1] * cfg.omega_max
         prev_distance = self.distance.copy()
         k = np.minimum(self.steps, cfg.max_steps)  # this step's row of the noise
+        if cfg.observed_commands:
+            self.past_actions = np.concatenate([u[:, None], self.past_actions[:, :-1]], 1)
 
         response_accel, response_yaw = accel, yaw_rate
         if self.commands.shape[1]:  # the airframe flies the commands of ``delay`` steps ago
@@ -372,6 +376,9 @@ class TrackingWorld:
             imu = self._imu()
             obs[:, 8 + n_beams] = imu[:, 0] / cfg.a_max
             obs[:, 9 + n_beams] = imu[:, 1] / cfg.omega_max
+        if cfg.observed_commands:
+            start = cfg.obs_dim - 2 * cfg.observed_commands
+            obs[:, start : cfg.obs_dim] = self.past_actions.reshape(self.n, -1)
         obs = obs.astype(np.float32)
         np.maximum(obs, self._obs_low, out=obs)  # np.clip, without its Python wrapper
         return np.minimum(obs, self.obs_high, out=obs)
@@ -405,6 +412,7 @@ class TrackingWorld:
             high += [(cfg.v_max + target_speed) / cfg.v_max] * 2
         elif cfg.estimated_observation:
             high += [2.0, 2.0, 1.0] + [1.0, 1.0] * (cfg.observation == "estimated-imu")
+        high += [1.0, 1.0] * cfg.observed_commands
         return np.array(high, dtype=np.float32)
 
     # ------------------------------------------------------------------- info
@@ -441,14 +449,15 @@ class TrackingWorld:
         return arrays
 
     def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
-        """Restore :meth:`state_arrays`. A checkpoint from before the disturbances existed
-        lacks their arrays: their defaults stand and the measurements are recomputed."""
+        """Restore :meth:`state_arrays`. A checkpoint from before a disturbance existed lacks
+        its arrays: their defaults stand (and, from before any, the measurements are
+        recomputed)."""
         for n in STATE_ARRAYS:
             getattr(self, n)[...] = arrays[n]
-        if all(n in arrays for n in DISTURBANCE_ARRAYS):
-            for n in DISTURBANCE_ARRAYS:
+        for n in DISTURBANCE_ARRAYS:
+            if n in arrays:
                 getattr(self, n)[...] = arrays[n]
-        else:
+        if "measured" not in arrays:
             self._measure(self._rows)
         if self.tracker is not None:
             self.tracker.load_state({n.removeprefix("estimator."): a for n, a in arrays.items()
