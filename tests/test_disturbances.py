@@ -14,7 +14,7 @@ from uavtrack.cli import main
 from uavtrack.config import RANDOMIZABLE, WorldConfig, world_config
 from uavtrack.env import disturbances as dist
 from uavtrack.env.dynamics import uav_step
-from uavtrack.env.world import TrackingWorld
+from uavtrack.env.world import STATE_ARRAYS, TrackingWorld
 from uavtrack.errors import ConfigError
 
 ALL_ON = dict(wind_speed=3.0, gust_intensity=1.5, gnss_noise=0.5, gnss_bias=1.5,
@@ -328,6 +328,27 @@ def test_estimate_beats_the_raw_measurement_on_the_field_conditions():
     rmse_raw = np.sqrt(np.mean(np.sum((raw - truth) ** 2, axis=-1)))
     # measured 0.35-0.42 of the raw error (seeds 500, 700, 900); the issue asks for 30% less
     assert rmse_est <= 0.7 * rmse_raw, (rmse_est, rmse_raw)
+
+
+def test_a_checkpoint_from_before_a_disturbance_existed_still_continues_exactly():
+    """Arrays a checkpoint lacks (written before the dead time and the observed commands
+    existed) keep their defaults; the others are restored. Without any disturbance arrays
+    (the first checkpoints), the measurements are recomputed from the state."""
+    kw = dict(ALL_ON, actuator_delay=0.0, observed_commands=0)
+    a = _world(4, seed=5, **kw)
+    _run(a, 20, (0.4, 0.7))
+    older = {n: x for n, x in a.state_arrays().items()
+             if n not in ("commands", "delay", "past_actions")}
+    b = TrackingWorld(a.cfg, 4)
+    b.load_state_arrays(older)
+    for x, y in zip(_run(a, 30, (-0.2, 0.5)), _run(b, 30, (-0.2, 0.5)), strict=True):
+        for key in ("uav", "target", "obs", "target_measurement", "uav_position_measured"):
+            np.testing.assert_array_equal(x[key], y[key], err_msg=key)
+    clean = _world(3, seed=2)
+    _run(clean, 15, (0.3, -0.4))
+    first = TrackingWorld(clean.cfg, 3)
+    first.load_state_arrays({n: x for n, x in clean.state_arrays().items() if n in STATE_ARRAYS})
+    np.testing.assert_array_equal(first.observation(), clean.observation())
 
 
 def test_estimated_observation_and_checkpoint_round_trip():
