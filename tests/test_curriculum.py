@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 import tomllib
+from pathlib import Path
 
 import pytest
 import torch
@@ -233,6 +234,38 @@ def test_interrupted_stage_resumes_from_its_checkpoint(tiny, tmp_path):
     assert (out / "final" / "final_eval.json").read_bytes() == (
         tiny["out"] / "final" / "final_eval.json").read_bytes()
     assert _snapshot(out / "N1") | _snapshot(out / "N2") == kept
+
+
+def test_a_stage_started_after_a_restart_equals_the_uninterrupted_one(tmp_path, capsys):
+    """Stopped between stages, `curriculum --resume` starts the next stage from the saved
+    curriculum.json (its keys sorted) and trains exactly as the run that went through: here
+    with randomised fields listed out of alphabetical order, whose draws must keep their
+    order."""
+    import shutil
+
+    from uavtrack.cli import main
+
+    (tmp_path / "c.toml").write_text(TINY.replace("[train]", """\
+[world.randomize]
+wind_speed = {low = 0.0, high = 4.0}
+gnss_noise = {low = 0.0, high = 1.0}
+beam_noise = [0.0, 1.0]
+
+[train]"""))
+    whole, restarted = tmp_path / "whole", tmp_path / "restarted"
+    assert main(["curriculum", "--config", str(tmp_path / "c.toml"), "--out", str(whole),
+                 "--no-progress"]) == 0
+    shutil.copytree(whole, restarted)
+    shutil.rmtree(restarted / "final")
+    assert main(["curriculum", "--resume", str(restarted), "--no-progress"]) == 0
+    capsys.readouterr()
+
+    def episodes(run: Path) -> list[list[str]]:  # every column but the wall time
+        return [row.split(",")[:-1] for row in (run / "metrics.csv").read_text().splitlines()]
+
+    assert episodes(restarted / "final") == episodes(whole / "final")
+    assert (restarted / "final" / "final_eval.json").read_bytes() == (
+        whole / "final" / "final_eval.json").read_bytes()
 
 
 # ---------------------------------------------------------------------------------- errors

@@ -232,6 +232,24 @@ def test_randomize_draws_per_episode_within_the_ranges_and_reproducibly():
     np.testing.assert_array_equal(again.wind, world.wind)
 
 
+def test_randomized_fields_draw_in_one_order_whatever_the_file_lists():
+    """A config saved as JSON comes back with its randomize keys sorted: the episodes must
+    draw the same, so that a resumed run trains on the episodes of the uninterrupted one."""
+    ranges = {"wind_speed": {"low": 0.0, "high": 6.0}, "gnss_noise": {"low": 0.0, "high": 1.0},
+              "actuator_lag": {"low": 0.1, "high": 0.5}, "actuator_delay": [0.0, 0.1, 0.2]}
+    worlds = []
+    for order in (list(ranges), sorted(ranges), sorted(ranges, reverse=True)):
+        cfg = world_config("obstacles", randomize={k: ranges[k] for k in order})
+        assert list(cfg.randomize) == ["wind_speed", "gnss_noise", "actuator_lag",
+                                       "actuator_delay"]
+        world = TrackingWorld(cfg, 20)
+        world.reset_worlds(np.arange(20), [np.random.default_rng(i) for i in range(20)])
+        worlds.append(world)
+    for world in worlds[1:]:
+        for name in ("wind", "lag_alpha", "delay", "gnss_drive", "obstacles"):
+            np.testing.assert_array_equal(getattr(world, name), getattr(worlds[0], name))
+
+
 @pytest.mark.parametrize(("changes", "match"), [
     ({"gnss_noise": -1.0}, r"WorldConfig\.gnss_noise must be >= 0, got -1\.0"),
     ({"miss_probability": 1.5}, r"WorldConfig\.miss_probability must be in \[0, 1\)"),

@@ -206,6 +206,12 @@ class WorldConfig:
             except (TypeError, ValueError):
                 raise ConfigError(
                     f"WorldConfig.{name} must be a list of numbers, got {value!r}") from None
+        if isinstance(self.randomize, dict):
+            # Episodes draw the fields in this order: RANDOMIZABLE's, not the order a file
+            # lists them in (a saved config.json comes back with its keys sorted).
+            rank = {n: i for i, n in enumerate(RANDOMIZABLE)}
+            object.__setattr__(self, "randomize", dict(sorted(
+                self.randomize.items(), key=lambda item: rank.get(item[0], len(rank)))))
         _validate(self)
 
     # Derived quantities used by the physics, kept here so they have one definition.
