@@ -114,11 +114,11 @@ def test_shipped_presets_parse():
     assert all(s.world["observation"] == "estimated-imu" for s in field.stages)
     # "flight": the robust preset in a world that brakes, responds and touches like the 3D
     # fixed-wing; the same stages and disturbance ranges but a longer lag, snapshots chosen in
-    # the matched 2D world "airframe"
+    # the matched 2D world "airframe", a final stage twice as long
     flight = load_curriculum(preset_path("flight"))
+    assert [s.episodes for s in flight.stages] == [300, 300, 2400]
     for a, b in zip(field.stages, flight.stages, strict=True):
-        assert (a.name, a.task, a.transfer, a.episodes, a.learner) == (
-            b.name, b.task, b.transfer, b.episodes, b.learner)
+        assert (a.name, a.task, a.transfer, a.learner) == (b.name, b.task, b.transfer, b.learner)
         assert b.world["brake_max"] == 1.5 and b.world["observation"] == "estimated-imu"
         assert b.world["collision_margin"] == 3.0 and "collision_margin" not in a.world
         assert b.world["randomize"] == {**a.world["randomize"],
