@@ -32,6 +32,7 @@ ESTIMATORS = ("none", "imm")
 RANDOMIZABLE = ("wind_speed", "gust_intensity", "gnss_noise", "gnss_bias", "distance_noise",
                 "bearing_noise", "miss_probability", "beam_noise", "beam_dropout",
                 "actuator_lag", "actuator_delay", "target_omega_max", "target_accel_max")
+_RANDOMIZE_RANK = {name: i for i, name in enumerate(RANDOMIZABLE)}  # unknown keys last
 
 
 @dataclass(frozen=True)
@@ -209,9 +210,9 @@ class WorldConfig:
         if isinstance(self.randomize, dict):
             # Episodes draw the fields in this order: RANDOMIZABLE's, not the order a file
             # lists them in (a saved config.json comes back with its keys sorted).
-            rank = {n: i for i, n in enumerate(RANDOMIZABLE)}
             object.__setattr__(self, "randomize", dict(sorted(
-                self.randomize.items(), key=lambda item: rank.get(item[0], len(rank)))))
+                self.randomize.items(),
+                key=lambda item: _RANDOMIZE_RANK.get(item[0], len(_RANDOMIZE_RANK)))))
         _validate(self)
 
     # Derived quantities used by the physics, kept here so they have one definition.
