@@ -54,9 +54,18 @@ def fly(policy_path: str, episodes: int, first_seed: int
         sent.append(action.reshape(-1, 2) * [cfg.a_max, cfg.omega_max])
         return action
 
-    seeds = test_seeds(episodes, first_seed)
-    result = evaluate(recording, cfg, k, seeds, record=True,
-                      make_world=lambda c, n: FlightWorld(c, n))
+    worlds: list[FlightWorld] = []
+
+    def make_world(c: WorldConfig, n: int) -> FlightWorld:
+        worlds.append(FlightWorld(c, n))
+        return worlds[-1]
+
+    try:
+        result = evaluate(recording, cfg, k, test_seeds(episodes, first_seed), record=True,
+                          make_world=make_world)
+    finally:
+        for world in worlds:
+            world.close()
     assert result.trajectories is not None
     uav = result.trajectories["uav"].reshape(k * episodes, -1, 4)
     lengths = result.trajectories["length"].reshape(-1)
