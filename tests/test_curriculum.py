@@ -22,6 +22,7 @@ from uavtrack.train.curriculum import (
 )
 from uavtrack.train.trainer import Trainer
 
+ROOT = Path(__file__).resolve().parents[1]
 TINY = """\
 seeds = [0, 1]
 eval_episodes = 3
@@ -104,20 +105,24 @@ def test_shipped_presets_parse():
     assert [s.keep_best for s in full.stages] == [None, None, True]
     quick = load_curriculum(preset_path("quick"), seeds=[7])
     assert [s.episodes for s in quick.stages] == [40, 40, 60] and quick.seeds == (7,)
-    # the robust preset: the curriculum's stages, a longer final stage at halved learning rates,
-    # its snapshot chosen under the field conditions
+    # the robust preset: the final task from scratch at the default learning rates, its
+    # snapshot chosen under the field conditions
     field = load_curriculum(preset_path("field"))
-    assert [(s.name, s.task, s.episodes) for s in field.stages] == [
-        ("N1", "cv", 300), ("N2", "maneuver", 300), ("final", "obstacles", 1200)]
-    assert field.stages[-1].learner == {"actor_lr": 5e-5, "critic_lr": 5e-4}
+    assert [(s.name, s.task, s.episodes, s.init_from) for s in field.stages] == [
+        ("final", "obstacles", 1800, None)]
+    assert field.stages[0].learner == {} and field.stages[0].keep_best
     assert field.train["validation_conditions"] == "field"
-    assert all(s.world["observation"] == "estimated-imu" for s in field.stages)
-    # "flight": the robust preset in a world that brakes, responds and touches like the 3D
-    # fixed-wing; the same stages and disturbance ranges but a longer lag, snapshots chosen in
-    # the matched 2D world "airframe", a final stage twice as long
+    assert field.stages[0].world["observation"] == "estimated-imu"
+    # "flight": the earlier robust curriculum (E5's tried/field_imu_lowlr_valfield.toml: the
+    # sub-tasks, then the final task at halved learning rates) in a world that brakes, responds
+    # and touches like the 3D fixed-wing; the same disturbance ranges but a longer lag,
+    # snapshots chosen in the matched 2D world "airframe", a final stage twice as long
     flight = load_curriculum(preset_path("flight"))
     assert [s.episodes for s in flight.stages] == [300, 300, 2400]
-    for a, b in zip(field.stages, flight.stages, strict=True):
+    curriculum_field = load_curriculum(ROOT / "docs/results/e5/tried/field_imu_lowlr_valfield.toml")
+    assert curriculum_field.stages[-1].learner == {"actor_lr": 5e-5, "critic_lr": 5e-4}
+    assert field.stages[0].world["randomize"] == curriculum_field.stages[-1].world["randomize"]
+    for a, b in zip(curriculum_field.stages, flight.stages, strict=True):
         assert (a.name, a.task, a.transfer, a.learner) == (b.name, b.task, b.transfer, b.learner)
         assert b.world["brake_max"] == 1.5 and b.world["observation"] == "estimated-imu"
         assert b.world["collision_margin"] == 3.0 and "collision_margin" not in a.world
