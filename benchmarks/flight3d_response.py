@@ -29,7 +29,7 @@ from uavtrack.env.disturbances import first_order_lag, lag_alpha
 from uavtrack.env.dynamics import HEADING, SPEED, wrap_angle
 from uavtrack.env.flight3d import FlightWorld, require_flight
 from uavtrack.evaluation import evaluate, test_seeds
-from uavtrack.policy import load_policy
+from uavtrack.policy import load_policy, tested_world_fields
 
 DELAYS = (0, 1, 2, 3)  # steps of dead time
 LAGS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8)  # s
@@ -41,11 +41,7 @@ def fly(policy_path: str, episodes: int, first_seed: int
     """Per episode and agent: the commands (T, 2) in physical units and the 3D response (T, 2):
     [change of airspeed / dt, change of heading / dt], up to the episode's end."""
     policy = load_policy(policy_path)
-    config = policy.meta.get("config", {})
-    trained = config.get("world") or {}
-    # The policy's world as `uavtrack evaluate` flies it: no training randomisation, contact.
-    cfg = world_config("obstacles", **{k: v for k, v in trained.items() if k not in (
-        "target_motion", "num_obstacles", "randomize", "collision_margin")})
+    cfg = world_config("obstacles", **tested_world_fields(policy))  # as `evaluate` flies it
     k = policy.num_agents
     sent: list[np.ndarray] = []
 

@@ -630,7 +630,7 @@ def _evaluation_subject(args: argparse.Namespace
                         ) -> tuple[Policy, WorldConfig, int, str, list[str]]:
     """What ``uavtrack evaluate`` flies: (policy, world, agents, source name, agent labels)."""
     from uavtrack.agents.guidance import PursuitGuidance
-    from uavtrack.policy import load_policy
+    from uavtrack.policy import load_policy, tested_world_fields
 
     tables = _read_overrides(args.config)
     overrides = tables.get("world", {})
@@ -646,13 +646,9 @@ def _evaluation_subject(args: argparse.Namespace
     task = args.task or run_cfg.get("task") or _table(run_cfg, "stage").get("task")
     if task is None:
         raise UsageError(f"{args.checkpoint}: cannot tell its task; pass --task")
-    # The policy's training world, but the task's own target and obstacles, no training
-    # randomisation (the test conditions are what --config says) and a collision on contact
-    # (a collision margin is a device to train with); --config goes on top.
-    trained = {k: v for k, v in _table(run_cfg, "world").items()
-               if k not in ("target_motion", "num_obstacles", "randomize", "collision_margin")}
+    # The policy's training world as its tests fly it, with --config on top.
     where = f"world of {policy.path}" + (f" with {args.config}" if args.config else "")
-    cfg = _world(task, {**trained, **overrides}, where)
+    cfg = _world(task, {**tested_world_fields(policy), **overrides}, where)
     if cfg.obs_dim != policy.meta["obs_dim"]:
         raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
                          f"'{task}' with this config has {cfg.obs_dim}")

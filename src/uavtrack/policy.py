@@ -110,6 +110,19 @@ class LoadedPolicy:
         return self.actor(x).numpy().reshape(*obs.shape[:-1], -1)
 
 
+TRAINING_ONLY_WORLD_FIELDS = ("target_motion", "num_obstacles", "randomize", "collision_margin")
+"""World fields a policy's tests do not take from its training world: the task's own target and
+obstacles, no training randomisation, and a collision on contact (a margin is a training aid)."""
+
+
+def tested_world_fields(policy: LoadedPolicy) -> dict[str, Any]:
+    """The ``[world]`` fields of the run that trained ``policy`` which its tests fly with."""
+    config = policy.meta.get("config")
+    world = config.get("world") if isinstance(config, dict) else None
+    return {k: v for k, v in (world if isinstance(world, dict) else {}).items()
+            if k not in TRAINING_ONLY_WORLD_FIELDS}
+
+
 def load_policy(path: str | Path, expect: dict[str, Any] | None = None) -> LoadedPolicy:
     """Load a saved policy; ``expect`` (e.g. obs_dim, observation) is checked against it."""
     state = ckpt.load_checkpoint(resolve_policy_path(path))
