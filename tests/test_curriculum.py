@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from uavtrack.agents import PARTS, ActorCritic, LearnerConfig
+from uavtrack.config import world_config
 from uavtrack.experiments import curriculum_report
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.curriculum import (
@@ -105,12 +106,13 @@ def test_shipped_presets_parse():
     assert [s.keep_best for s in full.stages] == [None, None, True]
     quick = load_curriculum(preset_path("quick"), seeds=[7])
     assert [s.episodes for s in quick.stages] == [40, 40, 60] and quick.seeds == (7,)
-    # the robust preset: the final task from scratch at the default learning rates, its
-    # snapshot chosen under the field conditions
+    # the robust preset: the final task from scratch at the default learning rates with a
+    # replay buffer that holds the whole run, its snapshot chosen under the field conditions
     field = load_curriculum(preset_path("field"))
     assert [(s.name, s.task, s.episodes, s.init_from) for s in field.stages] == [
         ("final", "obstacles", 1800, None)]
-    assert field.stages[0].learner == {} and field.stages[0].keep_best
+    assert field.stages[0].learner == {"buffer_size": 1_000_000} and field.stages[0].keep_best
+    assert field.stages[0].episodes * world_config("obstacles").max_steps <= 1_000_000
     assert field.train["validation_conditions"] == "field"
     assert field.stages[0].world["observation"] == "estimated-imu"
     # "flight": the earlier robust curriculum (E5's tried/field_imu_lowlr_valfield.toml: the
