@@ -211,12 +211,12 @@ def _heatmap(path: Path, results: dict[str, dict[str, GridRow]]) -> Path:
                                                 ("collided", "collision rate", "magma_r"))):
         ax = fig.add_subplot(2, 1, row + 1)
         values = np.array([[results[p][c][metric]["mean"] for c in names] for p in labels])
-        image = ax.imshow(values, cmap=cmap, aspect="auto",
-                          vmin=0.0, vmax=1.0 if metric == "tracking_ratio" else
-                          max(0.1, float(values.max())))
-        for (i, j), v in np.ndenumerate(values):
+        vmax = 1.0 if metric == "tracking_ratio" else max(0.1, float(values.max()))
+        image = ax.imshow(values, cmap=cmap, aspect="auto", vmin=0.0, vmax=vmax)
+        for (i, j), v in np.ndenumerate(values):  # white text on the colour map's dark half
+            dark = v / vmax < 0.5 if metric == "tracking_ratio" else v / vmax > 0.5
             ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7,
-                    color="white" if (v < 0.5) == (metric == "tracking_ratio") else "black")
+                    color="white" if dark else "black")
         ax.set_xticks(range(len(names)), names, rotation=45, ha="right", fontsize=8)
         ax.set_yticks(range(len(labels)), labels, fontsize=8)
         ax.set_title(f"E5: {title} (mean across seeds)", fontsize=10)
