@@ -23,7 +23,6 @@ from uavtrack.train.curriculum import (
 )
 from uavtrack.train.trainer import Trainer
 
-ROOT = Path(__file__).resolve().parents[1]
 TINY = """\
 seeds = [0, 1]
 eval_episodes = 3
@@ -115,21 +114,17 @@ def test_shipped_presets_parse():
     assert field.stages[0].episodes * world_config("obstacles").max_steps <= 1_000_000
     assert field.train["validation_conditions"] == "field"
     assert field.stages[0].world["observation"] == "estimated-imu"
-    # "flight": the earlier robust curriculum (E5's tried/field_imu_lowlr_valfield.toml: the
-    # sub-tasks, then the final task at halved learning rates) in a world that brakes, responds
-    # and touches like the 3D fixed-wing; the same disturbance ranges but a longer lag,
-    # snapshots chosen in the matched 2D world "airframe", a final stage twice as long
+    # "flight": the robust preset's training in a world that brakes, responds and touches like
+    # the 3D fixed-wing; the same disturbance ranges but a longer lag, snapshots chosen in the
+    # matched 2D world "airframe", a stage a third longer that the replay buffer still holds
     flight = load_curriculum(preset_path("flight"))
-    assert [s.episodes for s in flight.stages] == [300, 300, 2400]
-    curriculum_field = load_curriculum(ROOT / "docs/results/e5/tried/field_imu_lowlr_valfield.toml")
-    assert curriculum_field.stages[-1].learner == {"actor_lr": 5e-5, "critic_lr": 5e-4}
-    assert field.stages[0].world["randomize"] == curriculum_field.stages[-1].world["randomize"]
-    for a, b in zip(curriculum_field.stages, flight.stages, strict=True):
-        assert (a.name, a.task, a.transfer, a.learner) == (b.name, b.task, b.transfer, b.learner)
-        assert b.world["brake_max"] == 1.5 and b.world["observation"] == "estimated-imu"
-        assert b.world["collision_margin"] == 3.0 and "collision_margin" not in a.world
-        assert b.world["randomize"] == {**a.world["randomize"],
-                                        "actuator_lag": {"low": 0.2, "high": 0.6}}
+    [fs], [ff] = flight.stages, field.stages
+    assert (fs.name, fs.task, fs.init_from, fs.learner, fs.keep_best) == (
+        ff.name, ff.task, None, ff.learner, True)
+    assert fs.episodes == 2400
+    assert fs.episodes * world_config("obstacles").max_steps <= ff.learner["buffer_size"]
+    assert fs.world == {**ff.world, "brake_max": 1.5, "collision_margin": 3.0, "randomize": {
+        **ff.world["randomize"], "actuator_lag": {"low": 0.2, "high": 0.6}}}
     assert flight.train == {"validation_conditions": "airframe", "max_validation_collisions": 0.05}
     with pytest.raises(CurriculumError, match="unknown preset 'slow'"):
         preset_path("slow")
