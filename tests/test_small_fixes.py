@@ -268,3 +268,16 @@ def test_the_quick_report_says_it_is_not_meant_to_reach_the_targets():
     note = _targets_note(load_curriculum(preset_path("quick")))
     assert "not meant to reach them" in note[0] and "40 + 40 + 60 episodes" in note[0]
     assert _targets_note(load_curriculum(preset_path("curriculum"))) == []
+
+
+def test_sweep_heatmap_numbers_are_black_on_light_cells_and_white_on_dark() -> None:
+    from matplotlib.figure import Figure
+
+    from uavtrack.sweep.results import _heatmap
+
+    rows = [{"a": a, "b": b, "return_mean": float(v)}
+            for (a, b), v in {(1, 1): 0.0, (2, 1): 1.0, (1, 2): 9.0, (2, 2): 10.0}.items()]
+    ax = Figure().subplots()
+    _heatmap(ax, rows, ("a", "b"), "return")
+    colours = {t.get_text(): t.get_color() for t in ax.texts}
+    assert colours == {"0": "white", "1": "white", "9": "black", "10": "black"}

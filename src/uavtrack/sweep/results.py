@@ -220,9 +220,10 @@ def _heatmap(ax: Any, rows: list[dict[str, Any]], p: tuple[str, ...], metric: st
     ax.set_ylabel(p[1])
     for j in range(len(ys)):
         for i in range(len(xs)):
-            if not math.isnan(grid[j, i]):
+            if not math.isnan(grid[j, i]):  # black on viridis' light (upper) half
+                light = float(image.norm(grid[j, i])) > 0.5
                 ax.text(i, j, f"{grid[j, i]:.3g}", ha="center", va="center", fontsize=8,
-                        color="white")
+                        color="black" if light else "white")
     ax.figure.colorbar(image, ax=ax, label=f"{metric} (mean)")
     ax.set_title("mean" + (" (averaged over the other parameters)" if len(p) > 2 else ""))
 
