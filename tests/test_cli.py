@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from conftest import TINY_RUN_TOML
 
@@ -169,6 +170,34 @@ def test_train_from_init_and_over_an_existing_run_with_force(cli_run, tiny_toml,
     rc, _, err = _main(_train_args(tiny_toml, out, "--seeds", "3", "--force"))
     assert rc == 0, err
     assert json.loads((out / "config.json").read_text())["train"]["seeds"] == [3]
+
+
+def test_train_keep_replay_carries_the_init_runs_newest_transitions(cli_run, tmp_path):
+    from uavtrack.train import checkpoint as ckpt
+    from uavtrack.train.state import TrainingState
+
+    source = TrainingState.load(ckpt.latest_good_checkpoint(cli_run[0] / "checkpoints"))
+    assert source.progress.step == 40  # 2 episodes of 20 steps per agent, buffer of 200
+    small = tmp_path / "small.toml"
+    small.write_text("[world]\nmax_steps = 20\n\n[learner]\nbatch_size = 4\nbuffer_size = 16\n"
+                     "learning_starts = 4\n\n[train]\neval_interval = 100\neval_episodes = 1\n"
+                     "final_eval_episodes = 1\ncheckpoint_interval = 5\nkeep_checkpoints = 10\n")
+    out = tmp_path / "ft"
+    rc, _, err = _main(_train_args(small, out, "--seeds", "0,1", "--init", str(cli_run[0]),
+                                   "--keep", "replay"))
+    assert rc == 0, err
+    assert json.loads((out / "config.json").read_text())["keep"] == ["replay"]
+    first = TrainingState.load(ckpt.load_checkpoint(out / "checkpoints" / "ckpt-000000005"))
+    replay, theirs = first.learner.replay, source.learner.replay
+    np.testing.assert_array_equal(replay["pos"], [5, 5])  # 16 carried, then 5 of its own
+    np.testing.assert_array_equal(replay["size"], [16, 16])
+    for name in ("obs", "action", "reward", "next_obs", "terminated"):  # the newest 11 left
+        np.testing.assert_array_equal(replay[name][:, 5:], theirs[name][:, 29:40])
+    assert not np.array_equal(replay["obs"][:, :5], theirs["obs"][:, 24:29])  # overwritten
+    for argv, says in ((["--keep", "replay"], "--keep replay needs --init RUN"),
+                       (["--keep", "replay", "--init", "pretrained:final"], "is a shipped policy")):
+        rc, _, err = _main(_train_args(small, tmp_path / "bad", "--seeds", "0,1", *argv))
+        assert rc == 2 and says in _one_line_error(err, "train")
 
 
 def test_keep_best_from_the_command_line(cli_run, tiny_toml, tmp_path):

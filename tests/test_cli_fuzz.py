@@ -325,7 +325,8 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
                                                 2), 3),
                 *_maybe(draw, "--threads", _mostly(["1", "0", "-1", "1e12", "1000000000000"]),
                         4),
-                *draw(_pick([[], [], ["--force"], ["--keep-best"]]))]
+                *draw(_pick([[], [], ["--force"], ["--keep-best"], ["--keep", "replay"],
+                             ["--keep", "replay,x"]]))]
         if "{config}" not in argv:  # the default episode budget would be long
             argv = [a for a in argv if a != "--config"]
             argv += ["--config", "{tiny}"]

@@ -149,6 +149,37 @@ def test_replay_state_dict_round_trip():
         ReplayBuffer(2, 6, OBS, ACT).load_state_dict(buf.state_dict())
 
 
+def test_replay_load_newest_keeps_each_agents_newest_transitions_in_order():
+    buf = ReplayBuffer(2, 5, OBS, ACT, gamma=[0.9, 0.5])
+    for t in range(7):  # agent 0 wraps (holds 2..6, ring at 2), agent 1 holds 0..2
+        buf.add(*_transition(2, t), active_mask=np.array([True, t < 3]))
+    small = ReplayBuffer(2, 3, OBS, ACT, gamma=[0.9, 0.5])
+    small.load_newest(buf.state_dict())
+    np.testing.assert_array_equal(small.obs[0, :, 0], [4, 5, 6])  # newest 3, oldest first
+    np.testing.assert_array_equal(small.obs[1, :, 0], [1000, 1001, 1002])
+    np.testing.assert_array_equal(small.next_obs[0, :, 0], [5, 6, 7])
+    np.testing.assert_array_equal(small.action[0, :, 0], [-4, -5, -6])
+    np.testing.assert_array_equal(small.terminated[0, :, 0], [0, 1, 0])
+    np.testing.assert_array_equal(small.data[0, :, small.slices["discount"]][:, 0],
+                                  np.float32([0.9, 0.0, 0.9]))
+    np.testing.assert_array_equal(small.size, [3, 3])
+    np.testing.assert_array_equal(small.pos, [0, 0])  # full: the next add overwrites the oldest
+    big = ReplayBuffer(2, 8, OBS, ACT)
+    big.load_newest(buf.state_dict())
+    np.testing.assert_array_equal(big.obs[0, :5, 0], [2, 3, 4, 5, 6])
+    np.testing.assert_array_equal(big.size, [5, 3])
+    np.testing.assert_array_equal(big.pos, [5, 3])
+    big.add(*_transition(2, 9))  # goes on after the newest
+    np.testing.assert_array_equal([big.obs[0, 5, 0], big.obs[1, 3, 0]], [9, 1009])
+    same = ReplayBuffer(2, 5, OBS, ACT, gamma=[0.9, 0.5])
+    same.load_newest(buf.state_dict())  # the same capacity: loaded as it was
+    np.testing.assert_array_equal(same.data[0], buf.data[0])
+    np.testing.assert_array_equal(same.data[1, :3], buf.data[1, :3])  # the filled rows
+    np.testing.assert_array_equal(same.pos, buf.pos)
+    with pytest.raises(ValueError, match=r"'reward' has shape \(2, 5\), expected \(2, 5, 1\)"):
+        small.load_newest({**buf.state_dict(), "reward": np.zeros((2, 5))})
+
+
 # --- Adam -------------------------------------------------------------------------------------
 def test_batched_adam_matches_torch_and_masks_exactly():
     g = torch.Generator().manual_seed(0)

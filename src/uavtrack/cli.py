@@ -88,6 +88,18 @@ def _seed_list(text: str) -> list[int]:
     return seeds
 
 
+def _keep_list(text: str) -> list[str]:
+    """'replay' or 'replay,optimizer': what train --keep carries over (train/transfer.py)."""
+    from uavtrack.train.transfer import KEEPABLE
+
+    names = [n.strip() for n in text.split(",")]
+    bad = [n for n in names if n not in KEEPABLE]
+    if bad or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(
+            f"expected distinct names from {', '.join(KEEPABLE)}, got {text!r}")
+    return names
+
+
 def _existing_file(text: str) -> Path:
     path = Path(text)
     if not path.is_file():
@@ -182,6 +194,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start from a saved policy (a run directory, its policy.json, or "
                         "pretrained:NAME): actor, critic and targets (a shipped policy holds "
                         "the actor only)")
+    p.add_argument("--keep", type=_keep_list, default=None,
+                   help="with --init RUN: also carry over from RUN's last training checkpoint "
+                        "(comma-separated) replay (its buffers; into a smaller buffer each "
+                        "agent's newest transitions), optimizer (Adam's state), noise_schedule "
+                        "(the Gaussian decay goes on), as a curriculum stage's keep (default: "
+                        "none)")
     p.add_argument("--config", type=_config_file, default=None,
                    help="TOML file with [world], [learner] and [train] tables of overrides, "
                         f"or a shipped condition set: {SHIPPED_CONDITIONS}")
@@ -510,11 +528,14 @@ def cmd_train(args: argparse.Namespace) -> int:
         # Stopped before its first checkpoint: the whole run again, as its config.json says.
         latest = ckpt.latest_good_checkpoint(run_dir / "checkpoints", "ckpt-*")
         init = _restart_init(run_dir, config) if latest is None else None
+        keep = [str(k) for k in config.get("keep") or []]
+        carry = None
         if latest is None:
             print(f"{run_dir}: no usable checkpoint (stopped before the first); starting the run "
                   "again from its config.json")
+            carry = _carry_source(config.get("init"), keep, learners[0].algo)
         result = train(run_dir, world, learners, settings, init=init, resume_from=latest,
-                       extra_config=extra)
+                       extra_config=extra, carry=carry, keep=keep)
         _print_final(result)
         return 0
 
@@ -551,18 +572,22 @@ def cmd_train(args: argparse.Namespace) -> int:
     init = None
     if args.init is not None:
         init = ckpt.load_checkpoint(resolve_policy_path(args.init))
+    carry = _carry_source(args.init, args.keep or [], args.algo)
     extra = {"task": args.task, "init": str(args.init) if args.init else None,
              "command": ["uavtrack", *args.argv]}
+    if args.keep:
+        extra["keep"] = args.keep
     if flight is not None:
         extra["flight3d"] = flight
     print(f"training {len(settings.seeds)} x {args.algo} on '{args.task}'"
           f"{' in 3D' if args.flight3d else ''} for {settings.episodes} episodes -> {out}")
-    result = train(out, world, learner, settings, init=init, extra_config=extra)
+    result = train(out, world, learner, settings, init=init, extra_config=extra, carry=carry,
+                   keep=args.keep or ())
     _print_final(result)
     return 0
 
 
-_RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "eval_interval",
+_RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "keep", "eval_interval",
                  "checkpoint_interval", "keep_best", "device", "out", "force", "flight3d")
 """train options a resumed run takes from its config.json: given with --resume, refused.
 --no-progress, --threads and --tensorboard apply (they do not change the run's results)."""
@@ -607,6 +632,32 @@ def _restart_init(run_dir: Path, config: dict[str, Any]) -> Checkpoint | None:
     if not config.get("init"):
         return None
     return ckpt.load_checkpoint(resolve_policy_path(config["init"]))
+
+
+def _carry_source(init: str | Path | None, keep: Sequence[str], algo: str
+                  ) -> Checkpoint | None:
+    """The training checkpoint ``train --keep`` carries from: the latest good one of the
+    --init run (None without --keep)."""
+    from uavtrack import pretrained
+    from uavtrack.policy import resolve_policy_path
+    from uavtrack.train import checkpoint as ckpt
+
+    if not keep:
+        return None
+    if init is None:
+        raise UsageError(f"--keep {','.join(keep)} needs --init RUN: the run to carry it from")
+    if algo == "ppo":
+        raise UsageError("--keep carries an off-policy learner's replay, Adam state or noise "
+                         "schedule; PPO keeps none of them between runs")
+    if pretrained.is_pretrained(str(init)):
+        raise UsageError(f"--keep needs a training run to carry from; {init} is a shipped "
+                         "policy (its actor only)")
+    source = resolve_policy_path(init).parent
+    carry = ckpt.latest_good_checkpoint(source / "checkpoints")
+    if carry is None:
+        raise UsageError(f"--keep {','.join(keep)}: {source} has no usable training checkpoint "
+                         f"in {source / 'checkpoints'}")
+    return carry
 
 
 def _print_final(result: Any) -> None:

@@ -230,25 +230,56 @@ class ReplayBuffer:
         state["size"] = self.size.copy()
         return state
 
+    def load_newest(self, state: Mapping[str, np.ndarray]) -> None:
+        """Load another buffer's :meth:`state_dict` of any capacity: each agent keeps its
+        newest ``min(size, capacity)`` transitions, oldest first from index 0. A state of this
+        buffer's capacity is loaded as it was, ring position included (:meth:`load_state_dict`)."""
+        obs = state.get("obs")
+        theirs = int(np.shape(obs)[1]) if obs is not None and np.ndim(obs) == 3 else None
+        if theirs is None or theirs == self.capacity:
+            self.load_state_dict(state)  # also names what is missing or mis-shaped
+            return
+        expected: dict[str, tuple[int, ...]] = {
+            name: (self.num_agents, theirs, self.slices[name].stop - self.slices[name].start)
+            for name in FIELDS}
+        expected["pos"] = expected["size"] = (self.num_agents,)
+        _check_state(state, expected, theirs)
+        pos, size = (np.asarray(state[n], dtype=np.int64) for n in ("pos", "size"))
+        kept = np.minimum(size, self.capacity)
+        self.data[:] = 0.0
+        for k in range(self.num_agents):
+            order = (pos[k] - kept[k] + np.arange(kept[k])) % theirs  # oldest kept first
+            for name in FIELDS:
+                self.data[k, : kept[k], self.slices[name]] = np.asarray(state[name][k])[order]
+        self.data[:, :, self.slices["discount"]] = self._discount(self.terminated)
+        self.size[:] = kept
+        self.pos[:] = kept % self.capacity
+
     def load_state_dict(self, state: Mapping[str, np.ndarray]) -> None:
         expected = {name: self.data[:, :, self.slices[name]].shape for name in FIELDS}
         expected["pos"] = expected["size"] = (self.num_agents,)
-        for name, shape in expected.items():
-            if name not in state:
-                raise ValueError(f"ReplayBuffer state: missing array {name!r}")
-            got = tuple(np.shape(state[name]))
-            if got != shape:
-                raise ValueError(
-                    f"ReplayBuffer state: array {name!r} has shape {got}, expected {shape}"
-                )
+        _check_state(state, expected, self.capacity)
         pos = np.asarray(state["pos"], dtype=np.int64)
         size = np.asarray(state["size"], dtype=np.int64)
-        if np.any(pos < 0) or np.any(pos >= self.capacity) or np.any(size < 0) or np.any(
-            size > self.capacity
-        ):
-            raise ValueError(f"ReplayBuffer state: pos {pos} / size {size} out of range")
         for name in FIELDS:
             self.data[:, :, self.slices[name]] = state[name]
         self.data[:, :, self.slices["discount"]] = self._discount(self.terminated)
         self.pos[:] = pos
         self.size[:] = size
+
+
+def _check_state(state: Mapping[str, np.ndarray], expected: Mapping[str, tuple[int, ...]],
+                 capacity: int) -> None:
+    """ValueError naming the first missing or mis-shaped array, or pointers out of range."""
+    for name, shape in expected.items():
+        if name not in state:
+            raise ValueError(f"ReplayBuffer state: missing array {name!r}")
+        got = tuple(np.shape(state[name]))
+        if got != shape:
+            raise ValueError(
+                f"ReplayBuffer state: array {name!r} has shape {got}, expected {shape}"
+            )
+    pos = np.asarray(state["pos"], dtype=np.int64)
+    size = np.asarray(state["size"], dtype=np.int64)
+    if np.any(pos < 0) or np.any(pos >= capacity) or np.any(size < 0) or np.any(size > capacity):
+        raise ValueError(f"ReplayBuffer state: pos {pos} / size {size} out of range")

@@ -5,7 +5,8 @@ Two kinds of carry-over, both used by ``uavtrack train --init`` and by curriculu
 - :func:`load_init`: the networks of a saved policy (any of ``PARTS``: actor, critic, their
   targets), agent k from agent k or every agent from a single one;
 - :func:`carry_over`: from the earlier run's last training checkpoint, what ``keep`` names:
-  ``optimizer`` (Adam moments and steps), ``replay`` (the buffers), ``noise_schedule`` (the
+  ``optimizer`` (Adam moments and steps), ``replay`` (the buffers; into a smaller or larger
+  buffer, each agent's newest transitions), ``noise_schedule`` (the
   Gaussian episode index goes on from the earlier run's episode count).
 
 What is not taken over starts fresh.
@@ -78,8 +79,8 @@ def carry_over(learner: ActorCritic, previous: ckpt.Checkpoint, keep: Sequence[s
                               f"{learner.num_agents}")
     if "optimizer" in keep:
         learner.load_state_dict(state.networks, OPTIM_PARTS)
-    if "replay" in keep:
-        learner.buffer.load_state_dict(state.learner.replay)
+    if "replay" in keep:  # a buffer of another capacity keeps the newest transitions
+        learner.buffer.load_newest(state.learner.replay)
     if "noise_schedule" in keep:
         p = state.progress
         return p.noise_offset + int(p.episodes.max())
