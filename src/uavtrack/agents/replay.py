@@ -230,6 +230,14 @@ class ReplayBuffer:
         state["size"] = self.size.copy()
         return state
 
+    def _state_shapes(self, capacity: int) -> dict[str, tuple[int, ...]]:
+        """The arrays of a :meth:`state_dict` of a buffer like this one of ``capacity``."""
+        shapes: dict[str, tuple[int, ...]] = {
+            name: (self.num_agents, capacity, self.slices[name].stop - self.slices[name].start)
+            for name in FIELDS}
+        shapes["pos"] = shapes["size"] = (self.num_agents,)
+        return shapes
+
     def load_newest(self, state: Mapping[str, np.ndarray]) -> None:
         """Load another buffer's :meth:`state_dict` of any capacity: each agent keeps its
         newest ``min(size, capacity)`` transitions, oldest first from index 0. A state of this
@@ -239,11 +247,7 @@ class ReplayBuffer:
         if theirs is None or theirs == self.capacity:
             self.load_state_dict(state)  # also names what is missing or mis-shaped
             return
-        expected: dict[str, tuple[int, ...]] = {
-            name: (self.num_agents, theirs, self.slices[name].stop - self.slices[name].start)
-            for name in FIELDS}
-        expected["pos"] = expected["size"] = (self.num_agents,)
-        _check_state(state, expected, theirs)
+        _check_state(state, self._state_shapes(theirs), theirs)
         pos, size = (np.asarray(state[n], dtype=np.int64) for n in ("pos", "size"))
         kept = np.minimum(size, self.capacity)
         self.data[:] = 0.0
@@ -256,9 +260,7 @@ class ReplayBuffer:
         self.pos[:] = kept % self.capacity
 
     def load_state_dict(self, state: Mapping[str, np.ndarray]) -> None:
-        expected = {name: self.data[:, :, self.slices[name]].shape for name in FIELDS}
-        expected["pos"] = expected["size"] = (self.num_agents,)
-        _check_state(state, expected, self.capacity)
+        _check_state(state, self._state_shapes(self.capacity), self.capacity)
         pos = np.asarray(state["pos"], dtype=np.int64)
         size = np.asarray(state["size"], dtype=np.int64)
         for name in FIELDS:
