@@ -41,6 +41,7 @@ import dataclasses
 import json
 import multiprocessing as mp
 import os
+import shlex
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -399,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"(job {result['wall_s']:.0f} s)", flush=True)
     summary = summarize([done[s["name"]] for s in specs])
     summary["wall_s"] = round(time.perf_counter() - t0, 1)
-    summary["command"] = " ".join(["python", "benchmarks/time_to_quality.py", *sys.argv[1:]])
+    summary["command"] = shlex.join(["python", "benchmarks/time_to_quality.py", *sys.argv[1:]])
     from uavtrack.io import atomic_write_json, atomic_write_text
 
     summary["jobs"] = {"run": len(todo), "finished_earlier": earlier}

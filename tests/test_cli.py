@@ -200,6 +200,40 @@ def test_train_keep_replay_carries_the_init_runs_newest_transitions(cli_run, tmp
         assert rc == 2 and says in _one_line_error(err, "train")
 
 
+def test_train_transfer_actor_starts_a_fresh_critic_under_a_shipped_actor(tiny_toml, tmp_path):
+    import torch
+
+    from uavtrack.policy import resolve_policy_path
+    from uavtrack.train import checkpoint as ckpt
+
+    warm = tmp_path / "warm.toml"
+    warm.write_text(tiny_toml.read_text().replace("[learner]\n", "[learner]\ncritic_warmup = 50\n"))
+    seeds = ["--seeds", "0-4"]
+    out = tmp_path / "ft"
+    rc, _, err = _main(_train_args(warm, out, "--task", "obstacles", *seeds, "--init",
+                                   "pretrained:final", "--transfer", "actor"))
+    assert rc == 0, err
+    config = json.loads((out / "config.json").read_text())
+    assert config["transfer"] == ["actor"] and config["learners"][0]["critic_warmup"] == 50
+    shipped = ckpt.load_checkpoint(resolve_policy_path("pretrained:final")).tensors
+    final = ckpt.load_checkpoint(resolve_policy_path(out)).tensors
+    actor = [n for n in shipped if n.startswith("actor.")]
+    for name in actor:  # one episode of 20 steps: all within the critic's warm-up
+        assert torch.equal(final[name], shipped[name]), name
+        assert torch.equal(final["actor_target." + name[6:]], shipped[name]), name
+    for argv, says in (
+            (["--init", "pretrained:final"], "--transfer actor"),
+            (["--transfer", "actor"], "--transfer actor needs --init"),
+            (["--init", "pretrained:final", "--transfer", "log_std"],
+             "mn-ddpg learner's networks")):
+        rc, _, err = _main(_train_args(warm, tmp_path / "bad", "--task", "obstacles", *seeds,
+                                       *argv))
+        assert rc == 2 and says in _one_line_error(err, "train")
+    with pytest.raises(SystemExit) as caught:  # argparse's own exit
+        _main(_train_args(warm, tmp_path / "bad", "--transfer", "actor,wings"))
+    assert caught.value.code == 2
+
+
 def test_keep_best_from_the_command_line(cli_run, tiny_toml, tmp_path):
     assert json.loads((cli_run[0] / "config.json").read_text())["train"]["keep_best"] is False
     out = tmp_path / "kb"

@@ -150,6 +150,7 @@ LEARNER_VALUES: dict[str, list[Any]] = {
     "actor_lr": [1e-4, 0.0, -1.0, math.inf, 1e12],
     "tau": [0.005, 2.0, math.nan],
     "policy_delay": [2, 0, -1],
+    "critic_warmup": [0, 5, -1, 1.5],
     "bogus_learner_key": ["x"],
 }
 TRAIN_VALUES: dict[str, list[Any]] = {
@@ -326,7 +327,8 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
                 *_maybe(draw, "--threads", _mostly(["1", "0", "-1", "1e12", "1000000000000"]),
                         4),
                 *draw(_pick([[], [], ["--force"], ["--keep-best"], ["--keep", "replay"],
-                             ["--keep", "replay,x"]]))]
+                             ["--keep", "replay,x"], ["--transfer", "actor"],
+                             ["--transfer", "actor,log_std"], ["--transfer", "x"]]))]
         if "{config}" not in argv:  # the default episode budget would be long
             argv = [a for a in argv if a != "--config"]
             argv += ["--config", "{tiny}"]

@@ -165,13 +165,12 @@ def test_stages_start_from_the_previous_stage(tiny):
     # N2 starts from all four networks of N1
     for name, t in starts["N2"]["state"].items():
         assert torch.equal(t, n1[name]), name
-    # final takes over actor and critic of N2 only: its targets are freshly initialised
+    # final takes over actor and critic of N2 only: its targets start as those networks
     n2 = ckpt.load_checkpoint(dirs["N2"] / "policy").tensors
     state = starts["final"]["state"]
     for name in state:
-        source = n2 if name.split(".")[0] in ("actor", "critic") else fresh
-        assert torch.equal(state[name], source[name]), name
-    assert not torch.equal(n2["actor_target.l0.weight"], fresh["actor_target.l0.weight"])
+        assert torch.equal(state[name], n2[name.replace("_target.", ".", 1)]), name
+    assert not torch.equal(n2["actor_target.l0.weight"], n2["actor.l0.weight"])
     # the Gaussian noise schedule restarts at episode 0 in every stage (docs/model.md §4.2)
     for name in ("N1", "N2", "final"):
         assert starts[name]["episode"].tolist() == [0, 0]

@@ -59,6 +59,7 @@ def test_algo_defaults():
     ("gauss_sigma0_sq", -1.0), ("gauss_delta", -0.1), ("policy_delay", 0),
     ("target_policy_noise", -0.2), ("target_noise_clip", float("inf")), ("hidden", ()),
     ("hidden", (64, 0)), ("twin_critics", 1), ("start_when_full", "yes"),
+    ("critic_warmup", -1), ("critic_warmup", 2.5),
 ])
 def test_config_errors_name_the_field(field, value):
     with pytest.raises(ValueError, match=rf"LearnerConfig\.{field} must be .*, got"):
@@ -371,6 +372,34 @@ def test_learning_starts_and_start_when_full():
     assert np.isfinite(out.critic_loss[0]) and np.isnan(out.critic_loss[1])
     _fill(ac, 5000 - 65)
     assert ac.ready().all()
+
+
+def test_critic_warmup_holds_the_actor_while_the_critic_and_its_target_learn():
+    """Agent 0 holds its actor for 3 updates, agent 1 (no warm-up) follows a learner without
+    any warm-up bit for bit; the first critic step is the same with and without."""
+    held = ActorCritic(OBS, ACT, [_cfg("ddpg", critic_warmup=3), _cfg("ddpg")], [0, 1])
+    free = ActorCritic(OBS, ACT, [_cfg("ddpg"), _cfg("ddpg")], [0, 1])
+    for ac in (held, free):
+        _fill(ac, 65)
+    actor0, critic0 = held.actor.flat.clone(), held.critic.flat.clone()
+    target0 = held.critic_target.flat.clone()
+    for update in range(1, 6):
+        out, ref = held.update(), free.update()
+        for net in ("actor", "critic", "actor_target", "critic_target"):  # agent 1: untouched
+            assert torch.equal(getattr(held, net).flat[1], getattr(free, net).flat[1]), net
+        assert np.isfinite(out.critic_loss).all() and np.isfinite(ref.actor_loss).all()
+        if update == 1:
+            assert torch.equal(held.critic.flat[0], free.critic.flat[0])
+            assert out.critic_loss[0] == ref.critic_loss[0]
+        if update <= 3:  # warm-up: the actor and its target stay, the critic and target move
+            assert np.isnan(out.actor_loss[0])
+            assert torch.equal(held.actor.flat[0], actor0[0])
+            assert torch.equal(held.actor_target.flat[0], actor0[0])
+            assert not torch.equal(held.critic_target.flat[0], target0[0])
+        else:
+            assert np.isfinite(out.actor_loss[0])
+            assert not torch.equal(held.actor.flat[0], actor0[0])
+    assert not torch.equal(held.critic.flat[0], critic0[0])
 
 
 def test_act_policy_and_noise():

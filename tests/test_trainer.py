@@ -190,11 +190,16 @@ def test_init_starts_from_the_saved_networks(run, tmp_path):
     fresh = ActorCritic(12, 2, LEARNER, [0, 1]).state_dict(PARTS)
     assert not torch.equal(state["actor.l0.weight"], fresh["actor.l0.weight"])
 
-    # Only the actor: the critic keeps its fresh initialisation.
+    # Only the actor: the critic keeps its fresh initialisation; the targets start as their
+    # online networks.
     trainer = Trainer(tmp_path / "t", WORLD, LEARNER, settings(), init=init, init_parts=("actor",))
     state = trainer.learner.state_dict(PARTS)
-    assert torch.equal(state["actor.l0.weight"], init.tensors["actor.l0.weight"])
-    assert torch.equal(state["critic.l0.weight"], fresh["critic.l0.weight"])
+    for layer in ("l0.weight", "l2.bias"):
+        assert torch.equal(state[f"actor.{layer}"], init.tensors[f"actor.{layer}"])
+        assert torch.equal(state[f"actor_target.{layer}"], init.tensors[f"actor.{layer}"])
+        assert torch.equal(state[f"critic.{layer}"], fresh[f"critic.{layer}"])
+        assert torch.equal(state[f"critic_target.{layer}"], fresh[f"critic.{layer}"])
+    assert not torch.equal(init.tensors["actor_target.l0.weight"], init.tensors["actor.l0.weight"])
 
     # A single-agent policy starts every agent; another agent count is refused.
     single = train(tmp_path / "one", WORLD, LEARNER, settings(seeds=(9,), episodes=1))

@@ -100,6 +100,20 @@ def _keep_list(text: str) -> list[str]:
     return names
 
 
+def _transfer_list(text: str) -> list[str]:
+    """'actor' or 'actor,critic': the networks train --transfer takes from --init."""
+    from uavtrack.agents.ppo import PPO_PARTS
+    from uavtrack.agents.state import PARTS
+
+    allowed = tuple(dict.fromkeys(PARTS + PPO_PARTS))
+    names = [n.strip() for n in text.split(",")]
+    bad = [n for n in names if n not in allowed]
+    if bad or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(
+            f"expected distinct names from {', '.join(allowed)}, got {text!r}")
+    return names
+
+
 def _existing_file(text: str) -> Path:
     path = Path(text)
     if not path.is_file():
@@ -193,7 +207,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", type=_policy_file, default=None,
                    help="start from a saved policy (a run directory, its policy.json, or "
                         "pretrained:NAME): actor, critic and targets (a shipped policy holds "
-                        "the actor only)")
+                        "the actor only: --transfer actor)")
+    p.add_argument("--transfer", type=_transfer_list, default=None,
+                   help="with --init: the networks it gives (comma-separated; default all of "
+                        "the learner's: actor,critic,actor_target,critic_target, for PPO "
+                        "actor,critic,log_std,obs_norm); 'actor' alone, e.g. from a shipped "
+                        "policy, starts a fresh critic ([learner] critic_warmup: updates that "
+                        "hold the actor while it learns)")
     p.add_argument("--keep", type=_keep_list, default=None,
                    help="with --init RUN: also carry over from RUN's last training checkpoint "
                         "(comma-separated) replay (its buffers; into a smaller buffer each "
@@ -534,7 +554,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             print(f"{run_dir}: no usable checkpoint (stopped before the first); starting the run "
                   "again from its config.json")
             carry = _carry_source(config.get("init"), keep, learners[0].algo)
-        result = train(run_dir, world, learners, settings, init=init, resume_from=latest,
+        result = train(run_dir, world, learners, settings, init=init,
+                       init_parts=config.get("transfer"), resume_from=latest,
                        extra_config=extra, carry=carry, keep=keep)
         _print_final(result)
         return 0
@@ -572,23 +593,27 @@ def cmd_train(args: argparse.Namespace) -> int:
     init = None
     if args.init is not None:
         init = ckpt.load_checkpoint(resolve_policy_path(args.init))
+    _check_transfer(args.transfer, args.init, args.algo)
     carry = _carry_source(args.init, args.keep or [], args.algo)
     extra = {"task": args.task, "init": str(args.init) if args.init else None,
              "command": ["uavtrack", *args.argv]}
+    if args.transfer:
+        extra["transfer"] = args.transfer
     if args.keep:
         extra["keep"] = args.keep
     if flight is not None:
         extra["flight3d"] = flight
     print(f"training {len(settings.seeds)} x {args.algo} on '{args.task}'"
           f"{' in 3D' if args.flight3d else ''} for {settings.episodes} episodes -> {out}")
-    result = train(out, world, learner, settings, init=init, extra_config=extra, carry=carry,
-                   keep=args.keep or ())
+    result = train(out, world, learner, settings, init=init, init_parts=args.transfer,
+                   extra_config=extra, carry=carry, keep=args.keep or ())
     _print_final(result)
     return 0
 
 
-_RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "keep", "eval_interval",
-                 "checkpoint_interval", "keep_best", "device", "out", "force", "flight3d")
+_RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "transfer", "keep",
+                 "eval_interval", "checkpoint_interval", "keep_best", "device", "out", "force",
+                 "flight3d")
 """train options a resumed run takes from its config.json: given with --resume, refused.
 --no-progress, --threads and --tensorboard apply (they do not change the run's results)."""
 
@@ -632,6 +657,25 @@ def _restart_init(run_dir: Path, config: dict[str, Any]) -> Checkpoint | None:
     if not config.get("init"):
         return None
     return ckpt.load_checkpoint(resolve_policy_path(config["init"]))
+
+
+def _check_transfer(transfer: Sequence[str] | None, init: str | Path | None, algo: str
+                    ) -> None:
+    """A one-line UsageError for a --transfer that names no --init or another learner's
+    networks."""
+    from uavtrack.agents.ppo import PPO_PARTS
+    from uavtrack.agents.state import PARTS
+
+    if not transfer:
+        return
+    if init is None:
+        raise UsageError(f"--transfer {','.join(transfer)} needs --init: the policy to take "
+                         "the networks from")
+    allowed = PPO_PARTS if algo == "ppo" else PARTS
+    bad = [n for n in transfer if n not in allowed]
+    if bad:
+        raise UsageError(f"--transfer {','.join(bad)}: a {algo} learner's networks are "
+                         f"{', '.join(allowed)}")
 
 
 def _carry_source(init: str | Path | None, keep: Sequence[str], algo: str

@@ -126,6 +126,7 @@ class BatchedLearner:
                                   device=self.device).view(k, 1, 1)
         self.tau = self.per_agent("tau")
         self.learning_starts = self.per_agent("learning_starts", np.int64)
+        self.critic_warmup = self.per_agent("critic_warmup", np.int64)
         self.start_when_full = self.per_agent("start_when_full", bool)
         # Counters: transitions stored, critic updates, episodes started (-1: none yet).
         self.n_observed = np.zeros(k, dtype=np.int64)
@@ -353,7 +354,9 @@ class ActorCritic(BatchedLearner):
         if not learn.any():
             return Losses(critic_loss, actor_loss)
         self.n_updates += learn
-        actor_step = learn & (self.n_updates % self.policy_delay == 0)
+        # The targets follow at every policy step; the actor waits out the critic's warm-up.
+        target_step = learn & (self.n_updates % self.policy_delay == 0)
+        actor_step = target_step & (self.n_updates > self.critic_warmup)
 
         b = self.buffer.sample(n, self.replay_rngs, learn)
         # One pass of [actor; actor_target] over [s; s'], then one of [critic; critic_target]
@@ -389,8 +392,10 @@ class ActorCritic(BatchedLearner):
             self.actor_optim.step(grad, actor_step)
             q1_sum = np.add.reduce(q1.cpu().numpy().reshape(k, n), axis=1, dtype=np.float64)
             actor_loss = np.where(actor_step, -(q1_sum / n), np.nan)
-            # Soft target update with the actor step (SB3's TD3; every step for DDPG).
-            np.multiply(self._soft_tau, actor_step[self._soft_index], out=self._soft_np[:, 0])
+        if target_step.any():
+            # Soft target update with the policy step (SB3's TD3; every step for DDPG); in the
+            # critic's warm-up the actor target moves toward the held actor.
+            np.multiply(self._soft_tau, target_step[self._soft_index], out=self._soft_np[:, 0])
             if self._soft is not self._soft_cpu:
                 self._soft.copy_(self._soft_cpu)
             self.actor_target.flat.lerp_(self.actor.flat, self._soft_actor)

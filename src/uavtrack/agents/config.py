@@ -80,6 +80,9 @@ class LearnerConfig:
     buffer_size: int = 100_000
     learning_starts: int = 2000  # updates once the buffer holds more than this (as SB3)
     start_when_full: bool = False  # the paper's option: updates start once the buffer is full
+    # Critic updates before the actor's first (ddpg, mn-ddpg, td3; 0: none): a fresh critic
+    # under a carried actor (a shipped policy holds the actor only) first learns its values.
+    critic_warmup: int = 0
     noise: str | None = None  # "ou" | "gaussian" | "mixed" | "none"
     ou_beta: float = 0.1
     ou_sigma: float = 0.2
@@ -135,6 +138,10 @@ class LearnerConfig:
         _check(self, "batch_size", lambda v: v >= 1, ">= 1", integer=True)
         _check(self, "buffer_size", lambda v: v >= 1, ">= 1", integer=True)
         _check(self, "learning_starts", lambda v: v >= 0, ">= 0", integer=True)
+        _check(self, "critic_warmup", lambda v: v >= 0, ">= 0", integer=True)
+        if self.critic_warmup and self.algo in ("sac", "ppo"):
+            _fail("critic_warmup", f"0 for algo {self.algo!r} (it holds the actor of ddpg, "
+                  "mn-ddpg and td3)", self.critic_warmup)
         if not isinstance(self.start_when_full, bool):
             _fail("start_when_full", "a bool", self.start_when_full)
         if self.noise not in NOISE_KINDS:

@@ -12,8 +12,8 @@ uavtrack policy checkpoint holding the ``actor`` part) with ``provenance.json``:
 commit, date and test metrics (the run's own final evaluation: in its training world, its
 randomised disturbances and collision margin included; ``uavtrack evaluate`` tests on contact
 under the conditions it is given). ``uavtrack evaluate pretrained:field --config field`` flies one;
-``load_policy("pretrained:field")`` loads it in Python. They hold no critic, so they cannot
-seed ``train --init`` (use a run directory for that).
+``load_policy("pretrained:field")`` loads it in Python. They hold no critic: ``train --init``
+takes their actor alone (``--transfer actor``) under a fresh critic.
 
 A policy is (re)made from a finished run with
 ``python -m uavtrack.pretrained NAME RUN_DIR`` (writes into this package's folder).

@@ -391,10 +391,12 @@ class Trainer:
 
         ``learned`` (K,) marks the agents that took a gradient step: the learner reports NaN
         for a loss it did not compute, so NaN counts as a failure only where the step was taken
-        (an actor step also needs the agent's policy delay to have come round).
+        (an actor step also needs the agent's policy delay to have come round and its critic
+        warm-up to be over).
         """
-        taken = {"critic_loss": learned,
-                 "actor_loss": learned & (self.learner.n_updates % self.learner.policy_delay == 0)}
+        n = self.learner.n_updates
+        actor_step = (n % self.learner.policy_delay == 0) & (n > self.learner.critic_warmup)
+        taken = {"critic_loss": learned, "actor_loss": learned & actor_step}
         for name, mask in taken.items():  # SAC's entropy terms are finite where these are
             values = getattr(losses, name)
             if not np.all(np.isfinite(values[mask])):

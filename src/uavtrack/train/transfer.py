@@ -3,7 +3,8 @@
 Two kinds of carry-over, both used by ``uavtrack train --init`` and by curriculum stages:
 
 - :func:`load_init`: the networks of a saved policy (any of ``PARTS``: actor, critic, their
-  targets), agent k from agent k or every agent from a single one;
+  targets; a target not taken over starts as its online network), agent k from agent k or
+  every agent from a single one;
 - :func:`carry_over`: from the earlier run's last training checkpoint, what ``keep`` names:
   ``optimizer`` (Adam moments and steps), ``replay`` (the buffers; into a smaller or larger
   buffer, each agent's newest transitions), ``noise_schedule`` (the
@@ -55,8 +56,9 @@ def load_init(learner: ActorCritic | PPOLearner, init: ckpt.Checkpoint, parts: S
                      - {n.split(".")[0] for n in tensors})
     if missing:
         raise CheckpointError(
-            f"{init.path} lacks {missing}: start from a training run's directory (a shipped "
-            "policy holds the actor only, for flying; fine-tuning needs the critic too)")
+            f"{init.path} lacks {missing}: start from a training run's directory, or take "
+            "the actor alone under a fresh critic (train --transfer actor; a stage's transfer "
+            "= [\"actor\"]): a shipped policy holds the actor only")
     n = int(meta.get("num_agents", 1))
     if n != learner.num_agents:
         if n != 1:
@@ -66,6 +68,11 @@ def load_init(learner: ActorCritic | PPOLearner, init: ckpt.Checkpoint, parts: S
         tensors = {name: t.expand(learner.num_agents, *t.shape[1:]).contiguous()
                    for name, t in tensors.items()}
     learner.load_state_dict(tensors, parts)
+    # A target network not carried over starts as its online network, as at initialisation.
+    for net in ("actor", "critic"):
+        target = getattr(learner, f"{net}_target", None)
+        if net in parts and f"{net}_target" not in parts and target is not None:
+            target.flat.copy_(getattr(learner, net).flat)
 
 
 def carry_over(learner: ActorCritic, previous: ckpt.Checkpoint, keep: Sequence[str]) -> int:
