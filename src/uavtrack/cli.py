@@ -88,16 +88,21 @@ def _seed_list(text: str) -> list[int]:
     return seeds
 
 
+def _distinct_names(text: str, allowed: Sequence[str]) -> list[str]:
+    """Comma-separated distinct names from ``allowed`` (an argparse error otherwise)."""
+    names = [n.strip() for n in text.split(",")]
+    bad = [n for n in names if n not in allowed]
+    if bad or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(
+            f"expected distinct names from {', '.join(allowed)}, got {text!r}")
+    return names
+
+
 def _keep_list(text: str) -> list[str]:
     """'replay' or 'replay,optimizer': what train --keep carries over (train/transfer.py)."""
     from uavtrack.train.transfer import KEEPABLE
 
-    names = [n.strip() for n in text.split(",")]
-    bad = [n for n in names if n not in KEEPABLE]
-    if bad or len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(
-            f"expected distinct names from {', '.join(KEEPABLE)}, got {text!r}")
-    return names
+    return _distinct_names(text, KEEPABLE)
 
 
 def _transfer_list(text: str) -> list[str]:
@@ -105,13 +110,7 @@ def _transfer_list(text: str) -> list[str]:
     from uavtrack.agents.ppo import PPO_PARTS
     from uavtrack.agents.state import PARTS
 
-    allowed = tuple(dict.fromkeys(PARTS + PPO_PARTS))
-    names = [n.strip() for n in text.split(",")]
-    bad = [n for n in names if n not in allowed]
-    if bad or len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(
-            f"expected distinct names from {', '.join(allowed)}, got {text!r}")
-    return names
+    return _distinct_names(text, tuple(dict.fromkeys(PARTS + PPO_PARTS)))
 
 
 def _existing_file(text: str) -> Path:
