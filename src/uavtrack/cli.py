@@ -589,10 +589,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         flight = dataclasses.asdict(FlightConfig())
     out = args.out or Path("runs") / f"{args.task}-{args.algo}{'-3d' if args.flight3d else ''}"
     _check_out(out, args.force)
+    _check_transfer(args.transfer, args.init, args.algo)
     init = None
     if args.init is not None:
         init = ckpt.load_checkpoint(resolve_policy_path(args.init))
-    _check_transfer(args.transfer, args.init, args.algo)
     carry = _carry_source(args.init, args.keep or [], args.algo)
     extra = {"task": args.task, "init": str(args.init) if args.init else None,
              "command": ["uavtrack", *args.argv]}

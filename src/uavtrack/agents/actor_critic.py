@@ -87,6 +87,8 @@ class BatchedLearner:
     """
 
     shared = ("hidden", "batch_size", "buffer_size", "twin_critics")
+    policy_delay: np.ndarray
+    """(K,) critic updates per actor update (set by the subclass)."""
 
     def __init__(
         self,
@@ -200,6 +202,12 @@ class BatchedLearner:
         if not self.start_when_full.any():
             return past_start
         return np.where(self.start_when_full, self.buffer.full, past_start)
+
+    def actor_step_due(self) -> np.ndarray:
+        """(K,) bool: the agents' latest update count calls for an actor step (the policy delay
+        has come round and the critic's warm-up is over)."""
+        n = self.n_updates
+        return (n % self.policy_delay == 0) & (n > self.critic_warmup)
 
     # --- saved state (what it holds: agents/state.py) ------------------------------------
     def state_dict(self, parts: Sequence[str] = PARTS) -> dict[str, Tensor]:
@@ -356,7 +364,7 @@ class ActorCritic(BatchedLearner):
         self.n_updates += learn
         # The targets follow at every policy step; the actor waits out the critic's warm-up.
         target_step = learn & (self.n_updates % self.policy_delay == 0)
-        actor_step = target_step & (self.n_updates > self.critic_warmup)
+        actor_step = learn & self.actor_step_due()
 
         b = self.buffer.sample(n, self.replay_rngs, learn)
         # One pass of [actor; actor_target] over [s; s'], then one of [critic; critic_target]

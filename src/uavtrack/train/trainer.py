@@ -394,9 +394,7 @@ class Trainer:
         (an actor step also needs the agent's policy delay to have come round and its critic
         warm-up to be over).
         """
-        n = self.learner.n_updates
-        actor_step = (n % self.learner.policy_delay == 0) & (n > self.learner.critic_warmup)
-        taken = {"critic_loss": learned, "actor_loss": learned & actor_step}
+        taken = {"critic_loss": learned, "actor_loss": learned & self.learner.actor_step_due()}
         for name, mask in taken.items():  # SAC's entropy terms are finite where these are
             values = getattr(losses, name)
             if not np.all(np.isfinite(values[mask])):
