@@ -20,9 +20,18 @@ rate is its steps over its time, summed over the rounds.
 
 Baseline: "SB3 DDPG", measured in the same run. Targets: ours (ddpg) K=1 >= 2.5x and K=16 >= 7x
 the baseline in total agent-steps/s; ours (sac) K=1 >= 2.5x and K=16 >= 8x "SB3 SAC" (issue
-17). The matrix-multiply rate of the machine is measured in the same run too (best short
-window, in every round): batched float32 products shaped like our layers ((16, 128, 64) x
-(16, 64, 64), the "practical ceiling") and one large 1024 x 1024 product ("peak").
+17). Issue 37 (batching that scales): ours ddpg K=16 >= 8x SB3 DDPG and >= 1.5x the aggregate
+agent-steps/s of ours ddpg K=4; ours td3 and sac K=16 >= 6x SB3 TD3 / SAC.
+
+Scaling: ours (``--scaling-algo``, ddpg by default) is also measured at every K of ``--ks``
+(default 1, 2, 4, 8, 16, 32), in the same interleaved rounds, and a second table gives the
+aggregate and per-agent agent-steps/s per K, relative to K=1. The header names the CPU (model,
+AVX2 / AVX-512 flags, cache sizes, from /proc/cpuinfo and sysfs) and torch's threading,
+MKL / oneDNN and BLAS settings, so that numbers from different machines can be told apart.
+
+The matrix-multiply rate of the machine is measured in the same run too (best short window,
+in every round): batched float32 products shaped like our layers ((16, 128, 64) x (16, 64, 64),
+the "practical ceiling") and one large 1024 x 1024 product ("peak").
 
 Shared machine: with 2 torch threads and other processes busy on the cores, OpenMP's default
 spin-waiting makes every parallel op wait for a scheduler slice, and all rows (SB3's too) drop
@@ -33,7 +42,8 @@ The process exits with status 1 when a target fails (not with --quick); a failur
 --profile, adds a cProfile of our K=1 and K=16 loops.
 
     python benchmarks/train_throughput.py [--seconds 5] [--rounds 5] [--quick] [--skip-sb3]
-                                          [--threads 2] [--profile]
+                                          [--threads 2] [--profile] [--ks 1,2,4,8,16,32]
+                                          [--scaling-algo ddpg] [--thin-matmul torch]
 """
 
 from __future__ import annotations
@@ -68,6 +78,11 @@ BASELINE = "SB3 DDPG"
 TARGETS = {1: 2.5, 16: 7.0}  # K -> minimum ratio of our ddpg agent-steps/s to the baseline's
 SAC_TARGETS = {1: 2.5, 16: 8.0}  # the same for ours sac against SB3 SAC
 OURS = [("ddpg", 1), ("ddpg", 4), ("ddpg", 16), ("td3", 1), ("td3", 16), ("sac", 1), ("sac", 16)]
+KS = (1, 2, 4, 8, 16, 32)  # --ks default: the K of the scaling table
+# Issue 37: K=16 against SB3 (algo -> ratio), and ours ddpg K=16 against ours ddpg K=4.
+TARGETS_37 = {"ddpg": 8.0, "td3": 6.0, "sac": 6.0}
+SCALING_TARGET = (16, 4, 1.5)  # aggregate agent-steps/s of K=16 >= 1.5x that of K=4
+LEARNER_OPTIONS: dict[str, object] = {}  # extra LearnerConfig fields of our rows (--thin-matmul)
 
 
 # --------------------------------------------------------------------------- arithmetic count
@@ -187,7 +202,8 @@ class Loop:
         env = UAVTrackingVectorEnv(num_envs=k, task=TASK, autoreset_mode="SameStep")
         obs_dim = env.single_observation_space.shape[0]
         cfg = LearnerConfig(algo=algo, batch_size=BATCH, buffer_size=BUFFER,
-                            learning_starts=LEARNING_STARTS, hidden=HIDDEN)
+                            learning_starts=LEARNING_STARTS, hidden=HIDDEN,
+                            **LEARNER_OPTIONS)  # type: ignore[arg-type]
         seeds = list(range(seed, seed + k))
         learner = make_learner(obs_dim, 2, cfg, seeds, device="cpu")
         obs, _ = env.reset(seed=seeds)
@@ -349,6 +365,71 @@ def profile_loop(algo: str, k: int, seconds: float, top: int = 18) -> str:
     return "\n".join(lines) + "\n\n" + body
 
 
+# --------------------------------------------------------------------------- machine
+CPU_FLAGS = ("avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512_vnni", "avx512_bf16",
+             "amx_tile")  # the ones that decide which matmul kernels can run
+
+
+def cpu_info() -> tuple[str, list[str]]:
+    """(CPU model name, which of ``CPU_FLAGS`` it has) from /proc/cpuinfo ("unknown", [] off
+    Linux)."""
+    model, flags = "unknown", set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                key = key.strip()
+                if key == "model name" and model == "unknown":
+                    model = value.strip()
+                elif key == "flags" and not flags:
+                    flags = set(value.split())
+    except OSError:
+        pass
+    return model, [f for f in CPU_FLAGS if f in flags]
+
+
+def cache_sizes() -> str:
+    """Cache sizes of CPU 0 from sysfs, e.g. "L1d 48K, L1i 32K, L2 1024K, L3 32768K"."""
+    root = "/sys/devices/system/cpu/cpu0/cache"
+    parts = []
+    try:
+        for entry in sorted(os.listdir(root)):
+            if not entry.startswith("index"):
+                continue
+            base = os.path.join(root, entry)
+            with open(os.path.join(base, "level")) as f:
+                level = f.read().strip()
+            with open(os.path.join(base, "type")) as f:
+                kind = f.read().strip()
+            with open(os.path.join(base, "size")) as f:
+                size = f.read().strip()
+            suffix = {"Data": "d", "Instruction": "i"}.get(kind, "")
+            parts.append(f"L{level}{suffix} {size}")
+    except OSError:
+        return "unknown"
+    return ", ".join(parts) or "unknown"
+
+
+def torch_settings() -> str:
+    """torch's threading, CPU kernel capability, MKL / oneDNN and BLAS settings in one line."""
+    info = torch.__config__.parallel_info()
+    backend = next((ln.split(":", 1)[1].strip() for ln in info.splitlines()
+                    if ln.startswith("ATen parallel backend")), "unknown")
+    config = torch.__config__.show()
+    blas = next((part.split("=", 1)[1] for part in config.replace(",", " ").split()
+                 if part.startswith("BLAS_INFO=")), "unknown")
+    try:
+        np_blas = np.show_config(mode="dicts")["Build Dependencies"]["blas"]["name"]
+    except Exception:  # numpy's config layout is not a stable API
+        np_blas = "unknown"
+    return (f"threads {torch.get_num_threads()} (interop {torch.get_num_interop_threads()}), "
+            f"parallel backend {backend}, CPU capability "
+            f"{torch.backends.cpu.get_cpu_capability()}, BLAS {blas} (MKL available "
+            f"{torch.backends.mkl.is_available()}), oneDNN available "
+            f"{torch.backends.mkldnn.is_available()} enabled {torch.backends.mkldnn.enabled}; "
+            f"numpy BLAS {np_blas}")
+
+
 # --------------------------------------------------------------------------- main
 def _load() -> str:
     try:
@@ -370,7 +451,20 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (2)")
     parser.add_argument("--profile", action="store_true",
                         help="also cProfile our K=1 and K=16 loops (done anyway on a miss)")
+    parser.add_argument("--ks", default=",".join(map(str, KS)),
+                        help="comma-separated K of the scaling table (default 1,2,4,8,16,32; "
+                             "'' for none)")
+    parser.add_argument("--scaling-algo", default="ddpg", choices=("ddpg", "td3", "sac"),
+                        help="the learner of the scaling table (default ddpg)")
+    parser.add_argument("--thin-matmul", default="torch", choices=("torch", "numpy"),
+                        help="LearnerConfig.thin_matmul of our rows (default torch)")
     args = parser.parse_args(argv)
+    try:
+        args.ks = sorted({int(k) for k in args.ks.split(",") if k.strip()})
+    except ValueError:
+        parser.error(f"--ks must be comma-separated integers, got {args.ks!r}")
+    if any(k < 1 for k in args.ks):
+        parser.error("--ks must be >= 1")
     if args.quick:
         args.seconds, args.rounds = 0.5, 1
     if args.seconds <= 0:
@@ -429,6 +523,38 @@ def _check_targets(benches: list[Bench], rate: dict[int, float], algo: str,
     return ok
 
 
+def scaling_table(benches: list[Bench], rate: dict[int, float], algo: str) -> str:
+    """Aggregate and per-agent agent-steps/s of ours ``algo`` at every measured K."""
+    ours = sorted((b.k, rate[id(b)]) for b in benches
+                  if isinstance(b, OursBench) and b.algo == algo)
+    if not ours:
+        return f"# scaling of ours {algo}: not measured"
+    k1 = dict(ours).get(1)
+    lines = [f"## scaling of ours {algo} (one process, {torch.get_num_threads()} torch "
+             "thread(s)): aggregate = K x per-agent",
+             f"| {'K':>3} | {'aggregate agent-steps/s':>23} | {'per agent':>9} | "
+             f"{'aggregate / K=1':>15} | {'per agent / K=1':>15} |",
+             f"|{'-' * 5}|{'-' * 25}|{'-' * 11}|{'-' * 17}|{'-' * 17}|"]
+    for k, r in ours:
+        rel = f"{r / k1:.2f}" if k1 else "-"
+        per = f"{r / k / k1:.2f}" if k1 else "-"
+        lines.append(f"| {k:>3} | {r:>23,.0f} | {r / k:>9,.0f} | {rel:>15} | {per:>15} |")
+    return "\n".join(lines)
+
+
+def _check_scaling(benches: list[Bench], rate: dict[int, float]) -> bool:
+    """PASS/FAIL of ours ddpg K=16 against ours ddpg K=4 in aggregate agent-steps/s."""
+    big, small, target = SCALING_TARGET
+    got = {b.k: rate[id(b)] for b in benches if isinstance(b, OursBench) and b.algo == "ddpg"}
+    what = f"ours ddpg K={big} >= {target:g}x ours ddpg K={small} in aggregate agent-steps/s"
+    if big not in got or small not in got:
+        print(f"SKIP: {what} (not measured)")
+        return True
+    ratio = got[big] / got[small]
+    print(f"{'PASS' if ratio >= target else 'FAIL'}: {what}: {ratio:.2f}x")
+    return ratio >= target
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parse(argv)
     seconds, rounds = args.seconds, args.rounds
@@ -439,6 +565,8 @@ def main(argv: list[str] | None = None) -> int:
     from uavtrack.cli import _set_threads
 
     _set_threads(args.threads)
+    if args.thin_matmul != "torch":
+        LEARNER_OPTIONS["thin_matmul"] = args.thin_matmul
     sb3_version = _sb3_version(args.skip_sb3)
     skip_sb3 = sb3_version is None
     uavtrack.register_envs()
@@ -453,6 +581,13 @@ def main(argv: list[str] | None = None) -> int:
           f"{sb3_version or 'skipped'}")
     print(f"# training settings of the CLI (uavtrack.cli._set_threads): "
           f"torch.backends.mkldnn.enabled = {torch.backends.mkldnn.enabled}")
+    model, flags = cpu_info()
+    print(f"# CPU {model}; flags {' '.join(flags) or 'none of ' + '/'.join(CPU_FLAGS)} "
+          f"(AVX2 {'yes' if 'avx2' in flags else 'no'}, AVX-512 "
+          f"{'yes' if 'avx512f' in flags else 'no'}); caches (per core unless shared) "
+          f"{cache_sizes()}")
+    print(f"# torch: {torch_settings()}")
+    print(f"# ours: LearnerConfig.thin_matmul = {args.thin_matmul!r}")
     print(f"# load average {_load()} on {os.cpu_count()} cores before the run; "
           f"OMP_WAIT_POLICY {wait_policy}")
     busy = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
@@ -468,7 +603,9 @@ def main(argv: list[str] | None = None) -> int:
     benches: list[Bench] = []
     if not skip_sb3:
         benches += [SB3Bench("ddpg"), SB3Bench("td3"), SB3Bench("sac")]
-    benches += [OursBench(algo, k) for algo, k in OURS]
+    rows = list(OURS) + [(args.scaling_algo, k) for k in args.ks]
+    rows = sorted(set(rows), key=lambda r: (["ddpg", "td3", "sac"].index(r[0]), r[1]))
+    benches += [OursBench(algo, k) for algo, k in rows]
     matmuls = matmul_benches()
     print(f"# set-up and warm-up: {time.perf_counter() - t0:.1f} s")
     rate = _measure(benches, matmuls, seconds, rounds)
@@ -488,9 +625,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {b.name:<10} | {b.k:>3} | {BATCH:>5} | {r:>13,.0f} | {ratio:>11} | "
               f"{gflops:>7.2f} | {gflops / ceiling:>9.1%} | {gflops / peak:>6.1%} |")
 
+    print(scaling_table(benches, rate, args.scaling_algo))
+
     ok_ddpg = _check_targets(benches, rate, "ddpg", TARGETS)
     ok_sac = _check_targets(benches, rate, "sac", SAC_TARGETS)
-    ok = ok_ddpg and ok_sac
+    print("# issue 37 (seed batching that scales):")
+    ok_37 = all([_check_targets(benches, rate, algo, {16: target})
+                 for algo, target in TARGETS_37.items()])
+    ok_37 &= _check_scaling(benches, rate)
+    ok = ok_ddpg and ok_sac and ok_37
     for algo, passed in (("ddpg", ok_ddpg), ("sac", ok_sac)):
         if args.profile or (not passed and not args.quick):
             for k in (1, 16):
