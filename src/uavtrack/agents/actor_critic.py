@@ -37,6 +37,7 @@ from torch import Tensor
 
 from uavtrack.agents import state as saved
 from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.heap import retain_freed_memory
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes, critic_sizes, num_params
 from uavtrack.agents.noise import Noise, NoNoise, make_noise
 from uavtrack.agents.optim import BatchedAdam
@@ -86,7 +87,7 @@ class BatchedLearner:
     K = len(seeds); ``active``/``mask`` arguments are (K,) bool arrays, None meaning all agents.
     """
 
-    shared = ("hidden", "batch_size", "buffer_size", "twin_critics")
+    shared = ("hidden", "batch_size", "buffer_size", "twin_critics", "thin_matmul")
     policy_delay: np.ndarray
     """(K,) critic updates per actor update (set by the subclass)."""
 
@@ -119,6 +120,8 @@ class BatchedLearner:
         self.obs_dim, self.act_dim, self.num_agents = obs_dim, act_dim, k
         self.configs, self.seeds = cfgs, seeds
         self.device = torch.device(device)
+        if self.device.type == "cpu":
+            retain_freed_memory()  # no page faults from the update's tensors (agents/heap.py)
         self.batch_size = cfgs[0].batch_size
         self.streams = [_seed_streams(s) for s in seeds]
         self.buffer = ReplayBuffer(k, cfgs[0].buffer_size, obs_dim, act_dim, device=self.device,
@@ -284,6 +287,9 @@ class ActorCritic(BatchedLearner):
         self.critic_target.flat.copy_(self.critic.flat)
         self.actor_pair = EnsembleMLP(a_sizes, 2 * k, output="tanh", flat=a_store)
         self.critic_pair = EnsembleMLP(c_sizes, 2 * k, copies=nc, flat=c_store)
+        for net in (self.actor, self.critic, self.actor_target, self.critic_target,
+                    self.actor_pair, self.critic_pair):
+            net.set_thin_matmul(c0.thin_matmul)
         # d(actor loss)/d(Q1) for the batch mean: -1/B everywhere.
         self._dq1 = torch.full((k, c0.batch_size, 1), -1.0 / c0.batch_size, device=dev)
         self.actor_optim = BatchedAdam(self.actor.flat, per_agent("actor_lr"))

@@ -16,6 +16,7 @@ from uavtrack.agents.noise import NOISE_KINDS
 from uavtrack.errors import ConfigError
 
 ALGOS = ("ddpg", "mn-ddpg", "td3", "ppo", "sac")
+THIN_MATMULS = ("torch", "numpy")  # networks.THIN_MATMULS (no import: networks needs torch)
 
 # Values of the config fields left as None, per algorithm. [P] paper, [R] our reconstruction.
 # - ddpg: OU noise only, the classic DDPG choice [R]; the Gaussian values are the paper's, used if
@@ -114,6 +115,11 @@ class LearnerConfig:
     # ent_coef="auto"); target_entropy None: -act_dim (SB3's "auto").
     learn_ent_coef: bool | None = None
     target_entropy: float | None = None
+    # Speed (ddpg, mn-ddpg, td3, sac on CPU): "numpy" runs the products with <= 4 output
+    # columns (output layers, their weight gradients, the action gradient) through NumPy's
+    # BLAS instead of torch.bmm: faster (docs/model.md §4.7), other float rounding, so not
+    # bit for bit the default "torch"; agents in a group still match themselves alone.
+    thin_matmul: str = "torch"
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -156,6 +162,8 @@ class LearnerConfig:
         _check(self, "policy_delay", lambda v: v >= 1, ">= 1", integer=True)
         _check(self, "target_policy_noise", lambda v: v >= 0, ">= 0")
         _check(self, "target_noise_clip", lambda v: v >= 0, ">= 0")
+        if self.thin_matmul not in THIN_MATMULS:
+            _fail("thin_matmul", f"one of {THIN_MATMULS}", self.thin_matmul)
         _check_ppo(self)
         _check_sac(self)
 

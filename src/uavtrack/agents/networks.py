@@ -19,6 +19,15 @@ autograd. The tensors never require grad, so no autograd graph is ever built.
 
 ``copies`` > 1 gives each agent several networks of the same shape (TD3's twin critics): member
 m = k * copies + j is copy j of agent k, so an agent's members are contiguous.
+
+Thin products (``thin_matmul``): a product with at most ``THIN_COLUMNS`` output columns (the
+critic's 64 -> 1 and the actor's 64 -> 2 output layers, their weight gradients, the gradient to
+the action) costs torch.bmm ~6 us per member on CPU, whatever its size: MKL's gemm packs the
+(B, 64) operand for a single column. NumPy's matmul (OpenBLAS, gemv for one column) does the same
+product in ~0.5-2 us. ``thin_matmul="numpy"`` (LearnerConfig.thin_matmul, CPU tensors only)
+sends these products there: other float rounding than the default "torch", so an opt-in; an
+agent still computes the same numbers in a group of any size as alone (NumPy applies the same
+kernel to every member).
 """
 
 from __future__ import annotations
@@ -32,6 +41,9 @@ import torch
 from torch import Tensor, nn
 
 OUTPUTS = ("tanh", "identity")
+THIN_MATMULS = ("torch", "numpy")
+THIN_COLUMNS = 4
+"""Products with at most this many output columns are "thin" (see ``thin_matmul``)."""
 
 
 def check_shapes(
@@ -84,6 +96,7 @@ class EnsembleMLP:
         output: str = "identity",
         device: str | torch.device = "cpu",
         flat: Tensor | None = None,
+        thin_matmul: str = "torch",
     ) -> None:
         sizes = tuple(int(s) for s in sizes)
         if len(sizes) < 2 or min(sizes) < 1:
@@ -106,6 +119,8 @@ class EnsembleMLP:
             raise ValueError(f"flat must have shape {shape}, got {tuple(flat.shape)}")
         self.flat = flat
         self.device = flat.device
+        self.thin_matmul = "torch"
+        self.set_thin_matmul(thin_matmul)
         self.weights = self.views(flat)
         # backward's weight-gradient buffer: given by use_grad_buffer, else made on first use
         self._grad: Tensor | None = None
@@ -119,6 +134,16 @@ class EnsembleMLP:
                 self._sets[j] = self._weight_set([w[j::copies] for w in self.weights])
         else:
             self._sets[0] = self._sets[None]
+
+    def set_thin_matmul(self, mode: str) -> None:
+        """How thin products run: "torch" (torch.bmm, the default) or "numpy" (NumPy's matmul,
+        faster, other rounding; the module docstring). "numpy" needs a CPU ensemble."""
+        if mode not in THIN_MATMULS:
+            raise ValueError(f"thin_matmul must be one of {THIN_MATMULS}, got {mode!r}")
+        if mode == "numpy" and self.device.type != "cpu":
+            raise ValueError(f"thin_matmul 'numpy' needs CPU tensors, not {self.device}")
+        self.thin_matmul = mode
+        self._np = mode == "numpy"
 
     # --- construction -------------------------------------------------------------------
     @classmethod
@@ -157,7 +182,8 @@ class EnsembleMLP:
 
     def _like(self, num_agents: int) -> EnsembleMLP:
         return EnsembleMLP(
-            self.sizes, num_agents, copies=self.copies, output=self.output, device=self.device
+            self.sizes, num_agents, copies=self.copies, output=self.output, device=self.device,
+            thin_matmul=self.thin_matmul,
         )
 
     def agent(self, k: int) -> EnsembleMLP:
@@ -220,7 +246,7 @@ class EnsembleMLP:
         n_layers = len(ws) // 2
         for i in range(n_layers):
             inputs.append(x)
-            x = _baddbmm(ws[2 * i + 1], x, ws[2 * i], single)
+            x = _baddbmm(ws[2 * i + 1], x, ws[2 * i], single, self._np)
             if i < n_layers - 1:
                 x = x.relu_()
         if self.output == "tanh":
@@ -278,12 +304,12 @@ class EnsembleMLP:
             h = inputs[i]
             if weight_grad:  # written straight into the flat layout
                 torch.sum(dz, dim=1, keepdim=True, out=grads[2 * i + 1])
-                _bmm(h.transpose(1, 2), dz, single, out=grads[2 * i])
+                _bmm(h.transpose(1, 2), dz, single, out=grads[2 * i], np_thin=self._np)
             if i > 0:
                 # relu'(z) = [h > 0] with h = relu(z), this layer's input.
                 dz = torch.ops.aten.threshold_backward(_bmm(dz, wts[i], single), h, 0)
             elif input_cols is not None:
-                d_input = _bmm(dz, wts[0][:, :, input_cols], single)
+                d_input = _bmm(dz, wts[0][:, :, input_cols], single, np_thin=self._np)
         return (self._grad if weight_grad else None), d_input
 
     # --- naming, checkpoints --------------------------------------------------------------
@@ -317,15 +343,27 @@ class EnsembleMLP:
         load_named(self.named_views(), state, what)
 
 
-def _bmm(a: Tensor, b: Tensor, single: bool, out: Tensor | None = None) -> Tensor:
+def _np_bmm(a: Tensor, b: Tensor, out: Tensor | None = None) -> Tensor:
+    """a @ b by NumPy's matmul on the tensors' memory (CPU; the ``thin_matmul`` option)."""
+    if out is None:
+        out = torch.empty(a.shape[0], a.shape[1], b.shape[2])
+    np.matmul(a.numpy(), b.numpy(), out=out.numpy())
+    return out
+
+
+def _bmm(a: Tensor, b: Tensor, single: bool, out: Tensor | None = None,
+         np_thin: bool = False) -> Tensor:
     """torch.bmm(a, b), the same for one member as for that member in a batch (``_baddbmm``).
 
     A product over one shared column (the gradient through a critic's 1-unit output layer) is
     an outer product: one rounded multiply per element, exactly what the broadcast ``a * b``
-    computes, at a fraction of bmm's cost.
+    computes, at a fraction of bmm's cost. With ``np_thin``, a product of at most
+    ``THIN_COLUMNS`` output columns runs in NumPy (``thin_matmul``).
     """
     if a.shape[-1] == 1:
         return torch.mul(a, b, out=out)
+    if np_thin and b.shape[-1] <= THIN_COLUMNS:
+        return _np_bmm(a, b, out)
     if b.shape[-1] == 1:  # one output column: never through out=, which changes the kernel too
         if single:
             prod = torch.bmm(a.expand(2, -1, -1), b.expand(2, -1, -1))[:1]
@@ -335,7 +373,7 @@ def _bmm(a: Tensor, b: Tensor, single: bool, out: Tensor | None = None) -> Tenso
     return torch.bmm(a, b, out=out)
 
 
-def _baddbmm(bias: Tensor, x: Tensor, w: Tensor, single: bool) -> Tensor:
+def _baddbmm(bias: Tensor, x: Tensor, w: Tensor, single: bool, np_thin: bool = False) -> Tensor:
     """torch.baddbmm(bias, x, w), the same for one member as for that member in a batch.
 
     PyTorch sends a thin matmul of batch one (one output column, as the critic's output layer,
@@ -343,8 +381,11 @@ def _baddbmm(bias: Tensor, x: Tensor, w: Tensor, single: bool) -> Tensor:
     rounding. Such a product of a lone member therefore runs as two identical ones (zero-copy
     expands), so that agent k's arithmetic is bit for bit the same whatever K is and an agent
     trained in a batch follows its solo trajectory exactly. All other shapes already agree
-    (tests/test_networks.py, tests/test_learner.py).
+    (tests/test_networks.py, tests/test_learner.py). With ``np_thin``, a layer of at most
+    ``THIN_COLUMNS`` outputs runs in NumPy, then adds the bias (``thin_matmul``).
     """
+    if np_thin and w.shape[-1] <= THIN_COLUMNS:
+        return _np_bmm(x, w).add_(bias)
     if single and 1 in w.shape[-2:]:
         two = (t.expand(2, -1, -1) for t in (bias, x, w))
         return torch.baddbmm(*two)[:1]

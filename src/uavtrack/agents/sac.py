@@ -146,6 +146,9 @@ class SAC(BatchedLearner):
         # policy (``actor.*``) and the one ``policy`` evaluates, synchronised before use.
         self.policy_actor = EnsembleMLP(actor_sizes(obs_dim, act_dim, hidden), k,
                                         output="tanh", device=dev)
+        for net in (self.actor, self.actor_pair, self.critic, self.critic_target,
+                    self.critic_pair, self.policy_actor):
+            net.set_thin_matmul(self.configs[0].thin_matmul)
         full = self.actor.named_views()
         last = f"l{len(a_sizes) - 2}"
         self._mean_views = {name: v[..., :act_dim] if name.startswith(last + ".") else v
