@@ -6,6 +6,10 @@ One observation (1, obs_dim) in, one action out, NumPy arrays on both sides, one
 - ``onnxruntime``: ``InferenceSession.run`` of the ``--format onnx`` export, one intra-op and
   one inter-op thread, sequential execution, all graph optimisations (and, for comparison, the
   same session through an ``io_binding`` made once);
+- ``NumpyActor + SafetyFilter``: ``uavtrack.onboard.ShieldedActor`` (the actor through the
+  safety filter of docs/model.md §10, defaults, the final task's world): stateful, so it is fed
+  observations recorded in order from pursuit guidance flying test episodes of the final task
+  (beams that see obstacles in a share of the steps, as in flight);
 - baseline, ``torch nn.Sequential``: the same actor as ``torch.nn.Sequential`` under
   ``torch.no_grad()`` with ``torch.set_num_threads(1)``, ``torch.from_numpy`` in and
   ``.numpy()`` out. The ratio column is each row's median and p99 over the baseline's.
@@ -18,8 +22,8 @@ initialisation (latency does not depend on the weights), or is agent ``--agent``
 The header prints the load average: a p99 also counts the interruptions by other processes, so
 compare on an otherwise idle machine.
 
-Target: NumpyActor and onnxruntime p99 <= 15 us. The process exits with status 1 when one
-misses it.
+Targets: NumpyActor and onnxruntime p99 <= 15 us; NumpyActor + SafetyFilter p99 <= 25 us. The
+process exits with status 1 when one misses it.
 
     python benchmarks/inference_latency.py [--calls 20000] [--warmup 2000] [--rounds 10]
                                            [--run RUN --agent 0]
@@ -44,13 +48,18 @@ import onnxruntime as ort  # noqa: E402
 import torch  # noqa: E402
 
 from uavtrack.agents.config import LearnerConfig  # noqa: E402
+from uavtrack.agents.guidance import PursuitGuidance  # noqa: E402
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes  # noqa: E402
 from uavtrack.config import world_config  # noqa: E402
-from uavtrack.onboard import NumpyActor  # noqa: E402
+from uavtrack.env.world import TrackingWorld  # noqa: E402
+from uavtrack.onboard import NumpyActor, ShieldedActor  # noqa: E402
 from uavtrack.policy import LoadedPolicy, actor_sequential, export_actor, load_policy  # noqa: E402
+from uavtrack.safety import SafetyFilter  # noqa: E402
 
 TARGET_P99_US = 15.0
 TARGETS = ("NumpyActor", "onnxruntime")
+SHIELDED = "NumpyActor + SafetyFilter"
+SHIELDED_P99_US = 25.0
 BASELINE = "torch nn.Sequential"
 BOUND = "onnxruntime IOBinding"  # shown, not a target: the plain InferenceSession.run is
 
@@ -60,6 +69,26 @@ def default_policy(seed: int = 0) -> LoadedPolicy:
     sizes = actor_sizes(world_config("cv").obs_dim, 2, LearnerConfig().hidden)
     actor = EnsembleMLP.init(sizes, [torch.Generator().manual_seed(seed)], output="tanh")
     return LoadedPolicy(actor, {}, Path("untrained-default-actor"))
+
+
+def flown_observations(count: int, first_seed: int = 1_000_000) -> np.ndarray:
+    """``count`` observations (count, 1, 12) in flight order: pursuit guidance flying test
+    episodes of the final task, one after another."""
+    from gymnasium.utils import seeding
+
+    cfg = world_config("obstacles")
+    policy, seen, seed = PursuitGuidance(cfg), [], first_seed
+    while len(seen) < count:
+        world = TrackingWorld(cfg, 1)
+        world.reset_world(0, seeding.np_random(seed)[0])
+        for _ in range(cfg.max_steps):
+            obs = world.observation()
+            seen.append(obs.copy())
+            world.step(policy(obs))
+            if world.collided[0] or world.lost[0]:
+                break
+        seed += 1
+    return np.stack(seen[:count])
 
 
 def onnx_session(path: Path) -> ort.InferenceSession:
@@ -100,8 +129,13 @@ def backends(policy: LoadedPolicy, agent: int, tmp: Path) -> dict[str, Callable[
         with torch.no_grad():
             return net(torch.from_numpy(obs)).numpy()
 
+    shielded = None
+    if int(policy.actor.sizes[0]) == world_config("obstacles").obs_dim:
+        card = export_actor(policy, agent, tmp / "shielded",
+                            shield=SafetyFilter.for_world(world_config("obstacles")))
+        shielded = ShieldedActor.load(card)
     return {"NumpyActor": numpy_actor, "onnxruntime": run_onnx, BOUND: run_bound,
-            BASELINE: run_torch}
+            BASELINE: run_torch, **({SHIELDED: shielded} if shielded else {})}
 
 
 def measure(fns: dict[str, Callable[[np.ndarray], np.ndarray]], obs: np.ndarray, calls: int,
@@ -153,11 +187,15 @@ def main(argv: list[str] | None = None) -> int:
     policy = load_policy(args.run) if args.run is not None else default_policy()
     obs_dim = int(policy.actor.sizes[0])
     obs = np.random.default_rng(0).uniform(-1, 1, (1024, 1, obs_dim)).astype(np.float32)
+    if obs_dim == world_config("obstacles").obs_dim:  # the filter needs a flight's order
+        obs = flown_observations(1024)
     load_before = _load()
     with tempfile.TemporaryDirectory() as tmp:
         fns = backends(policy, args.agent, Path(tmp))
         reference = fns[BASELINE](obs[:, 0])
         for name, fn in fns.items():  # all three compute the same actor
+            if name == SHIELDED:
+                continue
             got = np.concatenate([fn(o) for o in obs[:64]])
             np.testing.assert_allclose(got, reference[:64], rtol=0, atol=1e-5, err_msg=name)
         lat = measure(fns, obs, args.calls, args.warmup, args.rounds)
@@ -177,11 +215,14 @@ def main(argv: list[str] | None = None) -> int:
         tag = " (baseline)" if name == BASELINE else ""
         print(f"| {name}{tag} | {med:.2f} | {p99:.2f} | {med / base_med:.3f} | "
               f"{p99 / base_p99:.3f} |")
-    for name in TARGETS:
-        passed = results[name] <= TARGET_P99_US
+    targets = {name: TARGET_P99_US for name in TARGETS}
+    if SHIELDED in results:
+        targets[SHIELDED] = SHIELDED_P99_US
+    for name, target in targets.items():
+        passed = results[name] <= target
         ok &= passed
         print(f"{'PASS' if passed else 'FAIL'}: {name} p99 {results[name]:.2f} us "
-              f"(target <= {TARGET_P99_US:g} us)")
+              f"(target <= {target:g} us)")
     if not ok and os.getloadavg()[0] > 1.0:
         print("NOTE: other processes keep the machine busy (load > 1): a p99 measures their "
               "interruptions too; rerun on an otherwise idle machine")

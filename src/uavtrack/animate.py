@@ -19,6 +19,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -29,6 +30,9 @@ from uavtrack.env.sensors import range_readings
 from uavtrack.errors import UsageError
 from uavtrack.evaluation import TEST_SEED_OFFSET, Policy, evaluate
 from uavtrack.io import atomic_write_bytes
+
+if TYPE_CHECKING:
+    from uavtrack.safety import SafetyFilter
 
 __all__ = ["FORMATS", "EpisodeTrace", "animate_episode", "check_output", "frame_count",
            "frame_steps", "record_episode", "render_frames"]
@@ -53,6 +57,9 @@ class EpisodeTrace:
     seed: int
     agent: int
     episode_return: float
+    shield_active: np.ndarray | None = None
+    """(T+1,) bool, flown through a safety filter: it changed the command that led to each
+    state."""
 
     @property
     def steps(self) -> int:
@@ -89,22 +96,26 @@ def _has_mp4_encoder() -> bool:
 
 
 def record_episode(policy: Policy, cfg: WorldConfig, seed: int = TEST_SEED_OFFSET,
-                   agent: int = 0, num_agents: int | None = None) -> EpisodeTrace:
+                   agent: int = 0, num_agents: int | None = None,
+                   shield: SafetyFilter | None = None) -> EpisodeTrace:
     """Fly test episode ``seed`` with every agent of ``policy`` (deterministic, as
     :func:`~uavtrack.evaluation.evaluate` does) and keep agent ``agent``'s trajectory.
 
-    ``num_agents``: how many agents ``policy`` holds (default: its ``num_agents``, else 1).
+    ``num_agents``: how many agents ``policy`` holds (default: its ``num_agents``, else 1);
+    ``shield``: a safety filter the commands go through (the trace says where it acted).
     """
     k = num_agents if num_agents is not None else int(getattr(policy, "num_agents", 1))
     if not 0 <= agent < k:
         raise UsageError(f"agent must be in 0..{k - 1} (the policy holds {k}), got {agent}")
-    result = evaluate(policy, cfg, k, [seed], record=True)
+    result = evaluate(policy, cfg, k, [seed], record=True, shield=shield)
     traj = result.trajectories
     assert traj is not None  # evaluate(record=True) records them
     n = int(traj["length"][agent, 0]) + 1
+    active = traj.get("shield_active")
     return EpisodeTrace(traj["uav"][agent, 0, :n], traj["target"][agent, 0, :n],
                         traj["distance"][agent, 0, :n], traj["obstacles"][agent, 0], seed, agent,
-                        float(result.metrics["return"][agent, 0]))
+                        float(result.metrics["return"][agent, 0]),
+                        None if active is None else active[agent, 0, :n])
 
 
 def frame_steps(steps: int, every: int) -> list[int]:
@@ -175,6 +186,12 @@ def render_frames(trace: EpisodeTrace, cfg: WorldConfig, every: int = 2,
         before = set(world_ax.get_children())
         draw_world(world_ax, trace.uav[: i + 1], trace.target[: i + 1], trace.obstacles,
                    angles, readings[i], cfg.eligible_distance)
+        if trace.shield_active is not None:  # where the safety filter changed the command
+            acted = trace.uav[: i + 1][trace.shield_active[: i + 1]]
+            world_ax.plot(acted[:, 0], acted[:, 1], "x", color="tab:red", ms=3, zorder=5)
+            if trace.shield_active[i]:
+                world_ax.text(0.02, 0.95, "safety filter acting", color="tab:red",
+                              fontsize=7, transform=world_ax.transAxes, va="top")
         world_ax.set_aspect("equal", adjustable="box")  # draw_world asks for datalim
         drawn = sorted((a for a in world_ax.get_children() if a not in before),
                        key=lambda a: a.get_zorder())  # stable: draw_world's order within
@@ -223,8 +240,8 @@ def _encode(frames: list[np.ndarray], path: Path, suffix: str, fps: int) -> None
 
 def animate_episode(policy: Policy, cfg: WorldConfig, seed: int = TEST_SEED_OFFSET,
                     path: str | Path = "episode.gif", agent: int = 0, every: int = 2,
-                    fps: int = 15, num_agents: int | None = None, label: str = ""
-                    ) -> Path:
+                    fps: int = 15, num_agents: int | None = None, label: str = "",
+                    shield: SafetyFilter | None = None) -> Path:
     """Fly test episode ``seed`` deterministically and write agent ``agent``'s flight to
     ``path`` (.gif, or .mp4 with imageio-ffmpeg): a frame every ``every`` steps
     (``ceil(T / every) + 1`` frames for an episode of T steps, the last step always among them),
@@ -232,7 +249,8 @@ def animate_episode(policy: Policy, cfg: WorldConfig, seed: int = TEST_SEED_OFFS
 
     ``policy`` is any :data:`~uavtrack.evaluation.Policy` (a loaded run, the pursuit
     guidance); ``num_agents`` defaults to its ``num_agents`` (else 1); ``label`` (e.g. the
-    learner) starts the title, which names the agent, the seed and the return. Raises
+    learner) starts the title, which names the agent, the seed and the return; ``shield``: a
+    safety filter the commands go through, its interventions marked with red crosses. Raises
     :class:`UsageError` (one line) for an unknown extension, a missing imageio or MP4 encoder,
     or a bad ``agent``, ``every`` or ``fps``, before flying.
     """
@@ -242,7 +260,7 @@ def animate_episode(policy: Policy, cfg: WorldConfig, seed: int = TEST_SEED_OFFS
         raise UsageError(f"fps must be a positive integer, got {fps}")
     frame_steps(0, every)  # checks every
     path.parent.mkdir(parents=True, exist_ok=True)
-    trace = record_episode(policy, cfg, seed, agent, num_agents)
+    trace = record_episode(policy, cfg, seed, agent, num_agents, shield)
     title = (f"{label}, " if label else "") + (f"agent {agent}, seed {seed}: return "
                                                f"{trace.episode_return:.1f}")
     _encode(render_frames(trace, cfg, every, title), path, suffix, fps)

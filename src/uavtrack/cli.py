@@ -33,12 +33,14 @@ if TYPE_CHECKING:
 
     from uavtrack.config import WorldConfig
     from uavtrack.evaluation import Policy
+    from uavtrack.policy import LoadedPolicy
+    from uavtrack.safety import SafetyConfig, SafetyFilter
     from uavtrack.train.checkpoint import Checkpoint
 
 __all__ = ["UsageError", "build_parser", "main", "make_config"]
 
 ALGO_CHOICES = ("ddpg", "mn-ddpg", "td3", "ppo", "sac")
-_CONFIG_TABLES = {"world", "learner", "train"}
+_CONFIG_TABLES = {"world", "learner", "train", "safety"}
 _RUN_CONFIG_KEYS = ("world", "learners", "train")
 
 
@@ -274,6 +276,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flight3d", action="store_true",
                    help="fly the task in the 3D flight simulator (uavtrack/Flight3D-v0: PyFlyt "
                         "fixed-wing, same targets and obstacles; needs the flight extra)")
+    p.add_argument("--shield", action="store_true",
+                   help="fly every command through the safety filter (uavtrack.safety: a "
+                        "backup-maneuver shield on the beams; its parameters: the [safety] "
+                        "table of --config, whose enabled = true also switches it on); adds "
+                        "shield_interventions and shield_change to the metrics")
     p.add_argument("--grid", action="store_true",
                    help="fly E5's robustness grid instead of one world: wind, gusts, GNSS, "
                         "sensor noise, missed detections, beams, actuator lag, clutter, agile "
@@ -376,6 +383,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="safetensors: nn.Sequential state dict for NumpyActor or torch; onnx: "
                         "an ONNX model for onnxruntime, needs the onnx extra "
                         "(default: %(default)s)")
+    p.add_argument("--shield", action="store_true",
+                   help="put the safety filter's parameters (for the policy's test world, the "
+                        "[safety] table of --config) into the card: "
+                        "uavtrack.onboard.ShieldedActor flies the actor through it")
+    p.add_argument("--config", type=_config_file, default=None,
+                   help="TOML file whose [world] table changes the world the filter is built "
+                        "for and whose [safety] table sets its parameters")
+    p.add_argument("--task", choices=tasks, default=None,
+                   help="task of the filter's world (default: the policy's)")
 
     p = sub.add_parser("animate", help="fly one test episode and write it as a GIF (or MP4): "
                                        "the world beside the distance to the target")
@@ -395,6 +411,9 @@ def build_parser() -> argparse.ArgumentParser:
                         f"condition set: {SHIPPED_CONDITIONS} (as for evaluate)")
     p.add_argument("--agent", type=int, default=0,
                    help="which agent of a multi-seed run flies (default: 0)")
+    p.add_argument("--shield", action="store_true",
+                   help="fly through the safety filter (parameters: the [safety] table of "
+                        "--config) and mark where it changed the command")
     p.add_argument("--every", type=_positive_int, default=2,
                    help="a frame every EVERY steps, and the last step (default: %(default)s)")
     p.add_argument("--fps", type=_positive_int, default=15,
@@ -424,6 +443,7 @@ def _check_keys(data: dict[str, dict[str, Any]], path: Path) -> None:
     """Unknown keys of a --config [learner] or [train] table are errors in every command
     ([world] keys are checked by world_config)."""
     from uavtrack.agents.config import LearnerConfig
+    from uavtrack.safety import safety_config
     from uavtrack.train.settings import TrainSettings
 
     for table, cls in (("learner", LearnerConfig), ("train", TrainSettings)):
@@ -431,6 +451,8 @@ def _check_keys(data: dict[str, dict[str, Any]], path: Path) -> None:
         if unknown:
             raise ConfigError(f"{path}: [{table}] has unknown keys {sorted(unknown)} for "
                               f"{cls.__name__}")
+    if "safety" in data:
+        safety_config(data["safety"], f"{path}: [safety]")
 
 
 def _source(path: Path | None) -> str:
@@ -561,6 +583,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     args.task, args.algo = args.task or "cv", args.algo or "mn-ddpg"
     overrides = _read_overrides(args.config)
+    if overrides.get("safety"):
+        raise UsageError(f"{args.config}: train does not fly the safety filter yet; its "
+                         "[safety] table is for evaluate and export")
     where = _source(args.config)
     world = _world(args.task, overrides.get("world", {}), where)
     learner = make_config(LearnerConfig, {"algo": args.algo, **overrides.get("learner", {})},
@@ -720,32 +745,51 @@ def _table(data: dict[str, Any], key: str) -> dict[str, Any]:
     return value if isinstance(value, dict) else {}
 
 
+def _policy_world(policy: LoadedPolicy, task: str | None, overrides: dict[str, Any],
+                  config: Path | None) -> WorldConfig:
+    """The policy's training world as its tests fly it, with ``overrides`` (--config) on top."""
+    from uavtrack.policy import tested_world_fields
+
+    run_cfg = _table(policy.meta, "config")
+    task = task or run_cfg.get("task") or _table(run_cfg, "stage").get("task")
+    if task is None:
+        raise UsageError(f"{policy.path}: cannot tell its task; pass --task")
+    where = f"world of {policy.path}" + (f" with {config}" if config else "")
+    cfg = _world(task, {**tested_world_fields(policy), **overrides}, where)
+    if cfg.obs_dim != policy.meta["obs_dim"]:
+        raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
+                         f"'{task}' with this config has {cfg.obs_dim}")
+    return cfg
+
+
+def _shield(args: argparse.Namespace, cfg: WorldConfig) -> SafetyFilter | None:
+    """The safety filter ``evaluate`` flies through (``--shield`` or ``[safety] enabled``)."""
+    from uavtrack.safety import SafetyFilter, safety_config
+
+    tables = _read_overrides(args.config)
+    safety = safety_config(tables.get("safety", {}), f"[safety] of {_source(args.config)}")
+    if not (args.shield or safety.enabled):
+        return None
+    return SafetyFilter.for_world(cfg, safety)
+
+
 def _evaluation_subject(args: argparse.Namespace
                         ) -> tuple[Policy, WorldConfig, int, str, list[str]]:
     """What ``uavtrack evaluate`` flies: (policy, world, agents, source name, agent labels)."""
     from uavtrack.agents.guidance import PursuitGuidance
-    from uavtrack.policy import load_policy, tested_world_fields
+    from uavtrack.policy import load_policy
 
     tables = _read_overrides(args.config)
     overrides = tables.get("world", {})
-    unused = sorted(t for t in tables if t != "world" and tables[t])
+    unused = sorted(t for t in tables if t not in ("world", "safety") and tables[t])
     if unused:  # said, not silently ignored
-        print(f"note: evaluate uses only the [world] table of {args.config}; its "
+        print(f"note: evaluate uses only the [world] and [safety] tables of {args.config}; its "
               f"{', '.join(f'[{t}]' for t in unused)} table is not used", file=sys.stderr)
     if str(args.checkpoint) == "pursuit" and not Path("pursuit").exists():
         cfg = _world(args.task or "obstacles", overrides, _source(args.config))
         return PursuitGuidance(cfg), cfg, 1, "pursuit guidance", ["pursuit"]
     policy = load_policy(args.checkpoint)
-    run_cfg = _table(policy.meta, "config")
-    task = args.task or run_cfg.get("task") or _table(run_cfg, "stage").get("task")
-    if task is None:
-        raise UsageError(f"{args.checkpoint}: cannot tell its task; pass --task")
-    # The policy's training world as its tests fly it, with --config on top.
-    where = f"world of {policy.path}" + (f" with {args.config}" if args.config else "")
-    cfg = _world(task, {**tested_world_fields(policy), **overrides}, where)
-    if cfg.obs_dim != policy.meta["obs_dim"]:
-        raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
-                         f"'{task}' with this config has {cfg.obs_dim}")
+    cfg = _policy_world(policy, args.task, overrides, args.config)
     k = policy.num_agents
     # One summary per learner when a run trained several side by side (e.g. DDPG and MN-DDPG).
     algos = policy.meta.get("algos") or ["pursuit"] * k
@@ -755,7 +799,7 @@ def _evaluation_subject(args: argparse.Namespace
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from uavtrack.evaluation import evaluate, test_seeds
+    from uavtrack.evaluation import METRICS, evaluate, test_seeds
     from uavtrack.limits import check_evaluation
     from uavtrack.policy import curriculum_final_stage
     from uavtrack.report import format_table, metrics_table
@@ -763,20 +807,23 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.grid and args.flight3d:
         raise UsageError("--grid flies the 2D world's conditions; leave out --flight3d")
     policy, cfg, k, source, algos = _evaluation_subject(args)
+    shield = _shield(args, cfg)
     stage = curriculum_final_stage(args.checkpoint)  # None unless a curriculum directory
     check_evaluation(cfg, k, args.episodes, "--episodes")  # sizes that cannot fit in memory
     seeds = test_seeds(args.episodes, args.first_seed)
     groups = {a: np.array([i for i, b in enumerate(algos) if b == a]) for a in dict.fromkeys(algos)}
     if args.grid:
-        return _evaluate_grid(args, policy, cfg, k, source, groups, seeds)
+        return _evaluate_grid(args, policy, cfg, k, source, groups, seeds,
+                              None if shield is None else shield.config)
     if args.flight3d:  # the same test seeds, flown by the fixed-wing through its autopilot
         from uavtrack.env.flight3d import evaluate_flight
 
-        result = evaluate_flight(policy, cfg, k, seeds)
+        result = evaluate_flight(policy, cfg, k, seeds, shield=shield)
     else:
-        result = evaluate(policy, cfg, k, seeds)
+        result = evaluate(policy, cfg, k, seeds, shield=shield)
     per_agent = result.agent_means()
-    summaries = {a: metrics_table({m: v[idx] for m, v in per_agent.items()})
+    shown = (*METRICS, "shield_interventions", "shield_change") if shield else METRICS
+    summaries = {a: metrics_table({m: v[idx] for m, v in per_agent.items()}, shown)
                  for a, idx in groups.items()}
     if args.json:
         print(json.dumps({"policy": source, "task_config": cfg.to_dict(),
@@ -785,7 +832,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                           "per_agent": {m: v.tolist() for m, v in per_agent.items()},
                           "summary": summaries[algos[0]] if len(groups) == 1 else summaries,
                           **({"curriculum_stage": stage.name} if stage else {}),
-                          **({"world": "flight3d"} if args.flight3d else {})},
+                          **({"world": "flight3d"} if args.flight3d else {}),
+                          **({"safety": dataclasses.asdict(shield.config)} if shield else {})},
                          indent=2))
     else:
         if stage is not None:
@@ -801,35 +849,39 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _evaluate_grid(args: argparse.Namespace, policy: Policy, cfg: WorldConfig, k: int,
-                   source: str, groups: dict[str, np.ndarray], seeds: list[int]) -> int:
+                   source: str, groups: dict[str, np.ndarray], seeds: list[int],
+                   shield: SafetyConfig | None) -> int:
     """``evaluate --grid``: one row per E5 condition (on top of ``cfg``) and learner."""
     from uavtrack.agents.guidance import PursuitGuidance
-    from uavtrack.robustness import METRICS, condition_grid, fly_grid, grid_row
+    from uavtrack.robustness import METRICS, SHIELD_METRICS, condition_grid, fly_grid, grid_row
 
     grid = condition_grid()
     rows: dict[str, dict[str, Any]] = {a: {} for a in groups}
     # Pursuit guidance is built for each condition's world; a learned policy is what it is.
     make = PursuitGuidance if isinstance(policy, PursuitGuidance) else lambda _cfg: policy
-    for name, metrics in fly_grid(make, cfg.to_dict(), k, seeds, grid):
+    for name, metrics in fly_grid(make, cfg.to_dict(), k, seeds, grid, shield):
         for algo, idx in groups.items():
             rows[algo][name] = grid_row(metrics, idx)
     if args.json:
         print(json.dumps({"policy": source, "task_config": cfg.to_dict(),
                           "test_seeds": {"first": seeds[0], "count": len(seeds)},
                           "conditions": grid, "grid": rows if len(groups) > 1
-                          else rows[next(iter(groups))]}, indent=2))
+                          else rows[next(iter(groups))],
+                          **({"safety": dataclasses.asdict(shield)} if shield else {})},
+                         indent=2))
         return 0
+    shown = (*METRICS, *SHIELD_METRICS) if shield else METRICS
     print(f"{source}: {k} agent(s) x {len(seeds)} test episodes per condition (seeds "
           f"{seeds[0]}..{seeds[-1]}); mean [95% bootstrap CI] across agents (one agent: "
           "across episodes)")
     for algo, per in rows.items():
         if len(groups) > 1:
             print(f"\n{algo} ({len(groups[algo])} agents):")
-        print("| condition | " + " | ".join(METRICS) + " |\n|---|" + "---|" * len(METRICS))
+        print("| condition | " + " | ".join(shown) + " |\n|---|" + "---|" * len(shown))
         for name, r in per.items():
             print(f"| {name} | " + " | ".join(
                 f"{r[m]['mean']:.3f} [{r[m]['ci_low']:.3f}, {r[m]['ci_high']:.3f}]"
-                for m in METRICS) + " |")
+                for m in shown) + " |")
     return 0
 
 
@@ -976,14 +1028,20 @@ def cmd_export(args: argparse.Namespace) -> int:
     if not 0 <= args.agent < policy.num_agents:
         raise UsageError(f"--agent must be in 0..{policy.num_agents - 1} ({policy.path} holds "
                          f"{policy.num_agents} agents), got {args.agent}")
-    card = export_actor(policy, args.agent, args.out, format=args.format)
+    shield = None
+    if args.shield or args.config:
+        cfg = _policy_world(policy, args.task, _read_overrides(args.config).get("world", {}),
+                            args.config)
+        shield = _shield(args, cfg)
+    card = export_actor(policy, args.agent, args.out, format=args.format, shield=shield)
     if args.format == "onnx":
         model = card.with_suffix(".onnx")
         print(f"wrote {model} and its card {card}; run it with "
               f"onnxruntime.InferenceSession({str(model)!r}) (input 'obs', output 'action')")
     else:
+        runner = "ShieldedActor" if shield else "NumpyActor"
         print(f"wrote {card} and its weights; run them with "
-              f"uavtrack.onboard.NumpyActor.load({str(card)!r})")
+              f"uavtrack.onboard.{runner}.load({str(card)!r})")
     return 0
 
 
@@ -998,7 +1056,8 @@ def cmd_animate(args: argparse.Namespace) -> int:
         raise UsageError(f"--agent must be in 0..{k - 1} ({source} holds {k} agents), "
                          f"got {args.agent}")
     path = animate_episode(policy, cfg, args.seed, args.out, agent=args.agent,
-                           every=args.every, fps=args.fps, num_agents=k, label=algos[args.agent])
+                           every=args.every, fps=args.fps, num_agents=k, label=algos[args.agent],
+                           shield=_shield(args, cfg))
     print(f"wrote {path}: agent {args.agent} of {source}, episode seed {args.seed}, a frame "
           f"every {args.every} steps at {args.fps} fps")
     return 0

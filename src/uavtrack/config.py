@@ -184,6 +184,10 @@ class WorldConfig:
     """Clearance [m] the UAV's centre must keep from an obstacle's edge: a collision when it is
     nearer a centre than the radius plus this (a half wing span, or a margin to train with);
     0: the UAV is a point. The range readings still measure from the centre."""
+    cost_clearance: float = 5.0
+    """Near-miss clearance of ``info["cost"]`` [m]: 1 on a collision, else
+    max(0, 1 - gap / cost_clearance) with gap the distance from the UAV to the nearest
+    obstacle edge (the Safety-Gymnasium convention of a per-step cost; the reward ignores it)."""
     target_accel_max: float = 0.0
     """Agile targets: each CV/CT segment of the random target also accelerates at a rate
     uniform in +-this [m/s^2], its speed kept in [target_speed_min, target_speed_max]."""
@@ -290,7 +294,8 @@ MAX_PATH_STEPS = 1_000_000
 (target_speed * dt); 300 by default): a slower target would need gigabytes for it."""
 _POSITIVE = ("dt", "uav_speed0", "v_max", "a_max", "omega_max", "target_speed", "segment_min",
              "sensor_range", "detection_range", "eligible_distance", "position_scale",
-             "target_distance_min", "gust_time", "gnss_bias_time", "target_speed_min")
+             "target_distance_min", "gust_time", "gnss_bias_time", "target_speed_min",
+             "cost_clearance")
 MAX_MAGNITUDE = 1e12
 MIN_DT = 1e-6
 _BOUNDED = ("target_omega_max", "target_accel_max", "obstacle_lateral", "segment_max",

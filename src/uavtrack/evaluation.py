@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from gymnasium.utils import seeding
@@ -16,6 +17,9 @@ from gymnasium.utils import seeding
 from uavtrack.config import WorldConfig
 from uavtrack.env.world import TrackingWorld
 from uavtrack.rollout import METRICS, EpisodeStats, step_world
+
+if TYPE_CHECKING:
+    from uavtrack.safety import SafetyFilter
 
 __all__ = ["METRICS", "TEST_SEED_OFFSET", "VALIDATION_SEED_OFFSET", "EvalResult", "Policy",
            "evaluate", "test_seeds", "validation_seeds"]
@@ -47,7 +51,9 @@ class EvalResult:
     metrics: dict[str, np.ndarray]
     trajectories: dict[str, np.ndarray] | None = None
     """'uav', 'target' (K, E, T+1, 4), 'distance' (K, E, T+1), 'obstacles' (K, E, M, 3),
-    'length' (K, E): rows past an episode's end repeat its last state."""
+    'length' (K, E): rows past an episode's end repeat its last state; flown through a safety
+    filter, 'shield_active' (K, E, T+1): the filter changed the command of the step that led
+    to each state (False at the start and past the end)."""
 
     def agent_means(self) -> dict[str, np.ndarray]:
         """Mean over the test episodes, one value per agent: (K,) arrays."""
@@ -61,10 +67,13 @@ def evaluate(
     seeds: list[int],
     record: bool = False,
     make_world: Callable[[WorldConfig, int], TrackingWorld] | None = None,
+    shield: SafetyFilter | None = None,
 ) -> EvalResult:
     """Run every agent on every test seed for one episode, without exploration noise.
     ``make_world(cfg, n)`` builds the n worlds (default :class:`TrackingWorld`; the 3D ones:
-    env/flight3d.py)."""
+    env/flight3d.py). With ``shield``, every command goes through that safety filter first
+    and the metrics add ``shield_interventions`` (share of an episode's steps where it changed
+    the command) and ``shield_change`` (the mean change per step, action units)."""
     k, e = num_agents, len(seeds)
     n = k * e
     world = (make_world or TrackingWorld)(cfg, n)
@@ -73,9 +82,19 @@ def evaluate(
     alive = np.ones(n, dtype=bool)
     if record:
         uav, target, distance = [world.uav.copy()], [world.target.copy()], [world.distance.copy()]
+        active = [np.zeros(n, dtype=bool)]
     obs = world.observation()
+    if shield is not None:
+        shield.reset(n=n)
+        acted, changed = np.zeros(n), np.zeros(n)
     for _ in range(cfg.max_steps):
         action = np.asarray(policy(obs.reshape(k, e, -1)), dtype=np.float64).reshape(n, 2)
+        if shield is not None:
+            action = shield(obs, action)
+            acted += alive & shield.active
+            changed += np.where(alive, shield.change, 0.0)
+            if record:
+                active.append(alive & shield.active)
         # Finished worlds keep stepping (cheap, vectorized) but their results are masked out.
         out = step_world(world, action)
         stats.add(out, action, alive)
@@ -88,6 +107,10 @@ def evaluate(
             break
         obs = out.next_obs
     metrics = {name: v.reshape(k, e) for name, v in stats.metrics().items()}
+    if shield is not None:
+        steps = np.maximum(stats.sums["length"], 1.0)
+        metrics["shield_interventions"] = (acted / steps).reshape(k, e)
+        metrics["shield_change"] = (changed / steps).reshape(k, e)
     traj = None
     if record:
         traj = {
@@ -97,4 +120,6 @@ def evaluate(
             "obstacles": world.obstacles.reshape(k, e, -1, 3),
             "length": stats.sums["length"].astype(np.int64).reshape(k, e),
         }
+        if shield is not None:
+            traj["shield_active"] = np.stack(active, axis=1).reshape(k, e, -1)
     return EvalResult(metrics, traj)

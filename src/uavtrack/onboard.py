@@ -14,6 +14,10 @@ A policy trained on normalised observations (PPO) has an ``observation_normaliza
 in its card (mean, std, clip): :class:`NumpyActor` applies it first. Cards without it act on
 the observations as they are.
 
+A card with a ``safety`` entry (``uavtrack export --shield``) carries the parameters of the
+safety filter (:mod:`uavtrack.safety`, NumPy too): :class:`ShieldedActor` flies the actor
+through it.
+
 Cards written before the ``layout`` key existed name their layers ``l0.weight``, ``l0.bias``,
 ... (same shapes); :meth:`NumpyActor.load` reads both.
 """
@@ -26,11 +30,12 @@ from typing import Any
 
 import numpy as np
 
-from uavtrack.errors import CheckpointError, UsageError
+from uavtrack.errors import CheckpointError, ConfigError, UsageError
 from uavtrack.io import read_json
+from uavtrack.safety import SafetyFilter
 
 __all__ = ["CARD_FORMAT", "OBS_CLIP", "OBS_EPSILON", "SEQUENTIAL_LAYOUT", "NumpyActor",
-           "card_path_of", "frozen_normalizer", "layer_names"]
+           "SafetyFilter", "ShieldedActor", "card_path_of", "frozen_normalizer", "layer_names"]
 
 CARD_FORMAT = "uavtrack-actor"
 SEQUENTIAL_LAYOUT = "torch.nn.Sequential"
@@ -214,3 +219,39 @@ class NumpyActor:
         add(buf, b, out=buf)
         # a new array from tanh itself (never a buffer that the next call overwrites)
         return np.tanh(result) if out is None else np.tanh(result, out=out)
+
+
+class ShieldedActor:
+    """An exported actor flown through the safety filter its card carries (NumPy only):
+    ``ShieldedActor.load(path)(obs) -> action``, one world or a batch (N, obs_dim).
+
+    The filter keeps state per world between calls (the obstacles it has seen, its commands on
+    their way): call :meth:`reset` when an episode starts.
+    """
+
+    def __init__(self, actor: NumpyActor, shield: SafetyFilter) -> None:
+        if shield.airframe.obs_dim != actor.obs_dim:
+            raise UsageError(f"the safety filter reads {shield.airframe.obs_dim} observation "
+                             f"values but the actor takes {actor.obs_dim}")
+        self.actor, self.shield = actor, shield
+
+    @classmethod
+    def load(cls, path: str | Path) -> ShieldedActor:
+        """Read an actor card with a ``safety`` entry (``uavtrack export --shield``)."""
+        actor = NumpyActor.load(path)
+        entry = actor.card.get("safety")
+        if entry is None:
+            raise CheckpointError(f"{card_path_of(path)} has no safety filter; export it with "
+                                  "'uavtrack export --shield'")
+        try:
+            return cls(actor, SafetyFilter.from_card(entry))
+        except ConfigError as e:
+            raise CheckpointError(f"{card_path_of(path)}: {e}") from None
+
+    def reset(self, worlds: np.ndarray | None = None) -> None:
+        """New episodes in ``worlds`` (all when None)."""
+        self.shield.reset(worlds)
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        return self.shield(obs, self.actor(obs))

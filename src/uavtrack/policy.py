@@ -16,7 +16,7 @@ import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -33,6 +33,9 @@ from uavtrack.onboard import (
     layer_names,
 )
 from uavtrack.train import checkpoint as ckpt
+
+if TYPE_CHECKING:
+    from uavtrack.safety import SafetyFilter
 
 __all__ = ["EXPORT_FORMATS", "ONNX_OPSET", "LoadedPolicy", "NumpyActor", "ObsNormalizer",
            "actor_layers", "actor_sequential", "curriculum_final_stage", "export_actor",
@@ -225,8 +228,10 @@ def _card(policy: LoadedPolicy, agent: int) -> dict[str, Any]:
 
 
 def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
-                 format: str = "safetensors") -> Path:
+                 format: str = "safetensors", shield: SafetyFilter | None = None) -> Path:
     """Write agent ``agent``'s actor for onboard use; returns the card ``<out>.json``.
+    ``shield``: a safety filter whose parameters go into the card (``safety``), so that
+    :class:`uavtrack.onboard.ShieldedActor` flies the actor through it with NumPy alone.
 
     ``format="safetensors"`` writes ``<out>.safetensors``: the state dict of the
     ``nn.Sequential`` of :func:`actor_sequential` ("0.weight" (out, in), "0.bias", "2.weight",
@@ -241,6 +246,11 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
     out.parent.mkdir(parents=True, exist_ok=True)  # --out deployment/actor: the folder too
     layers = actor_layers(policy, agent)
     card = _card(policy, agent)
+    if shield is not None:
+        if shield.airframe.obs_dim != card["sizes"][0]:
+            raise UsageError(f"the safety filter reads {shield.airframe.obs_dim} observation "
+                             f"values but the actor takes {card['sizes'][0]}")
+        card["safety"] = shield.to_card()
     if format == "onnx":
         onnx_path = out.with_name(out.name + ".onnx")
         card["onnx"] = {"file": onnx_path.name, "opset": ONNX_OPSET, "input": "obs",

@@ -31,11 +31,14 @@ from uavtrack.evaluation import Policy, evaluate, test_seeds
 from uavtrack.io import atomic_write_json, atomic_write_text
 from uavtrack.plots import save_figure
 from uavtrack.policy import load_policy
+from uavtrack.safety import SafetyConfig, SafetyFilter
 from uavtrack.stats import bootstrap_ci
 from uavtrack.train.curriculum import Curriculum, load_curriculum, preset_path, run_curriculum
 
 FINAL_TEST_EPISODES = 200
 METRICS = ("success", "tracking_ratio", "collided", "lost")
+SHIELD_METRICS = ("shield_interventions", "shield_change")
+"""Rows a grid flown through the safety filter adds."""
 
 # name -> [world] fields on top of the final task; one disturbance at a time, two levels.
 CONDITIONS: dict[str, dict[str, Any]] = {
@@ -72,21 +75,26 @@ GridRow = dict[str, dict[str, float]]
 
 
 def fly_grid(make: Callable[[WorldConfig], Policy], world: Mapping[str, Any], k: int,
-             seeds: list[int], grid: Mapping[str, Mapping[str, Any]] | None = None
+             seeds: list[int], grid: Mapping[str, Mapping[str, Any]] | None = None,
+             shield: SafetyConfig | None = None
              ) -> Iterator[tuple[str, dict[str, np.ndarray]]]:
     """The policy ``make(cfg)`` (``k`` agents) on the episodes ``seeds`` under every condition
     of ``grid`` (default: :func:`condition_grid`), the condition's fields on top of ``world``
-    (WorldConfig fields): (condition, metric -> (k, episodes) values), one at a time."""
+    (WorldConfig fields): (condition, metric -> (k, episodes) values), one at a time; with
+    ``shield``, through a safety filter of those parameters built for each condition's world."""
     for name, fields in (condition_grid() if grid is None else grid).items():
         cfg = world_config(**{**world, **fields})
-        yield name, evaluate(make(cfg), cfg, k, seeds).metrics
+        guard = None if shield is None else SafetyFilter.for_world(cfg, shield)
+        yield name, evaluate(make(cfg), cfg, k, seeds, shield=guard).metrics
 
 
 def grid_row(metrics: Mapping[str, np.ndarray], agents: np.ndarray | None = None) -> GridRow:
     """Mean and 95% bootstrap CI of each of METRICS across the agents (all, or the indices
     ``agents``), one value per agent; a single agent's across its episodes."""
     row = {}
-    for m in METRICS:
+    for m in (*METRICS, *SHIELD_METRICS):
+        if m not in metrics:
+            continue
         v = metrics[m] if agents is None else metrics[m][agents]
         row[m] = _summary(v.mean(axis=1) if v.shape[0] > 1 else v[0])
     return row

@@ -20,7 +20,7 @@ import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
 from itertools import repeat
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -32,6 +32,9 @@ from uavtrack.env.tracking_env import UAVTrackingEnv
 from uavtrack.env.world import TrackingWorld
 from uavtrack.errors import ConfigError, UsageError
 from uavtrack.evaluation import EvalResult, Policy
+
+if TYPE_CHECKING:
+    from uavtrack.safety import SafetyFilter
 
 FLIGHT_HINT = ("needs the flight extra: pip install 'uavtrack[flight]' (PyFlyt 0.29 pins "
                "numpy < 2: install it in a virtual environment of its own, as `make "
@@ -340,10 +343,12 @@ class FlightWorld(TrackingWorld):
 
 
 def evaluate_flight(policy: Policy, cfg: WorldConfig, num_agents: int, seeds: list[int],
-                    flight: FlightConfig | None = None, batch: int = 16) -> EvalResult:
+                    flight: FlightConfig | None = None, batch: int = 16,
+                    shield: SafetyFilter | None = None) -> EvalResult:
     """:func:`uavtrack.evaluation.evaluate` in the 3D world: the same test seeds give the same
     targets and obstacles as in 2D. The episodes run ``batch`` at a time (each simulation
-    holds about 30 MB), in simulations reused from one batch to the next."""
+    holds about 30 MB), in simulations reused from one batch to the next; ``shield``: the
+    safety filter the commands to the autopilot go through."""
     from uavtrack.evaluation import evaluate
 
     per = max(1, batch // num_agents)
@@ -355,7 +360,8 @@ def evaluate_flight(policy: Policy, cfg: WorldConfig, num_agents: int, seeds: li
         return worlds[n]
 
     try:
-        parts = [evaluate(policy, cfg, num_agents, seeds[i:i + per], make_world=make_world)
+        parts = [evaluate(policy, cfg, num_agents, seeds[i:i + per], make_world=make_world,
+                          shield=shield)
                  for i in range(0, len(seeds), per)]
     finally:
         for world in worlds.values():

@@ -61,6 +61,17 @@ def collided(position: np.ndarray, obstacles: np.ndarray, margin: float = 0.0) -
     return (d2 < (obstacles[:, :, 2] + margin) ** 2).any(axis=1)  # r + 0.0 is r, bit for bit
 
 
+def step_cost(position: np.ndarray, obstacles: np.ndarray, collided_now: np.ndarray,
+              clearance: float) -> np.ndarray:
+    """The per-step safety cost (N,): 1 where the UAV collided, else max(0, 1 - gap /
+    clearance), gap its distance to the nearest obstacle edge (0 without obstacles)."""
+    if obstacles.shape[1] == 0:
+        return collided_now.astype(float)
+    gap = (np.hypot(obstacles[:, :, 0] - position[:, 0:1], obstacles[:, :, 1] - position[:, 1:2])
+           - obstacles[:, :, 2]).min(axis=1)
+    return np.where(collided_now, 1.0, np.clip(1.0 - gap / clearance, 0.0, 1.0))
+
+
 def place_obstacles(
     rng: np.random.Generator, cfg: WorldConfig, uav_xy: np.ndarray,
     target_at: Callable[[float], np.ndarray], max_tries: int = 10_000,

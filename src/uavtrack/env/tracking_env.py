@@ -81,7 +81,9 @@ _DOC = r"""UAV tracking of a (maneuvering) ground target with obstacle avoidance
 
     ## Info
     `uav`, `target` ([x, y, heading, speed]), `distance`, `phi_rel`, `tracking` (D <= D_e),
-    `obstacles` ((n, 3) rows [cx, cy, r]), `collided`, `lost`, `step`, and on `step` also
+    `obstacles` ((n, 3) rows [cx, cy, r]), `collided`, `lost`, `step`, `cost` (1 on a
+    collision, else max(0, 1 - gap / {c.cost_clearance:g} m), gap to the nearest obstacle
+    edge: the Safety-Gymnasium per-step cost), and on `step` also
     `reward_terms` (unweighted `track`, `course`, `steady`, `safety`); `target_measurement`
     ([range, bearing] as measured, NaN on a missed detection), `uav_position_measured`, and
     with the estimator `target_estimate` ([x, y, vx, vy]) and `target_estimate_cov_trace`.
@@ -176,7 +178,7 @@ class UAVTrackingEnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         info = {k: v[0] for k, v in self.world.info().items()}
-        for key in ("distance", "phi_rel"):
+        for key in ("distance", "phi_rel", "cost"):
             info[key] = float(info[key])
         for key in ("tracking", "collided", "lost"):
             info[key] = bool(info[key])

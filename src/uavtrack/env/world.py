@@ -35,7 +35,7 @@ from uavtrack.env.dynamics import (
     wrap_angle,
 )
 from uavtrack.env.reward import reward_terms, total_reward
-from uavtrack.env.sensors import collided, place_obstacles, range_readings
+from uavtrack.env.sensors import collided, place_obstacles, range_readings, step_cost
 
 if TYPE_CHECKING:
     from uavtrack.estimation import IMMTracker
@@ -426,6 +426,8 @@ class TrackingWorld:
             "tracking": self.distance <= self.cfg.eligible_distance,
             "obstacles": self.obstacles.copy(),
             "collided": self.collided.copy(),
+            "cost": step_cost(self.uav[:, :2], self.obstacles, self.collided,
+                              self.cfg.cost_clearance),
             "lost": self.lost.copy(),
             "step": self.steps.copy(),
             "target_measurement": np.where(self.missing[:, None], np.nan, self.measured),

@@ -53,7 +53,7 @@ from uavtrack.errors import ConfigError
 
 __all__ = ["UAVTrackingSB3VecEnv", "make_vec_env"]
 
-_SCALAR_KEYS = frozenset({"distance", "phi_rel", "tracking", "collided", "lost", "step"})
+_SCALAR_KEYS = frozenset({"distance", "phi_rel", "tracking", "collided", "lost", "step", "cost"})
 
 
 class UAVTrackingSB3VecEnv(VecEnv):
