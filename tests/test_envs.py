@@ -320,3 +320,18 @@ def test_relative_observation_mode_checks():
         sb3_check_env(env)
     obs, _ = env.reset(seed=0)
     assert obs.shape == (14,)
+
+
+def test_stepping_before_reset_is_refused():
+    import gymnasium as gym
+
+    from uavtrack.env.tracking_env import UAVTrackingEnv
+    from uavtrack.env.vector_env import UAVTrackingVectorEnv
+
+    with pytest.raises(gym.error.ResetNeeded):
+        UAVTrackingEnv(task="obstacles").step(np.zeros(2))
+    venv = UAVTrackingVectorEnv(3, "obstacles")
+    with pytest.raises(gym.error.ResetNeeded):
+        venv.step(np.zeros((3, 2)))
+    venv.reset(seed=0)
+    venv.step(np.zeros((3, 2)))  # after reset: fine

@@ -283,6 +283,7 @@ def test_inference_latency_benchmark_runs(capsys):
     spec.loader.exec_module(bench)
     assert bench.main(["--calls", "300", "--warmup", "30", "--rounds", "3"]) in (0, 1)
     out = capsys.readouterr().out
-    for row in ("| NumpyActor |", "| onnxruntime |", "| torch nn.Sequential (baseline) |"):
+    for row in ("| NumpyActor |", "| onnxruntime |", "| torch nn.Sequential (baseline) |",
+                "| NumpyActor + SafetyFilter |"):
         assert row in out
-    assert out.count("PASS: ") + out.count("FAIL: ") == 2
+    assert out.count("PASS: ") + out.count("FAIL: ") == 3

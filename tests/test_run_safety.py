@@ -323,3 +323,36 @@ def test_library_start_does_not_overwrite_a_users_files(tmp_path: Path) -> None:
     (tmp_path / "policy.json").write_text("{}")
     with pytest.raises(UsageError, match="policy.json was not written by uavtrack"):
         check_fresh_start(tmp_path)
+
+
+def test_a_lock_symlink_is_refused_and_its_target_untouched(tmp_path: Path) -> None:
+    target = tmp_path / "precious.txt"
+    target.write_text("mine\n")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / ".lock").symlink_to(target)
+    with pytest.raises(UsageError, match="cannot lock run directory"), run_lock(run):
+        pass
+    assert target.read_text() == "mine\n"
+
+
+def test_export_never_overwrites_the_policy_or_a_foreign_file(tmp_path: Path) -> None:
+    import shutil
+
+    from uavtrack.policy import export_actor, load_policy
+    from uavtrack.pretrained import folder
+
+    run = tmp_path / "run"
+    shutil.copytree(folder("final"), run)
+    before = {p.name: p.read_bytes() for p in run.iterdir()}
+    assert main(["export", str(run), "--out", str(run / "policy")]) == 2
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == before  # byte for byte
+    notes = tmp_path / "notes.json"
+    notes.write_text('{"mine": true}')
+    assert main(["export", str(run), "--out", str(tmp_path / "notes")]) == 2
+    assert notes.read_text() == '{"mine": true}'
+    policy = load_policy(run)
+    export_actor(policy, 0, tmp_path / "actor")
+    export_actor(policy, 0, tmp_path / "actor")  # the same export again: allowed
+    with pytest.raises(UsageError, match="safetensors export of this stem"):
+        export_actor(policy, 0, tmp_path / "actor", format="onnx")

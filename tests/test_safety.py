@@ -252,7 +252,9 @@ def test_cli_evaluate_shield_and_bad_safety_table(tmp_path, capsys):
     assert main(["evaluate", "pursuit", "--config", str(ok), "--episodes", "3", "--json"]) == 0
     out = capsys.readouterr().out
     assert '"shield_interventions"' in out and '"margin": 4.0' in out
-    assert main(["train", "--config", str(ok), "--episodes", "1"]) == 2
+    assert main(["train", "--config", str(ok), "--algo", "ppo", "--out",
+                 str(tmp_path / "ppo")]) == 2  # PPO cannot train through it
+    assert not (tmp_path / "ppo").exists()
 
 
 def test_a_recorded_episode_says_where_the_filter_acted():
@@ -268,3 +270,89 @@ def test_a_recorded_episode_says_where_the_filter_acted():
     assert trace.shield_active.sum() == round(
         result.metrics["shield_interventions"][0, 0] * result.metrics["length"][0, 0])
     assert record_episode(PursuitGuidance(cfg), cfg, seed).shield_active is None
+
+
+SHIELDED_RUN = """
+[world]
+max_steps = 40
+num_obstacles = 3
+obstacle_along_min = 20.0
+obstacle_along_max = 120.0
+[learner]
+learning_starts = 50
+buffer_size = 3000
+batch_size = 16
+[train]
+eval_interval = 150
+eval_episodes = 3
+final_eval_episodes = 3
+checkpoint_interval = 100
+[safety]
+enabled = true
+"""
+
+
+def test_training_through_the_filter_stores_what_was_sent_and_resumes_exactly(tmp_path):
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    from test_resume import _cli, _rows, _wait_for_checkpoints
+
+    config = tmp_path / "shielded.toml"
+    config.write_text(SHIELDED_RUN)
+    args = ["train", "--task", "obstacles", "--algo", "td3", "--episodes", "12", "--seeds",
+            "3,4", "--config", str(config), "--no-progress", "--threads", "1"]
+    straight = tmp_path / "straight"
+    done = subprocess.run([sys.executable, "-m", "uavtrack.cli", *args, "--out", str(straight)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    recorded = json.loads((straight / "config.json").read_text())["safety"]
+    assert recorded["enabled"] and recorded["margin"] == SafetyConfig().margin
+    killed = tmp_path / "killed"
+    proc = _cli(*args, "--out", str(killed))
+    _wait_for_checkpoints(killed, 2, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    if (killed / "policy.json").exists():
+        pytest.skip("the run finished before it was killed")
+    resumed = _cli("train", "--resume", str(killed), "--no-progress", "--threads", "1")
+    _, err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, err
+    assert _rows(killed / "metrics.csv") == _rows(straight / "metrics.csv")
+    assert (killed / "policy.safetensors").read_bytes() == (
+        straight / "policy.safetensors").read_bytes()
+    assert main(["train", "--resume", str(killed), "--shield"]) == 2
+    assert main(["train", "--algo", "ppo", "--shield", "--out", str(tmp_path / "p")]) == 2
+
+
+def test_a_learning_step_stores_the_command_the_filter_sent():
+    from uavtrack.agents import LearnerConfig
+    from uavtrack.agents.learners import make_learner
+    from uavtrack.rollout import learning_step
+
+    class Fixed:  # a filter that always sends full brake and a left turn
+        resets: list[list[int]] = []
+
+        def __call__(self, obs, action):
+            return np.tile([-1.0, 1.0], (len(obs), 1))
+
+        def reset(self, worlds):
+            self.resets.append(list(worlds))
+
+    cfg = world_config("obstacles", max_steps=3)
+    env = UAVTrackingVectorEnv(2, config=cfg, autoreset_mode="SameStep")
+    obs, _ = env.reset(seed=0)
+    learner = make_learner(cfg.obs_dim, 2, [LearnerConfig(learning_starts=100)] * 2, [0, 1])
+    stored = []
+    observe = learner.observe
+    learner.observe = lambda o, a, *rest: (stored.append(a.copy()), observe(o, a, *rest))[1]
+    shield = Fixed()
+    active = np.ones(2, dtype=bool)
+    for step in range(3):
+        it = learning_step(learner, env, obs, active, step + 1, shield)
+        obs = it.obs
+        np.testing.assert_array_equal(stored[-1], [[-1.0, 1.0]] * 2)
+        np.testing.assert_array_equal(it.action, [[-1.0, 1.0]] * 2)
+    assert shield.resets == [[0, 1]]  # both episodes ended at the time limit, step 3

@@ -250,6 +250,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "autopilot; evaluations there too; needs the flight extra; about 150 "
                         "steps/s a world; a resumed run starts its interrupted episodes again) "
                         "(default: the 2D world)")
+    p.add_argument("--shield", action="store_true", default=None,
+                   help="train through the safety filter (docs/model.md §10; parameters: the "
+                        "[safety] table of --config): the transitions hold the command the "
+                        "world received, and evaluations fly through it too (not ppo) "
+                        "(default: off)")
     p.add_argument("--device", default=None, help="torch device, e.g. cpu or cuda (default: cpu)")
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="torch CPU threads (default: 1; 2 helps only many seeds on an idle "
@@ -583,10 +588,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     args.task, args.algo = args.task or "cv", args.algo or "mn-ddpg"
     overrides = _read_overrides(args.config)
-    if overrides.get("safety"):
-        raise UsageError(f"{args.config}: train does not fly the safety filter yet; its "
-                         "[safety] table is for evaluate and export")
     where = _source(args.config)
+    safety = _train_safety(args, overrides, where)
     world = _world(args.task, overrides.get("world", {}), where)
     learner = make_config(LearnerConfig, {"algo": args.algo, **overrides.get("learner", {})},
                           where)
@@ -606,8 +609,6 @@ def cmd_train(args: argparse.Namespace) -> int:
         require_tensorboard()  # before the run directory is made
     flight = None
     if args.flight3d:  # before the run directory is made
-        import dataclasses
-
         from uavtrack.env.flight3d import FlightConfig, require_flight
 
         require_flight("--flight3d")
@@ -627,6 +628,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         extra["keep"] = args.keep
     if flight is not None:
         extra["flight3d"] = flight
+    if safety is not None:
+        extra["safety"] = safety
     print(f"training {len(settings.seeds)} x {args.algo} on '{args.task}'"
           f"{' in 3D' if args.flight3d else ''} for {settings.episodes} episodes -> {out}")
     result = train(out, world, learner, settings, init=init, init_parts=args.transfer,
@@ -635,9 +638,25 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_safety(args: argparse.Namespace, overrides: dict[str, dict[str, Any]],
+                  where: str) -> dict[str, Any] | None:
+    """The safety filter a new run trains through (``--shield`` or ``[safety] enabled``), as
+    its config.json records it, or None."""
+    from uavtrack.safety import safety_config
+
+    safety = safety_config(overrides.get("safety", {}), f"[safety] of {where}")
+    if not (args.shield or safety.enabled):
+        return None
+    if args.algo == "ppo":
+        raise UsageError("ppo does not train through the safety filter (its ratio needs the "
+                         "probability of the command the world received, which the filter "
+                         "changed); use ddpg, mn-ddpg, td3 or sac, or leave out --shield")
+    return {**dataclasses.asdict(safety), "enabled": True}
+
+
 _RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "transfer", "keep",
                  "eval_interval", "checkpoint_interval", "keep_best", "device", "out", "force",
-                 "flight3d")
+                 "flight3d", "shield")
 """train options a resumed run takes from its config.json: given with --resume, refused.
 --no-progress, --threads and --tensorboard apply (they do not change the run's results)."""
 

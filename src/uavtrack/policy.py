@@ -243,6 +243,7 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
     if format not in EXPORT_FORMATS:
         raise UsageError(f"format must be one of {list(EXPORT_FORMATS)}, got {format!r}")
     out = Path(out)
+    _check_export_target(policy, out, format)
     out.parent.mkdir(parents=True, exist_ok=True)  # --out deployment/actor: the folder too
     layers = actor_layers(policy, agent)
     card = _card(policy, agent)
@@ -268,6 +269,33 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
         card["weights"] = weights_path.name
         card["layout"] = SEQUENTIAL_LAYOUT
     return atomic_write_json(out.with_name(out.name + ".json"), card)
+
+
+def _check_export_target(policy: LoadedPolicy, out: Path, format: str) -> None:
+    """Refuse, before writing anything, an export that would overwrite what it did not write:
+    the policy's own files, a file that is no actor card, or the other format's card."""
+    card_path = out.with_name(out.name + ".json")
+    model = out.with_name(out.name + (".onnx" if format == "onnx" else ".safetensors"))
+    own = {policy.path.resolve(), policy.path.with_suffix(".safetensors").resolve()}
+    for target in (card_path, model):
+        if target.resolve() in own:
+            raise UsageError(f"--out {out} would overwrite {target}, which the policy is read "
+                             "from; choose another stem")
+    if card_path.exists():
+        try:
+            card = json.loads(card_path.read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            card = None
+        if not isinstance(card, dict) or card.get("format") != CARD_FORMAT:
+            raise UsageError(f"{card_path} exists and is not an exported actor card; choose "
+                             "another --out")
+        other = "safetensors" if "weights" in card else "onnx"
+        if ("onnx" in card) != (format == "onnx"):
+            raise UsageError(f"{card_path} is the card of the {other} export of this stem; "
+                             "give each format its own --out")
+    elif model.exists():
+        raise UsageError(f"{model} exists without its card {card_path.name}; choose another "
+                         "--out")
 
 
 def _onnx_bytes(net: torch.nn.Sequential, card: dict[str, Any]) -> bytes:

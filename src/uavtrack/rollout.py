@@ -28,6 +28,7 @@ if TYPE_CHECKING:
     from uavtrack.agents.actor_critic import Losses
     from uavtrack.agents.learners import Learner
     from uavtrack.agents.sac import SACLosses
+    from uavtrack.safety import SafetyFilter
 
 METRICS = ("return", "success", "tracking_ratio", "mean_distance", "collided", "lost",
            "mean_abs_accel", "length")
@@ -91,16 +92,23 @@ class LearningStep(NamedTuple):
 
 
 def learning_step(learner: Learner, env: UAVTrackingVectorEnv, obs: np.ndarray,
-                  active: np.ndarray, env_step: int) -> LearningStep:
+                  active: np.ndarray, env_step: int,
+                  shield: SafetyFilter | None = None) -> LearningStep:
     """Act with exploration, step the worlds, store each active agent's transition, and give it
     one gradient step (docs/model.md §4.1). ``env_step`` (the step about to be taken, from 1)
-    only names the step in a :class:`TrainingError` on a non-finite action."""
+    only names the step in a :class:`TrainingError` on a non-finite action. With ``shield``,
+    the command goes through that safety filter and the transition stores the command the
+    world received (its worlds start afresh where an episode ended)."""
     action = learner.act(obs, explore=True, active=active)
     if not np.all(np.isfinite(action)):
         bad = np.flatnonzero(~np.isfinite(action).all(axis=1))
         raise TrainingError(f"non-finite action at env step {env_step} for agents "
                             f"{bad.tolist()}")
+    if shield is not None:
+        action = shield(obs, action).astype(action.dtype)
     next_obs, out = step_env(env, action)
+    if shield is not None and out.done.any():
+        shield.reset(np.flatnonzero(out.done))
     learner.observe(obs, action, out.reward, out.next_obs, out.terminated, active)
     losses = learner.update(active)
     return LearningStep(action, out, next_obs, losses)

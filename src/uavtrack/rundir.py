@@ -161,7 +161,9 @@ def acquire(directory: str | Path) -> None:
             fd, depth = _held[key]
             _held[key] = (fd, depth + 1)
             return
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        # No O_TRUNC (a refused command leaves the file as it was), no following a symlink
+        # (a .lock link would have the pid written into its target).
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
     except OSError as e:
         raise UsageError(f"cannot lock run directory {d}: {e.strerror or e}") from None
     try:

@@ -366,6 +366,22 @@ class SafetyFilter:
             arr[rows] = 0
         self.side[rows] = 1.0
 
+    STATE = ("memory", "seen", "pose", "actuator", "queue", "steps", "air", "normal", "rhs",
+             "past_position", "past_air", "wind", "side")
+    """The arrays that hold the filter's per-world state (a training checkpoint saves them)."""
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Copies of the per-world state (:attr:`STATE`)."""
+        if not hasattr(self, "memory"):
+            self.reset()
+        return {name: np.array(getattr(self, name)) for name in self.STATE}
+
+    def load_state_arrays(self, arrays: Mapping[str, np.ndarray]) -> None:
+        """Restore :meth:`state_arrays` (the number of worlds comes with them)."""
+        self.reset(n=len(arrays["steps"]))
+        for name in self.STATE:
+            getattr(self, name)[...] = arrays[name]
+
     # ------------------------------------------------------------------ a step
     def __call__(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float64)

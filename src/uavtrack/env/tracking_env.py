@@ -165,6 +165,8 @@ class UAVTrackingEnv(gym.Env):
         return self.world.observation()[0], self._info()
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if not self.world.ready:
+            raise gym.error.ResetNeeded("call reset() before step()")
         u = check_action(action, (2,))
         reward, terms, terminated, truncated = self.world.step(u[None, :])
         self._uav_track.append(self.world.uav[0].copy())

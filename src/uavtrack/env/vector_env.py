@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -114,6 +115,8 @@ class UAVTrackingVectorEnv(VectorEnv):
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if not self.world.ready:
+            raise ResetNeeded("call reset() before step()")
         u = check_action(actions, (self.num_envs, 2))
         reward, terms, terminated, truncated = self.world.step(u)
         self._record_tracks()

@@ -107,12 +107,14 @@ class TrackingWorld:
         self.tracker = _make_tracker(cfg, n) if cfg.uses_estimator else None
         self.obs_high = self._observation_bound()
         self._obs_low = -self.obs_high
+        self._drawn = np.zeros(n, dtype=bool)  # each world's episode drawn (or restored)
 
     # ------------------------------------------------------------------ reset
     def reset_world(self, i: int, rng: np.random.Generator, sense: bool = True) -> None:
         """Draw a new episode for world ``i`` (model §1.4) from ``rng``; ``sense=False`` leaves
         the readings, distance and flags to a later :meth:`_sense` (batched resets)."""
         cfg = self._episode_config(rng) if self.cfg.randomize else self.cfg
+        self._drawn[i] = True
         heading = np.deg2rad(rng.uniform(-cfg.uav_heading_spread_deg, cfg.uav_heading_spread_deg))
         self.uav[i] = (0.0, 0.0, heading, cfg.uav_speed0)
         dist_ = rng.uniform(cfg.target_distance_min, cfg.target_distance_max)
@@ -211,6 +213,13 @@ class TrackingWorld:
         for i in worlds:
             self.reset_world(int(i), rngs[i], sense=False)
         self._sense(np.asarray(worlds, dtype=np.int64), new_episode=True)
+
+
+    @property
+    def ready(self) -> bool:
+        """Every world has drawn an episode (or been restored from a checkpoint): stepping is
+        defined."""
+        return bool(self._drawn.all())
 
     # ------------------------------------------------------------------- step
     def step(
@@ -464,6 +473,7 @@ class TrackingWorld:
         if self.tracker is not None:
             self.tracker.load_state({n.removeprefix("estimator."): a for n, a in arrays.items()
                                      if n.startswith("estimator.")})
+        self._drawn[:] = True
 
 
 def _sensor_std(value: float, floor: float) -> float:

@@ -52,6 +52,10 @@ class PPOTrainer(Trainer):
         if self.flight is not None:
             raise ConfigError("PPO does not train in 3D: its many worlds per agent would each "
                               "be a flight simulation; use ddpg, mn-ddpg, td3 or sac")
+        if self.safety is not None:
+            raise ConfigError("PPO does not train through the safety filter: its ratio needs "
+                              "the probability of the command the world received, which the "
+                              "filter changed; use ddpg, mn-ddpg, td3 or sac")
         learner = PPOLearner(self.world_cfg.obs_dim, 2, self.cfgs, self.settings.seeds,
                              device=self.settings.device)
         env = UAVTrackingVectorEnv(self.k * learner.n_worlds, config=self.world_cfg,

@@ -53,6 +53,7 @@ from uavtrack.errors import CheckpointError, ConfigError, TrainingError
 from uavtrack.evaluation import EvalResult, evaluate, test_seeds, validation_seeds
 from uavtrack.io import AtomicCsvWriter, atomic_write_json, check_csv_record
 from uavtrack.rollout import METRICS, EpisodeStats, learning_step
+from uavtrack.safety import SafetyConfig, SafetyFilter, safety_config
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.state import (
@@ -99,6 +100,9 @@ def resolved_config(world: WorldConfig, learners: Sequence[LearnerConfig],
     }
 
 
+SHIELD_PREFIX = "shield."
+"""The safety filter's state among a checkpoint's world arrays (the world ignores them)."""
+
 class Trainer:
     """Owns the worlds, the learner, the metric files and the checkpoints of one run."""
 
@@ -135,7 +139,9 @@ class Trainer:
         self.labels = list(settings.labels) or [c.algo for c in self.cfgs]
         self.config = resolved_config(world, self.cfgs, settings, extra_config)
         self.flight = _flight(self.config)
+        self.safety = _safety(self.config)
         self.env, self.learner = self._build()
+        self.shield = None if self.safety is None else SafetyFilter.for_world(world, self.safety)
         if init is not None:
             load_init(self.learner, init, self.parts if init_parts is None else init_parts,
                       world)
@@ -183,11 +189,14 @@ class Trainer:
         """The current policy on these test or validation seeds, in ``world`` (default: the
         run's world)."""
         world = self.world_cfg if world is None else world
+        # A policy trained through the safety filter is judged through it (a fresh one).
+        shield = None if self.safety is None else SafetyFilter.for_world(world, self.safety)
         if self.flight is None:
-            return evaluate(self.learner.policy_numpy, world, self.k, seeds)
+            return evaluate(self.learner.policy_numpy, world, self.k, seeds, shield=shield)
         from uavtrack.env.flight3d import evaluate_flight
 
-        return evaluate_flight(self.learner.policy_numpy, world, self.k, seeds, self.flight)
+        return evaluate_flight(self.learner.policy_numpy, world, self.k, seeds, self.flight,
+                               shield=shield)
 
     # ------------------------------------------------------------------ public
     def start(self) -> None:
@@ -209,6 +218,8 @@ class Trainer:
         if self.settings.tensorboard:
             self.tb = TensorBoardLog(self.run_dir, self.labels, self.settings.seeds)
         self.obs, _ = self.env.reset(seed=self._world_seeds())
+        if self.shield is not None:
+            self.shield.reset(n=self.k)
         self.learner.episode_start(self.active, self.episodes + self.noise_offset)
         self._evaluate()
 
@@ -296,7 +307,8 @@ class Trainer:
         """One environment step and one gradient step for every active agent; returns the
         agents whose episode just ended."""
         active = self.active
-        it = learning_step(self.learner, self.env, self.obs, active, self.step + 1)
+        it = learning_step(self.learner, self.env, self.obs, active, self.step + 1,
+                           self.shield)
         self.step += 1
         self._guard(it.losses, active & self.learner.ready())
         if self.tb is not None:
@@ -420,7 +432,9 @@ class Trainer:
         return TrainingState(
             networks=self.learner.state_dict(self.parts + self.optim_parts),
             learner=self._learner_state(),
-            world=self.env.world.state_arrays(),
+            world={**self.env.world.state_arrays(),
+                   **({} if self.shield is None else {
+                       f"{SHIELD_PREFIX}{n}": a for n, a in self.shield.state_arrays().items()})},
             env_rngs=[ckpt.numpy_rng_state(g) for g in self.env.np_random_list],
             progress=Progress(
                 step=self.step, wall=self.wall, noise_offset=self.noise_offset,
@@ -469,12 +483,18 @@ class Trainer:
         self._load_learner_state(state.learner)
         self.best = state.best
         self.env.world.load_state_arrays(state.world)
+        if self.shield is not None:
+            self.shield.load_state_arrays({n.removeprefix(SHIELD_PREFIX): a
+                                           for n, a in state.world.items()
+                                           if n.startswith(SHIELD_PREFIX)})
         self.env.np_random_list[:] = [ckpt.restore_numpy_rng(s) for s in state.env_rngs]
         p = state.progress
         self.obs, self.episodes, self.active = p.obs.copy(), p.episodes.copy(), p.active.copy()
         self.stats.load_state(p.stats)
         if self.flight is not None:  # the flight's state was not saved: new episodes
             self.obs, _ = self.env.reset()
+            if self.shield is not None:
+                self.shield.reset()
             self.stats = EpisodeStats(self.env.num_envs, self.world_cfg)
             self.learner.episode_start(self.active, self.episodes + self.noise_offset)
         self.step, self.wall, self.noise_offset = p.step, p.wall, p.noise_offset
@@ -498,6 +518,14 @@ class Trainer:
         if self.settings.tensorboard:  # what was logged after the checkpoint is hidden
             self.tb = TensorBoardLog(self.run_dir, self.labels, self.settings.seeds,
                                      purge_step=self.step + 1)
+
+
+def _safety(config: dict[str, Any]) -> SafetyConfig | None:
+    """The run's safety filter (``safety`` in its config: SafetyConfig fields), or None."""
+    data = config.get("safety")
+    if data is None:
+        return None
+    return safety_config(data, "the run's safety table")
 
 
 def _flight(config: dict[str, Any]) -> Any:
