@@ -28,3 +28,19 @@ for policy in pretrained:final pretrained:field pursuit; do
     fly "$p-$c" "$policy" "$n" --task obstacles --config "docs/results/e8/conditions/$c.toml"
   done
 done
+for c in field_estimated target28_estimated; do  # pursuit guidance on the target estimate
+  fly "pursuit-$c" pursuit $((5 * E)) --task obstacles --config "docs/results/e8/conditions/$c.toml"
+done
+# E5's grid through the filter (5 x 100 episodes per condition)
+[ -f "$OUT/field-grid-shield.json" ] || $U evaluate pretrained:field --grid --shield \
+  --episodes 100 --json > "$OUT/field-grid-shield.json"
+# 3D, zero-shot: pretrained:flight in the PyFlyt fixed-wing (needs .venv-flight: make test-flight)
+if [ -x .venv-flight/bin/uavtrack ]; then
+  for s in "" "--shield --config docs/results/e8/conditions/airframe3d.toml"; do
+    tag="flight3d-test${s:+-shield}"
+    [ -f "$OUT/$tag.json" ] && continue
+    .venv-flight/bin/uavtrack evaluate pretrained:flight --task obstacles --flight3d \
+      --episodes 20 --json $s > "$OUT/$tag.json.tmp"
+    mv "$OUT/$tag.json.tmp" "$OUT/$tag.json"
+  done
+fi

@@ -8,8 +8,9 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 POLICIES = {"final": "pretrained:final", "field": "pretrained:field", "pursuit": "pursuit"}
-CONDITIONS = ("clean", "field", "target24", "target28", "target32", "wind8", "lag05",
-              "occlusion2s", "obstacles6", "obstacles8")
+CONDITIONS = ("clean", "field", "field_estimated", "target24", "target28",
+              "target28_estimated", "target32", "wind8", "lag05", "occlusion2s", "obstacles6",
+              "obstacles8")
 
 
 def cell(summary: dict[str, dict[str, float]], metric: str) -> str:
