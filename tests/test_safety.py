@@ -272,24 +272,14 @@ def test_a_recorded_episode_says_where_the_filter_acted():
     assert record_episode(PursuitGuidance(cfg), cfg, seed).shield_active is None
 
 
-SHIELDED_RUN = """
-[world]
-max_steps = 40
-num_obstacles = 3
-obstacle_along_min = 20.0
-obstacle_along_max = 120.0
-[learner]
-learning_starts = 50
-buffer_size = 3000
-batch_size = 16
-[train]
-eval_interval = 150
-eval_episodes = 3
-final_eval_episodes = 3
-checkpoint_interval = 100
-[safety]
-enabled = true
-"""
+def shielded_run() -> str:
+    """The resume tests' tiny run on the final task (obstacles within reach of 40 steps),
+    through the safety filter."""
+    from test_resume import TINY
+
+    return TINY.replace("max_steps = 40", "max_steps = 40\nnum_obstacles = 3\n"
+                        "obstacle_along_min = 20.0\nobstacle_along_max = 120.0") + (
+        "[safety]\nenabled = true\n")
 
 
 def test_training_through_the_filter_stores_what_was_sent_and_resumes_exactly(tmp_path):
@@ -301,7 +291,7 @@ def test_training_through_the_filter_stores_what_was_sent_and_resumes_exactly(tm
     from test_resume import _cli, _rows, _wait_for_checkpoints
 
     config = tmp_path / "shielded.toml"
-    config.write_text(SHIELDED_RUN)
+    config.write_text(shielded_run())
     args = ["train", "--task", "obstacles", "--algo", "td3", "--episodes", "12", "--seeds",
             "3,4", "--config", str(config), "--no-progress", "--threads", "1"]
     straight = tmp_path / "straight"

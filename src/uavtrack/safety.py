@@ -287,7 +287,6 @@ class SafetyFilter:
         self.config = config or SafetyConfig()
         a, c = airframe, self.config
         self.angles = np.deg2rad(np.asarray(a.sensor_angles_deg, dtype=np.float64))
-        self.radius = radius_of(c)
         self._build_table()
         # Candidates after the proposal: steps from it toward each backup.
         self._lams = np.arange(1, c.blends + 1) / c.blends
