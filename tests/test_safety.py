@@ -346,3 +346,83 @@ def test_a_learning_step_stores_the_command_the_filter_sent():
         np.testing.assert_array_equal(stored[-1], [[-1.0, 1.0]] * 2)
         np.testing.assert_array_equal(it.action, [[-1.0, 1.0]] * 2)
     assert shield.resets == [[0, 1]]  # both episodes ended at the time limit, step 3
+
+
+SHIELDED_CURRICULUM = """\
+seeds = [0]
+eval_episodes = 2
+
+[learner]
+batch_size = 16
+buffer_size = 200
+learning_starts = 10
+
+[world]
+max_steps = 30
+num_obstacles = 3
+obstacle_along_min = 20.0
+obstacle_along_max = 120.0
+
+[train]
+eval_interval = 40
+eval_episodes = 2
+validation_episodes = 2
+
+[[stage]]
+name = "plain"
+task = "cv"
+episodes = 2
+
+[[stage]]
+name = "shielded"
+task = "obstacles"
+episodes = 2
+init_from = "plain"
+[stage.safety]
+enabled = true
+margin = 5.0
+"""
+
+
+def test_a_curriculum_stage_trains_through_the_filter_its_table_names(tmp_path, capsys):
+    import json
+
+    config = tmp_path / "c.toml"
+    config.write_text(SHIELDED_CURRICULUM)
+    out = tmp_path / "run"
+    assert main(["curriculum", "--config", str(config), "--out", str(out), "--no-progress"]) == 0
+    assert "through the safety filter" in capsys.readouterr().out
+    recorded = {s: json.loads((out / s / "config.json").read_text()).get("safety")
+                for s in ("plain", "shielded")}
+    assert recorded["plain"] is None
+    assert recorded["shielded"]["enabled"] and recorded["shielded"]["margin"] == 5.0
+    # --shield switches every stage on; the stage's own margin stays; --resume keeps it
+    everywhere = tmp_path / "everywhere"
+    assert main(["curriculum", "--config", str(config), "--out", str(everywhere), "--shield",
+                 "--no-progress"]) == 0
+    plain = json.loads((everywhere / "plain" / "config.json").read_text())["safety"]
+    assert plain["enabled"] and plain["margin"] == SafetyConfig().margin
+    saved = json.loads((everywhere / "curriculum.json").read_text())["source"]
+    assert saved["safety"] == {"enabled": True}
+    assert main(["curriculum", "--resume", str(everywhere), "--shield"]) == 2
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"margin": -1.0}, r"stage 2 \(shielded\): \[safety\]: SafetyConfig.margin"),
+    ({"colour": "red"}, r"colour"),
+])
+def test_a_bad_stage_safety_table_is_refused_before_training(change, message):
+    import tomllib
+
+    from uavtrack.train.curriculum import CurriculumError, parse_curriculum
+
+    data = tomllib.loads(SHIELDED_CURRICULUM)
+    data["stage"][1]["safety"].update(change)
+    with pytest.raises(CurriculumError, match=rf"^c\.toml: .*{message}"):
+        parse_curriculum(data, "c.toml")
+    ppo = tomllib.loads(SHIELDED_CURRICULUM)
+    for stage in ppo["stage"]:
+        stage["algo"] = "ppo"
+    with pytest.raises(CurriculumError, match=r"stage 2 \(shielded\): ppo does not train"):
+        parse_curriculum(ppo, "c.toml")

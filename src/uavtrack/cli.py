@@ -318,6 +318,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also log live metrics for TensorBoard, one run per stage and agent "
                         "under OUT/<stage>/tensorboard (needs the tensorboard package; "
                         "[train] tensorboard): tensorboard --logdir OUT")
+    p.add_argument("--shield", action="store_true",
+                   help="train every stage through the safety filter (docs/model.md §10), as "
+                        "a top-level [safety] enabled = true; a stage's own [stage.safety] "
+                        "enabled = false leaves it out (default: as the file says)")
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="torch CPU threads (default: 1; 2 helps only many seeds on an idle "
                         "machine)")
@@ -326,11 +330,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="the paper's experiments E1-E4; E5 robustness, E6 "
                                          "where noise and transfer pay off, E7 sim-to-sim "
                                          "transfer (figures, tables)")
-    p.add_argument("experiment", choices=("e1", "e2", "e3", "e4", "e5", "e6", "e7", "all"),
+    p.add_argument("experiment", choices=("e1", "e2", "e3", "e4", "e5", "e6", "e7", "e8",
+                                          "all"),
                    help="e1-e4: the paper's experiments; e5: robustness (docs/model.md §8); "
                         "e6: learners x agility and clutter, on the sweep engine "
                         "(docs/results/e6); e7: the 2D policy in the 3D simulator, zero-shot "
-                        "and fine-tuned (needs the flight extra); all: e1-e4")
+                        "and fine-tuned (needs the flight extra); e8: safety and "
+                        "generalisation, the shipped policies and pursuit guidance without and "
+                        "through the safety filter ([safety] of --config) over E5's grid and "
+                        "past the training ranges (docs/results/e8); all: e1-e4")
     p.add_argument("--seeds", type=_positive_int, default=None,
                    help="training seeds per learner (default: 5; e6: its sweep files' 10)")
     p.add_argument("--out", type=Path, default=Path("runs/reproduce"),
@@ -345,6 +353,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="learners that E4 also trains from scratch on the final task besides "
                         "DDPG and MN-DDPG, one run each (e.g. sac,ppo; default: none); with e5, "
                         "E5 flies them over its grid too")
+    p.add_argument("--config", type=_existing_file, default=None,
+                   help="e8: a TOML file whose [safety] table sets the filter's parameters "
+                        "(default: its defaults)")
     p.add_argument("--ray", action="store_true",
                    help="train the experiments' runs side by side on Ray first, one trial "
                         "each (the sweep engine; needs the sweep extra); the same results "
@@ -915,12 +926,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_curriculum(args: argparse.Namespace) -> int:
     from uavtrack import rundir
     from uavtrack.limits import check_curriculum
-    from uavtrack.train.curriculum import (
-        load_curriculum,
-        parse_curriculum,
-        preset_path,
-        run_curriculum,
-    )
+    from uavtrack.io import atomic_write_json, read_toml
+    from uavtrack.train.curriculum import parse_curriculum, preset_path, run_curriculum
 
     _set_threads(args.threads)
     if args.resume is not None:
@@ -928,7 +935,7 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
         saved = out / "curriculum.json"
         if not saved.is_file():
             raise UsageError(f"{out} is not a curriculum run (no curriculum.json)")
-        _refuse_with_resume(args, ("config", "preset", "seeds", "out", "force"))
+        _refuse_with_resume(args, ("config", "preset", "seeds", "out", "force", "shield"))
         rundir.acquire(out)
         curriculum = parse_curriculum(_saved_curriculum_source(saved), str(saved))
         if args.tensorboard:  # switched on for the stages still to run
@@ -936,11 +943,19 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
                 curriculum, train={**curriculum.train, "tensorboard": True})
     else:
         source = args.config or preset_path(args.preset or "curriculum")
-        curriculum = load_curriculum(source, args.seeds)
-        check_curriculum(curriculum, str(source))  # sizes that cannot fit in memory
+        try:
+            data = read_toml(source)
+        except ValueError as e:
+            raise CurriculumError(str(e)) from None
+        # Options that change the run are written into its source, so --resume keeps them.
+        if args.seeds is not None:
+            data["seeds"] = args.seeds
         if args.tensorboard:  # as a [train] key: every stage logs
-            curriculum = dataclasses.replace(
-                curriculum, train={**curriculum.train, "tensorboard": True})
+            data["train"] = {**_table_or_empty(data, "train"), "tensorboard": True}
+        if args.shield:  # as a top-level [safety] key: every stage trains through the filter
+            data["safety"] = {**_table_or_empty(data, "safety"), "enabled": True}
+        curriculum = parse_curriculum(data, str(source))
+        check_curriculum(curriculum, str(source))  # sizes that cannot fit in memory
         if curriculum.train.get("tensorboard") is True:
             from uavtrack.train.tensorboard import require_tensorboard
 
@@ -949,13 +964,6 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
         out = args.out or Path("runs") / f"curriculum-{name}"
         _check_out(out, args.force)  # --force: finished stages would be skipped, not redone
         rundir.write_marker(out, "curriculum")
-        from uavtrack.io import atomic_write_json, read_toml
-
-        data = read_toml(source)
-        if args.seeds is not None:
-            data["seeds"] = args.seeds
-        if args.tensorboard:  # kept for --resume, as --seeds is
-            data["train"] = {**data.get("train", {}), "tensorboard": True}
         try:
             atomic_write_json(out / "curriculum.json", {"file": str(source), "source": data,
                                                         "resolved": curriculum.to_dict()})
@@ -967,6 +975,12 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
     report = curriculum_report(curriculum, out)
     print(f"wrote {report}")
     return 0
+
+
+def _table_or_empty(data: dict[str, Any], key: str) -> dict[str, Any]:
+    """``data[key]`` when it is a table, else {} (a non-table is reported by the parser)."""
+    value = data.get(key)
+    return value if isinstance(value, dict) else {}
 
 
 def _saved_curriculum_source(saved: Path) -> dict[str, Any]:
@@ -1008,6 +1022,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                          f"{args.experiment}")
     if args.cpus is not None and args.address is not None:
         raise UsageError("--cpus sizes a local Ray; a cluster (--address) has its own")
+    if args.experiment == "e8":  # evaluations of shipped policies: nothing to train
+        return _reproduce_e8(args)
+    if args.config is not None:
+        raise UsageError("--config goes with e8 (its [safety] table)")
     if args.experiment == "e6":  # always on the sweep engine
         from uavtrack.sweep.driver import import_ray, probe_address
         from uavtrack.sweep.e6 import e6
@@ -1030,6 +1048,24 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     for path in run_experiments(args.experiment, args.out, num_seeds=num_seeds,
                                 scale=args.scale, progress=not args.no_progress,
                                 transfer_algos=algos, scratch_algos=scratch):
+        print(f"wrote {path}")
+    return 0
+
+
+def _reproduce_e8(args: argparse.Namespace) -> int:
+    from uavtrack.safety import safety_config
+    from uavtrack.safety_study import EPISODES, e8
+
+    for option in ("seeds", "cpus", "address"):
+        if getattr(args, option) is not None:
+            raise UsageError(f"--{option} does not go with e8: it trains nothing (it flies the "
+                             "shipped policies)")
+    if args.ray or args.scratch_algos:
+        raise UsageError("--ray and --scratch-algos do not go with e8: it trains nothing")
+    tables = _read_overrides(args.config)
+    shield = safety_config(tables.get("safety", {}), f"[safety] of {_source(args.config)}")
+    episodes = max(1, round(EPISODES * args.scale))
+    for path in e8(args.out / "e8", episodes, shield, progress=not args.no_progress):
         print(f"wrote {path}")
     return 0
 

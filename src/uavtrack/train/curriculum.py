@@ -5,7 +5,9 @@ learner, episode budget and, for a transfer stage, the stage it starts from and 
 over (actor, critic, their targets). What is not taken over starts fresh: replay buffer,
 optimiser state, Gaussian noise schedule, unless ``keep`` lists it. Each stage runs in its own
 folder of the run directory; a stage whose policy and final evaluation exist is not run again,
-so an interrupted curriculum continues where it stopped.
+so an interrupted curriculum continues where it stopped. A ``[safety]`` table (top level, or a
+stage's own ``[stage.safety]`` over it) with ``enabled = true`` trains that stage through the
+safety filter (docs/model.md §10), as ``uavtrack train --shield`` does.
 """
 
 from __future__ import annotations
@@ -25,14 +27,15 @@ from uavtrack.env.sensors import check_placement
 from uavtrack.errors import CheckpointError, CurriculumError
 from uavtrack.io import read_toml
 from uavtrack.rundir import run_lock, write_marker
+from uavtrack.safety import SafetyConfig, safety_config
 from uavtrack.train.settings import TrainSettings, check_device
 from uavtrack.train.trainer import TrainResult, train
 from uavtrack.train.transfer import KEEPABLE, stage_sources
 
 PRESETS = ("curriculum", "quick", "field", "flight")
 _STAGE_KEYS = {"name", "task", "episodes", "algo", "init_from", "transfer", "keep", "keep_best",
-               "learner", "world"}
-_TOP_KEYS = {"seeds", "algo", "eval_episodes", "learner", "world", "train", "stage"}
+               "learner", "world", "safety"}
+_TOP_KEYS = {"seeds", "algo", "eval_episodes", "learner", "world", "train", "stage", "safety"}
 
 
 @dataclass(frozen=True)
@@ -49,9 +52,16 @@ class Stage:
     keep_best: bool | None = None
     """The stage's policy is each agent's best snapshot on the validation seeds
     (TrainSettings.keep_best); None: as the [train] table says (default off)."""
+    safety: dict[str, Any] = field(default_factory=dict)
+    """The [safety] table the stage trains under (the shared one, then the stage's own)."""
 
     def learner_config(self) -> LearnerConfig:
         return LearnerConfig(algo=self.algo, **self.learner)
+
+    def safety_config(self) -> SafetyConfig | None:
+        """The safety filter the stage trains through, or None (``enabled`` not set)."""
+        config = safety_config(self.safety, "[safety]")
+        return config if config.enabled else None
 
     def world_config(self) -> WorldConfig:
         return world_config(self.task, **self.world)
@@ -110,7 +120,7 @@ def parse_curriculum(data: dict[str, Any], where: str = "curriculum",
     if not isinstance(stages_raw, list) or not stages_raw:
         fail("needs at least one [[stage]] table")
     shared = {"algo": data.get("algo", "mn-ddpg"), "learner": _table(data, "learner", fail),
-              "world": _table(data, "world", fail)}
+              "world": _table(data, "world", fail), "safety": _table(data, "safety", fail)}
     stages: list[Stage] = []
     for i, raw in enumerate(stages_raw):
         label = f"stage {i + 1}" + (f" ({raw.get('name')})" if isinstance(raw, dict) else "")
@@ -165,12 +175,17 @@ def _parse_stage(raw: Any, i: int, earlier: list[Stage], shared: dict[str, Any],
         fail(f"keep_best must be true or false, got {keep_best!r}")
     stage = Stage(name, task, episodes, algo, init_from, transfer, keep,
                   {**shared["learner"], **_table(raw, "learner", fail)},
-                  {**shared["world"], **_table(raw, "world", fail)}, keep_best)
+                  {**shared["world"], **_table(raw, "world", fail)}, keep_best,
+                  {**shared["safety"], **_table(raw, "safety", fail)})
     try:  # validate the learner and world settings now, not hours into the run
         stage.learner_config()
         check_placement(stage.world_config())  # its obstacles can be placed
+        shielded = stage.safety_config() is not None
     except (TypeError, ValueError) as e:
         fail(str(e))
+    if shielded and algo == "ppo":
+        fail("ppo does not train through the safety filter (its ratio needs the probability of "
+             "the command the world received); set [stage.safety] enabled = false for it")
     if init_from is not None:
         _check_fits(stage, next(s for s in earlier if s.name == init_from), fail)
     return stage
@@ -278,15 +293,20 @@ def _run_stages(curriculum: Curriculum, out: Path, progress: bool, log: Any) -> 
             except CheckpointError as e:
                 raise CurriculumError(f"stage {stage.name}: {e}") from None
         resume = any((stage_dir / "checkpoints").glob("ckpt-*.json"))
+        safety = stage.safety_config()
         log(f"[{stage.name}] task {stage.task}, {stage.algo}, {stage.episodes} episodes x "
             f"{len(curriculum.seeds)} seeds" + (f", from {stage.init_from}" if init else "")
+            + (", through the safety filter" if safety else "")
             + (" (resuming)" if resume else ""))
+        extra: dict[str, Any] = {"stage": dataclasses.asdict(stage),
+                                 "curriculum": curriculum.to_dict()}
+        if safety is not None:  # as train --shield records it
+            extra["safety"] = dataclasses.asdict(safety)
         result: TrainResult = train(
             stage_dir, stage.world_config(), stage.learner_config(),
             stage_settings(curriculum, stage, progress), init=init,
             init_parts=stage.transfer, resume=resume, carry=carry, keep=stage.keep,
-            extra_config={"stage": dataclasses.asdict(stage),
-                          "curriculum": curriculum.to_dict()})
+            extra_config=extra)
         means = result.final.agent_means()
         log(f"[{stage.name}] test return {means['return'].mean():.1f}, success "
             f"{means['success'].mean():.2f}, tracking {means['tracking_ratio'].mean():.2f}, "
