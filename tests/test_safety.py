@@ -252,9 +252,6 @@ def test_cli_evaluate_shield_and_bad_safety_table(tmp_path, capsys):
     assert main(["evaluate", "pursuit", "--config", str(ok), "--episodes", "3", "--json"]) == 0
     out = capsys.readouterr().out
     assert '"shield_interventions"' in out and '"margin": 4.0' in out
-    assert main(["train", "--config", str(ok), "--algo", "ppo", "--out",
-                 str(tmp_path / "ppo")]) == 2  # PPO cannot train through it
-    assert not (tmp_path / "ppo").exists()
 
 
 def test_a_recorded_episode_says_where_the_filter_acted():
@@ -314,7 +311,6 @@ def test_training_through_the_filter_stores_what_was_sent_and_resumes_exactly(tm
     assert (killed / "policy.safetensors").read_bytes() == (
         straight / "policy.safetensors").read_bytes()
     assert main(["train", "--resume", str(killed), "--shield"]) == 2
-    assert main(["train", "--algo", "ppo", "--shield", "--out", str(tmp_path / "p")]) == 2
 
 
 def test_a_learning_step_stores_the_command_the_filter_sent():
@@ -421,8 +417,87 @@ def test_a_bad_stage_safety_table_is_refused_before_training(change, message):
     data["stage"][1]["safety"].update(change)
     with pytest.raises(CurriculumError, match=rf"^c\.toml: .*{message}"):
         parse_curriculum(data, "c.toml")
-    ppo = tomllib.loads(SHIELDED_CURRICULUM)
-    for stage in ppo["stage"]:
-        stage["algo"] = "ppo"
-    with pytest.raises(CurriculumError, match=r"stage 2 \(shielded\): ppo does not train"):
-        parse_curriculum(ppo, "c.toml")
+
+
+def test_ppo_through_the_filter_stores_its_own_sample_and_the_world_gets_the_filtered_command(
+        tmp_path):
+    from uavtrack.agents import LearnerConfig
+    from uavtrack.train.settings import TrainSettings
+    from uavtrack.train.trainer import trainer_class
+
+    class Fixed:  # a filter that always sends full brake and a left turn
+        def __call__(self, obs, action):
+            return np.tile([-1.0, 1.0], (len(obs), 1))
+
+        def reset(self, worlds=None, n=None):
+            self.n = n or getattr(self, "n", 0)
+
+    cfg = world_config("obstacles", max_steps=40)
+    learner = LearnerConfig(algo="ppo", n_worlds=3, n_steps=8, n_epochs=1, minibatch_size=24)
+    settings = TrainSettings(episodes=2, seeds=(0,), eval_interval=10_000, eval_episodes=1,
+                             final_eval_episodes=1, progress=False)
+    trainer = trainer_class([learner])(tmp_path / "run", cfg, [learner], settings, None, None,
+                                       {"safety": {"enabled": True}})
+    assert trainer.shield is not None
+    trainer.shield = Fixed()
+    trainer.start()
+    assert trainer.shield.n == 3  # one filter row per world of the agent
+    sent: list[np.ndarray] = []
+    step = trainer.env.step
+    trainer.env.step = lambda a: (sent.append(np.array(a)), step(a))[1]
+    trainer._advance(None, 0.0)
+    assert len(sent) == 8
+    np.testing.assert_array_equal(np.concatenate(sent), np.tile([-1.0, 1.0], (24, 1)))
+    stored = trainer.rollout.actions.reshape(-1, 2)
+    assert not np.allclose(stored, [-1.0, 1.0])  # the policy's own samples, not the command
+    assert np.isfinite(trainer.rollout.log_probs).all()
+
+
+def test_the_speed_governor_holds_the_speed_and_counts_as_a_change():
+    from uavtrack.agents.guidance import PursuitGuidance
+    from uavtrack.rollout import step_world
+
+    # a target at 28 m/s that pursuit guidance chases at full throttle, nothing in the way
+    cfg = world_config("cv", target_speed=28.0)
+    world = TrackingWorld(cfg, 2)
+    world.reset_worlds(np.arange(2), [seeding.np_random(s)[0] for s in (1, 2)])
+    governed = SafetyFilter.for_world(cfg, SafetyConfig(max_speed=25.0))
+    governed.reset(n=2)
+    obs, policy, top, cut = world.observation(), PursuitGuidance(cfg), 0.0, 0
+    for _ in range(150):
+        asked = np.asarray(policy(obs[None]), dtype=np.float64).reshape(2, 2)
+        sent = governed(obs, asked)
+        speed = world.uav[:, 3].copy()
+        fast = speed >= 25.0
+        np.testing.assert_array_equal(sent[fast, 0], np.minimum(asked[fast, 0], 0.0))
+        np.testing.assert_array_equal(sent[~fast], asked[~fast])  # open sky: nothing else
+        np.testing.assert_array_equal(governed.active, (sent != asked).any(1))
+        cut += int(governed.active.sum())
+        obs = step_world(world, sent).next_obs
+        top = max(top, float(world.uav[:, 3].max()))
+    assert cut > 100  # it held the speed most of the time
+    assert 25.0 <= top <= 25.0 + cfg.a_max * cfg.dt  # one step of acceleration past it at most
+
+
+def test_a_policy_trained_through_the_filter_is_flown_through_its_parameters(tmp_path, capsys):
+    import json
+
+    config = tmp_path / "c.toml"
+    config.write_text("[world]\nmax_steps = 30\n[learner]\nbatch_size = 16\nbuffer_size = 200\n"
+                      "learning_starts = 10\n[train]\neval_interval = 1000\neval_episodes = 1\n"
+                      "final_eval_episodes = 1\n[safety]\nenabled = true\nmargin = 5.0\n")
+    run = tmp_path / "run"
+    assert main(["train", "--task", "obstacles", "--episodes", "2", "--config", str(config),
+                 "--out", str(run), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", str(run), "--episodes", "2", "--json"]) == 0
+    out = capsys.readouterr()
+    assert "was trained through the safety filter" in out.err
+    assert '"safety"' not in out.out  # never switched on by itself
+    assert main(["evaluate", str(run), "--episodes", "2", "--json", "--shield"]) == 0
+    assert json.loads(capsys.readouterr().out)["safety"]["margin"] == 5.0  # the training's
+    other = tmp_path / "other.toml"
+    other.write_text("[safety]\nmargin = 3.0\n")
+    assert main(["evaluate", str(run), "--episodes", "2", "--json", "--shield", "--config",
+                 str(other)]) == 0
+    assert json.loads(capsys.readouterr().out)["safety"]["margin"] == 3.0  # the given table

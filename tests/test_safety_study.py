@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
+from uavtrack import evaluation
 from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.cli import main
 from uavtrack.config import world_config
-from uavtrack import evaluation
 from uavtrack.safety import SafetyConfig, SafetyFilter
 from uavtrack.safety_study import PAST_RANGE, e8_grid, fly, slug, subjects, summarise
 
@@ -38,7 +38,8 @@ def test_each_evaluation_is_written_once_as_evaluate_flies_it(tmp_path):
     for path, shield in zip(written, (None, SafetyFilter.for_world(cfg, SafetyConfig(margin=5.0))),
                             strict=True):
         saved = json.loads(path.read_text())
-        direct = evaluation.evaluate(PursuitGuidance(cfg), cfg, 1, seeds, shield=shield).agent_means()
+        flown = evaluation.evaluate(PursuitGuidance(cfg), cfg, 1, seeds, shield=shield)
+        direct = flown.agent_means()
         assert saved["test_seeds"] == {"first": seeds[0], "count": 5}
         for metric, values in direct.items():
             np.testing.assert_array_equal(saved["per_agent"][metric], values)

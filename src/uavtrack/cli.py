@@ -253,8 +253,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shield", action="store_true", default=None,
                    help="train through the safety filter (docs/model.md §10; parameters: the "
                         "[safety] table of --config): the transitions hold the command the "
-                        "world received, and evaluations fly through it too (not ppo) "
-                        "(default: off)")
+                        "world received (ppo: its own sample, the filter being part of its "
+                        "environment), and evaluations fly through it too (default: off)")
     p.add_argument("--device", default=None, help="torch device, e.g. cpu or cuda (default: cpu)")
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="torch CPU threads (default: 1; 2 helps only many seeds on an idle "
@@ -658,10 +658,6 @@ def _train_safety(args: argparse.Namespace, overrides: dict[str, dict[str, Any]]
     safety = safety_config(overrides.get("safety", {}), f"[safety] of {where}")
     if not (args.shield or safety.enabled):
         return None
-    if args.algo == "ppo":
-        raise UsageError("ppo does not train through the safety filter (its ratio needs the "
-                         "probability of the command the world received, which the filter "
-                         "changed); use ddpg, mn-ddpg, td3 or sac, or leave out --shield")
     return {**dataclasses.asdict(safety), "enabled": True}
 
 
@@ -792,13 +788,24 @@ def _policy_world(policy: LoadedPolicy, task: str | None, overrides: dict[str, A
     return cfg
 
 
-def _shield(args: argparse.Namespace, cfg: WorldConfig) -> SafetyFilter | None:
-    """The safety filter ``evaluate`` flies through (``--shield`` or ``[safety] enabled``)."""
+def _shield(args: argparse.Namespace, cfg: WorldConfig, policy: Any = None
+            ) -> SafetyFilter | None:
+    """The safety filter ``evaluate`` flies through (``--shield`` or ``[safety] enabled``):
+    the [safety] table of --config, else that of the run that trained ``policy`` through a
+    filter, else the defaults."""
     from uavtrack.safety import SafetyFilter, safety_config
 
-    tables = _read_overrides(args.config)
-    safety = safety_config(tables.get("safety", {}), f"[safety] of {_source(args.config)}")
+    given = _read_overrides(args.config).get("safety")
+    trained = _table(_table(getattr(policy, "meta", None) or {}, "config"), "safety")
+    if given is not None:
+        safety = safety_config(given, f"[safety] of {_source(args.config)}")
+    else:  # the training's parameters; it never switches the filter on by itself
+        safety = safety_config({k: v for k, v in trained.items() if k != "enabled"},
+                               f"the safety table of {getattr(policy, 'path', 'the policy')}")
     if not (args.shield or safety.enabled):
+        if trained:
+            print(f"note: {policy.path} was trained through the safety filter; --shield flies "
+                  "it as it was trained", file=sys.stderr)
         return None
     return SafetyFilter.for_world(cfg, safety)
 
@@ -837,7 +844,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.grid and args.flight3d:
         raise UsageError("--grid flies the 2D world's conditions; leave out --flight3d")
     policy, cfg, k, source, algos = _evaluation_subject(args)
-    shield = _shield(args, cfg)
+    shield = _shield(args, cfg, policy)
     stage = curriculum_final_stage(args.checkpoint)  # None unless a curriculum directory
     check_evaluation(cfg, k, args.episodes, "--episodes")  # sizes that cannot fit in memory
     seeds = test_seeds(args.episodes, args.first_seed)
@@ -925,8 +932,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def cmd_curriculum(args: argparse.Namespace) -> int:
     from uavtrack import rundir
-    from uavtrack.limits import check_curriculum
     from uavtrack.io import atomic_write_json, read_toml
+    from uavtrack.limits import check_curriculum
     from uavtrack.train.curriculum import parse_curriculum, preset_path, run_curriculum
 
     _set_threads(args.threads)
@@ -951,9 +958,9 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
         if args.seeds is not None:
             data["seeds"] = args.seeds
         if args.tensorboard:  # as a [train] key: every stage logs
-            data["train"] = {**_table_or_empty(data, "train"), "tensorboard": True}
+            data["train"] = {**_table(data, "train"), "tensorboard": True}
         if args.shield:  # as a top-level [safety] key: every stage trains through the filter
-            data["safety"] = {**_table_or_empty(data, "safety"), "enabled": True}
+            data["safety"] = {**_table(data, "safety"), "enabled": True}
         curriculum = parse_curriculum(data, str(source))
         check_curriculum(curriculum, str(source))  # sizes that cannot fit in memory
         if curriculum.train.get("tensorboard") is True:
@@ -975,12 +982,6 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
     report = curriculum_report(curriculum, out)
     print(f"wrote {report}")
     return 0
-
-
-def _table_or_empty(data: dict[str, Any], key: str) -> dict[str, Any]:
-    """``data[key]`` when it is a table, else {} (a non-table is reported by the parser)."""
-    value = data.get(key)
-    return value if isinstance(value, dict) else {}
 
 
 def _saved_curriculum_source(saved: Path) -> dict[str, Any]:
@@ -1087,7 +1088,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.shield or args.config:
         cfg = _policy_world(policy, args.task, _read_overrides(args.config).get("world", {}),
                             args.config)
-        shield = _shield(args, cfg)
+        shield = _shield(args, cfg, policy)
     card = export_actor(policy, args.agent, args.out, format=args.format, shield=shield)
     if args.format == "onnx":
         model = card.with_suffix(".onnx")
@@ -1112,7 +1113,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
                          f"got {args.agent}")
     path = animate_episode(policy, cfg, args.seed, args.out, agent=args.agent,
                            every=args.every, fps=args.fps, num_agents=k, label=algos[args.agent],
-                           shield=_shield(args, cfg))
+                           shield=_shield(args, cfg, policy))
     print(f"wrote {path}: agent {args.agent} of {source}, episode seed {args.seed}, a frame "
           f"every {args.every} steps at {args.fps} fps")
     return 0

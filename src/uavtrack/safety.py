@@ -84,6 +84,10 @@ class SafetyConfig:
     """The airframe's dead time [s]; None: the world's."""
     brake_max: float | None = None
     """The largest deceleration [m/s^2] (0: a_max); None: the world's."""
+    max_speed: float | None = None
+    """A speed governor [m/s]: at or above it a command to speed up is cut to hold the speed
+    (an airframe that cannot stop turns away from what its beams first see only when its turn
+    radius is short enough); None: no governor."""
 
     def __post_init__(self) -> None:
         turns = self.backup_turns
@@ -97,7 +101,7 @@ class SafetyConfig:
                 continue
             _check_type(f.name, getattr(self, f.name), str(f.type))
         for name in ("margin", "drift", "wind_window", "actuator_lag", "actuator_delay",
-                     "brake_max", "range_tolerance"):
+                     "brake_max", "range_tolerance", "max_speed"):
             value = getattr(self, name)
             if value is not None and value < 0:
                 _bad(name, value, "must be >= 0")
@@ -395,10 +399,15 @@ class SafetyFilter:
         out = self._step(obs2, np.clip(u, -1.0, 1.0))
         return out[0] if single else out.reshape(action.shape)
 
-    def _step(self, obs: np.ndarray, proposal: np.ndarray) -> np.ndarray:
+    def _step(self, obs: np.ndarray, asked: np.ndarray) -> np.ndarray:
         a, c = self.airframe, self.config
         n, b = obs.shape[0], len(self.angles)
         speed = obs[:, 2] * 0.5 * (a.v_max - a.v_min) + 0.5 * (a.v_max + a.v_min)
+        proposal = asked
+        if c.max_speed is not None:  # the governor first: the backups check what is left
+            proposal = asked.copy()
+            fast = speed >= c.max_speed
+            proposal[fast, 0] = np.minimum(proposal[fast, 0], 0.0)
         # Dead reckoning: the position moves with the speed after the step (as the world).
         started = (self.steps > 0)[:, None]
         heading = self.pose[:, 2]
@@ -435,7 +444,7 @@ class SafetyFilter:
         if todo.size:
             chosen[todo] = self._nearest_clear(todo, points[todo], seen[todo], speed[todo],
                                                proposal[todo])
-        diff = chosen - proposal
+        diff = chosen - asked
         self.change = np.hypot(diff[:, 0], diff[:, 1])
         self.active = self.change > 0.0
         self._send(chosen)

@@ -51,7 +51,7 @@ PAST_RANGE: dict[str, dict[str, Any]] = {
 }
 """Conditions past the robust policy's training ranges ([world] fields on the final task)."""
 
-AIRFRAME_3D = {"actuator_delay": 0.2, "actuator_lag": 0.3, "brake_max": 1.5}
+AIRFRAME_3D: dict[str, Any] = {"actuator_delay": 0.2, "actuator_lag": 0.3, "brake_max": 1.5}
 """The 3D fixed-wing's response as the filter assumes it there (docs/model.md §9)."""
 
 SHIELD_METRICS = ("shield_interventions", "shield_change")
@@ -88,13 +88,21 @@ def subjects() -> list[Subject]:
             continue
         policy = load_policy(f"pretrained:{name}")
         world = {**TASKS["obstacles"], **tested_world_fields(policy)}
-        out.append(Subject(f"pretrained:{name}", lambda _cfg, p=policy: p, world,
-                           policy.num_agents, str(policy.path)))
+        out.append(Subject(f"pretrained:{name}", _constant(policy), world, policy.num_agents,
+                           str(policy.path)))
     for observation, label in (("paper", "pursuit (raw)"), ("estimated", "pursuit (estimate)")):
         out.append(Subject(label, PursuitGuidance, {**TASKS["obstacles"],
                                                      "observation": observation}, 1,
                            "pursuit guidance"))
     return out
+
+
+def _constant(policy: Policy) -> Callable[[WorldConfig], Policy]:
+    """The same policy in every world (a learned one does not depend on the world)."""
+    def make(_cfg: WorldConfig) -> Policy:
+        return policy
+
+    return make
 
 
 def record(subject: Subject, cfg: WorldConfig, seeds: list[int], result: EvalResult,
@@ -148,7 +156,7 @@ def fly_3d(out: Path, episodes: int, shield: SafetyConfig | None = None) -> Iter
     policy = load_policy("pretrained:flight")
     cfg = world_config(**{**TASKS["obstacles"], **tested_world_fields(policy)})
     seeds = test_seeds(episodes)
-    subject = Subject("pretrained:flight (3D)", lambda _cfg: policy, {}, policy.num_agents,
+    subject = Subject("pretrained:flight (3D)", _constant(policy), {}, policy.num_agents,
                       str(policy.path))
     config = dataclasses.replace(shield or SafetyConfig(), **AIRFRAME_3D)
     (out / "raw").mkdir(parents=True, exist_ok=True)

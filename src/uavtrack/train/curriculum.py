@@ -180,12 +180,9 @@ def _parse_stage(raw: Any, i: int, earlier: list[Stage], shared: dict[str, Any],
     try:  # validate the learner and world settings now, not hours into the run
         stage.learner_config()
         check_placement(stage.world_config())  # its obstacles can be placed
-        shielded = stage.safety_config() is not None
+        stage.safety_config()
     except (TypeError, ValueError) as e:
         fail(str(e))
-    if shielded and algo == "ppo":
-        fail("ppo does not train through the safety filter (its ratio needs the probability of "
-             "the command the world received); set [stage.safety] enabled = false for it")
     if init_from is not None:
         _check_fits(stage, next(s for s in earlier if s.name == init_from), fail)
     return stage

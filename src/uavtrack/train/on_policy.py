@@ -52,10 +52,6 @@ class PPOTrainer(Trainer):
         if self.flight is not None:
             raise ConfigError("PPO does not train in 3D: its many worlds per agent would each "
                               "be a flight simulation; use ddpg, mn-ddpg, td3 or sac")
-        if self.safety is not None:
-            raise ConfigError("PPO does not train through the safety filter: its ratio needs "
-                              "the probability of the command the world received, which the "
-                              "filter changed; use ddpg, mn-ddpg, td3 or sac")
         learner = PPOLearner(self.world_cfg.obs_dim, 2, self.cfgs, self.settings.seeds,
                              device=self.settings.device)
         env = UAVTrackingVectorEnv(self.k * learner.n_worlds, config=self.world_cfg,
@@ -90,7 +86,12 @@ class PPOTrainer(Trainer):
                 bad = np.unique(np.flatnonzero(~np.isfinite(acting.action).all(axis=1)) // w)
                 raise TrainingError(f"non-finite action at env step {self.step + w} for agents "
                                     f"{bad.tolist()}")
-            self.obs, out = step_env(self.env, acting.action)
+            # Through the safety filter, PPO keeps its own sample and its probability: the
+            # filter is part of the environment it acts in (docs/model.md §10).
+            sent = acting.action if self.shield is None else self.shield(self.obs, acting.action)
+            self.obs, out = step_env(self.env, sent)
+            if self.shield is not None and out.done.any():
+                self.shield.reset(np.flatnonzero(out.done))
             reward = out.reward.astype(np.float32)
             learner.observe(self.obs, self.active)  # statistics first, as VecNormalize
             if out.truncated.any():  # bootstrap through the time limit (SB3's trick)
@@ -102,7 +103,7 @@ class PPOTrainer(Trainer):
             self.step += w
             self.wall = time.perf_counter() - t0
             live = np.repeat(self.active, w)
-            self.stats.add(out, acting.action, live)
+            self.stats.add(out, sent, live)
             if (out.done & live).any():
                 self._record_worlds(out.done & live, bar)
             if not self.active.any():

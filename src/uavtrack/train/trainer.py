@@ -219,7 +219,7 @@ class Trainer:
             self.tb = TensorBoardLog(self.run_dir, self.labels, self.settings.seeds)
         self.obs, _ = self.env.reset(seed=self._world_seeds())
         if self.shield is not None:
-            self.shield.reset(n=self.k)
+            self.shield.reset(n=self.env.num_envs)
         self.learner.episode_start(self.active, self.episodes + self.noise_offset)
         self._evaluate()
 
