@@ -200,7 +200,7 @@ def test_scale_out_of_range(scale, capsys, monkeypatch):
         raise AssertionError("no experiment may start")
 
     monkeypatch.setattr(uavtrack.experiments, "run_experiments", never)
-    monkeypatch.setattr(cli, "_set_threads", lambda threads: None)
+    monkeypatch.setattr(cli, "set_threads", lambda threads: None)
     assert cli.main(["reproduce", "e2", "--scale", scale]) == 2
     assert "--scale must be in (0, 10]" in _one_line(capsys, "reproduce")
 

@@ -14,6 +14,7 @@ from uavtrack.cli import main
 from uavtrack.config import world_config
 from uavtrack.errors import UsageError
 from uavtrack.policy import load_policy
+from uavtrack.pretrained import shipping
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.trainer import train
@@ -30,7 +31,7 @@ def run(tmp_path_factory):
 
 
 def test_ship_writes_the_actors_and_their_provenance(run, tmp_path):
-    folder = pretrained.ship("field", run.run_dir, into=tmp_path)
+    folder = shipping.ship("field", run.run_dir, into=tmp_path)
     state = ckpt.load_checkpoint(folder / "policy")
     assert set(state.tensors) == {n for n in run.learner.state_dict() if n.startswith("actor.")}
     for name, t in state.tensors.items():

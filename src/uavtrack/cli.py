@@ -25,6 +25,7 @@ from uavtrack import __version__
 from uavtrack.config import CONDITIONS, TASKS
 from uavtrack.errors import ConfigError, CurriculumError, TrainingError, UavtrackError, UsageError
 from uavtrack.evaluation import TEST_SEED_OFFSET, VALIDATION_SEED_OFFSET
+from uavtrack.options import MAX_SEEDS, checked_world, make_config, parse_seeds, set_threads
 
 SHIPPED_CONDITIONS = ", ".join(f"'{c}'" for c in CONDITIONS)
 
@@ -63,31 +64,12 @@ _positive_int = _int_at_least(1, "a positive integer")
 _seed = _int_at_least(0, "a non-negative seed")  # an episode seed: 0 is one
 
 
-MAX_SEEDS = 100_000
-"""Most seeds (agents side by side) a --seeds list may name; their sizes are checked later."""
-MAX_THREADS = 4096
-"""Most torch CPU threads --threads may ask for."""
-
-
 def _seed_list(text: str) -> list[int]:
-    """'0,1,2' or '0-4' (inclusive range) or a mix: '0-2,7'. Seeds are non-negative."""
-    seeds: list[int] = []
+    """--seeds: ``parse_seeds`` as an argparse type."""
     try:
-        for part in text.split(","):
-            lo, _, hi = part.strip().partition("-")
-            first, last = int(lo), int(hi or lo)
-            if first < 0 or last < first:
-                raise ValueError
-            if len(seeds) + last - first >= MAX_SEEDS:  # one agent each: refuse before a list
-                raise argparse.ArgumentTypeError(
-                    f"at most {MAX_SEEDS} seeds (one agent each), got {text!r}")
-            seeds.extend(range(first, last + 1))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected non-negative seeds like '0,1,2' or '0-4', got {text!r}") from None
-    if len(set(seeds)) != len(seeds):
-        raise argparse.ArgumentTypeError(f"seeds must be distinct, got {text!r}")
-    return seeds
+        return parse_seeds(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _distinct_names(text: str, allowed: Sequence[str]) -> list[str]:
@@ -476,37 +458,6 @@ def _source(path: Path | None) -> str:
     return str(path) if path is not None else "command line"
 
 
-def make_config(cls: type, data: dict[str, Any], where: str) -> Any:
-    """``cls(**data)`` for a config dataclass; every error is a ConfigError naming ``where``.
-
-    Unknown keys are named; a ValueError or TypeError of the class's own validation becomes a
-    ConfigError that starts with ``where``.
-    """
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where}: the {cls.__name__} settings must be a table, got {data!r}")
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(data) - known
-    if unknown:
-        raise ConfigError(f"{where}: unknown keys {sorted(unknown)} for {cls.__name__}")
-    try:
-        return cls(**data)
-    except (TypeError, ValueError) as e:
-        raise ConfigError(f"{where}: {e}") from None
-
-
-def _world(task: str | None, overrides: dict[str, Any], where: str) -> WorldConfig:
-    """``world_config(task, **overrides)``; its ConfigError names ``where`` too."""
-    from uavtrack.config import world_config
-    from uavtrack.env.sensors import check_placement
-
-    try:
-        cfg = world_config(task, **overrides)
-        check_placement(cfg)  # now, not at the first reset
-    except ConfigError as e:
-        raise ConfigError(f"{where}: {e}") from None
-    return cfg
-
-
 def _check_out(out: Path, force: bool) -> None:
     """Lock ``out`` for this command; refuse to write over another run unless --force, and
     with --force remove only what uavtrack wrote there (refused if anything else is there)."""
@@ -520,25 +471,6 @@ def _check_out(out: Path, force: bool) -> None:
                          "continue it with --resume, or pass --force to overwrite")
     if force:
         rundir.clear_run(out)
-
-
-DEFAULT_THREADS = 1
-"""Torch threads of a training command unless --threads says otherwise. The networks are tiny:
-a second thread gains little even alone (measured: benchmarks/concurrency.py,
-benchmarks/train_throughput.py), and several runs side by side with one thread per core each
-spin against each other, 9-17x slower (issue 14)."""
-
-
-def _set_threads(threads: int | None) -> None:
-    """Torch settings for training: the thread count and a speed-up that keeps results exact."""
-    import torch
-
-    if threads is not None and threads > MAX_THREADS:
-        raise UsageError(f"--threads must be at most {MAX_THREADS}, got {threads}")
-    torch.set_num_threads(threads if threads is not None else DEFAULT_THREADS)
-    # oneDNN is slower than the default kernels for these tiny layers (about 9% per update).
-    # torch annotates this module attribute as its descriptor (ContextProp); it takes a bool.
-    torch.backends.mkldnn.enabled = False  # type: ignore[assignment]
 
 
 def _check_device(device: Any, where: str) -> None:
@@ -562,7 +494,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from uavtrack.train.settings import TrainSettings
     from uavtrack.train.trainer import train
 
-    _set_threads(args.threads)
+    set_threads(args.threads)
     if args.resume is not None:
         run_dir = args.resume
         config = _run_config(run_dir)
@@ -601,7 +533,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     overrides = _read_overrides(args.config)
     where = _source(args.config)
     safety = _train_safety(args, overrides, where)
-    world = _world(args.task, overrides.get("world", {}), where)
+    world = checked_world(args.task, overrides.get("world", {}), where)
     learner = make_config(LearnerConfig, {"algo": args.algo, **overrides.get("learner", {})},
                           where)
     # Precedence: command-line option, then the --config [train] table, then the default.
@@ -781,7 +713,7 @@ def _policy_world(policy: LoadedPolicy, task: str | None, overrides: dict[str, A
     if task is None:
         raise UsageError(f"{policy.path}: cannot tell its task; pass --task")
     where = f"world of {policy.path}" + (f" with {config}" if config else "")
-    cfg = _world(task, {**tested_world_fields(policy), **overrides}, where)
+    cfg = checked_world(task, {**tested_world_fields(policy), **overrides}, where)
     if cfg.obs_dim != policy.meta["obs_dim"]:
         raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
                          f"'{task}' with this config has {cfg.obs_dim}")
@@ -823,7 +755,7 @@ def _evaluation_subject(args: argparse.Namespace
         print(f"note: evaluate uses only the [world] and [safety] tables of {args.config}; its "
               f"{', '.join(f'[{t}]' for t in unused)} table is not used", file=sys.stderr)
     if str(args.checkpoint) == "pursuit" and not Path("pursuit").exists():
-        cfg = _world(args.task or "obstacles", overrides, _source(args.config))
+        cfg = checked_world(args.task or "obstacles", overrides, _source(args.config))
         return PursuitGuidance(cfg), cfg, 1, "pursuit guidance", ["pursuit"]
     policy = load_policy(args.checkpoint)
     cfg = _policy_world(policy, args.task, overrides, args.config)
@@ -936,7 +868,7 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
     from uavtrack.limits import check_curriculum
     from uavtrack.train.curriculum import parse_curriculum, preset_path, run_curriculum
 
-    _set_threads(args.threads)
+    set_threads(args.threads)
     if args.resume is not None:
         out = args.resume
         saved = out / "curriculum.json"
@@ -1003,7 +935,7 @@ def _names(text: str) -> list[str]:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from uavtrack.experiments import run_experiments
 
-    _set_threads(args.threads)
+    set_threads(args.threads)
     if not 0 < args.scale <= 10:
         raise UsageError(f"--scale must be in (0, 10], got {args.scale}")
     if args.seeds is not None and args.seeds > MAX_SEEDS:

@@ -2,6 +2,6 @@
 
 import sys
 
-from uavtrack.pretrained import main
+from uavtrack.pretrained.shipping import main
 
 sys.exit(main())

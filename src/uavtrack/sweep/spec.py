@@ -451,11 +451,11 @@ def _set_curriculum(data: dict[str, Any], path: str, value: Any,
 
 def build_run(payload: dict[str, Any]) -> tuple[WorldConfig, list[LearnerConfig], TrainSettings]:
     """A run payload's configs (ConfigError naming what each refuses)."""
-    from uavtrack.cli import _world, make_config
     from uavtrack.limits import check_run
+    from uavtrack.options import checked_world, make_config
     from uavtrack.train.settings import check_device
 
-    world = _world(payload["task"], payload["world"], "[world]")
+    world = checked_world(payload["task"], payload["world"], "[world]")
     learners = [make_config(LearnerConfig, c, "[learner]") for c in payload["learners"]]
     settings = make_config(TrainSettings, {**payload["train"], "progress": False}, "[train]")
     if len(learners) == 1:  # one config for every seed, as `uavtrack train` gives it
@@ -515,14 +515,12 @@ def pack_shapes(configs: Sequence[Configuration], payloads: dict[str, dict[str, 
 
 # -------------------------------------------------------------------------------- helpers
 def _seeds(value: Any, fail: Callable[[str], NoReturn]) -> tuple[int, ...]:
-    import argparse
-
-    from uavtrack.cli import _seed_list
+    from uavtrack.options import parse_seeds
 
     if isinstance(value, str):
         try:
-            value = _seed_list(value)
-        except argparse.ArgumentTypeError as e:
+            value = parse_seeds(value)
+        except ValueError as e:
             fail(f"[sweep] seeds: {e}")
     if not isinstance(value, list) or not value or not all(
             isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value):

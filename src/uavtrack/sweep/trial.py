@@ -53,7 +53,7 @@ def run_group(group: dict[str, Any], out: str | Path, node: dict[str, Any] | Non
     recorded as the trial's failure and returned, not raised: it would fail the same way
     again, and retries are for crashes and lost nodes, which raise."""
     from uavtrack import rundir
-    from uavtrack.cli import _set_threads
+    from uavtrack.options import set_threads
 
     out = Path(out)
     directory = run_dir(out, group)
@@ -65,7 +65,7 @@ def run_group(group: dict[str, Any], out: str | Path, node: dict[str, Any] | Non
     record_path(out, group["name"]).parent.mkdir(parents=True, exist_ok=True)
     record.update(status="running", error=None, run_dir=os.path.relpath(directory, out))
     atomic_write_json(record_path(out, group["name"]), record)
-    _set_threads(threads)
+    set_threads(threads)
     t0 = time.perf_counter()
     try:
         _lock(directory)

@@ -1,0 +1,90 @@
+"""Checked values of the command line and of config files, shared by the CLI and the sweep
+engine: seed lists, config dataclasses and worlds whose errors name where they were given, the
+torch thread count."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Any
+
+from uavtrack.errors import ConfigError, UsageError
+
+if TYPE_CHECKING:
+    from uavtrack.config import WorldConfig
+
+MAX_SEEDS = 100_000
+"""Most seeds (agents side by side) a --seeds list may name; their sizes are checked later."""
+MAX_THREADS = 4096
+"""Most torch CPU threads --threads may ask for."""
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0,1,2' or '0-4' (inclusive range) or a mix: '0-2,7'. Seeds are non-negative."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.strip().partition("-")
+            first, last = int(lo), int(hi or lo)
+            if first < 0 or last < first:
+                raise ValueError
+            if len(seeds) + last - first >= MAX_SEEDS:  # one agent each: refuse before a list
+                raise OverflowError
+            seeds.extend(range(first, last + 1))
+    except OverflowError:
+        raise ValueError(f"at most {MAX_SEEDS} seeds (one agent each), got {text!r}") from None
+    except ValueError:
+        raise ValueError(
+            f"expected non-negative seeds like '0,1,2' or '0-4', got {text!r}") from None
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct, got {text!r}")
+    return seeds
+
+
+def make_config(cls: type, data: dict[str, Any], where: str) -> Any:
+    """``cls(**data)`` for a config dataclass; every error is a ConfigError naming ``where``.
+
+    Unknown keys are named; a ValueError or TypeError of the class's own validation becomes a
+    ConfigError that starts with ``where``.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: the {cls.__name__} settings must be a table, got {data!r}")
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - known
+    if unknown:
+        raise ConfigError(f"{where}: unknown keys {sorted(unknown)} for {cls.__name__}")
+    try:
+        return cls(**data)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{where}: {e}") from None
+
+
+def checked_world(task: str | None, overrides: dict[str, Any], where: str) -> WorldConfig:
+    """``world_config(task, **overrides)``; its ConfigError names ``where`` too."""
+    from uavtrack.config import world_config
+    from uavtrack.env.sensors import check_placement
+
+    try:
+        cfg = world_config(task, **overrides)
+        check_placement(cfg)  # now, not at the first reset
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+    return cfg
+
+
+DEFAULT_THREADS = 1
+"""Torch threads of a training command unless --threads says otherwise. The networks are tiny:
+a second thread gains little even alone (measured: benchmarks/concurrency.py,
+benchmarks/train_throughput.py), and several runs side by side with one thread per core each
+spin against each other, 9-17x slower (issue 14)."""
+
+
+def set_threads(threads: int | None) -> None:
+    """Torch settings for training: the thread count and a speed-up that keeps results exact."""
+    import torch
+
+    if threads is not None and threads > MAX_THREADS:
+        raise UsageError(f"--threads must be at most {MAX_THREADS}, got {threads}")
+    torch.set_num_threads(threads if threads is not None else DEFAULT_THREADS)
+    # oneDNN is slower than the default kernels for these tiny layers (about 9% per update).
+    # torch annotates this module attribute as its descriptor (ContextProp); it takes a bool.
+    torch.backends.mkldnn.enabled = False  # type: ignore[assignment]
