@@ -19,6 +19,10 @@ Each seen return at range d on beam angle b is taken as the near edge of a disc 
 when it passes within ``assumed_radius + margin`` of such a centre. The backup paths are
 computed once, when the filter is built, as a table of the cells they sweep (per speed and
 yaw-rate state, in the body frame); a step is a handful of array lookups, batched over worlds.
+One world (the onboard computer's case) takes a fast path with the same results bit for bit:
+Python floats for its scalars and for the check of the proposed command, the remembered points
+only where the beams saw something, NumPy for the search among the other candidate commands
+(:meth:`SafetyFilter._step_one`).
 
 NumPy only (no torch, no training code): the onboard runtime (:mod:`uavtrack.onboard`) uses it
 as it is, with the parameters an exported card carries (:meth:`SafetyFilter.to_card`).
@@ -29,13 +33,20 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, NamedTuple, NoReturn
+from typing import TYPE_CHECKING, Any, NamedTuple, NoReturn, overload
 
 import numpy as np
 
 from uavtrack.errors import ConfigError
+
+try:  # np.linalg.solve's own gufunc (LAPACK gesv), without its ~3 us of argument checks
+    from numpy.linalg import _umath_linalg
+
+    _solve: Callable[[np.ndarray, np.ndarray], np.ndarray] = _umath_linalg.solve
+except (ImportError, AttributeError):  # a NumPy that moved it: the public function
+    _solve = np.linalg.solve
 
 if TYPE_CHECKING:
     from uavtrack.config import WorldConfig
@@ -46,6 +57,8 @@ __all__ = ["CARD_FORMAT", "Airframe", "SafetyConfig", "SafetyFilter", "backup_ta
 CARD_FORMAT = "uavtrack-safety-filter"
 WIND_STEPS = 10
 """Steps over which the ground velocity is measured for the wind estimate (1 s)."""
+_PRIOR = np.diag([1.0, 1.0, 1.0, 1.0])
+"""The wind fit's weak prior: no wind, the frames aligned (:meth:`SafetyFilter._estimate_wind`)."""
 
 
 @dataclass(frozen=True)
@@ -271,6 +284,116 @@ def backup_table(a: Airframe, c: SafetyConfig) -> BackupTable:
     return BackupTable(table, when, low, shape, speeds, rates, cap)
 
 
+@functools.lru_cache(maxsize=8)
+def _relevant_boxes(a: Airframe, c: SafetyConfig) -> np.ndarray:
+    """(backups, speeds, rates, 4): for each slice of :func:`backup_table`, the box (x low,
+    x high, y low, y high [m], a cell wider on every side) of its cells that matter, where
+    the distance is under the cap or the time is not 0. At a point off it, both lookups of
+    :meth:`SafetyFilter._clearance` give what they give off the table: the time 0, so the
+    distance is read at the same point, the cap."""
+    tables = backup_table(a, c)
+    matter = (tables.table < np.float32(tables.cap)) | (tables.when != 0)
+    box = []
+    # (backups, speeds, rates, nx): a column of cells with one that matters; then the rows
+    for hit, low in ((matter.any(axis=-1), tables.low[0]), (matter.any(axis=-2), tables.low[1])):
+        first = hit.argmax(-1)
+        last = hit.shape[-1] - 1 - hit[..., ::-1].argmax(-1)  # none: the whole table
+        box += [low + (first - 1) * c.resolution, low + (last + 2) * c.resolution]
+    return np.stack(box, -1)
+
+
+def _math_trig_is_numpy() -> bool:
+    """Whether ``math.cos``/``math.sin`` return what ``np.cos``/``np.sin`` do (on a sample
+    of angles): the one-world fast path needs the batched path's bits, so this is checked
+    where it runs, not assumed (a SIMD variant in NumPy may round differently)."""
+    x = np.concatenate([np.linspace(-40.0, 40.0, 1601), np.linspace(-1e-3, 1e-3, 101),
+                        np.arange(-64, 65) * (math.pi / 8)])
+    listed = x.tolist()
+    return (np.cos(x).tolist() == [math.cos(v) for v in listed]
+            and np.sin(x).tolist() == [math.sin(v) for v in listed])
+
+
+# The fast path's scalar trigonometry: the C library's through math (no array made), or
+# NumPy's on a scalar where the two differ.
+_cos: Callable[[float], float]
+_sin: Callable[[float], float]
+_cos, _sin = (math.cos, math.sin) if _math_trig_is_numpy() else (np.cos, np.sin)
+
+
+class _Synced:
+    """An attribute of :class:`SafetyFilter` the one-world fast path may hold as Python values
+    (:class:`_One`) instead: reading or setting it writes those back first. A per-world state
+    array (``state=True``) also drops them (the caller may change the array in place: the
+    next fast step reads the arrays again); an output (``active``, ``change``,
+    ``clearance``) is made an array once per step, when read."""
+
+    def __init__(self, state: bool = True) -> None:
+        self.state = state
+        self.slot = ""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.slot = "_arr_" + name  # not "_" + name: _clearance is a method
+
+    @overload
+    def __get__(self, obj: None, objtype: type | None = None) -> _Synced: ...
+    @overload
+    def __get__(self, obj: SafetyFilter, objtype: type | None = None) -> np.ndarray: ...
+
+    def __get__(self, obj: SafetyFilter | None, objtype: type | None = None
+                ) -> np.ndarray | _Synced:
+        if obj is None:
+            return self
+        one = obj.__dict__.get("_one")
+        if one is not None:
+            obj._write_back(one, self.state)
+            if self.state:
+                obj.__dict__["_one"] = None
+        try:
+            return obj.__dict__[self.slot]
+        except KeyError:
+            raise AttributeError(self.slot[1:]) from None
+
+    def __set__(self, obj: SafetyFilter, value: np.ndarray) -> None:
+        one = obj.__dict__.get("_one")
+        if one is not None:
+            obj._write_back(one, self.state)
+            if self.state:
+                obj.__dict__["_one"] = None
+        obj.__dict__[self.slot] = value
+
+
+class _One:
+    """The state of a filter's single world as Python values (the fast path's own copy):
+    the arrays' values, with each memory slot either its centres (B, 2) or, where the beams
+    saw nothing, what makes them (x, y, heading, beam readings), computed only when the
+    arrays are written back (no step reads them)."""
+
+    __slots__ = ("x", "y", "h", "acc", "rate", "queue", "steps", "air_x", "air_y", "normal",
+                 "rhs", "past_position", "past_air", "wind_x", "wind_y", "side", "rows",
+                 "raw", "seen", "hits", "points", "lead", "active", "change", "clearance",
+                 "written")
+
+    def __init__(self) -> None:
+        self.x = self.y = self.h = self.acc = self.rate = 0.0
+        self.air_x = self.air_y = self.wind_x = self.wind_y = 0.0
+        self.side = 1.0
+        self.steps = 0
+        self.queue: list[tuple[float, float]] = []
+        self.normal: list[float] = []  # 16, row-major
+        self.rhs: list[float] = []
+        self.past_position: list[tuple[float, float]] = []
+        self.past_air: list[tuple[float, float]] = []
+        self.rows: list[np.ndarray | None] = []  # per slot: its centres, or None: see raw
+        self.raw: list[tuple[float, float, float, list[float]] | None] = []
+        self.seen: list[np.ndarray | None] = []  # per slot: the hit mask (B,), None: none
+        self.hits: list[np.ndarray | None] = []  # per slot: the centres of its hits (h, 2)
+        self.points: list[list[float]] | None = None  # every slot's hits in slot order
+        self.lead = 0  # the backup that kept the most clearance last (tried first)
+        self.active = False
+        self.change = self.clearance = 0.0
+        self.written = True  # the outputs are in the arrays already
+
+
 class SafetyFilter:
     """``filter(obs, action) -> action``: the command to send instead of the proposed one.
 
@@ -280,9 +403,21 @@ class SafetyFilter:
     (a new filter, or a new batch size, starts every world fresh). After each call,
     :attr:`active` (N,) says where it changed the command and :attr:`change` (N,) by how much
     (Euclidean norm of the difference, in action units).
+
+    One world (N == 1) takes a fast path, :meth:`_step_one`, with the same outputs and the
+    same state bit for bit; :meth:`_step` is the reference it must match.
     """
 
+    # The per-world state (STATE) and the outputs: plain arrays, except that the fast path
+    # may hold them as Python values between its steps (written back when read: _Synced).
+    memory, seen, pose, actuator, queue = _Synced(), _Synced(), _Synced(), _Synced(), _Synced()
+    steps, air, normal, rhs, wind, side = (_Synced(), _Synced(), _Synced(), _Synced(),
+                                           _Synced(), _Synced())
+    past_position, past_air = _Synced(), _Synced()
+    active, change, clearance = _Synced(state=False), _Synced(state=False), _Synced(state=False)
+
     def __init__(self, airframe: Airframe, config: SafetyConfig | None = None) -> None:
+        self._one: _One | None = None  # the fast path's copy of the state (before any array)
         self.airframe = airframe
         self.config = config or SafetyConfig()
         a, c = airframe, self.config
@@ -290,6 +425,31 @@ class SafetyFilter:
         self._build_table()
         # Candidates after the proposal: steps from it toward each backup.
         self._lams = np.arange(1, c.blends + 1) / c.blends
+        # The fast path's constants, computed as _step computes them.
+        self._alpha = a.alpha
+        self._keep = math.exp(-a.dt / c.wind_window) if c.wind_window > 0 else 0.0
+        self._hit_below = a.sensor_range * (1.0 - 1e-6) - a.range_tolerance
+        self._signs = np.array([sign for _, sign in self.backups])[:, None, None]  # (K, 1, 1)
+        # Each backup's first row of the table flattened to (backups speeds rates, cells).
+        self._first_row = (np.array([t for t, _ in self.backups], dtype=np.int64)
+                           * len(self.speeds))[:, None, None]
+        self._cells = int(self.shape[0] * self.shape[1])
+        self._low4 = self.low.reshape(2, 1, 1, 1)
+        self._shape4 = self.shape.astype(np.uint64).reshape(2, 1, 1, 1)
+        self._flat_table, self._flat_when = self.table.reshape(-1), self.when.reshape(-1)
+        self._cap32 = float(np.float32(self.cap))  # what np.where(inside, table, cap) gives
+        self._low_x, self._low_y = (float(v) for v in self.low)
+        self._shape2 = int(self.shape[0]), int(self.shape[1])
+        self._rate0 = float(self.rates[0])
+        self._rate_step = float(self.rates[1] - self.rates[0]) if len(self.rates) > 1 else 1.0
+        self._boxes = _relevant_boxes(a, c).tolist()
+        self._one_shape, self._row_shape = (a.obs_dim,), (1, a.obs_dim)
+        self._lam_list = self._lams.tolist()
+        self._backup_turn_list = self.backup_commands[:, 1].tolist()
+        assert (self.backup_commands[:, 0] == -1.0).all()  # _nearest_one relies on it
+        self.fast_path = True
+        """One world goes through :meth:`_step_one`; False: through :meth:`_step` too (the
+        reference, for tests and benchmarks: the same results, slower)."""
         self.n = 0
         self.active = np.zeros(0, dtype=bool)
         self.change = np.zeros(0)
@@ -371,9 +531,11 @@ class SafetyFilter:
 
     def state_arrays(self) -> dict[str, np.ndarray]:
         """Copies of the per-world state (:attr:`STATE`)."""
-        if not hasattr(self, "memory"):
+        if not hasattr(self, "_arr_memory"):
             self.reset()
-        return {name: np.array(getattr(self, name)) for name in self.STATE}
+        if self._one is not None:  # written back, kept: the fast path goes on with its copy
+            self._write_back(self._one)
+        return {name: np.array(self.__dict__["_arr_" + name]) for name in self.STATE}
 
     def load_state_arrays(self, arrays: Mapping[str, np.ndarray]) -> None:
         """Restore :meth:`state_arrays` (the number of worlds comes with them)."""
@@ -383,6 +545,13 @@ class SafetyFilter:
 
     # ------------------------------------------------------------------ a step
     def __call__(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
+        if (self.n == 1 and self.fast_path and type(obs) is np.ndarray
+                and type(action) is np.ndarray and obs.dtype.char in "fd"
+                and action.dtype.char in "fd"):  # the onboard loop's call, checked in short
+            if obs.shape == self._one_shape and action.shape == (2,):
+                return self._step_one(obs, action)
+            if obs.shape == self._row_shape and action.shape == (1, 2):
+                return self._step_one(obs[0], action[0]).reshape(1, 2)
         obs = np.asarray(obs, dtype=np.float64)
         action = np.asarray(action, dtype=np.float64)
         single = obs.ndim == 1
@@ -392,6 +561,9 @@ class SafetyFilter:
                              f"(N, {self.airframe.obs_dim}) and (N, 2)")
         if obs2.shape[0] != self.n:
             self.reset(n=obs2.shape[0])
+        if self.n == 1 and self.fast_path:
+            one = self._step_one(obs2[0], u[0])
+            return one if single else one.reshape(action.shape)
         out = self._step(obs2, np.clip(u, -1.0, 1.0))
         return out[0] if single else out.reshape(action.shape)
 
@@ -469,8 +641,7 @@ class SafetyFilter:
         self.normal = keep * self.normal + fresh
         self.rhs = keep * self.rhs + np.where(ready[:, None], rx * g[:, :1] + ry * g[:, 1:], 0.0)
         # A weak prior: no wind, and the frames aligned, until the UAV has turned enough.
-        prior = np.diag([1.0, 1.0, 1.0, 1.0])
-        theta = np.linalg.solve(self.normal + prior, (self.rhs + [1.0, 0.0, 0.0, 0.0])[..., None])
+        theta = np.linalg.solve(self.normal + _PRIOR, (self.rhs + [1.0, 0.0, 0.0, 0.0])[..., None])
         psi0 = np.arctan2(theta[:, 1, 0], theta[:, 0, 0])
         cos0, sin0 = np.cos(psi0)[:, None], np.sin(psi0)[:, None]
         # g in the dead-reckoning frame, less the air velocity: the wind of the last window.
@@ -581,3 +752,359 @@ class SafetyFilter:
         self.actuator[:, 1] += a.alpha * (flown[:, 1] * a.omega_max - self.actuator[:, 1])
         self.pose[:, 2] += self.actuator[:, 1] * a.dt
         self.steps += 1
+
+    # ------------------------------------------------------------------ one world, fast
+    def _step_one(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """:meth:`_step` for a single world (N == 1), bit for bit: the same float operations
+        in the same order on the same values, the same outputs and the same state
+        (:meth:`state_arrays`). ``obs`` (obs_dim,), ``action`` (2,) unclipped. Python floats
+        for the scalars and for the proposal's check (:meth:`_clear_floats`), NumPy for the
+        search among the other candidates (:meth:`_nearest_one`). It must stay the twin of
+        :meth:`_step`, :meth:`_estimate_wind`, :meth:`_nearest_clear`, :meth:`_clearance` and
+        :meth:`_send`: tests/test_safety_fast_path.py flies both side by side and compares
+        every step. (``math.cos`` stands for ``np.cos`` only where they agree: ``_cos``.)
+
+        What it leaves out changes no bit of either: the remembered slots the beams saw
+        nothing in (the batched path adds inf to their distances), the centres of those
+        slots until the arrays are read (:class:`_Synced`), the proposal among the
+        candidates (its clearance is known), the rollout of the commands still on their way
+        (the same for every candidate: done once), and the lookups whose result cannot
+        change the outcome (:meth:`_clear_floats`)."""
+        one = self._one
+        if one is None:
+            one = self._one = self._load_one()
+        a, c = self.airframe, self.config
+        dt, alpha = a.dt, self._alpha
+        o = obs.tolist()
+        p0, p1 = action.tolist()
+        p0, p1 = min(max(p0, -1.0), 1.0), min(max(p1, -1.0), 1.0)  # np.clip (NaN stays)
+        speed = o[2] * 0.5 * (a.v_max - a.v_min) + 0.5 * (a.v_max + a.v_min)
+        # Dead reckoning; before the first step _step adds np.where's 0.0.
+        h = one.h
+        cos_h, sin_h = _cos(h), _sin(h)
+        if one.steps > 0:
+            fx, fy = speed * cos_h * dt, speed * sin_h * dt
+            one.air_x += fx
+            one.air_y += fy
+            one.x += fx + one.wind_x * dt
+            one.y += fy + one.wind_y * dt
+        else:
+            one.air_x += 0.0
+            one.air_y += 0.0
+            one.x += 0.0
+            one.y += 0.0
+        if c.wind_window > 0:
+            self._wind_one(one, o[0] * a.position_scale, o[1] * a.position_scale)
+        # This step's returns: their centres now where a beam saw something, else later.
+        slot = one.steps % c.memory
+        beams = o[a.beams_at:a.beams_at + len(self.angles)]
+        below, sensor_range = self._hit_below, a.sensor_range
+        flags = [r * sensor_range < below for r in beams]
+        if True in flags:
+            row, hit = self._centres(one.x, one.y, h, beams), np.array(flags)
+            one.rows[slot], one.raw[slot], one.seen[slot], one.hits[slot] = row, None, hit, row[hit]
+            one.points = None
+        else:
+            if one.hits[slot] is not None:
+                one.points = None
+            one.rows[slot], one.raw[slot] = None, (one.x, one.y, h, beams)
+            one.seen[slot] = one.hits[slot] = None
+        if one.points is None:
+            live = [p for p in one.hits if p is not None]
+            one.points = (np.concatenate(live) if live else np.zeros((0, 2))).tolist()
+
+        clearance, chosen = self.cap - c.assumed_radius, (p0, p1)
+        if one.points:
+            # The seen centres in the body frame, and the wind there.
+            x0, y0, minus_sin = one.x, one.y, -sin_h
+            bx, by = [], []
+            for px, py in one.points:
+                rx, ry = px - x0, py - y0
+                bx.append(cos_h * rx + sin_h * ry)
+                by.append(minus_sin * rx + cos_h * ry)
+            wx = cos_h * one.wind_x + sin_h * one.wind_y
+            wy = minus_sin * one.wind_x + cos_h * one.wind_y
+            start = self._queue_rollout(one, speed, wx, wy, bx, by)
+            acc, rate, v, x, y, psi, before = start
+            # The proposal: the last step of its rollout, in floats.
+            acc = acc + alpha * (max(p0 * a.a_max, -a.brake) - acc)
+            rate = rate + alpha * (p1 * a.omega_max - rate)
+            v = min(max(v + acc * dt, a.v_min), a.v_max)
+            psi = psi + rate * dt
+            cos_p, sin_p = _cos(psi), _sin(psi)
+            path = (x + (v * cos_p + wx) * dt, y + (v * sin_p + wy) * dt, cos_p, sin_p, v, rate)
+            clearance = self._clear_floats(one, bx, by, path, wx, wy, before)
+            if clearance < c.margin:
+                chosen = self._nearest_one(one, chosen, clearance,
+                                           (np.array(bx), np.array(by), wx, wy), start)
+        d0, d1 = chosen[0] - p0, chosen[1] - p1
+        change = 0.0 if d0 == 0.0 and d1 == 0.0 else float(np.hypot(d0, d1))
+        one.active, one.change, one.clearance, one.written = change > 0.0, change, clearance, False
+        self._send_one(one, chosen)
+        return np.array(chosen)
+
+    def _centres(self, x: float, y: float, heading: float, beams: list[float]) -> np.ndarray:
+        """(B, 2): the disc centres behind the readings ``beams`` seen from pose (x, y,
+        heading), as :meth:`_step` writes them into :attr:`memory`."""
+        a, b = self.airframe, len(self.angles)
+        bearing = heading + self.angles
+        centre = np.array(beams) * a.sensor_range + self.config.assumed_radius
+        row = np.empty((b, 2))
+        row[:, 0] = x + centre * np.cos(bearing)
+        row[:, 1] = y + centre * np.sin(bearing)
+        return row
+
+    def _wind_one(self, one: _One, pos_x: float, pos_y: float) -> None:
+        """:meth:`_estimate_wind` for the one world, in floats; the solve is the one
+        np.linalg.solve runs (its gufunc), once."""
+        a, m = self.airframe, WIND_STEPS
+        slot = one.steps % m
+        (old_px, old_py), (old_ax, old_ay) = one.past_position[slot], one.past_air[slot]
+        one.past_position[slot], one.past_air[slot] = (pos_x, pos_y), (one.air_x, one.air_y)
+        if one.steps < m:
+            return
+        span = m * a.dt
+        g0, g1 = (pos_x - old_px) / span, (pos_y - old_py) / span
+        v0, v1 = (one.air_x - old_ax) / span, (one.air_y - old_ay) / span
+        # _estimate_wind's rows rx, ry (their 0s and 1s multiplied too, as there) and its
+        # keep * normal + rx rx^T + ry ry^T, written out: fresh[j][i] == fresh[i][j] bit for bit
+        r0, r1, r2, r3, s0, s1, s2, s3 = v0, -v1, 1.0, 0.0, v1, v0, 0.0, 1.0
+        f01, f02, f03 = r0 * r1 + s0 * s1, r0 * r2 + s0 * s2, r0 * r3 + s0 * s3
+        f12, f13, f23 = r1 * r2 + s1 * s2, r1 * r3 + s1 * s3, r2 * r3 + s2 * s3
+        keep = self._keep
+        n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11, n12, n13, n14, n15 = one.normal
+        one.normal = n = [
+            keep * n0 + (r0 * r0 + s0 * s0), keep * n1 + f01, keep * n2 + f02, keep * n3 + f03,
+            keep * n4 + f01, keep * n5 + (r1 * r1 + s1 * s1), keep * n6 + f12, keep * n7 + f13,
+            keep * n8 + f02, keep * n9 + f12, keep * n10 + (r2 * r2 + s2 * s2), keep * n11 + f23,
+            keep * n12 + f03, keep * n13 + f13, keep * n14 + f23, keep * n15 + (r3 * r3 + s3 * s3)]
+        b0, b1, b2, b3 = one.rhs
+        one.rhs = [keep * b0 + (r0 * g0 + s0 * g1), keep * b1 + (r1 * g0 + s1 * g1),
+                   keep * b2 + (r2 * g0 + s2 * g1), keep * b3 + (r3 * g0 + s3 * g1)]
+        b0, b1, b2, b3 = one.rhs
+        lhs = np.array(n).reshape(4, 4) + _PRIOR
+        rhs = np.array([b0 + 1.0, b1 + 0.0, b2 + 0.0, b3 + 0.0]).reshape(4, 1)
+        theta = _solve(lhs, rhs)
+        t0, t1 = theta[0, 0], theta[1, 0]
+        if t0 != t0 or t1 != t1:  # NaN: a singular system; np.linalg.solve says so
+            theta = np.linalg.solve(lhs, rhs)
+            t0, t1 = theta[0, 0], theta[1, 0]
+        psi0 = np.arctan2(t1, t0)
+        cos0, sin0 = _cos(psi0), _sin(psi0)
+        one.wind_x = (cos0 * g0 + sin0 * g1) - v0
+        one.wind_y = (-sin0 * g0 + cos0 * g1) - v1
+
+    def _queue_rollout(self, one: _One, speed: float, wx: float, wy: float, bx_list: list[float],
+                       by_list: list[float]
+                       ) -> tuple[float, float, float, float, float, float, float]:
+        """The commands on their way flown from the body frame (as in :meth:`_clearance`,
+        the same for every candidate): (acceleration, yaw rate, speed, x, y, heading) then,
+        and the nearest approach to a seen point (bx, by) on the way [m] (inf: none)."""
+        a, alpha, dt = self.airframe, self._alpha, self.airframe.dt
+        acc, rate, v = one.acc, one.rate, speed
+        x = y = psi = 0.0
+        before = math.inf
+        if one.queue:  # np.hypot, as _clearance (math.hypot rounds differently)
+            bx, by = np.array(bx_list), np.array(by_list)
+        for k, (q0, q1) in enumerate(one.queue):
+            if k:
+                before = min(before, float(np.hypot(bx - x, by - y).min()))
+            acc = acc + alpha * (max(q0 * a.a_max, -a.brake) - acc)
+            rate = rate + alpha * (q1 * a.omega_max - rate)
+            v = min(max(v + acc * dt, a.v_min), a.v_max)
+            psi = psi + rate * dt
+            x = x + (v * _cos(psi) + wx) * dt
+            y = y + (v * _sin(psi) + wy) * dt
+        if one.queue:
+            before = min(before, float(np.hypot(bx - x, by - y).min()))
+        return acc, rate, v, x, y, psi, before
+
+    def _nearest_one(self, one: _One, proposal: tuple[float, float], clearance: float,
+                     seen: tuple[np.ndarray, np.ndarray, float, float],
+                     start: tuple[float, float, float, float, float, float, float]
+                     ) -> tuple[float, float]:
+        """:meth:`_nearest_clear` for the one world: the candidates after the proposal and
+        the last step of their rollouts in floats, their clearance in one
+        :meth:`_clear_one`."""
+        a, c, alpha, dt = self.airframe, self.config, self._alpha, self.airframe.dt
+        acc, rate, v, x, y, psi, before = start
+        bx, by, wx, wy = seen
+        p0, p1 = proposal
+        side, n_speeds, v_min = one.side, len(self.speeds), a.v_min
+        stride = len(self.rates) * self._cells
+        cands: list[tuple[float, float]] = []
+        path: list[tuple[float, ...]] = []  # per candidate: the rows of _clear_one's path
+        rows = []
+        for lam in self._lam_list:  # (blends, backups), as _nearest_clear's reshape
+            # Every backup brakes (command -1): the speed depends on the blend alone.
+            c0 = p0 + lam * (-1.0 * 1.0 - p0)  # backup_commands * [1, side]
+            acc_c = acc + alpha * (max(c0 * a.a_max, -a.brake) - acc)
+            v_c = min(max(v + acc_c * dt, v_min), a.v_max)
+            row = min(max(round(v_c - v_min), 0), n_speeds - 1) * stride
+            for turn in self._backup_turn_list:
+                c1 = p1 + lam * (turn * side - p1)
+                cands.append((c0, c1))
+                rate_c = rate + alpha * (c1 * a.omega_max - rate)
+                psi_c = psi + rate_c * dt
+                cx, cy = _cos(psi_c), _sin(psi_c)
+                path.append((x + (v_c * cx + wx) * dt, y + (v_c * cy + wy) * dt, cx, cy,
+                             cx * wx + cy * wy, -cy * wx + cx * wy, rate_c))
+                rows.append(row)
+        clear = self._clear_one(bx, by, before, np.array(path).T, rows).tolist()
+        bar = min(c.margin, max(clearance, max(clear)))
+        pick = proposal
+        if clearance < bar:  # the first candidate that keeps the most (or the margin)
+            pick = cands[next(i for i, value in enumerate(clear) if value >= bar)]
+        pushed = np.sign(pick[1] - p1)  # the side the turn was pushed to
+        one.side = float(pushed) if pushed != 0 else side
+        return pick
+
+    def _clear_floats(self, one: _One, bx: list[float], by: list[float],
+                      path: tuple[float, float, float, float, float, float], wx: float, wy: float,
+                      before: float) -> float:
+        """:meth:`_clear_one` of the proposal alone, in floats, cut short where the rest
+        cannot change the result: a point off a backup's box of cells that matter
+        (:func:`_relevant_boxes`) is as far as the cap; a backup stops at a point nearer than
+        the best backup so far (the best cannot change); the backups stop once the best
+        reaches min(before, cap) (the result is that). The backup that was best goes first."""
+        x, y, cx, cy, v, w = path
+        cap32, low_x, low_y, res = self._cap32, self._low_x, self._low_y, self.config.resolution
+        nx, ny, cells, n_speeds, n_rates = (*self._shape2, self._cells, len(self.speeds),
+                                            len(self.rates))
+        minus_cy = -cy
+        cwx, cwy = cx * wx + cy * wy, minus_cy * wx + cx * wy
+        points = []
+        for px, py in zip(bx, by, strict=True):
+            dx, dy = px - x, py - y
+            points.append((cx * dx + cy * dy, minus_cy * dx + cx * dy))
+        vi = min(max(round(v - self.airframe.v_min), 0), n_speeds - 1)  # np.rint: half to even
+        when, table, boxes = self._flat_when.item, self._flat_table.item, self._boxes
+        best, limit, lead = -math.inf, min(before, self.cap), one.lead
+        for k in (lead, *range(lead), *range(lead + 1, len(self.backups))):
+            tab, sign = self.backups[k]
+            wi = 0
+            if n_rates > 1:
+                wi = min(max(round((sign * w - self._rate0) / self._rate_step), 0), n_rates - 1)
+            row = ((tab * n_speeds + vi) * n_rates + wi) * cells
+            x_low, x_high, y_low, y_high = boxes[tab][vi][wi]
+            nearest = cap32
+            for px, py in points:
+                qy = sign * py
+                if not (x_low <= px <= x_high and y_low <= qy <= y_high):
+                    continue  # when 0, so the gap is read at the same cell: the cap
+                u, s = (px - low_x) / res, (qy - low_y) / res
+                t = when(row + int(u) * ny + int(s)) if 0 <= u < nx and 0 <= s < ny else 0.0
+                u, s = (px - cwx * t - low_x) / res, (sign * (py - cwy * t) - low_y) / res
+                gap = table(row + int(u) * ny + int(s)) if 0 <= u < nx and 0 <= s < ny else cap32
+                if gap < nearest:
+                    nearest = gap
+                    if nearest <= best:
+                        break
+            if nearest > best:
+                best, one.lead = nearest, k
+                if best >= limit:
+                    break
+        return min(min(best, before), self.cap) - self.config.assumed_radius
+
+    def _clear_one(self, bx: np.ndarray, by: np.ndarray, before: float, path: np.ndarray,
+                   rows: list[int]) -> np.ndarray:
+        """(C,): :meth:`_clearance` of C candidates of the one world, given where each starts
+        its backups (``path`` (7, C): x, y, cos and sin of the heading, the wind there (x, y),
+        the yaw rate; ``rows``: the offset of its speed's slice in the flattened table), the
+        seen points (bx, by) (S,) in the body frame and the nearest approach on the way;
+        every backup at once, (K, C, S)."""
+        x, y, cx, cy, cwx, cwy, w = path[:, :, None]  # (C, 1) each
+        dx, dy = bx - x, by - y
+        px, py = cx * dx + cy * dy, -cy * dx + cx * dy  # (C, S)
+        signs, rates = self._signs, self.rates
+        row = self._first_row * (len(rates) * self._cells) + np.array(rows)[:, None]
+        if len(rates) > 1:
+            wi = np.clip(np.rint((signs * w - rates[0]) / (rates[1] - rates[0])), 0,
+                         len(rates) - 1).astype(np.int64)
+            row = row + wi * self._cells
+        q = np.empty((2, len(signs), *px.shape))  # (x, y) of the lookups, (2, K, C, S)
+        q[0] = px
+        np.multiply(signs, py, out=q[1])  # a right turn: the left table, mirrored
+        t = self._take(self._flat_when, row, q, 0.0)
+        np.subtract(px, np.multiply(cwx, t, out=q[0]), out=q[0])
+        np.multiply(signs, np.subtract(py, np.multiply(cwy, t, out=q[1]), out=q[1]), out=q[1])
+        gap = self._take(self._flat_table, row, q, self.cap)
+        best = gap.min(-1).max(0).astype(np.float64)
+        return np.minimum(np.minimum(best, before), self.cap) - self.config.assumed_radius
+
+    def _take(self, flat: np.ndarray, row: np.ndarray, q: np.ndarray, outside: float
+              ) -> np.ndarray:
+        """:meth:`_lookup` of the points ``q`` (2, K, C, S) (overwritten) in ``flat`` (a
+        table flattened) from the cell offsets ``row`` (K, C, 1) on: one index for all."""
+        q -= self._low4
+        q /= self.config.resolution
+        cell = np.floor(q, out=q).astype(np.int64)
+        # _lookup's 0 <= cell < shape on the int64, as one unsigned comparison.
+        inside = cell.view(np.uint64) < self._shape4
+        index = cell[0] * self._shape2[1]
+        index += cell[1]
+        index += row
+        return np.where(inside[0] & inside[1], flat.take(index, mode="clip"), outside)
+
+    def _send_one(self, one: _One, chosen: tuple[float, float]) -> None:
+        """:meth:`_send` for the one world."""
+        a, alpha = self.airframe, self._alpha
+        if one.queue:
+            one.queue.append(chosen)
+            flown = one.queue.pop(0)
+        else:
+            flown = chosen
+        one.acc = one.acc + alpha * (max(flown[0] * a.a_max, -a.brake) - one.acc)
+        one.rate = one.rate + alpha * (flown[1] * a.omega_max - one.rate)
+        one.h += one.rate * a.dt
+        one.steps += 1
+
+    def _load_one(self) -> _One:
+        """The fast path's copy of the (single) world's state arrays."""
+        d = self.__dict__
+        one = _One()
+        one.x, one.y, one.h = d["_arr_pose"][0].tolist()
+        one.acc, one.rate = d["_arr_actuator"][0].tolist()
+        one.queue = [(q0, q1) for q0, q1 in d["_arr_queue"][0].tolist()]
+        one.steps = int(d["_arr_steps"][0])
+        one.air_x, one.air_y = d["_arr_air"][0].tolist()
+        one.normal, one.rhs = d["_arr_normal"][0].ravel().tolist(), d["_arr_rhs"][0].tolist()
+        one.past_position = [(p, q) for p, q in d["_arr_past_position"][0].tolist()]
+        one.past_air = [(p, q) for p, q in d["_arr_past_air"][0].tolist()]
+        one.wind_x, one.wind_y = d["_arr_wind"][0].tolist()
+        one.side = float(d["_arr_side"][0])
+        for row, seen in zip(d["_arr_memory"][0], d["_arr_seen"][0], strict=True):
+            one.rows.append(row.copy())
+            one.raw.append(None)
+            one.seen.append(seen.copy() if seen.any() else None)
+            one.hits.append(row[seen] if seen.any() else None)
+        one.active = bool(d["_arr_active"][0])
+        one.change, one.clearance = float(d["_arr_change"][0]), float(d["_arr_clearance"][0])
+        return one
+
+    def _write_back(self, one: _One, state: bool = True) -> None:
+        """Write the fast path's outputs (new arrays, once a step) and, with ``state``, its
+        copy of the state into the arrays."""
+        d = self.__dict__
+        if not one.written:
+            d["_arr_active"] = np.array([one.active])
+            d["_arr_change"] = np.array([one.change])
+            d["_arr_clearance"] = np.array([one.clearance])
+            one.written = True
+        if not state or d["_arr_steps"][0] == one.steps:  # no step since they were equal
+            return
+        d["_arr_pose"][0] = one.x, one.y, one.h
+        d["_arr_actuator"][0] = one.acc, one.rate
+        if one.queue:
+            d["_arr_queue"][0] = one.queue
+        d["_arr_steps"][0] = one.steps
+        d["_arr_air"][0] = one.air_x, one.air_y
+        d["_arr_normal"][0] = np.reshape(one.normal, (4, 4))
+        d["_arr_rhs"][0] = one.rhs
+        d["_arr_past_position"][0], d["_arr_past_air"][0] = one.past_position, one.past_air
+        d["_arr_wind"][0] = one.wind_x, one.wind_y
+        d["_arr_side"][0] = one.side
+        for i in range(self.config.memory):
+            row, raw, seen = one.rows[i], one.raw[i], one.seen[i]
+            d["_arr_memory"][0, i] = row if raw is None else self._centres(*raw)
+            d["_arr_seen"][0, i] = False if seen is None else seen
