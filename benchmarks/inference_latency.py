@@ -9,7 +9,13 @@ One observation (1, obs_dim) in, one action out, NumPy arrays on both sides, one
 - ``NumpyActor + SafetyFilter``: ``uavtrack.onboard.ShieldedActor`` (the actor through the
   safety filter of docs/model.md §10, defaults, the final task's world): stateful, so it is fed
   observations recorded in order from pursuit guidance flying test episodes of the final task
-  (beams that see obstacles in a share of the steps, as in flight);
+  (beams that see obstacles in a share of the steps, as in flight). One world takes the
+  filter's fast path (``SafetyFilter._step_one``); ``... (batched N=1)`` is the same with the
+  filter's batched reference path (``fast_path = False``), and the line under the table gives
+  the fast path's speed-up over it. Before timing, both fly the recorded observations from a
+  fresh start and must send the same commands bit for bit; the header says in what share of
+  those steps the filter had seen points to check and in what share it searched for another
+  command (the slow steps, which set the p99);
 - baseline, ``torch nn.Sequential``: the same actor as ``torch.nn.Sequential`` under
   ``torch.no_grad()`` with ``torch.set_num_threads(1)``, ``torch.from_numpy`` in and
   ``.numpy()`` out. The ratio column is each row's median and p99 over the baseline's.
@@ -59,6 +65,7 @@ from uavtrack.safety import SafetyFilter  # noqa: E402
 TARGET_P99_US = 15.0
 TARGETS = ("NumpyActor", "onnxruntime")
 SHIELDED = "NumpyActor + SafetyFilter"
+SHIELDED_BATCHED = "NumpyActor + SafetyFilter (batched N=1)"  # shown, not a target
 SHIELDED_P99_US = 25.0
 BASELINE = "torch nn.Sequential"
 BOUND = "onnxruntime IOBinding"  # shown, not a target: the plain InferenceSession.run is
@@ -129,13 +136,37 @@ def backends(policy: LoadedPolicy, agent: int, tmp: Path) -> dict[str, Callable[
         with torch.no_grad():
             return net(torch.from_numpy(obs)).numpy()
 
-    shielded = None
+    shielded: dict[str, Callable[[np.ndarray], np.ndarray]] = {}
     if int(policy.actor.sizes[0]) == world_config("obstacles").obs_dim:
         card = export_actor(policy, agent, tmp / "shielded",
                             shield=SafetyFilter.for_world(world_config("obstacles")))
-        shielded = ShieldedActor.load(card)
+        shielded = {SHIELDED: ShieldedActor.load(card), SHIELDED_BATCHED: batched(card)}
     return {"NumpyActor": numpy_actor, "onnxruntime": run_onnx, BOUND: run_bound,
-            BASELINE: run_torch, **({SHIELDED: shielded} if shielded else {})}
+            BASELINE: run_torch, **shielded}
+
+
+def batched(card: Path) -> ShieldedActor:
+    """The shielded actor of ``card`` with its filter on the batched path at N = 1 too."""
+    actor = ShieldedActor.load(card)
+    actor.shield.fast_path = False
+    return actor
+
+
+def check_shielded(card: Path, obs: np.ndarray) -> tuple[float, float]:
+    """Fly ``obs`` in order through fresh fast and batched shielded actors of ``card``: they
+    must send the same commands and end in the same state, bit for bit. Returns the shares of
+    the steps in which the filter had seen points to check and in which it searched."""
+    fast, slow = ShieldedActor.load(card), batched(card)
+    looked = searched = 0
+    for i, o in enumerate(obs):
+        if fast(o).tobytes() != slow(o).tobytes():  # raised, not asserted: python -O too
+            raise AssertionError(f"the filter's fast and batched paths differ at step {i}")
+        looked += bool(slow.shield.seen.any())
+        searched += bool(slow.shield.clearance[0] < slow.shield.config.margin)
+    for name, value in slow.shield.state_arrays().items():
+        if value.tobytes() != fast.shield.state_arrays()[name].tobytes():
+            raise AssertionError(f"the filter's fast and batched paths end in another {name}")
+    return looked / len(obs), searched / len(obs)
 
 
 def measure(fns: dict[str, Callable[[np.ndarray], np.ndarray]], obs: np.ndarray, calls: int,
@@ -192,9 +223,12 @@ def main(argv: list[str] | None = None) -> int:
     load_before = _load()
     with tempfile.TemporaryDirectory() as tmp:
         fns = backends(policy, args.agent, Path(tmp))
+        shares = None
+        if SHIELDED in fns:
+            shares = check_shielded(Path(tmp) / "shielded.json", obs)
         reference = fns[BASELINE](obs[:, 0])
         for name, fn in fns.items():  # all three compute the same actor
-            if name == SHIELDED:
+            if name in (SHIELDED, SHIELDED_BATCHED):
                 continue
             got = np.concatenate([fn(o) for o in obs[:64]])
             np.testing.assert_allclose(got, reference[:64], rtol=0, atol=1e-5, err_msg=name)
@@ -204,6 +238,9 @@ def main(argv: list[str] | None = None) -> int:
           f"after {args.warmup} warm-up, 1 thread; numpy {np.__version__}, onnxruntime "
           f"{ort.__version__}, torch {torch.__version__}; load average {load_before} before, "
           f"{_load()} after, {os.cpu_count()} cores")
+    if shares is not None:
+        print(f"safety filter on the recorded flight: seen points to check in {shares[0]:.1%} "
+              f"of the steps, a search for another command in {shares[1]:.1%}")
     base_med, base_p99 = np.median(lat[BASELINE]), np.percentile(lat[BASELINE], 99)
     print("| backend | median us | p99 us | median / baseline | p99 / baseline |")
     print("|---|---:|---:|---:|---:|")
@@ -215,6 +252,12 @@ def main(argv: list[str] | None = None) -> int:
         tag = " (baseline)" if name == BASELINE else ""
         print(f"| {name}{tag} | {med:.2f} | {p99:.2f} | {med / base_med:.3f} | "
               f"{p99 / base_p99:.3f} |")
+    if SHIELDED in lat:
+        fast, slow = lat[SHIELDED], lat[SHIELDED_BATCHED]
+        print(f"{SHIELDED}: fast path over batched N=1: median "
+              f"{np.median(slow) / np.median(fast):.1f}x, p99 "
+              f"{np.percentile(slow, 99) / np.percentile(fast, 99):.1f}x faster; p90 "
+              f"{np.percentile(fast, 90):.2f} us vs {np.percentile(slow, 90):.2f} us")
     targets = {name: TARGET_P99_US for name in TARGETS}
     if SHIELDED in results:
         targets[SHIELDED] = SHIELDED_P99_US
