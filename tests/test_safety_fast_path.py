@@ -99,6 +99,9 @@ CONDITIONS = {
                                  False, 0.6, 10),
     "estimated-imu observation": (world_config("obstacles", observation="estimated-imu"), None,
                                   True, 0.0, 30),
+    "speed governor, large discs": (world_config("obstacles", target_speed=28.0),
+                                    SafetyConfig(max_speed=25.0, assumed_radius=20.0,
+                                                 margin=6.0), True, 0.0, 10),
 }
 
 
@@ -126,7 +129,8 @@ def test_the_fast_path_keeps_its_own_state_between_reads():
     (world_config("obstacles"), SafetyConfig(actuator_delay=0.3, margin=6.0, memory=4,
                                              backup_turns=(1.0, 0.25, 0.0), drift=0.0)),
     (LAGGED, None),
-], ids=["defaults", "no wind fit, one turn", "dead time, three turns", "lag"])
+    (world_config("obstacles"), SafetyConfig(max_speed=20.0)),
+], ids=["defaults", "no wind fit, one turn", "dead time, three turns", "lag", "governor"])
 def test_random_observations_and_commands_are_the_same_through_both_paths(cfg, config):
     # Beams that see something in half the readings, anywhere, and commands past [-1, 1]
     # (clipped), from positions that jump: every branch, not only what a flight meets.

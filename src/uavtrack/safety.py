@@ -788,6 +788,9 @@ class SafetyFilter:
         p0, p1 = action.tolist()
         p0, p1 = min(max(p0, -1.0), 1.0), min(max(p1, -1.0), 1.0)  # np.clip (NaN stays)
         speed = o[2] * 0.5 * (a.v_max - a.v_min) + 0.5 * (a.v_max + a.v_min)
+        asked = p0, p1
+        if c.max_speed is not None and speed >= c.max_speed:  # the governor, as in _step
+            p0 = min(p0, 0.0)
         # Dead reckoning; before the first step _step adds np.where's 0.0.
         h = one.h
         cos_h, sin_h = _cos(h), _sin(h)
@@ -846,7 +849,7 @@ class SafetyFilter:
             if clearance < c.margin:
                 chosen = self._nearest_one(one, chosen, clearance,
                                            (np.array(bx), np.array(by), wx, wy), start)
-        d0, d1 = chosen[0] - p0, chosen[1] - p1
+        d0, d1 = chosen[0] - asked[0], chosen[1] - asked[1]
         change = 0.0 if d0 == 0.0 and d1 == 0.0 else float(np.hypot(d0, d1))
         one.active, one.change, one.clearance, one.written = change > 0.0, change, clearance, False
         self._send_one(one, chosen)
