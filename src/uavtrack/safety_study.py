@@ -1,8 +1,8 @@
 """Experiment E8, safety and generalisation (docs/results/e8): policies with and without the
 safety filter (docs/model.md §10) over E5's grid and conditions past the training ranges.
 
-Policies: the shipped ``pretrained:final`` and ``pretrained:field`` (and ``pretrained:field-v1``
-when shipped), pursuit guidance on the raw measurement and on the target estimate. Conditions:
+Policies: the shipped ``pretrained:final`` and ``pretrained:field``, pursuit guidance on the
+raw measurement and on the target estimate. Conditions:
 E5's grid (:func:`uavtrack.robustness.condition_grid`) plus :data:`PAST_RANGE`, which lie past
 the robust policy's training ranges. Every policy flies the same test episodes (seeds
 1,000,000+): ``episodes`` per agent (pursuit, one agent: five times as many), once without and
@@ -32,7 +32,6 @@ from uavtrack.config import TASKS, WorldConfig, world_config
 from uavtrack.evaluation import METRICS, EvalResult, Policy, evaluate, test_seeds
 from uavtrack.io import atomic_write_json, atomic_write_text, read_json
 from uavtrack.policy import load_policy, tested_world_fields
-from uavtrack.pretrained import NAMES as SHIPPED
 from uavtrack.report import metrics_table
 from uavtrack.robustness import condition_grid
 from uavtrack.safety import SafetyConfig, SafetyFilter
@@ -81,11 +80,9 @@ class Subject:
 
 
 def subjects() -> list[Subject]:
-    """The shipped policies (``field-v1`` when shipped) and pursuit guidance, raw and estimate."""
+    """The shipped 2D policies and pursuit guidance, on the raw measurement and the estimate."""
     out = []
-    for name in ("final", "field", "field-v1"):
-        if name not in SHIPPED:
-            continue
+    for name in ("final", "field"):
         policy = load_policy(f"pretrained:{name}")
         world = {**TASKS["obstacles"], **tested_world_fields(policy)}
         out.append(Subject(f"pretrained:{name}", _constant(policy), world, policy.num_agents,
