@@ -29,6 +29,7 @@ import numpy as np
 
 from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import TASKS, WorldConfig, world_config
+from uavtrack.errors import UavtrackError
 from uavtrack.evaluation import METRICS, EvalResult, Policy, evaluate, test_seeds
 from uavtrack.io import atomic_write_json, atomic_write_text, read_json
 from uavtrack.policy import load_policy, tested_world_fields
@@ -148,7 +149,7 @@ def fly_3d(out: Path, episodes: int, shield: SafetyConfig | None = None) -> Iter
         from uavtrack.env.flight3d import evaluate_flight, require_flight
 
         require_flight()
-    except Exception:  # noqa: BLE001 - the flight extra is optional here
+    except (ImportError, UavtrackError):  # the flight extra is optional here
         return
     policy = load_policy("pretrained:flight")
     cfg = world_config(**{**TASKS["obstacles"], **tested_world_fields(policy)})
