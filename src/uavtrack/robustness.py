@@ -138,13 +138,14 @@ def _policies(finals: dict[str, Path]) -> dict[str, tuple[str, Callable[[Any], P
     out: dict[str, tuple[str, Callable[[Any], Policy], int]] = {}
     for label, stage_dir in finals.items():
         policy = load_policy(stage_dir)
-        out[label] = (str(policy.meta["observation"]), _always(policy), policy.num_agents)
+        out[label] = (str(policy.meta["observation"]), constant_policy(policy), policy.num_agents)
     out["pursuit (raw)"] = ("paper", PursuitGuidance, 1)
     out["pursuit (estimate)"] = ("estimated", PursuitGuidance, 1)
     return out
 
 
-def _always(policy: Policy) -> Callable[[Any], Policy]:
+def constant_policy(policy: Policy) -> Callable[[Any], Policy]:
+    """``make(cfg)`` for a policy that is the same in every world (a learned one)."""
     def make(_cfg: Any) -> Policy:
         return policy
 

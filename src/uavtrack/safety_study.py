@@ -34,7 +34,7 @@ from uavtrack.evaluation import METRICS, EvalResult, Policy, evaluate, test_seed
 from uavtrack.io import atomic_write_json, atomic_write_text, read_json
 from uavtrack.policy import load_policy, tested_world_fields
 from uavtrack.report import metrics_table
-from uavtrack.robustness import condition_grid
+from uavtrack.robustness import SHIELD_METRICS, condition_grid, constant_policy
 from uavtrack.safety import SafetyConfig, SafetyFilter
 
 EPISODES = 200
@@ -54,7 +54,6 @@ PAST_RANGE: dict[str, dict[str, Any]] = {
 AIRFRAME_3D: dict[str, Any] = {"actuator_delay": 0.2, "actuator_lag": 0.3, "brake_max": 1.5}
 """The 3D fixed-wing's response as the filter assumes it there (docs/model.md §9)."""
 
-SHIELD_METRICS = ("shield_interventions", "shield_change")
 FILTER = {"off": False, "on": True}
 
 
@@ -86,21 +85,13 @@ def subjects() -> list[Subject]:
     for name in ("final", "field"):
         policy = load_policy(f"pretrained:{name}")
         world = {**TASKS["obstacles"], **tested_world_fields(policy)}
-        out.append(Subject(f"pretrained:{name}", _constant(policy), world, policy.num_agents,
+        out.append(Subject(f"pretrained:{name}", constant_policy(policy), world, policy.num_agents,
                            str(policy.path)))
     for observation, label in (("paper", "pursuit (raw)"), ("estimated", "pursuit (estimate)")):
         out.append(Subject(label, PursuitGuidance, {**TASKS["obstacles"],
                                                      "observation": observation}, 1,
                            "pursuit guidance"))
     return out
-
-
-def _constant(policy: Policy) -> Callable[[WorldConfig], Policy]:
-    """The same policy in every world (a learned one does not depend on the world)."""
-    def make(_cfg: WorldConfig) -> Policy:
-        return policy
-
-    return make
 
 
 def record(subject: Subject, cfg: WorldConfig, seeds: list[int], result: EvalResult,
@@ -154,7 +145,7 @@ def fly_3d(out: Path, episodes: int, shield: SafetyConfig | None = None) -> Iter
     policy = load_policy("pretrained:flight")
     cfg = world_config(**{**TASKS["obstacles"], **tested_world_fields(policy)})
     seeds = test_seeds(episodes)
-    subject = Subject("pretrained:flight (3D)", _constant(policy), {}, policy.num_agents,
+    subject = Subject("pretrained:flight (3D)", constant_policy(policy), {}, policy.num_agents,
                       str(policy.path))
     config = dataclasses.replace(shield or SafetyConfig(), **AIRFRAME_3D)
     (out / "raw").mkdir(parents=True, exist_ok=True)
