@@ -1,4 +1,5 @@
-"""The batched learner: config, replay, Adam, SB3-equivalent updates, independence, learning."""
+"""The batched learner: config, replay, Adam, independence, learning (its updates against the
+readable reference: tests/test_reference_learners.py)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,6 @@ import safetensors.torch
 import torch
 from _loop import _fill, _linear_system, _train
 from _nets import as_sequential
-from torch import nn
 
 from uavtrack.agents import (
     ALGO_DEFAULTS,
@@ -267,58 +267,7 @@ def test_target_values_terminal_and_bootstrap(algo):
         torch.testing.assert_close(y[k, 1:], expect, atol=1e-6, rtol=1e-6)
 
 
-# --- updates equal SB3's algorithm, written with autograd and torch.optim ---------------------
-@pytest.mark.parametrize("algo", ["ddpg", "td3"])
-def test_updates_equal_reference_sb3_step(algo):
-    cfg = LearnerConfig(algo=algo, batch_size=32, learning_starts=0, actor_lr=1e-3, tau=0.05)
-    ac = ActorCritic(OBS, ACT, cfg, [3])
-    _fill(ac, 200)
-    actor, actor_t = as_sequential(ac.actor, 0), as_sequential(ac.actor_target, 0)
-    critics = [as_sequential(ac.critic, j) for j in range(ac.copies)]
-    critics_t = [as_sequential(ac.critic_target, j) for j in range(ac.copies)]
-    a_opt = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
-    c_opt = torch.optim.Adam([p for c in critics for p in c.parameters()], lr=cfg.critic_lr)
-    buf = ac.buffer
-    for step in range(1, 31):
-        idx = copy.deepcopy(ac.replay_rngs[0]).integers(0, buf.size[0], size=cfg.batch_size)
-        smooth_rng = copy.deepcopy(ac.smoothing_rngs[0])
-        out = ac.update()
-
-        obs, act, nobs = (torch.from_numpy(a[0, idx]) for a in (buf.obs, buf.action, buf.next_obs))
-        r, d = torch.from_numpy(buf.reward[0, idx]), torch.from_numpy(buf.terminated[0, idx])
-        with torch.no_grad():
-            na = actor_t(nobs)
-            if cfg.target_policy_noise > 0:
-                eps = smooth_rng.standard_normal((cfg.batch_size, ACT))
-                noise = np.clip(cfg.target_policy_noise * eps, -cfg.target_noise_clip,
-                                cfg.target_noise_clip).astype(np.float32)
-                na = (na + torch.from_numpy(noise)).clamp(-1, 1)
-            nq = torch.min(torch.stack([c(torch.cat([nobs, na], -1)) for c in critics_t]), 0)
-            y = r + (1 - d) * cfg.gamma * nq.values
-        c_loss = sum(nn.functional.mse_loss(c(torch.cat([obs, act], -1)), y) for c in critics)
-        c_opt.zero_grad()
-        c_loss.backward()
-        c_opt.step()
-        assert out.critic_loss[0] == pytest.approx(c_loss.item(), rel=1e-4)
-        if step % cfg.policy_delay == 0:
-            a_loss = -critics[0](torch.cat([obs, actor(obs)], -1)).mean()
-            a_opt.zero_grad()
-            a_loss.backward()
-            a_opt.step()
-            assert out.actor_loss[0] == pytest.approx(a_loss.item(), rel=1e-4)
-            with torch.no_grad():
-                for net, tgt in [(actor, actor_t), *zip(critics, critics_t, strict=True)]:
-                    for p, pt in zip(net.parameters(), tgt.parameters(), strict=True):
-                        pt.mul_(1 - cfg.tau).add_(cfg.tau * p)
-        else:
-            assert np.isnan(out.actor_loss[0])
-    pairs = [(ac.actor, actor, 0), (ac.actor_target, actor_t, 0)]
-    pairs += [(ac.critic, c, j) for j, c in enumerate(critics)]
-    pairs += [(ac.critic_target, c, j) for j, c in enumerate(critics_t)]
-    for net, ref, member in pairs:
-        got = as_sequential(net, member)
-        for p, q in zip(got.parameters(), ref.parameters(), strict=True):
-            torch.testing.assert_close(p, q, atol=2e-5, rtol=1e-4)
+# --- updates: tests/test_reference_learners.py checks them against agents/reference/td3.py ----
 
 
 # --- independence -----------------------------------------------------------------------------

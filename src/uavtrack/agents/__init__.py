@@ -1,5 +1,6 @@
 """Learning core: DDPG / MN-DDPG / TD3, SAC and PPO batched over K independent agents
-(docs/model.md §4)."""
+(docs/model.md §4). Their readable one-agent versions, to read first: ``agents/reference/``
+(§4.8; not imported here)."""
 
 from uavtrack.agents.actor_critic import ActorCritic, Losses, td_target
 from uavtrack.agents.config import ALGO_DEFAULTS, ALGOS, LearnerConfig

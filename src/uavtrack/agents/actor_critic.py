@@ -1,5 +1,8 @@
 """DDPG, MN-DDPG and TD3 as one learner, batched over K independent agents (model §4.1, §4.2).
 
+Read the one-agent version first: ``agents/reference/td3.py`` (docs/model.md §4.8), which this
+learner equals per agent to float32 rounding (tests/test_reference_learners.py).
+
 Follows Stable-Baselines3's td3.py (its DDPG is TD3 with one critic, policy_delay 1 and no
 target smoothing); the structural difference is the leading agent dimension K on every tensor.
 Agents never interact: each has its own seed, replay rows, noise, Adam state, counters and

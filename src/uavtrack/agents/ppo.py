@@ -1,5 +1,8 @@
 """PPO for K independent agents, each acting in many worlds at once (docs/model.md §4.4, "PPO").
 
+Read the one-agent version first: ``agents/reference/ppo.py`` (docs/model.md §4.8), which this
+learner equals per agent to float32 rounding (tests/test_reference_learners.py).
+
 Modelled on Stable-Baselines3's ``ppo.py`` (and CleanRL's ``ppo_continuous_action.py``):
 
 - policy: a Gaussian with a state-independent log-std, mean ``tanh(mu(s))`` (the actor of

@@ -1,5 +1,8 @@
 """SAC batched over K independent agents (docs/model.md §4.4 "SAC").
 
+Read the one-agent version first: ``agents/reference/sac.py`` (docs/model.md §4.8), which this
+learner equals per agent to float32 rounding (tests/test_reference_learners.py).
+
 Follows Stable-Baselines3's sac.py (Haarnoja et al. 2018, v2: twin soft Q-functions, target
 critics, no value network, entropy coefficient tuned toward a target entropy), with the leading
 agent dimension K of ``ActorCritic`` and the same machinery: each network and its target in one
