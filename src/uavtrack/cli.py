@@ -705,19 +705,12 @@ def _table(data: dict[str, Any], key: str) -> dict[str, Any]:
 
 def _policy_world(policy: LoadedPolicy, task: str | None, overrides: dict[str, Any],
                   config: Path | None) -> WorldConfig:
-    """The policy's training world as its tests fly it, with ``overrides`` (--config) on top."""
-    from uavtrack.policy import tested_world_fields
+    """The policy's training world as its tests fly it, with ``overrides`` (--config) on top
+    (the world of ``LoadedPolicy.make_env`` too)."""
+    from uavtrack.policy import policy_world
 
-    run_cfg = _table(policy.meta, "config")
-    task = task or run_cfg.get("task") or _table(run_cfg, "stage").get("task")
-    if task is None:
-        raise UsageError(f"{policy.path}: cannot tell its task; pass --task")
     where = f"world of {policy.path}" + (f" with {config}" if config else "")
-    cfg = checked_world(task, {**tested_world_fields(policy), **overrides}, where)
-    if cfg.obs_dim != policy.meta["obs_dim"]:
-        raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
-                         f"'{task}' with this config has {cfg.obs_dim}")
-    return cfg
+    return policy_world(policy, task, overrides, where)
 
 
 def _shield(args: argparse.Namespace, cfg: WorldConfig, policy: Any = None

@@ -14,7 +14,7 @@ import inspect
 import json
 import tempfile
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -35,11 +35,15 @@ from uavtrack.onboard import (
 from uavtrack.train import checkpoint as ckpt
 
 if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from uavtrack.config import WorldConfig
+    from uavtrack.env.vector_env import UAVTrackingVectorEnv
     from uavtrack.safety import SafetyFilter
 
 __all__ = ["EXPORT_FORMATS", "ONNX_OPSET", "LoadedPolicy", "NumpyActor", "ObsNormalizer",
            "actor_layers", "actor_sequential", "curriculum_final_stage", "export_actor",
-           "load_policy", "policy_module", "resolve_policy_path"]
+           "load_policy", "policy_module", "policy_task", "policy_world", "resolve_policy_path"]
 
 EXPORT_FORMATS = ("safetensors", "onnx")
 #: The ONNX opset of ``export_actor(..., format="onnx")``: fixed, so a file does not change with
@@ -97,6 +101,8 @@ class LoadedPolicy:
     obs_norm: tuple[np.ndarray, np.ndarray] | None = None
     """(mean, std) float32 (K, obs_dim) of a policy trained on normalised observations (PPO):
     it acts on ``clip((obs - mean) / std, -10, 10)``; None: on the observations as they are."""
+    _agents: dict[int, EnsembleMLP] = field(default_factory=dict, init=False, repr=False,
+                                            compare=False)
 
     @property
     def num_agents(self) -> int:
@@ -112,6 +118,74 @@ class LoadedPolicy:
             x = torch.clamp((x - mean) / std, -OBS_CLIP, OBS_CLIP)
         return self.actor(x).numpy().reshape(*obs.shape[:-1], -1)
 
+    @torch.no_grad()
+    def predict(self, obs: Any, deterministic: bool = True, agent: int = 0
+                ) -> tuple[np.ndarray, None]:
+        """SB3-style: ``(action, None)`` of agent ``agent`` (the actor of the run's
+        ``agent``-th seed) for one observation (obs_dim,) -> (act_dim,) or a batch
+        (n, obs_dim) -> (n, act_dim), float32; None stands for SB3's recurrent state.
+
+        The actors are deterministic, so ``deterministic=False`` (SB3's sampling) raises
+        ValueError rather than quietly giving the same action. Agent k's action is bit for bit
+        the one that ``self(obs)`` (and ``uavtrack evaluate``) computes for it.
+        """
+        if deterministic is not True:
+            raise UsageError(f"deterministic must be True, got {deterministic!r}: a loaded "
+                             "policy holds only its deterministic actors")
+        net = self._agent_actor(agent)
+        x = np.asarray(obs, dtype=np.float32)
+        d = net.sizes[0]
+        if x.ndim not in (1, 2) or x.shape[-1] != d:
+            raise UsageError(f"obs must have shape ({d},) or (n, {d}), got shape {x.shape}")
+        batch = torch.from_numpy(np.ascontiguousarray(x.reshape(1, -1, d)))
+        if self.obs_norm is not None:
+            mean, std = (torch.from_numpy(a[agent:agent + 1])[:, None] for a in self.obs_norm)
+            batch = torch.clamp((batch - mean) / std, -OBS_CLIP, OBS_CLIP)
+        action = net(batch).numpy()[0]
+        return (action[0] if x.ndim == 1 else action), None
+
+    def _agent_actor(self, agent: Any) -> EnsembleMLP:
+        """Agent ``agent``'s actor on its own (made once): the same arithmetic as in the
+        ensemble (agents/networks.py, ``_baddbmm``), without running the other agents."""
+        k = self.num_agents
+        if isinstance(agent, bool) or not isinstance(agent, int | np.integer) \
+                or not 0 <= agent < k:
+            raise UsageError(f"agent must be an integer in 0..{k - 1}, got {agent!r}")
+        agent = int(agent)
+        if agent not in self._agents:
+            self._agents[agent] = self.actor.agent(agent)
+        return self._agents[agent]
+
+    def make_env(self, task: str | None = None, num_envs: int | None = None, *,
+                 render_mode: str | None = None, **overrides: Any
+                 ) -> gym.Env[np.ndarray, np.ndarray] | UAVTrackingVectorEnv:
+        """The Gymnasium env this policy was trained and is tested for: the world of
+        :func:`policy_world` (its task unless ``task``; its observation mode and the
+        ``[world]`` fields of :func:`tested_world_fields`; ``overrides``, WorldConfig fields,
+        on top), through ``gymnasium.make`` (TimeLimit at ``max_steps``), or with
+        ``num_envs`` the :class:`~uavtrack.env.UAVTrackingVectorEnv` of that many worlds.
+        A shipped condition set goes in as ``**uavtrack.config.conditions("field")``.
+
+        Seeding convention of ``uavtrack evaluate`` (``--episodes E --first-seed S``, S =
+        :data:`uavtrack.evaluation.TEST_SEED_OFFSET` by default): test episode i is the first
+        episode after ``env.reset(seed=S + i)``; a vector env of E worlds reset with
+        ``seed=S`` flies them all at once (world i gets seed S + i). Acting with
+        ``predict(obs, agent=k)`` until each episode ends gives exactly agent k's
+        ``evaluate`` metrics.
+        """
+        import gymnasium as gym
+
+        from uavtrack.env import ENV_IDS
+
+        task = policy_task(self, task)
+        cfg = policy_world(self, task, overrides)
+        if num_envs is None:
+            return gym.make(ENV_IDS[task], config=cfg, render_mode=render_mode,
+                            max_episode_steps=cfg.max_steps)
+        from uavtrack.env.vector_env import UAVTrackingVectorEnv
+
+        return UAVTrackingVectorEnv(num_envs, config=cfg, render_mode=render_mode)
+
 
 TRAINING_ONLY_WORLD_FIELDS = ("target_motion", "num_obstacles", "randomize", "collision_margin")
 """World fields a policy's tests do not take from its training world: the task's own target and
@@ -124,6 +198,34 @@ def tested_world_fields(policy: LoadedPolicy) -> dict[str, Any]:
     world = config.get("world") if isinstance(config, dict) else None
     return {k: v for k, v in (world if isinstance(world, dict) else {}).items()
             if k not in TRAINING_ONLY_WORLD_FIELDS}
+
+
+def policy_task(policy: LoadedPolicy, task: str | None = None) -> str:
+    """``task``, else the task of the run (or curriculum stage) that trained ``policy``."""
+    config = policy.meta.get("config")
+    run_cfg = config if isinstance(config, dict) else {}
+    stage = run_cfg.get("stage")
+    task = task or run_cfg.get("task") or (stage.get("task") if isinstance(stage, dict) else None)
+    if task is None:
+        raise UsageError(f"{policy.path}: cannot tell its task; pass --task")
+    return str(task)
+
+
+def policy_world(policy: LoadedPolicy, task: str | None = None,
+                 overrides: dict[str, Any] | None = None, where: str | None = None
+                 ) -> WorldConfig:
+    """The world ``uavtrack evaluate`` flies ``policy`` in: its training world as its tests fly
+    it (:func:`tested_world_fields`) in ``task`` (default: its own), ``overrides`` on top;
+    ``where`` names them in a ConfigError. UsageError when its observation does not fit."""
+    from uavtrack.options import checked_world
+
+    task = policy_task(policy, task)
+    cfg = checked_world(task, {**tested_world_fields(policy), **(overrides or {})},
+                        where or f"world of {policy.path}")
+    if cfg.obs_dim != policy.meta["obs_dim"]:
+        raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
+                         f"'{task}' with this config has {cfg.obs_dim}")
+    return cfg
 
 
 def load_policy(path: str | Path, expect: dict[str, Any] | None = None) -> LoadedPolicy:
