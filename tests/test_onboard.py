@@ -287,3 +287,91 @@ def test_inference_latency_benchmark_runs(capsys):
                 "| NumpyActor + SafetyFilter |"):
         assert row in out
     assert out.count("PASS: ") + out.count("FAIL: ") == 3
+
+
+@pytest.fixture(scope="module")
+def ppo_policy(tmp_path_factory):
+    """A short PPO run's policy: trained observation statistics, some nearly constant (the cv
+    task's range readings)."""
+    learner = LearnerConfig(algo="ppo", hidden=(32, 16), n_worlds=4, n_steps=8, n_epochs=2,
+                            minibatch_size=16)
+    settings = TrainSettings(episodes=12, seeds=(0, 1), eval_interval=1000, eval_episodes=2,
+                             final_eval_episodes=2, progress=False)
+    out = tmp_path_factory.mktemp("ppo") / "run"
+    return load_policy(train(out, world_config("cv", max_steps=10), learner, settings).run_dir)
+
+
+def _raw_observations() -> np.ndarray:
+    """Observations of the world as it gives them, and wide random ones (some clipped)."""
+    import uavtrack
+
+    env = uavtrack.UAVTrackingVectorEnv(20, task="cv", max_steps=10)
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    seen = [obs]
+    for _ in range(9):
+        obs, *_ = env.step(rng.uniform(-1, 1, (20, 2)))
+        seen.append(obs)
+    return np.concatenate([*seen, rng.normal(scale=3.0, size=(50, OBS_DIM))]).astype(np.float32)
+
+
+@pytest.mark.parametrize("which", ["ppo", "mn-ddpg"])
+def test_exports_act_on_the_raw_observation_alike(which, policy, ppo_policy, tmp_path):
+    """safetensors in a plain nn.Sequential, onnxruntime and NumpyActor: the same action on the
+    raw observation, within 1e-5 of each other and of the loaded policy."""
+    loaded = ppo_policy if which == "ppo" else policy
+    assert (loaded.obs_norm is not None) == (which == "ppo")
+    card_path = export_actor(loaded, 1, tmp_path / "a")
+    export_actor(loaded, 1, tmp_path / "b", format="onnx")
+    card = json.loads(card_path.read_text())
+    hidden = [nn.Linear(OBS_DIM, 32), nn.ReLU(), nn.Linear(32, 16), nn.ReLU(), nn.Linear(16, 2),
+              nn.Tanh()]
+    if which == "ppo":  # as the README shows it: the normalisation as the first two modules
+        assert card["layout"] == "torch.nn.Sequential+Hardtanh"
+        assert card["sizes"] == [OBS_DIM, OBS_DIM, 32, 16, 2] and card["layers"] == 4
+        net = nn.Sequential(nn.Linear(OBS_DIM, OBS_DIM), nn.Hardtanh(-10, 10), *hidden)
+    else:
+        assert card["layout"] == "torch.nn.Sequential" and card["sizes"] == [OBS_DIM, 32, 16, 2]
+        net = nn.Sequential(*hidden)
+    net.load_state_dict(load_file(tmp_path / "a.safetensors"))
+    net.eval()
+    for a, b in zip(net.state_dict().values(), actor_sequential(loaded, 1).state_dict().values(),
+                    strict=True):
+        assert torch.equal(a, b)
+    obs = _raw_observations()
+    expected = loaded(np.stack([obs] * loaded.num_agents))[1]
+    with torch.no_grad():
+        sequential = net(torch.from_numpy(obs)).numpy()
+    (onnx_action,) = _session(tmp_path / "b.onnx").run(["action"], {"obs": obs})
+    numpy_actor = NumpyActor.load(card_path)
+    assert numpy_actor.obs_norm is None  # the weights hold it: nothing applied twice
+    singles = np.stack([numpy_actor(o) for o in obs])
+    for action in (sequential, onnx_action, numpy_actor(obs), singles):
+        np.testing.assert_allclose(action, expected, rtol=0, atol=1e-5)
+    if which == "ppo":  # the normalisation matters for these actions: it is really in there
+        with torch.no_grad():
+            bare = nn.Sequential(*list(net)[2:])(torch.from_numpy(obs)).numpy()
+        assert np.abs(bare - expected).max() > 1e-3
+        w, b = (t.detach().numpy() for t in (net[0].weight, net[0].bias))
+        assert np.abs(obs @ w.T + b).max() > 10  # some are clipped
+
+
+def test_a_card_written_before_the_normalisation_moved_in_acts_as_it_did():
+    """A PPO export of the earlier layout (actor weights, normalisation in the card), written
+    by the code before this layout existed: the same actions, bit for bit."""
+    data = Path(__file__).parent / "data"
+    actor = NumpyActor.load(data / "ppo_actor_before_in_network.json")
+    recorded = json.loads((data / "ppo_actor_before_in_network.actions.json").read_text())
+    assert actor.obs_norm is not None and actor.input_clip is None
+    obs = np.asarray(recorded["obs"], dtype=np.float32)
+    np.testing.assert_array_equal(actor(obs), np.asarray(recorded["actions"], np.float32))
+    np.testing.assert_array_equal(np.stack([actor(o) for o in obs]),
+                                  np.asarray(recorded["actions_one"], np.float32))
+
+
+def test_a_normalised_card_needs_its_clip(ppo_policy, tmp_path):
+    card = json.loads(export_actor(ppo_policy, 0, tmp_path / "a").read_text())
+    del card["observation_normalization"]["clip"]
+    (tmp_path / "a.json").write_text(json.dumps(card))
+    with pytest.raises(CheckpointError, match="needs observation_normalization's 'clip'"):
+        NumpyActor.load(tmp_path / "a.json")

@@ -335,9 +335,9 @@ def test_exports_apply_the_normaliser(last_run, tmp_path):
     actor = NumpyActor.load(tmp_path / "a")
     np.testing.assert_allclose(actor(obs[1]), expected, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(actor(obs[1][0]), expected[0], rtol=1e-5, atol=1e-6)
-    # without the normaliser the actions differ (the output layer starts at gain 0.01, so the
-    # actions of this short run are small): it is really applied
-    raw = NumpyActor(actor.layers, {})(obs[1])
+    # without the normaliser (the weights' first layer and clip) the actions differ (the output
+    # layer starts at gain 0.01, so the actions of this short run are small): it is really applied
+    raw = NumpyActor(actor.layers[1:], {})(obs[1])
     assert not np.allclose(raw, expected, rtol=1e-2, atol=1e-7)
     ort = pytest.importorskip("onnxruntime")
     pytest.importorskip("onnx")

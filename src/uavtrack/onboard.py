@@ -10,9 +10,14 @@ This module imports neither torch nor the training code, so an onboard computer 
 - ``STEM.json``: the card (:data:`CARD_FORMAT`): layer sizes, activations, the weights' file and
   layout, the observation layout and scaling, the action scaling, where it came from.
 
-A policy trained on normalised observations (PPO) has an ``observation_normalization`` entry
-in its card (mean, std, clip): :class:`NumpyActor` applies it first. Cards without it act on
-the observations as they are.
+A policy trained on normalised observations (PPO) carries its normalisation in the network
+(layout :data:`NORMALIZED_LAYOUT`): ``Sequential(Linear, Hardtanh, Linear, ReLU, ..., Linear,
+Tanh)``, where the first ``Linear`` (obs_dim -> obs_dim, weight ``diag(1 / std)``, bias
+``-mean / std``) is the affine part and ``Hardtanh(-clip, clip)`` the clip, so the weights alone
+act on the raw observation (the card's ``observation_normalization`` says what they hold). The
+affine part is a layer of its own rather than folded into the actor's first layer because the
+clip lies between the two. Cards written before this layout keep the actor alone with the
+normalisation in the card: :class:`NumpyActor` applies it first, as it did.
 
 A card with a ``safety`` entry (``uavtrack export --shield``) carries the parameters of the
 safety filter (:mod:`uavtrack.safety`, NumPy too): :class:`ShieldedActor` flies the actor
@@ -34,11 +39,17 @@ from uavtrack.errors import CheckpointError, ConfigError, UsageError
 from uavtrack.io import read_json
 from uavtrack.safety import SafetyFilter
 
-__all__ = ["CARD_FORMAT", "OBS_CLIP", "OBS_EPSILON", "SEQUENTIAL_LAYOUT", "NumpyActor",
-           "SafetyFilter", "ShieldedActor", "card_path_of", "frozen_normalizer", "layer_names"]
+__all__ = ["CARD_FORMAT", "NORMALIZED_LAYOUT", "OBS_CLIP", "OBS_EPSILON", "SEQUENTIAL_LAYOUT",
+           "NumpyActor", "SafetyFilter", "ShieldedActor", "card_path_of", "frozen_normalizer",
+           "layer_names", "normalizer_layer"]
 
 CARD_FORMAT = "uavtrack-actor"
 SEQUENTIAL_LAYOUT = "torch.nn.Sequential"
+NORMALIZED_LAYOUT = "torch.nn.Sequential+Hardtanh"
+"""``Sequential(Linear, Hardtanh, Linear, ReLU, ..., Linear, Tanh)``: the observation
+normalisation as its first two modules (the module docstring); linear layer ``i`` is still
+``f"{2 * i}.weight"``. A name of its own, so that a reader that knows only
+:data:`SEQUENTIAL_LAYOUT` refuses it instead of putting a ReLU where the clip is."""
 OBS_EPSILON = 1e-8
 """Added to the running variance before the square root (SB3 VecNormalize's epsilon)."""
 OBS_CLIP = 10.0
@@ -53,10 +64,17 @@ def frozen_normalizer(mean: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, np
             np.sqrt(np.asarray(var, dtype=np.float64) + OBS_EPSILON).astype(np.float32))
 
 
+def normalizer_layer(mean: np.ndarray, std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(obs - mean) / std`` as a linear layer: weight ``diag(1 / std)``, bias ``-mean / std``
+    (float32), the first layer of :data:`NORMALIZED_LAYOUT`."""
+    scale = np.float32(1.0) / np.asarray(std, dtype=np.float32)
+    return np.diag(scale), -(np.asarray(mean, dtype=np.float32) * scale)
+
+
 def layer_names(i: int, layout: str | None = SEQUENTIAL_LAYOUT) -> tuple[str, str]:
     """Weight and bias names of linear layer ``i``: ("2i.weight", "2i.bias") in the
-    ``nn.Sequential`` layout, ("li.weight", "li.bias") in the older cards (``layout`` None)."""
-    prefix = str(2 * i) if layout == SEQUENTIAL_LAYOUT else f"l{i}"
+    ``nn.Sequential`` layouts, ("li.weight", "li.bias") in the older cards (``layout`` None)."""
+    prefix = str(2 * i) if layout in (SEQUENTIAL_LAYOUT, NORMALIZED_LAYOUT) else f"l{i}"
     return f"{prefix}.weight", f"{prefix}.bias"
 
 
@@ -69,7 +87,7 @@ def card_path_of(path: str | Path) -> Path:
 def _layers_from(tensors: Mapping[str, np.ndarray], card: Mapping[str, Any],
                  where: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     layout = card.get("layout")
-    if layout not in (None, SEQUENTIAL_LAYOUT):
+    if layout not in (None, SEQUENTIAL_LAYOUT, NORMALIZED_LAYOUT):
         raise CheckpointError(f"{where}: unknown weight layout {layout!r}")
     try:
         sizes = [int(s) for s in card["sizes"]]
@@ -93,11 +111,27 @@ def _layers_from(tensors: Mapping[str, np.ndarray], card: Mapping[str, Any],
     return layers
 
 
+def _input_clip(card: Mapping[str, Any]) -> np.float32 | None:
+    """The clip of the Hardtanh after layer 0 in :data:`NORMALIZED_LAYOUT`, else None."""
+    if card.get("layout") != NORMALIZED_LAYOUT:
+        return None
+    spec = card.get("observation_normalization")
+    try:
+        clip = np.float32(spec["clip"])  # type: ignore[index]
+    except (KeyError, TypeError, ValueError):
+        raise CheckpointError(f"a {NORMALIZED_LAYOUT} card needs observation_normalization's "
+                              "'clip'") from None
+    if not clip > 0:
+        raise CheckpointError(f"observation_normalization's clip must be positive, got {clip}")
+    return clip
+
+
 def _normalization(card: Mapping[str, Any], obs_dim: int
                    ) -> tuple[np.ndarray, np.ndarray, np.float32] | None:
-    """The card's observation normalisation as float32 (mean, std, clip), or None."""
+    """The card's observation normalisation as float32 (mean, std, clip) when the weights do
+    not hold it (cards of the older layouts), or None."""
     spec = card.get("observation_normalization")
-    if spec is None:
+    if spec is None or card.get("layout") == NORMALIZED_LAYOUT:
         return None
     try:
         mean, std = (np.array(spec[k], dtype=np.float32) for k in ("mean", "std"))
@@ -136,8 +170,15 @@ class NumpyActor:
         self._last_row = self._last[2].reshape(1, self.act_dim)
         self._x = np.empty(self.obs_dim, dtype=np.float32)
         self.obs_norm = _normalization(card, self.obs_dim)
-        """(mean, std, clip) of a policy trained on normalised observations (the card's
-        ``observation_normalization``, PPO), applied before the first layer; else None."""
+        """(mean, std, clip) of a policy trained on normalised observations whose card keeps
+        them outside the weights (``observation_normalization`` of a card written before
+        :data:`NORMALIZED_LAYOUT`), applied before the first layer; else None."""
+        self.input_clip = _input_clip(card)
+        """The ``Hardtanh(-clip, clip)`` after layer 0 (:data:`NORMALIZED_LAYOUT`), else None:
+        a ReLU there, as after every hidden layer."""
+        if self.input_clip is not None and len(self.layers) < 2:
+            raise CheckpointError(f"a {NORMALIZED_LAYOUT} card needs the normalisation layer "
+                                  "and at least one actor layer")
 
     @classmethod
     def load(cls, path: str | Path) -> NumpyActor:
@@ -188,7 +229,9 @@ class NumpyActor:
         for i, (w, b) in enumerate(self.layers):
             y = y @ w.T
             y += b
-            if i < last:
+            if i == 0 and self.input_clip is not None:
+                np.clip(y, -self.input_clip, self.input_clip, out=y)
+            elif i < last:
                 np.maximum(y, 0.0, out=y)
             else:
                 np.tanh(y, out=y)
@@ -208,11 +251,14 @@ class NumpyActor:
         elif not x.flags.c_contiguous:
             np.copyto(self._x, x)
             x = self._x
-        dot, add = np.dot, np.add
-        for w, b, buf in self._hidden:
+        dot, add, input_clip = np.dot, np.add, self.input_clip
+        for i, (w, b, buf) in enumerate(self._hidden):
             dot(w, x, out=buf)
             add(buf, b, out=buf)
-            np.maximum(buf, 0.0, out=buf)
+            if i == 0 and input_clip is not None:
+                np.clip(buf, -input_clip, input_clip, out=buf)
+            else:
+                np.maximum(buf, 0.0, out=buf)
             x = buf
         w, b, buf = self._last
         dot(w, x, out=buf)

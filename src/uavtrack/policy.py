@@ -3,9 +3,12 @@
 ``load_policy`` reads a ``policy`` checkpoint of a run (all its agents) as a callable
 obs (K, E, obs_dim) -> actions (K, E, 2). ``export_actor`` writes one agent's actor as
 ``torch.nn.Sequential``-layout weights (safetensors) or as an ONNX model, plus a JSON card with
-the observation layout and scaling. :class:`~uavtrack.onboard.NumpyActor` (re-exported here)
-runs the safetensors form with NumPy alone: it lives in :mod:`uavtrack.onboard`, which imports
-no torch, so the onboard side needs neither torch nor this package's training code.
+the observation layout and scaling; a policy trained on normalised observations (PPO) is
+exported with its normalisation as the network's first modules (``Linear``, ``Hardtanh``:
+:data:`~uavtrack.onboard.NORMALIZED_LAYOUT`), so every form acts on the raw observation.
+:class:`~uavtrack.onboard.NumpyActor` (re-exported here) runs the safetensors form with NumPy
+alone: it lives in :mod:`uavtrack.onboard`, which imports no torch, so the onboard side needs
+neither torch nor this package's training code.
 """
 
 from __future__ import annotations
@@ -26,11 +29,13 @@ from uavtrack.errors import UsageError
 from uavtrack.io import atomic_write_bytes, atomic_write_json
 from uavtrack.onboard import (
     CARD_FORMAT,
+    NORMALIZED_LAYOUT,
     OBS_CLIP,
     SEQUENTIAL_LAYOUT,
     NumpyActor,
     frozen_normalizer,
     layer_names,
+    normalizer_layer,
 )
 from uavtrack.train import checkpoint as ckpt
 
@@ -43,7 +48,8 @@ if TYPE_CHECKING:
 
 __all__ = ["EXPORT_FORMATS", "ONNX_OPSET", "LoadedPolicy", "NumpyActor", "ObsNormalizer",
            "actor_layers", "actor_sequential", "curriculum_final_stage", "export_actor",
-           "load_policy", "policy_module", "policy_task", "policy_world", "resolve_policy_path"]
+           "export_layers", "load_policy", "policy_module", "policy_task", "policy_world",
+           "resolve_policy_path"]
 
 EXPORT_FORMATS = ("safetensors", "onnx")
 #: The ONNX opset of ``export_actor(..., format="onnx")``: fixed, so a file does not change with
@@ -262,9 +268,19 @@ def actor_layers(policy: LoadedPolicy, agent: int) -> list[tuple[np.ndarray, np.
             for i in range(len(policy.actor.sizes) - 1)]
 
 
+def export_layers(policy: LoadedPolicy, agent: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The linear layers of what agent ``agent`` computes from a raw observation:
+    :func:`actor_layers`, after the normalisation layer of
+    :func:`~uavtrack.onboard.normalizer_layer` for a policy with observation normalisation."""
+    layers = actor_layers(policy, agent)
+    if policy.obs_norm is None:
+        return layers
+    return [normalizer_layer(*(a[agent] for a in policy.obs_norm)), *layers]
+
+
 class ObsNormalizer(torch.nn.Module):
-    """``clip((obs - mean) / std, -10, 10)``: the observation normalisation of a PPO policy, in
-    front of its actor in the ONNX graph."""
+    """``clip((obs - mean) / std, -10, 10)``: the observation normalisation of a PPO policy as
+    one module (the exports hold it as ``Linear`` + ``Hardtanh``: :func:`actor_sequential`)."""
 
     mean: torch.Tensor
     std: torch.Tensor
@@ -279,25 +295,26 @@ class ObsNormalizer(torch.nn.Module):
 
 
 def policy_module(policy: LoadedPolicy, agent: int) -> torch.nn.Sequential:
-    """What agent ``agent`` computes from a raw observation: :func:`actor_sequential`, with an
-    :class:`ObsNormalizer` in front for a policy with observation normalisation."""
-    net = actor_sequential(policy, agent)
-    if policy.obs_norm is None:
-        return net
-    mean, std = (a[agent] for a in policy.obs_norm)
-    return torch.nn.Sequential(ObsNormalizer(mean, std), net).eval()
+    """What agent ``agent`` computes from a raw observation: :func:`actor_sequential` (which
+    holds the observation normalisation of a policy that has one)."""
+    return actor_sequential(policy, agent)
 
 
 def actor_sequential(policy: LoadedPolicy, agent: int) -> torch.nn.Sequential:
     """Agent ``agent``'s actor as ``nn.Sequential(Linear, ReLU, ..., Linear, Tanh)`` (eval mode,
-    no gradients): the module that the exported files describe."""
+    no gradients): the module that the exported files describe. A policy with observation
+    normalisation (PPO) gets it in front, as ``Linear(obs_dim, obs_dim)`` (weight
+    ``diag(1 / std)``, bias ``-mean / std``) and ``Hardtanh(-10, 10)``: the module acts on the
+    raw observation."""
     modules: list[torch.nn.Module] = []
-    for w, b in actor_layers(policy, agent):
+    for w, b in export_layers(policy, agent):
         linear = torch.nn.Linear(w.shape[1], w.shape[0])
         with torch.no_grad():
             linear.weight.copy_(torch.from_numpy(w))
             linear.bias.copy_(torch.from_numpy(b))
         modules += [linear, torch.nn.ReLU()]
+    if policy.obs_norm is not None:
+        modules[1] = torch.nn.Hardtanh(-OBS_CLIP, OBS_CLIP)
     modules[-1] = torch.nn.Tanh()
     net = torch.nn.Sequential(*modules).eval()
     net.requires_grad_(False)
@@ -306,6 +323,8 @@ def actor_sequential(policy: LoadedPolicy, agent: int) -> torch.nn.Sequential:
 
 def _card(policy: LoadedPolicy, agent: int) -> dict[str, Any]:
     sizes = list(policy.actor.sizes)
+    if policy.obs_norm is not None:  # the normalisation layer in front (NORMALIZED_LAYOUT)
+        sizes.insert(0, sizes[0])
     world = policy.meta.get("config", {}).get("world", {})
     return {
         "format": CARD_FORMAT,
@@ -325,7 +344,9 @@ def _card(policy: LoadedPolicy, agent: int) -> dict[str, Any]:
                    "seed": policy.meta.get("seeds", [None] * policy.num_agents)[agent]},
         **({} if policy.obs_norm is None else {"observation_normalization": {
             "mean": policy.obs_norm[0][agent].tolist(), "std": policy.obs_norm[1][agent].tolist(),
-            "clip": OBS_CLIP, "formula": "clip((obs - mean) / std, -clip, clip), float32"}}),
+            "clip": OBS_CLIP, "formula": "clip((obs - mean) / std, -clip, clip), float32",
+            "in_network": "layer 0 (Linear: weight diag(1 / std), bias -mean / std), then "
+                          "Hardtanh(-clip, clip)"}}),
     }
 
 
@@ -337,7 +358,9 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
 
     ``format="safetensors"`` writes ``<out>.safetensors``: the state dict of the
     ``nn.Sequential`` of :func:`actor_sequential` ("0.weight" (out, in), "0.bias", "2.weight",
-    ...), which :class:`NumpyActor` and ``nn.Sequential.load_state_dict`` read as they are.
+    ...), which :class:`NumpyActor` and ``nn.Sequential.load_state_dict`` read as they are
+    (layout :data:`~uavtrack.onboard.NORMALIZED_LAYOUT` for a policy with observation
+    normalisation, else :data:`~uavtrack.onboard.SEQUENTIAL_LAYOUT`).
     ``format="onnx"`` writes ``<out>.onnx`` (opset :data:`ONNX_OPSET`, input "obs" of shape
     (batch, obs_dim) with a dynamic batch, output "action" (batch, act_dim); the card is also in
     its metadata as "uavtrack_card"); it needs the ``onnx`` extra.
@@ -347,7 +370,7 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
     out = Path(out)
     _check_export_target(policy, out, format)
     out.parent.mkdir(parents=True, exist_ok=True)  # --out deployment/actor: the folder too
-    layers = actor_layers(policy, agent)
+    layers = export_layers(policy, agent)
     card = _card(policy, agent)
     if shield is not None:
         if shield.airframe.obs_dim != card["sizes"][0]:
@@ -369,7 +392,7 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
         weights_path = out.with_name(out.name + ".safetensors")
         atomic_write_bytes(weights_path, save(tensors))
         card["weights"] = weights_path.name
-        card["layout"] = SEQUENTIAL_LAYOUT
+        card["layout"] = SEQUENTIAL_LAYOUT if policy.obs_norm is None else NORMALIZED_LAYOUT
     return atomic_write_json(out.with_name(out.name + ".json"), card)
 
 
