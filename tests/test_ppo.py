@@ -482,5 +482,8 @@ def test_tensorboard_logs_the_episodes_losses_and_evaluations(tmp_path):
         assert logged["train/return"] == f32(csv_column(result.run_dir / "metrics.csv", agent,
                                                         "return"))
         assert {"loss/policy_loss", "loss/value_loss", "eval/return",
-                "final_eval/return"} <= set(logged)
+                "final_eval/return", "time/fps"} <= set(logged)
+        returns = [v for _, v in csv_column(result.run_dir / "metrics.csv", agent, "return")]
+        assert [v for _, v in logged["rollout/ep_rew_mean"]] == pytest.approx(
+            [np.mean(returns[:j + 1]) for j in range(len(returns))], rel=1e-6)
         assert all(v == pytest.approx(1.0, abs=0.05) for _, v in logged["train/noise_scale"])

@@ -141,7 +141,8 @@ def test_resumed_run_shows_each_episode_once(runs, monkeypatch, tmp_path):
     np.testing.assert_array_equal(resumed.returns, runs[0].returns)
     for name in run_names(["mn-ddpg", "mn-ddpg"], [0, 1]):
         again, first = scalars(tmp_path / "r", name), scalars(runs[0].run_dir, name)
-        for tag in ("train/return", "eval/return", "final_eval/return"):
+        for tag in ("train/return", "eval/return", "final_eval/return", "rollout/ep_rew_mean",
+                    "rollout/ep_len_mean"):  # the SB3 window refilled from metrics.csv
             assert again[tag] == first[tag], tag
 
 
@@ -150,6 +151,52 @@ def test_fresh_run_removes_an_earlier_runs_events(runs, tmp_path):
     train(d, WORLD, LEARNER, settings(seeds=(5,), episodes=1, tensorboard=True))
     train(d, WORLD, LEARNER, settings(seeds=(0, 1)))
     assert not (d / "tensorboard").exists()
+
+
+def test_sb3_names_fps_config_text_and_hparams(monkeypatch, tmp_path):
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    from uavtrack.train import tensorboard as tb
+
+    monkeypatch.setattr(tb, "SB3_WINDOW", 2)  # SB3's 100, shortened to be seen in 4 episodes
+    d = tmp_path / "r"
+    train(d, WORLD, LEARNER, settings(episodes=4, seeds=(3, 4), tensorboard=True))
+    config = json.loads((d / "config.json").read_text())
+    final = json.loads((d / "final_eval.json").read_text())["agents"]
+    for agent, name in enumerate(run_names(["mn-ddpg", "mn-ddpg"], [3, 4])):
+        tags = scalars(d, name)
+        for tag, column in (("rollout/ep_rew_mean", "return"), ("rollout/ep_len_mean", "length")):
+            rows = csv_column(d / "metrics.csv", agent, column)
+            assert len(rows) == 4
+            expected = [(step, float(np.mean([v for _, v in rows[max(0, j - 1):j + 1]])))
+                        for j, (step, _) in enumerate(rows)]
+            assert tags[tag] == f32(expected), tag
+        (step, fps), = tags["time/fps"]  # a run shorter than LOSS_INTERVAL: at its end only
+        header, rows = read_csv(d / "metrics.csv")
+        last = rows[-1]  # the loop ended with the last episode
+        assert step == int(last[header.index("env_step")])
+        assert fps == pytest.approx(step / float(last[header.index("wall_time")]), rel=0.05)
+
+        acc = event_accumulator.EventAccumulator(str(d / "tensorboard" / name))
+        acc.Reload()
+        (text,) = acc.Tensors("config/text_summary")
+        shown = text.tensor_proto.string_val[0].decode()
+        assert text.step == 0 and json.loads(shown) == config  # four-space indented JSON
+
+        content = acc.PluginTagToContent("hparams")
+        parsed = {tag: plugin_data_pb2.HParamsPluginData.FromString(c)
+                  for tag, c in content.items()}
+        experiment = parsed["_hparams_/experiment"].experiment
+        assert {m.name.tag for m in experiment.metric_infos} == {f"final_eval/{m}"
+                                                                   for m in METRICS}
+        hp = parsed["_hparams_/session_start_info"].session_start_info.hparams
+        assert hp["seed"].number_value == [3, 4][agent]
+        assert hp["learner/algo"].string_value == "mn-ddpg"
+        assert hp["learner/hidden"].string_value == "[64, 64]"
+        assert hp["train/episodes"].number_value == 4
+        assert hp["learner/gamma"].number_value == pytest.approx(LEARNER.gamma)
+        assert tags["final_eval/return"][-1][1] == pytest.approx(final[agent]["return"],
+                                                                 rel=1e-6)
 
 
 def test_noise_scale_is_the_gaussian_std_else_the_ou_sigma():

@@ -16,7 +16,19 @@ files). Tags:
     the mean over the gradient steps of the last :data:`LOSS_INTERVAL` environment steps (steps
     that computed no such loss are left out), and once more at the end of the run;
 ``eval/<metric>``, ``validation/<metric>``, ``validation/score``, ``final_eval/<metric>``
-    the rows of ``eval.csv`` and ``validation.csv`` (with keep_best's score) and the final test.
+    the rows of ``eval.csv`` and ``validation.csv`` (with keep_best's score) and the final test;
+``rollout/ep_rew_mean``, ``rollout/ep_len_mean``
+    Stable-Baselines3's names: the mean return and length of the agent's last
+    :data:`SB3_WINDOW` training episodes (as SB3's ``stats_window_size``), at every finished
+    episode;
+``time/fps``
+    environment steps of each agent per second of the run's wall time so far (its training
+    worlds' transitions, as SB3 counts them), every :data:`LOSS_INTERVAL` steps and at the end.
+
+Also the run's resolved config (``config.json``) as the text ``config`` at step 0, and at the end
+each agent's hyperparameters (its learner's fields, the ``train`` settings, its seed and label,
+the run's task) for TensorBoard's HPARAMS tab, with the ``final_eval/<metric>`` values as its
+metrics.
 
 Writing is the only effect: no random stream is touched, so a run logs the same numbers with or
 without it. The files are written by ``torch.utils.tensorboard`` and need the ``tensorboard``
@@ -25,8 +37,10 @@ package (``pip install tensorboard``, or the ``tensorboard`` extra of uavtrack).
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
+from collections import deque
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -40,7 +54,9 @@ from uavtrack.errors import ConfigError
 from uavtrack.rollout import METRICS
 
 LOSS_INTERVAL = 1000
-"""Environment steps between two points of the loss curves."""
+"""Environment steps between two points of the loss curves (and of ``time/fps``)."""
+SB3_WINDOW = 100
+"""Episodes in ``rollout/ep_rew_mean`` and ``rollout/ep_len_mean`` (SB3's default)."""
 DIRECTORY = "tensorboard"
 
 
@@ -96,6 +112,28 @@ def noise_scale(noise: Noise) -> np.ndarray:
     return np.where(std > 0, std, sigma)
 
 
+def agent_hparams(config: Mapping[str, Any], agent: int) -> dict[str, Any]:
+    """Agent ``agent``'s hyperparameters from a resolved config: ``learner/<field>``,
+    ``train/<field>`` (its own ``seed`` and ``label`` instead of the lists), the run's top-level
+    values (``task``); lists and None as text, as TensorBoard takes numbers, text and bools."""
+    def value(v: Any) -> Any:
+        return v if isinstance(v, bool | int | float | str) else json.dumps(v)
+
+    learners = config.get("learners") or [{}]
+    learner = learners[agent] if agent < len(learners) else learners[0]
+    train = dict(config.get("train") or {})
+    seeds, labels = train.pop("seeds", None), train.pop("labels", None)
+    out: dict[str, Any] = {k: value(v) for k, v in config.items()
+                           if isinstance(v, bool | int | float | str)}
+    out.update({f"learner/{k}": value(v) for k, v in learner.items()})
+    out.update({f"train/{k}": value(v) for k, v in train.items()})
+    if isinstance(seeds, list | tuple) and agent < len(seeds):
+        out["seed"] = value(seeds[agent])
+    if isinstance(labels, list | tuple) and agent < len(labels):
+        out["label"] = value(labels[agent])
+    return out
+
+
 class TensorBoardLog:
     """The event files of one run: one ``SummaryWriter`` per agent.
 
@@ -115,6 +153,8 @@ class TensorBoardLog:
             SummaryWriter(str(self.directory / name), purge_step=purge_step, flush_secs=10)
             for name in run_names(labels, seeds)]
         k = len(self.writers)
+        self._recent: list[deque[tuple[float, float]]] = [deque(maxlen=SB3_WINDOW)
+                                                          for _ in range(k)]
         self._loss_sum = {"critic": np.zeros(k), "actor": np.zeros(k)}
         self._loss_count = {"critic": np.zeros(k, dtype=np.int64),
                             "actor": np.zeros(k, dtype=np.int64)}
@@ -127,6 +167,43 @@ class TensorBoardLog:
             for name in METRICS:
                 w.add_scalar(f"train/{name}", float(metrics[name][i]), step)
             w.add_scalar("train/noise_scale", float(noise[i]), step)
+            recent = self.remember(int(i), float(metrics["return"][i]),
+                                   float(metrics["length"][i]))
+            w.add_scalar("rollout/ep_rew_mean", float(np.mean([r for r, _ in recent])), step)
+            w.add_scalar("rollout/ep_len_mean", float(np.mean([n for _, n in recent])), step)
+
+    def remember(self, agent: int, episode_return: float, length: float
+                 ) -> deque[tuple[float, float]]:
+        """Count one finished episode of ``agent`` in its SB3 window (a resumed run refills
+        the window from ``metrics.csv``); returns the window."""
+        self._recent[agent].append((episode_return, length))
+        return self._recent[agent]
+
+    def fps(self, step: int, fps: float) -> None:
+        """``time/fps`` of every agent at env step ``step``."""
+        for w in self.writers:
+            w.add_scalar("time/fps", fps, step)
+
+    def config_text(self, config: Mapping[str, Any]) -> None:
+        """The run's resolved config as the text ``config`` (a JSON block) at step 0."""
+        # four spaces: TensorBoard renders the text as Markdown, this keeps it a code block
+        text = "\n".join("    " + line for line in json.dumps(config, indent=2).splitlines())
+        for w in self.writers:
+            w.add_text("config", text, 0)
+
+    def hparams(self, step: int, config: Mapping[str, Any],
+                final: Mapping[str, np.ndarray]) -> None:
+        """Each agent's hyperparameters (:func:`agent_hparams`) with its final test means
+        ``final`` (K,) as the metrics ``final_eval/<name>`` (the scalars of that name)."""
+        from torch.utils.tensorboard.summary import hparams
+
+        for i, w in enumerate(self.writers):
+            metrics = {f"final_eval/{name}": float(v[i]) for name, v in final.items()}
+            # into the agent's own run (SummaryWriter.add_hparams would open another one),
+            # beside the final_eval scalars that hold the metrics' values
+            writer = w._get_file_writer()
+            for summary in hparams(agent_hparams(config, i), metrics):
+                writer.add_summary(summary, step)
 
     def losses(self, step: int, losses: Losses | SACLosses) -> None:
         """Add one gradient step's losses (NaN where none was computed); every

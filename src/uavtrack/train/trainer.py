@@ -65,6 +65,7 @@ from uavtrack.train.state import (
     save_policy,
 )
 from uavtrack.train.tensorboard import (
+    LOSS_INTERVAL,
     TensorBoardLog,
     noise_scale,
     remove_events,
@@ -218,6 +219,7 @@ class Trainer:
         remove_events(self.run_dir)
         if self.settings.tensorboard:
             self.tb = TensorBoardLog(self.run_dir, self.labels, self.settings.seeds)
+            self.tb.config_text(self.config)
         self.obs, _ = self.env.reset(seed=self._world_seeds())
         if self.shield is not None:
             self.shield.reset(n=self.env.num_envs)
@@ -236,6 +238,8 @@ class Trainer:
             while self.active.any():
                 before = self.step
                 self._advance(bar, t0)
+                if self.tb is not None and self.step // LOSS_INTERVAL > before // LOSS_INTERVAL:
+                    self.tb.fps(self.step, self._fps())
                 if self.step // s.eval_interval > before // s.eval_interval:
                     self._evaluate()
                 if self.step - last_ckpt >= s.checkpoint_interval:
@@ -251,12 +255,17 @@ class Trainer:
                 self.tb.flush()
         if self.tb is not None:
             self.tb.flush_losses(self.step)  # the last, shorter loss window
+            self.tb.fps(self.step, self._fps())
         if s.keep_best and self._evaluated_at != self.step:
             self._validate()  # the last weights are a candidate too
         self.metrics.flush()
         self.evals.flush()
         self.save_checkpoint()
         return self.finish()
+
+    def _fps(self) -> float:
+        """Environment steps of each agent per second of the run's wall time so far."""
+        return self.step / self.wall if self.wall > 0 else 0.0
 
     def _advance(self, bar: Any, t0: float) -> None:
         """One step of the loop: an environment step and a gradient step for every active
@@ -295,6 +304,7 @@ class Trainer:
         atomic_write_json(self.run_dir / "final_eval.json", record)
         if self.tb is not None:
             self.tb.evaluation("final_eval", self.step, final.agent_means())
+            self.tb.hparams(self.step, self.config, final.agent_means())
             self.tb.close()
         return TrainResult(self.run_dir, self.returns.copy(), final, self.learner)
 
@@ -519,6 +529,10 @@ class Trainer:
         if self.settings.tensorboard:  # what was logged after the checkpoint is hidden
             self.tb = TensorBoardLog(self.run_dir, self.labels, self.settings.seeds,
                                      purge_step=self.step + 1)
+            length = EPISODE_COLUMNS.index("length")
+            for row in self.metrics.rows:  # the SB3 windows as they were at the checkpoint
+                self.tb.remember(int(row[col["agent"]]), float(row[col["return"]]),
+                                 float(row[length]))
 
 
 def _safety(config: dict[str, Any]) -> SafetyConfig | None:
