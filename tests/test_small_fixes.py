@@ -247,6 +247,22 @@ def test_build_requirements_match_the_license_field():
     assert "MIT License" in (ROOT / "LICENSE").read_text()
 
 
+def test_the_all_extra_is_every_extra_that_installs_beside_the_others():
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    extras = project["optional-dependencies"]
+    features = {name: set(reqs) for name, reqs in extras.items()
+                if name not in ("all", "dev", "flight")}
+    assert set(features) == {"anim", "onnx", "sb3", "tensorboard", "sweep"}
+    assert sorted(extras["all"]) == sorted(set().union(*features.values()))
+    # flight pins numpy < 2 (PyFlyt 0.29): left out, as it cannot share the main venv
+    assert not set(extras["flight"]) & set(extras["all"])
+    assert not any(c.startswith("License ::") for c in project["classifiers"])  # PEP 639
+    python = [c.rsplit(" ", 1)[-1] for c in project["classifiers"]
+              if c.startswith("Programming Language :: Python :: 3.")]
+    assert python and all(tuple(map(int, v.split("."))) >= (3, 11) for v in python)
+    assert project["requires-python"] == ">=3.11" and project["keywords"]
+
+
 # ------------------------------------------------------------------------------- pictures
 def test_every_mark_of_the_world_picture_has_a_legend_entry():
     from uavtrack.env.render import draw_world, new_figure
