@@ -340,6 +340,7 @@ def test_exports_act_on_the_raw_observation_alike(which, policy, ppo_policy, tmp
         assert torch.equal(a, b)
     obs = _raw_observations()
     expected = loaded(np.stack([obs] * loaded.num_agents))[1]
+    np.testing.assert_array_equal(loaded.predict(obs, agent=1)[0], expected)  # its own path
     with torch.no_grad():
         sequential = net(torch.from_numpy(obs)).numpy()
     (onnx_action,) = _session(tmp_path / "b.onnx").run(["action"], {"obs": obs})
