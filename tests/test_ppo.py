@@ -335,9 +335,9 @@ def test_exports_apply_the_normaliser(last_run, tmp_path):
     actor = NumpyActor.load(tmp_path / "a")
     np.testing.assert_allclose(actor(obs[1]), expected, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(actor(obs[1][0]), expected[0], rtol=1e-5, atol=1e-6)
-    # without the normaliser the actions differ (the output layer starts at gain 0.01, so the
-    # actions of this short run are small): it is really applied
-    raw = NumpyActor(actor.layers, {})(obs[1])
+    # without the normaliser (the weights' first layer and clip) the actions differ (the output
+    # layer starts at gain 0.01, so the actions of this short run are small): it is really applied
+    raw = NumpyActor(actor.layers[1:], {})(obs[1])
     assert not np.allclose(raw, expected, rtol=1e-2, atol=1e-7)
     ort = pytest.importorskip("onnxruntime")
     pytest.importorskip("onnx")
@@ -482,5 +482,8 @@ def test_tensorboard_logs_the_episodes_losses_and_evaluations(tmp_path):
         assert logged["train/return"] == f32(csv_column(result.run_dir / "metrics.csv", agent,
                                                         "return"))
         assert {"loss/policy_loss", "loss/value_loss", "eval/return",
-                "final_eval/return"} <= set(logged)
+                "final_eval/return", "time/fps"} <= set(logged)
+        returns = [v for _, v in csv_column(result.run_dir / "metrics.csv", agent, "return")]
+        assert [v for _, v in logged["rollout/ep_rew_mean"]] == pytest.approx(
+            [np.mean(returns[:j + 1]) for j in range(len(returns))], rel=1e-6)
         assert all(v == pytest.approx(1.0, abs=0.05) for _, v in logged["train/noise_scale"])

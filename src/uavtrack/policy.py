@@ -3,9 +3,12 @@
 ``load_policy`` reads a ``policy`` checkpoint of a run (all its agents) as a callable
 obs (K, E, obs_dim) -> actions (K, E, 2). ``export_actor`` writes one agent's actor as
 ``torch.nn.Sequential``-layout weights (safetensors) or as an ONNX model, plus a JSON card with
-the observation layout and scaling. :class:`~uavtrack.onboard.NumpyActor` (re-exported here)
-runs the safetensors form with NumPy alone: it lives in :mod:`uavtrack.onboard`, which imports
-no torch, so the onboard side needs neither torch nor this package's training code.
+the observation layout and scaling; a policy trained on normalised observations (PPO) is
+exported with its normalisation as the network's first modules (``Linear``, ``Hardtanh``:
+:data:`~uavtrack.onboard.NORMALIZED_LAYOUT`), so every form acts on the raw observation.
+:class:`~uavtrack.onboard.NumpyActor` (re-exported here) runs the safetensors form with NumPy
+alone: it lives in :mod:`uavtrack.onboard`, which imports no torch, so the onboard side needs
+neither torch nor this package's training code.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import inspect
 import json
 import tempfile
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,20 +29,27 @@ from uavtrack.errors import UsageError
 from uavtrack.io import atomic_write_bytes, atomic_write_json
 from uavtrack.onboard import (
     CARD_FORMAT,
+    NORMALIZED_LAYOUT,
     OBS_CLIP,
     SEQUENTIAL_LAYOUT,
     NumpyActor,
     frozen_normalizer,
     layer_names,
+    normalizer_layer,
 )
 from uavtrack.train import checkpoint as ckpt
 
 if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from uavtrack.config import WorldConfig
+    from uavtrack.env.vector_env import UAVTrackingVectorEnv
     from uavtrack.safety import SafetyFilter
 
 __all__ = ["EXPORT_FORMATS", "ONNX_OPSET", "LoadedPolicy", "NumpyActor", "ObsNormalizer",
            "actor_layers", "actor_sequential", "curriculum_final_stage", "export_actor",
-           "load_policy", "policy_module", "resolve_policy_path"]
+           "export_layers", "load_policy", "policy_module", "policy_task", "policy_world",
+           "resolve_policy_path"]
 
 EXPORT_FORMATS = ("safetensors", "onnx")
 #: The ONNX opset of ``export_actor(..., format="onnx")``: fixed, so a file does not change with
@@ -97,6 +107,8 @@ class LoadedPolicy:
     obs_norm: tuple[np.ndarray, np.ndarray] | None = None
     """(mean, std) float32 (K, obs_dim) of a policy trained on normalised observations (PPO):
     it acts on ``clip((obs - mean) / std, -10, 10)``; None: on the observations as they are."""
+    _agents: dict[int, EnsembleMLP] = field(default_factory=dict, init=False, repr=False,
+                                            compare=False)
 
     @property
     def num_agents(self) -> int:
@@ -112,6 +124,74 @@ class LoadedPolicy:
             x = torch.clamp((x - mean) / std, -OBS_CLIP, OBS_CLIP)
         return self.actor(x).numpy().reshape(*obs.shape[:-1], -1)
 
+    @torch.no_grad()
+    def predict(self, obs: Any, deterministic: bool = True, agent: int = 0
+                ) -> tuple[np.ndarray, None]:
+        """SB3-style: ``(action, None)`` of agent ``agent`` (the actor of the run's
+        ``agent``-th seed) for one observation (obs_dim,) -> (act_dim,) or a batch
+        (n, obs_dim) -> (n, act_dim), float32; None stands for SB3's recurrent state.
+
+        The actors are deterministic, so ``deterministic=False`` (SB3's sampling) raises
+        ValueError rather than quietly giving the same action. Agent k's action is bit for bit
+        the one that ``self(obs)`` (and ``uavtrack evaluate``) computes for it.
+        """
+        if deterministic is not True:
+            raise UsageError(f"deterministic must be True, got {deterministic!r}: a loaded "
+                             "policy holds only its deterministic actors")
+        net = self._agent_actor(agent)
+        x = np.asarray(obs, dtype=np.float32)
+        d = net.sizes[0]
+        if x.ndim not in (1, 2) or x.shape[-1] != d:
+            raise UsageError(f"obs must have shape ({d},) or (n, {d}), got shape {x.shape}")
+        batch = torch.from_numpy(np.ascontiguousarray(x.reshape(1, -1, d)))
+        if self.obs_norm is not None:
+            mean, std = (torch.from_numpy(a[agent:agent + 1])[:, None] for a in self.obs_norm)
+            batch = torch.clamp((batch - mean) / std, -OBS_CLIP, OBS_CLIP)
+        action = net(batch).numpy()[0]
+        return (action[0] if x.ndim == 1 else action), None
+
+    def _agent_actor(self, agent: Any) -> EnsembleMLP:
+        """Agent ``agent``'s actor on its own (made once): the same arithmetic as in the
+        ensemble (agents/networks.py, ``_baddbmm``), without running the other agents."""
+        k = self.num_agents
+        if isinstance(agent, bool) or not isinstance(agent, int | np.integer) \
+                or not 0 <= agent < k:
+            raise UsageError(f"agent must be an integer in 0..{k - 1}, got {agent!r}")
+        agent = int(agent)
+        if agent not in self._agents:
+            self._agents[agent] = self.actor.agent(agent)
+        return self._agents[agent]
+
+    def make_env(self, task: str | None = None, num_envs: int | None = None, *,
+                 render_mode: str | None = None, **overrides: Any
+                 ) -> gym.Env[np.ndarray, np.ndarray] | UAVTrackingVectorEnv:
+        """The Gymnasium env this policy was trained and is tested for: the world of
+        :func:`policy_world` (its task unless ``task``; its observation mode and the
+        ``[world]`` fields of :func:`tested_world_fields`; ``overrides``, WorldConfig fields,
+        on top), through ``gymnasium.make`` (TimeLimit at ``max_steps``), or with
+        ``num_envs`` the :class:`~uavtrack.env.UAVTrackingVectorEnv` of that many worlds.
+        A shipped condition set goes in as ``**uavtrack.config.conditions("field")``.
+
+        Seeding convention of ``uavtrack evaluate`` (``--episodes E --first-seed S``, S =
+        :data:`uavtrack.evaluation.TEST_SEED_OFFSET` by default): test episode i is the first
+        episode after ``env.reset(seed=S + i)``; a vector env of E worlds reset with
+        ``seed=S`` flies them all at once (world i gets seed S + i). Acting with
+        ``predict(obs, agent=k)`` until each episode ends gives exactly agent k's
+        ``evaluate`` metrics.
+        """
+        import gymnasium as gym
+
+        from uavtrack.env import ENV_IDS
+
+        task = policy_task(self, task)
+        cfg = policy_world(self, task, overrides)
+        if num_envs is None:
+            return gym.make(ENV_IDS[task], config=cfg, render_mode=render_mode,
+                            max_episode_steps=cfg.max_steps)
+        from uavtrack.env.vector_env import UAVTrackingVectorEnv
+
+        return UAVTrackingVectorEnv(num_envs, config=cfg, render_mode=render_mode)
+
 
 TRAINING_ONLY_WORLD_FIELDS = ("target_motion", "num_obstacles", "randomize", "collision_margin")
 """World fields a policy's tests do not take from its training world: the task's own target and
@@ -124,6 +204,34 @@ def tested_world_fields(policy: LoadedPolicy) -> dict[str, Any]:
     world = config.get("world") if isinstance(config, dict) else None
     return {k: v for k, v in (world if isinstance(world, dict) else {}).items()
             if k not in TRAINING_ONLY_WORLD_FIELDS}
+
+
+def policy_task(policy: LoadedPolicy, task: str | None = None) -> str:
+    """``task``, else the task of the run (or curriculum stage) that trained ``policy``."""
+    config = policy.meta.get("config")
+    run_cfg = config if isinstance(config, dict) else {}
+    stage = run_cfg.get("stage")
+    task = task or run_cfg.get("task") or (stage.get("task") if isinstance(stage, dict) else None)
+    if task is None:
+        raise UsageError(f"{policy.path}: cannot tell its task; pass --task")
+    return str(task)
+
+
+def policy_world(policy: LoadedPolicy, task: str | None = None,
+                 overrides: dict[str, Any] | None = None, where: str | None = None
+                 ) -> WorldConfig:
+    """The world ``uavtrack evaluate`` flies ``policy`` in: its training world as its tests fly
+    it (:func:`tested_world_fields`) in ``task`` (default: its own), ``overrides`` on top;
+    ``where`` names them in a ConfigError. UsageError when its observation does not fit."""
+    from uavtrack.options import checked_world
+
+    task = policy_task(policy, task)
+    cfg = checked_world(task, {**tested_world_fields(policy), **(overrides or {})},
+                        where or f"world of {policy.path}")
+    if cfg.obs_dim != policy.meta["obs_dim"]:
+        raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
+                         f"'{task}' with this config has {cfg.obs_dim}")
+    return cfg
 
 
 def load_policy(path: str | Path, expect: dict[str, Any] | None = None) -> LoadedPolicy:
@@ -160,9 +268,19 @@ def actor_layers(policy: LoadedPolicy, agent: int) -> list[tuple[np.ndarray, np.
             for i in range(len(policy.actor.sizes) - 1)]
 
 
+def export_layers(policy: LoadedPolicy, agent: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The linear layers of what agent ``agent`` computes from a raw observation:
+    :func:`actor_layers`, after the normalisation layer of
+    :func:`~uavtrack.onboard.normalizer_layer` for a policy with observation normalisation."""
+    layers = actor_layers(policy, agent)
+    if policy.obs_norm is None:
+        return layers
+    return [normalizer_layer(*(a[agent] for a in policy.obs_norm)), *layers]
+
+
 class ObsNormalizer(torch.nn.Module):
-    """``clip((obs - mean) / std, -10, 10)``: the observation normalisation of a PPO policy, in
-    front of its actor in the ONNX graph."""
+    """``clip((obs - mean) / std, -10, 10)``: the observation normalisation of a PPO policy as
+    one module (the exports hold it as ``Linear`` + ``Hardtanh``: :func:`actor_sequential`)."""
 
     mean: torch.Tensor
     std: torch.Tensor
@@ -177,25 +295,26 @@ class ObsNormalizer(torch.nn.Module):
 
 
 def policy_module(policy: LoadedPolicy, agent: int) -> torch.nn.Sequential:
-    """What agent ``agent`` computes from a raw observation: :func:`actor_sequential`, with an
-    :class:`ObsNormalizer` in front for a policy with observation normalisation."""
-    net = actor_sequential(policy, agent)
-    if policy.obs_norm is None:
-        return net
-    mean, std = (a[agent] for a in policy.obs_norm)
-    return torch.nn.Sequential(ObsNormalizer(mean, std), net).eval()
+    """What agent ``agent`` computes from a raw observation: :func:`actor_sequential` (which
+    holds the observation normalisation of a policy that has one)."""
+    return actor_sequential(policy, agent)
 
 
 def actor_sequential(policy: LoadedPolicy, agent: int) -> torch.nn.Sequential:
     """Agent ``agent``'s actor as ``nn.Sequential(Linear, ReLU, ..., Linear, Tanh)`` (eval mode,
-    no gradients): the module that the exported files describe."""
+    no gradients): the module that the exported files describe. A policy with observation
+    normalisation (PPO) gets it in front, as ``Linear(obs_dim, obs_dim)`` (weight
+    ``diag(1 / std)``, bias ``-mean / std``) and ``Hardtanh(-10, 10)``: the module acts on the
+    raw observation."""
     modules: list[torch.nn.Module] = []
-    for w, b in actor_layers(policy, agent):
+    for w, b in export_layers(policy, agent):
         linear = torch.nn.Linear(w.shape[1], w.shape[0])
         with torch.no_grad():
             linear.weight.copy_(torch.from_numpy(w))
             linear.bias.copy_(torch.from_numpy(b))
         modules += [linear, torch.nn.ReLU()]
+    if policy.obs_norm is not None:
+        modules[1] = torch.nn.Hardtanh(-OBS_CLIP, OBS_CLIP)
     modules[-1] = torch.nn.Tanh()
     net = torch.nn.Sequential(*modules).eval()
     net.requires_grad_(False)
@@ -204,6 +323,8 @@ def actor_sequential(policy: LoadedPolicy, agent: int) -> torch.nn.Sequential:
 
 def _card(policy: LoadedPolicy, agent: int) -> dict[str, Any]:
     sizes = list(policy.actor.sizes)
+    if policy.obs_norm is not None:  # the normalisation layer in front (NORMALIZED_LAYOUT)
+        sizes.insert(0, sizes[0])
     world = policy.meta.get("config", {}).get("world", {})
     return {
         "format": CARD_FORMAT,
@@ -223,7 +344,9 @@ def _card(policy: LoadedPolicy, agent: int) -> dict[str, Any]:
                    "seed": policy.meta.get("seeds", [None] * policy.num_agents)[agent]},
         **({} if policy.obs_norm is None else {"observation_normalization": {
             "mean": policy.obs_norm[0][agent].tolist(), "std": policy.obs_norm[1][agent].tolist(),
-            "clip": OBS_CLIP, "formula": "clip((obs - mean) / std, -clip, clip), float32"}}),
+            "clip": OBS_CLIP, "formula": "clip((obs - mean) / std, -clip, clip), float32",
+            "in_network": "layer 0 (Linear: weight diag(1 / std), bias -mean / std), then "
+                          "Hardtanh(-clip, clip)"}}),
     }
 
 
@@ -235,7 +358,9 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
 
     ``format="safetensors"`` writes ``<out>.safetensors``: the state dict of the
     ``nn.Sequential`` of :func:`actor_sequential` ("0.weight" (out, in), "0.bias", "2.weight",
-    ...), which :class:`NumpyActor` and ``nn.Sequential.load_state_dict`` read as they are.
+    ...), which :class:`NumpyActor` and ``nn.Sequential.load_state_dict`` read as they are
+    (layout :data:`~uavtrack.onboard.NORMALIZED_LAYOUT` for a policy with observation
+    normalisation, else :data:`~uavtrack.onboard.SEQUENTIAL_LAYOUT`).
     ``format="onnx"`` writes ``<out>.onnx`` (opset :data:`ONNX_OPSET`, input "obs" of shape
     (batch, obs_dim) with a dynamic batch, output "action" (batch, act_dim); the card is also in
     its metadata as "uavtrack_card"); it needs the ``onnx`` extra.
@@ -245,7 +370,7 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
     out = Path(out)
     _check_export_target(policy, out, format)
     out.parent.mkdir(parents=True, exist_ok=True)  # --out deployment/actor: the folder too
-    layers = actor_layers(policy, agent)
+    layers = export_layers(policy, agent)
     card = _card(policy, agent)
     if shield is not None:
         if shield.airframe.obs_dim != card["sizes"][0]:
@@ -267,7 +392,7 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
         weights_path = out.with_name(out.name + ".safetensors")
         atomic_write_bytes(weights_path, save(tensors))
         card["weights"] = weights_path.name
-        card["layout"] = SEQUENTIAL_LAYOUT
+        card["layout"] = SEQUENTIAL_LAYOUT if policy.obs_norm is None else NORMALIZED_LAYOUT
     return atomic_write_json(out.with_name(out.name + ".json"), card)
 
 
