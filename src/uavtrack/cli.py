@@ -41,7 +41,7 @@ if TYPE_CHECKING:
 __all__ = ["UsageError", "build_parser", "main", "make_config"]
 
 ALGO_CHOICES = ("ddpg", "mn-ddpg", "td3", "ppo", "sac")
-_CONFIG_TABLES = {"world", "learner", "train", "safety"}
+_CONFIG_TABLES = {"world", "learner", "train", "safety", "fallback"}
 _RUN_CONFIG_KEYS = ("world", "learners", "train")
 
 
@@ -151,6 +151,13 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+FALLBACK_HELP = ("hand the command to pursuit guidance while the target estimate is faster "
+                 "than any the policy was trained on and no beam sees an obstacle "
+                 "(uavtrack.fallback, docs/model.md §11; parameters: the [fallback] table of "
+                 "--config, whose enabled = true also switches it on); adds fallback_share to "
+                 "the metrics")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -268,6 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "backup-maneuver shield on the beams; its parameters: the [safety] "
                         "table of --config, whose enabled = true also switches it on); adds "
                         "shield_interventions and shield_change to the metrics")
+    p.add_argument("--fallback", action="store_true", help=FALLBACK_HELP)
     p.add_argument("--grid", action="store_true",
                    help="fly E5's robustness grid instead of one world: wind, gusts, GNSS, "
                         "sensor noise, missed detections, beams, actuator lag, clutter, agile "
@@ -412,6 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shield", action="store_true",
                    help="fly through the safety filter (parameters: the [safety] table of "
                         "--config) and mark where it changed the command")
+    p.add_argument("--fallback", action="store_true", help=FALLBACK_HELP)
     p.add_argument("--every", type=_positive_int, default=2,
                    help="a frame every EVERY steps, and the last step (default: %(default)s)")
     p.add_argument("--fps", type=_positive_int, default=15,
@@ -441,6 +450,7 @@ def _check_keys(data: dict[str, dict[str, Any]], path: Path) -> None:
     """Unknown keys of a --config [learner] or [train] table are errors in every command
     ([world] keys are checked by world_config)."""
     from uavtrack.agents.config import LearnerConfig
+    from uavtrack.fallback import fallback_config
     from uavtrack.safety import safety_config
     from uavtrack.train.settings import TrainSettings
 
@@ -451,6 +461,8 @@ def _check_keys(data: dict[str, dict[str, Any]], path: Path) -> None:
                               f"{cls.__name__}")
     if "safety" in data:
         safety_config(data["safety"], f"{path}: [safety]")
+    if "fallback" in data:
+        fallback_config(data["fallback"], f"{path}: [fallback]")
 
 
 def _source(path: Path | None) -> str:
@@ -585,6 +597,9 @@ def _train_safety(args: argparse.Namespace, overrides: dict[str, dict[str, Any]]
                   where: str) -> dict[str, Any] | None:
     """The safety filter a new run trains through (``--shield`` or ``[safety] enabled``), as
     its config.json records it, or None."""
+    if overrides.get("fallback"):  # said, not silently ignored
+        raise UsageError(f"{where}: [fallback] hands a trained policy over to guidance in "
+                         "evaluate and animate; train does not use it")
     from uavtrack.safety import safety_config
 
     safety = safety_config(overrides.get("safety", {}), f"[safety] of {where}")
@@ -735,6 +750,23 @@ def _shield(args: argparse.Namespace, cfg: WorldConfig, policy: Any = None
     return SafetyFilter.for_world(cfg, safety)
 
 
+def _fallback(args: argparse.Namespace, cfg: WorldConfig, policy: Policy) -> Policy:
+    """``policy`` behind the guidance fallback when ``--fallback`` or ``[fallback] enabled``
+    asks for it (parameters: the [fallback] table of --config), else ``policy`` itself."""
+    from uavtrack.fallback import GuidanceFallback, fallback_config
+
+    config = fallback_config(_read_overrides(args.config).get("fallback", {}),
+                             f"[fallback] of {_source(args.config)}")
+    if not (getattr(args, "fallback", False) or config.enabled):
+        return policy
+    meta = getattr(policy, "meta", None)
+    if meta is None:
+        raise UsageError("--fallback hands a learned policy over to pursuit guidance; "
+                         "pursuit guidance itself has nothing to hand over")
+    return GuidanceFallback.for_policy(policy, cfg, meta, config,
+                                       str(getattr(policy, "path", "the policy")))
+
+
 def _evaluation_subject(args: argparse.Namespace
                         ) -> tuple[Policy, WorldConfig, int, str, list[str]]:
     """What ``uavtrack evaluate`` flies: (policy, world, agents, source name, agent labels)."""
@@ -743,10 +775,11 @@ def _evaluation_subject(args: argparse.Namespace
 
     tables = _read_overrides(args.config)
     overrides = tables.get("world", {})
-    unused = sorted(t for t in tables if t not in ("world", "safety") and tables[t])
+    unused = sorted(t for t in tables if t not in ("world", "safety", "fallback") and tables[t])
     if unused:  # said, not silently ignored
-        print(f"note: evaluate uses only the [world] and [safety] tables of {args.config}; its "
-              f"{', '.join(f'[{t}]' for t in unused)} table is not used", file=sys.stderr)
+        print(f"note: evaluate uses only the [world], [safety] and [fallback] tables of "
+              f"{args.config}; its {', '.join(f'[{t}]' for t in unused)} table is not used",
+              file=sys.stderr)
     if str(args.checkpoint) == "pursuit" and not Path("pursuit").exists():
         cfg = checked_world(args.task or "obstacles", overrides, _source(args.config))
         return PursuitGuidance(cfg), cfg, 1, "pursuit guidance", ["pursuit"]
@@ -768,14 +801,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     if args.grid and args.flight3d:
         raise UsageError("--grid flies the 2D world's conditions; leave out --flight3d")
-    policy, cfg, k, source, algos = _evaluation_subject(args)
-    shield = _shield(args, cfg, policy)
+    learned, cfg, k, source, algos = _evaluation_subject(args)
+    shield = _shield(args, cfg, learned)
+    policy = _fallback(args, cfg, learned)
     stage = curriculum_final_stage(args.checkpoint)  # None unless a curriculum directory
     check_evaluation(cfg, k, args.episodes, "--episodes")  # sizes that cannot fit in memory
     seeds = test_seeds(args.episodes, args.first_seed)
     groups = {a: np.array([i for i, b in enumerate(algos) if b == a]) for a in dict.fromkeys(algos)}
     if args.grid:
-        return _evaluate_grid(args, policy, cfg, k, source, groups, seeds,
+        return _evaluate_grid(args, learned, cfg, k, source, groups, seeds,
                               None if shield is None else shield.config)
     if args.flight3d:  # the same test seeds, flown by the fixed-wing through its autopilot
         from uavtrack.env.flight3d import evaluate_flight
@@ -784,7 +818,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     else:
         result = evaluate(policy, cfg, k, seeds, shield=shield)
     per_agent = result.agent_means()
-    shown = (*METRICS, "shield_interventions", "shield_change") if shield else METRICS
+    shown = ((*METRICS, "shield_interventions", "shield_change") if shield else METRICS) + (
+        ("fallback_share",) if policy is not learned else ())
     summaries = {a: metrics_table({m: v[idx] for m, v in per_agent.items()}, shown)
                  for a, idx in groups.items()}
     if args.json:
@@ -795,7 +830,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                           "summary": summaries[algos[0]] if len(groups) == 1 else summaries,
                           **({"curriculum_stage": stage.name} if stage else {}),
                           **({"world": "flight3d"} if args.flight3d else {}),
-                          **({"safety": dataclasses.asdict(shield.config)} if shield else {})},
+                          **({"safety": dataclasses.asdict(shield.config)} if shield else {}),
+                          **_fallback_record(policy)},
                          indent=2))
     else:
         if stage is not None:
@@ -810,17 +846,37 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fallback_record(policy: Policy) -> dict[str, Any]:
+    """The fallback's parameters for a JSON result (none without a fallback)."""
+    from uavtrack.fallback import GuidanceFallback
+
+    if not isinstance(policy, GuidanceFallback):
+        return {}
+    return {"fallback": {"handover_speed": policy.handover_speed,
+                         "clear_fraction": policy.clear_fraction}}
+
+
 def _evaluate_grid(args: argparse.Namespace, policy: Policy, cfg: WorldConfig, k: int,
                    source: str, groups: dict[str, np.ndarray], seeds: list[int],
                    shield: SafetyConfig | None) -> int:
     """``evaluate --grid``: one row per E5 condition (on top of ``cfg``) and learner."""
     from uavtrack.agents.guidance import PursuitGuidance
-    from uavtrack.robustness import METRICS, SHIELD_METRICS, condition_grid, fly_grid, grid_row
+    from uavtrack.robustness import (
+        FALLBACK_METRICS,
+        METRICS,
+        SHIELD_METRICS,
+        condition_grid,
+        fly_grid,
+        grid_row,
+    )
 
     grid = condition_grid()
     rows: dict[str, dict[str, Any]] = {a: {} for a in groups}
     # Pursuit guidance is built for each condition's world; a learned policy is what it is.
-    make = PursuitGuidance if isinstance(policy, PursuitGuidance) else lambda _cfg: policy
+    make: Callable[[WorldConfig], Policy] = (
+        PursuitGuidance if isinstance(policy, PursuitGuidance)
+        else lambda condition: _fallback(args, condition, policy))
+    fallback = _fallback(args, cfg, policy) is not policy
     for name, metrics in fly_grid(make, cfg.to_dict(), k, seeds, grid, shield):
         for algo, idx in groups.items():
             rows[algo][name] = grid_row(metrics, idx)
@@ -829,10 +885,12 @@ def _evaluate_grid(args: argparse.Namespace, policy: Policy, cfg: WorldConfig, k
                           "test_seeds": {"first": seeds[0], "count": len(seeds)},
                           "conditions": grid, "grid": rows if len(groups) > 1
                           else rows[next(iter(groups))],
-                          **({"safety": dataclasses.asdict(shield)} if shield else {})},
+                          **({"safety": dataclasses.asdict(shield)} if shield else {}),
+                          **_fallback_record(make(cfg))},
                          indent=2))
         return 0
-    shown = (*METRICS, *SHIELD_METRICS) if shield else METRICS
+    shown = ((*METRICS, *SHIELD_METRICS) if shield else METRICS) + (
+        FALLBACK_METRICS if fallback else ())
     print(f"{source}: {k} agent(s) x {len(seeds)} test episodes per condition (seeds "
           f"{seeds[0]}..{seeds[-1]}); mean [95% bootstrap CI] across agents (one agent: "
           "across episodes)")
@@ -1036,9 +1094,10 @@ def cmd_animate(args: argparse.Namespace) -> int:
     if not 0 <= args.agent < k:
         raise UsageError(f"--agent must be in 0..{k - 1} ({source} holds {k} agents), "
                          f"got {args.agent}")
-    path = animate_episode(policy, cfg, args.seed, args.out, agent=args.agent,
-                           every=args.every, fps=args.fps, num_agents=k, label=algos[args.agent],
-                           shield=_shield(args, cfg, policy))
+    shield = _shield(args, cfg, policy)
+    path = animate_episode(_fallback(args, cfg, policy), cfg, args.seed, args.out,
+                           agent=args.agent, every=args.every, fps=args.fps, num_agents=k,
+                           label=algos[args.agent], shield=shield)
     print(f"wrote {path}: agent {args.agent} of {source}, episode seed {args.seed}, a frame "
           f"every {args.every} steps at {args.fps} fps")
     return 0

@@ -73,7 +73,11 @@ def evaluate(
     ``make_world(cfg, n)`` builds the n worlds (default :class:`TrackingWorld`; the 3D ones:
     env/flight3d.py). With ``shield``, every command goes through that safety filter first
     and the metrics add ``shield_interventions`` (share of an episode's steps where it changed
-    the command) and ``shield_change`` (the mean change per step, action units)."""
+    the command) and ``shield_change`` (the mean change per step, action units). A policy
+    that hands over to guidance (:class:`~uavtrack.fallback.GuidanceFallback`: after each
+    call, ``fallback_active`` says where guidance flew) adds ``fallback_share``, the share of
+    an episode's steps that guidance flew."""
+
     k, e = num_agents, len(seeds)
     n = k * e
     world = (make_world or TrackingWorld)(cfg, n)
@@ -87,8 +91,12 @@ def evaluate(
     if shield is not None:
         shield.reset(n=n)
         acted, changed = np.zeros(n), np.zeros(n)
+    monitored = hasattr(policy, "fallback_active")
+    handed = np.zeros(n)
     for _ in range(cfg.max_steps):
         action = np.asarray(policy(obs.reshape(k, e, -1)), dtype=np.float64).reshape(n, 2)
+        if monitored:
+            handed += alive & policy.fallback_active.reshape(n)  # type: ignore[attr-defined]
         if shield is not None:
             action = shield(obs, action)
             acted += alive & shield.active
@@ -107,6 +115,8 @@ def evaluate(
             break
         obs = out.next_obs
     metrics = {name: v.reshape(k, e) for name, v in stats.metrics().items()}
+    if monitored:
+        metrics["fallback_share"] = (handed / np.maximum(stats.sums["length"], 1.0)).reshape(k, e)
     if shield is not None:
         steps = np.maximum(stats.sums["length"], 1.0)
         metrics["shield_interventions"] = (acted / steps).reshape(k, e)

@@ -38,6 +38,7 @@ from uavtrack.train.curriculum import Curriculum, load_curriculum, preset_path, 
 FINAL_TEST_EPISODES = 200
 METRICS = ("success", "tracking_ratio", "collided", "lost")
 SHIELD_METRICS = ("shield_interventions", "shield_change")
+FALLBACK_METRICS = ("fallback_share",)
 """Rows a grid flown through the safety filter adds."""
 
 # name -> [world] fields on top of the final task; one disturbance at a time, two levels.
@@ -92,7 +93,7 @@ def grid_row(metrics: Mapping[str, np.ndarray], agents: np.ndarray | None = None
     """Mean and 95% bootstrap CI of each of METRICS across the agents (all, or the indices
     ``agents``), one value per agent; a single agent's across its episodes."""
     row = {}
-    for m in (*METRICS, *SHIELD_METRICS):
+    for m in (*METRICS, *SHIELD_METRICS, *FALLBACK_METRICS):
         if m not in metrics:
             continue
         v = metrics[m] if agents is None else metrics[m][agents]

@@ -1,8 +1,9 @@
 """Experiment E8, safety and generalisation (docs/results/e8): policies with and without the
 safety filter (docs/model.md §10) over E5's grid and conditions past the training ranges.
 
-Policies: the shipped ``pretrained:final`` and ``pretrained:field``, pursuit guidance on the
-raw measurement and on the target estimate. Conditions:
+Policies: the shipped ``pretrained:final`` and ``pretrained:field``, ``pretrained:field``
+behind the guidance fallback (:mod:`uavtrack.fallback`), pursuit guidance on the raw measurement
+and on the target estimate. Conditions:
 E5's grid (:func:`uavtrack.robustness.condition_grid`) plus :data:`PAST_RANGE`, which lie past
 the robust policy's training ranges. Every policy flies the same test episodes (seeds
 1,000,000+): ``episodes`` per agent (pursuit, one agent: five times as many), once without and
@@ -31,10 +32,11 @@ from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import TASKS, WorldConfig, world_config
 from uavtrack.errors import UavtrackError
 from uavtrack.evaluation import METRICS, EvalResult, Policy, evaluate, test_seeds
+from uavtrack.fallback import FallbackConfig, GuidanceFallback
 from uavtrack.io import atomic_write_json, atomic_write_text, read_json
 from uavtrack.policy import load_policy, tested_world_fields
 from uavtrack.report import metrics_table
-from uavtrack.robustness import SHIELD_METRICS, condition_grid, constant_policy
+from uavtrack.robustness import FALLBACK_METRICS, SHIELD_METRICS, condition_grid, constant_policy
 from uavtrack.safety import SafetyConfig, SafetyFilter
 
 EPISODES = 200
@@ -87,6 +89,14 @@ def subjects() -> list[Subject]:
         world = {**TASKS["obstacles"], **tested_world_fields(policy)}
         out.append(Subject(f"pretrained:{name}", constant_policy(policy), world, policy.num_agents,
                            str(policy.path)))
+    field = load_policy("pretrained:field")
+
+    def with_fallback(cfg: WorldConfig) -> Policy:
+        return GuidanceFallback.for_policy(field, cfg, field.meta, FallbackConfig())
+
+    out.append(Subject("pretrained:field + fallback", with_fallback,
+                       {**TASKS["obstacles"], **tested_world_fields(field)}, field.num_agents,
+                       f"{field.path} behind the guidance fallback"))
     for observation, label in (("paper", "pursuit (raw)"), ("estimated", "pursuit (estimate)")):
         out.append(Subject(label, PursuitGuidance, {**TASKS["obstacles"],
                                                      "observation": observation}, 1,
@@ -98,7 +108,8 @@ def record(subject: Subject, cfg: WorldConfig, seeds: list[int], result: EvalRes
            shield: SafetyFilter | None) -> dict[str, Any]:
     """An evaluation in the layout of ``uavtrack evaluate --json``."""
     per_agent = result.agent_means()
-    shown = (*METRICS, *SHIELD_METRICS) if shield else METRICS
+    shown = ((*METRICS, *SHIELD_METRICS) if shield else METRICS) + tuple(
+        m for m in FALLBACK_METRICS if m in per_agent)
     return {"policy": subject.source, "task_config": cfg.to_dict(),
             "test_seeds": {"first": seeds[0], "count": len(seeds)},
             "agents": [subject.label] * subject.agents,
@@ -181,10 +192,10 @@ def collect(out: Path, labels: list[str], grid: dict[str, dict[str, Any]]) -> Re
 def write_tables(out: Path, results: Results) -> list[Path]:
     """table.csv (every metric) and table.md (success / tracking / collisions /
     interventions, off and on)."""
-    metrics = (*METRICS, *SHIELD_METRICS)
+    metrics = (*METRICS, *SHIELD_METRICS, *FALLBACK_METRICS)
     csv = ["policy,condition,filter," + ",".join(f"{m},{m}_ci_low,{m}_ci_high" for m in metrics)]
-    md = ["| policy | condition | filter | success | tracking | collisions | interventions |",
-          "|---|---|---|---|---|---|---|"]
+    md = ["| policy | condition | filter | success | tracking | collisions | interventions | "
+          "guidance share |", "|---|---|---|---|---|---|---|---|"]
 
     def cell(row: dict[str, dict[str, float]], m: str) -> str:
         if m not in row:
@@ -200,12 +211,14 @@ def write_tables(out: Path, results: Results) -> list[Path]:
                     if m in row else ",," for m in metrics))
                 md.append(f"| {label} | {name} | {tag} | " + " | ".join(
                     cell(row, m) for m in ("success", "tracking_ratio", "collided",
-                                           "shield_interventions")) + " |")
+                                           "shield_interventions", "fallback_share")) + " |")
     return [atomic_write_text(out / "table.csv", "\n".join(csv) + "\n"),
             atomic_write_text(out / "table.md", (
                 "# E8: safety and generalisation\n\nMean [95% bootstrap CI] across agents (pursuit "
                 "guidance: one agent, so the point), final task under each condition, without "
-                "(off) and through (on) the safety filter.\n\n" + "\n".join(md) + "\n"))]
+                "(off) and through (on) the safety filter; guidance share: the share of the "
+                "steps that pursuit guidance flew behind the guidance fallback.\n\n"
+                + "\n".join(md) + "\n"))]
 
 
 def heatmap(path: Path, results: Results) -> Path:

@@ -12,6 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from uavtrack.config import WorldConfig
+from uavtrack.errors import ConfigError
+
+VELOCITY_OBSERVATIONS = ("relative", "estimated", "estimated-imu")
+"""Observation modes holding the target's velocity relative to the UAV (after the beams)."""
 
 
 @dataclass(frozen=True)
@@ -29,6 +33,16 @@ class PursuitGuidance:
     """Acceleration per m/s of speed error [1/s]."""
     avoid_gain: float = 3.0
     """Yaw rate command from the obstacle potential field [rad/s]."""
+    speed_from_estimate: bool = False
+    """Close in at the target speed the observation holds (its velocity relative to the UAV:
+    observations 'relative', 'estimated', 'estimated-imu') instead of the world's nominal
+    ``target_speed``: what an onboard computer knows."""
+
+    def __post_init__(self) -> None:
+        if self.speed_from_estimate and self.cfg.observation not in VELOCITY_OBSERVATIONS:
+            raise ConfigError(f"the target's speed is read from the observation: it needs "
+                              f"observation in {list(VELOCITY_OBSERVATIONS)}, got "
+                              f"{self.cfg.observation!r}")
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         cfg = self.cfg
@@ -40,7 +54,9 @@ class PursuitGuidance:
 
         # Pursuit: turn toward the target; close in at target speed plus a distance term.
         yaw_rate = self.heading_gain * phi_rel
-        wanted_speed = cfg.target_speed + self.distance_gain * (distance - self.standoff)
+        target_speed = estimated_target_speed(obs, cfg) if self.speed_from_estimate else (
+            cfg.target_speed)
+        wanted_speed = target_speed + self.distance_gain * (distance - self.standoff)
         accel = self.speed_gain * (wanted_speed - speed)
 
         # Potential field: each beam pushes the heading away from its side, squared so that far
@@ -58,3 +74,13 @@ class PursuitGuidance:
 
         action = np.stack([accel / cfg.a_max, yaw_rate / cfg.omega_max], axis=-1)
         return np.clip(action, -1.0, 1.0)
+
+
+def estimated_target_speed(obs: np.ndarray, cfg: WorldConfig) -> np.ndarray:
+    """(...,) the target's speed from an observation that holds its velocity relative to the
+    UAV (after the beams, over v_max, body frame): the UAV's own velocity (its speed along its
+    heading) plus that relative velocity [m/s]."""
+    beams = len(cfg.sensor_angles)
+    speed = obs[..., 2] * cfg.v_half + cfg.v_mid
+    forward = obs[..., 5 + beams] * cfg.v_max + speed
+    return np.hypot(forward, obs[..., 6 + beams] * cfg.v_max)
