@@ -29,20 +29,22 @@ print(off)
 """
 
 
-def _drive(progress: str, tty: bool, **env: str) -> tuple[str, str]:
-    """(stdout, stderr) of DRIVE, its stderr a pseudo-terminal or a pipe."""
+def _drive(progress: str, tty: bool, code: str = DRIVE, argv: tuple[str, ...] = (),
+           **env: str) -> tuple[str, str]:
+    """(stdout, stderr) of DRIVE (or ``code`` with ``argv``), its stderr a pseudo-terminal or
+    a pipe."""
     environ = {k: v for k, v in os.environ.items() if not k.startswith("TQDM_")}
     environ.update(env)
     if not tty:
-        done = subprocess.run([sys.executable, "-c", DRIVE, progress], capture_output=True,
+        done = subprocess.run([sys.executable, "-c", code, progress, *argv], capture_output=True,
                               text=True, env=environ, timeout=120, check=True)
         return done.stdout, done.stderr
     leader, follower = pty.openpty()
     # a terminal of 100 columns (a new one has 0, where tqdm draws an empty bar)
     fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
     try:
-        proc = subprocess.Popen([sys.executable, "-c", DRIVE, progress], stdout=subprocess.PIPE,
-                                stderr=follower, env=environ, text=True)
+        proc = subprocess.Popen([sys.executable, "-c", code, progress, *argv],
+                                stdout=subprocess.PIPE, stderr=follower, env=environ, text=True)
         os.close(follower)
         chunks = []
         while True:
@@ -69,3 +71,37 @@ def test_the_bar_draws_on_a_terminal_only_and_honours_tqdm_disable():
     assert out.strip() == "True" and "5/5" not in err
     out, err = _drive("off", tty=True)  # --no-progress
     assert out.strip() == "True" and "5/5" not in err
+
+
+# uavtrack evaluate; argv[1] "on" or "off" (--no-progress)
+EVALUATE = """
+import sys
+from uavtrack.cli import main
+extra = [] if sys.argv[1] == "on" else ["--no-progress"]
+sys.exit(main([*sys.argv[2:], *extra]))
+"""
+
+
+def test_evaluate_grid_shows_its_conditions_on_a_terminal_only():
+    from uavtrack.robustness import condition_grid
+
+    done = f"{len(condition_grid())}/{len(condition_grid())}"
+    argv = ("evaluate", "pursuit", "--grid", "--episodes", "1", "--json")
+    out, err = _drive("on", tty=True, code=EVALUATE, argv=argv)
+    assert "evaluate --grid" in err and done in err and "\r" in err
+    assert '"grid"' in out  # the JSON on stdout, the bar on stderr
+    out, err = _drive("on", tty=False, code=EVALUATE, argv=argv)
+    assert err == "" and '"grid"' in out
+    _, err = _drive("off", tty=True, code=EVALUATE, argv=argv)
+    assert done not in err
+    _, err = _drive("on", tty=True, code=EVALUATE, argv=argv, TQDM_DISABLE="1")
+    assert done not in err
+
+
+def test_a_long_evaluation_shows_its_steps_on_a_terminal():
+    # 400 steps of 1500 episodes: over a second, so the bar (delay 1 s) appears, and ends full
+    argv = ("evaluate", "pursuit", "--episodes", "1500")
+    _, err = _drive("on", tty=True, code=EVALUATE, argv=argv)
+    assert "evaluate" in err and "400/400" in err
+    _, err = _drive("on", tty=False, code=EVALUATE, argv=argv)
+    assert err == ""

@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 
     from uavtrack.config import WorldConfig
     from uavtrack.evaluation import Policy
-    from uavtrack.policy import LoadedPolicy
+    from uavtrack.policy_source import SavedPolicy
     from uavtrack.safety import SafetyConfig, SafetyFilter
     from uavtrack.train.checkpoint import Checkpoint
 
@@ -246,9 +246,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="evaluate a saved policy on the fixed test seeds")
     p.add_argument("checkpoint", type=_policy_source,
                    help="a run directory, its policy.json, a curriculum directory (its final "
-                        "stage), or 'pursuit' for the classical guidance baseline")
+                        "stage), pretrained:NAME, an exported actor card (STEM.json), an ONNX "
+                        "file (.onnx, needs the onnx extra), a Stable-Baselines3 model (.zip, "
+                        "needs the sb3 extra), or 'pursuit' for the classical guidance baseline")
     p.add_argument("--task", choices=tasks, default=None,
-                   help="task (default: the task the policy was trained on)")
+                   help="task (default: the task the policy was trained on; needed for a model "
+                        "that records none, e.g. a Stable-Baselines3 .zip)")
     p.add_argument("--episodes", type=_positive_int, default=100,
                    help="test episodes (default: %(default)s)")
     p.add_argument("--first-seed", type=_seed, default=TEST_SEED_OFFSET,
@@ -273,6 +276,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "sensor noise, missed detections, beams, actuator lag, clutter, agile "
                         "targets and 'field', one at a time on top of the test world; one row "
                         "per condition")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (drawn on a terminal only: per condition with --grid, "
+                        "else per step of an evaluation that lasts over a second)")
 
     p = sub.add_parser("plot", help="learning curves and a test episode of a run (PNG)")
     p.add_argument("run_dir", type=_existing_path, help="run directory")
@@ -395,10 +401,11 @@ def build_parser() -> argparse.ArgumentParser:
                                        "the world beside the distance to the target")
     p.add_argument("checkpoint", metavar="POLICY", type=_policy_source,
                    help="what 'uavtrack evaluate' takes: a run directory, its policy.json, a "
-                        "curriculum directory (its final stage), pretrained:NAME, or 'pursuit'")
+                        "curriculum directory (its final stage), pretrained:NAME, an exported "
+                        "actor card, an ONNX file, a Stable-Baselines3 .zip, or 'pursuit'")
     p.add_argument("--task", choices=tasks, default=None,
                    help="task (default: the task the policy was trained on; obstacles for "
-                        "pursuit)")
+                        "pursuit; needed for a model that records none)")
     p.add_argument("--seed", type=int, default=TEST_SEED_OFFSET,
                    help="seed of the episode (default: %(default)s, the first test episode)")
     p.add_argument("--out", type=Path, default=Path("episode.gif"),
@@ -703,11 +710,11 @@ def _table(data: dict[str, Any], key: str) -> dict[str, Any]:
     return value if isinstance(value, dict) else {}
 
 
-def _policy_world(policy: LoadedPolicy, task: str | None, overrides: dict[str, Any],
+def _policy_world(policy: SavedPolicy, task: str | None, overrides: dict[str, Any],
                   config: Path | None) -> WorldConfig:
     """The policy's training world as its tests fly it, with ``overrides`` (--config) on top
     (the world of ``LoadedPolicy.make_env`` too)."""
-    from uavtrack.policy import policy_world
+    from uavtrack.policy_source import policy_world
 
     where = f"world of {policy.path}" + (f" with {config}" if config else "")
     return policy_world(policy, task, overrides, where)
@@ -739,7 +746,7 @@ def _evaluation_subject(args: argparse.Namespace
                         ) -> tuple[Policy, WorldConfig, int, str, list[str]]:
     """What ``uavtrack evaluate`` flies: (policy, world, agents, source name, agent labels)."""
     from uavtrack.agents.guidance import PursuitGuidance
-    from uavtrack.policy import load_policy
+    from uavtrack.policy_source import load_any_policy
 
     tables = _read_overrides(args.config)
     overrides = tables.get("world", {})
@@ -750,7 +757,8 @@ def _evaluation_subject(args: argparse.Namespace
     if str(args.checkpoint) == "pursuit" and not Path("pursuit").exists():
         cfg = checked_world(args.task or "obstacles", overrides, _source(args.config))
         return PursuitGuidance(cfg), cfg, 1, "pursuit guidance", ["pursuit"]
-    policy = load_policy(args.checkpoint)
+    # torch's LoadedPolicy, else NumPy's (no torch); a card, ONNX or SB3 file: one agent
+    policy = load_any_policy(args.checkpoint)
     cfg = _policy_world(policy, args.task, overrides, args.config)
     k = policy.num_agents
     # One summary per learner when a run trained several side by side (e.g. DDPG and MN-DDPG).
@@ -763,7 +771,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     from uavtrack.evaluation import METRICS, evaluate, test_seeds
     from uavtrack.limits import check_evaluation
-    from uavtrack.policy import curriculum_final_stage
+    from uavtrack.policy_source import curriculum_final_stage
+    from uavtrack.progress import progress_bar
     from uavtrack.report import format_table, metrics_table
 
     if args.grid and args.flight3d:
@@ -782,7 +791,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
         result = evaluate_flight(policy, cfg, k, seeds, shield=shield)
     else:
-        result = evaluate(policy, cfg, k, seeds, shield=shield)
+        # one tick a step; drawn only past a second (a long evaluation) on a terminal
+        with progress_bar(cfg.max_steps, not args.no_progress, unit="step", delay=1.0,
+                          desc="evaluate") as bar:
+            result = evaluate(_ticking(policy, bar), cfg, k, seeds, shield=shield)
+            bar.update(bar.total - bar.n)  # every episode ended: the bar is full
     per_agent = result.agent_means()
     shown = (*METRICS, "shield_interventions", "shield_change") if shield else METRICS
     summaries = {a: metrics_table({m: v[idx] for m, v in per_agent.items()}, shown)
@@ -810,20 +823,34 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ticking(policy: Policy, bar: Any) -> Policy:
+    """``policy``, advancing ``bar`` by one at each call (one step of every world)."""
+    def act(obs: np.ndarray) -> np.ndarray:
+        bar.update(1)
+        return policy(obs)
+
+    return act
+
+
 def _evaluate_grid(args: argparse.Namespace, policy: Policy, cfg: WorldConfig, k: int,
                    source: str, groups: dict[str, np.ndarray], seeds: list[int],
                    shield: SafetyConfig | None) -> int:
     """``evaluate --grid``: one row per E5 condition (on top of ``cfg``) and learner."""
     from uavtrack.agents.guidance import PursuitGuidance
+    from uavtrack.progress import progress_bar
     from uavtrack.robustness import METRICS, SHIELD_METRICS, condition_grid, fly_grid, grid_row
 
     grid = condition_grid()
     rows: dict[str, dict[str, Any]] = {a: {} for a in groups}
     # Pursuit guidance is built for each condition's world; a learned policy is what it is.
     make = PursuitGuidance if isinstance(policy, PursuitGuidance) else lambda _cfg: policy
-    for name, metrics in fly_grid(make, cfg.to_dict(), k, seeds, grid, shield):
-        for algo, idx in groups.items():
-            rows[algo][name] = grid_row(metrics, idx)
+    with progress_bar(len(grid), not args.no_progress, unit="condition",
+                      desc="evaluate --grid") as bar:
+        for name, metrics in fly_grid(make, cfg.to_dict(), k, seeds, grid, shield):
+            for algo, idx in groups.items():
+                rows[algo][name] = grid_row(metrics, idx)
+            bar.set_postfix_str(name, refresh=False)
+            bar.update(1)
     if args.json:
         print(json.dumps({"policy": source, "task_config": cfg.to_dict(),
                           "test_seeds": {"first": seeds[0], "count": len(seeds)},
@@ -1083,6 +1110,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"uavtrack {args.command}: interrupted; the last checkpoint is kept "
               "(continue with --resume)", file=sys.stderr)
         return 130
+    except ImportError as e:  # ModuleNotFoundError where torch is not installed
+        if (e.name or "").partition(".")[0] != "torch" or os.environ.get("UAVTRACK_DEBUG"):
+            raise  # another missing module is a bug (optional ones have their own messages)
+        print(f"uavtrack {args.command}: error: this command needs PyTorch, which is not "
+              "installed: pip install torch (without it, demo, evaluate and animate run)",
+              file=sys.stderr)
+        return 2
     except (UavtrackError, OSError) as e:
         # Bad input: config, usage, checkpoint and data errors; paths that cannot be read or
         # written. Any other exception is a bug and keeps its traceback.

@@ -25,10 +25,19 @@ through it.
 
 Cards written before the ``layout`` key existed name their layers ``l0.weight``, ``l0.bias``,
 ... (same shapes); :meth:`NumpyActor.load` reads both.
+
+Saved policies too: a run's ``policy`` checkpoint or a shipped one (``pretrained:NAME``) holds
+the K agents' actors stacked (``actor.l{i}.weight`` (K, in, out), ``actor.l{i}.bias``
+(K, 1, out)) and, for PPO, the observation statistics. :class:`NumpyPolicy` runs all K as
+:func:`uavtrack.policy.load_policy` does (actions within 1e-5: float32, another matmul), after
+the same manifest, size and SHA-256 checks as :func:`uavtrack.train.checkpoint.load_checkpoint`;
+``NumpyActor.load(path, agent=k)`` gives agent k alone.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -40,8 +49,8 @@ from uavtrack.io import read_json
 from uavtrack.safety import SafetyFilter
 
 __all__ = ["CARD_FORMAT", "NORMALIZED_LAYOUT", "OBS_CLIP", "OBS_EPSILON", "SEQUENTIAL_LAYOUT",
-           "NumpyActor", "SafetyFilter", "ShieldedActor", "card_path_of", "frozen_normalizer",
-           "layer_names", "normalizer_layer"]
+           "NumpyActor", "NumpyPolicy", "SafetyFilter", "ShieldedActor", "card_path_of",
+           "frozen_normalizer", "layer_names", "normalizer_layer", "read_policy_checkpoint"]
 
 CARD_FORMAT = "uavtrack-actor"
 SEQUENTIAL_LAYOUT = "torch.nn.Sequential"
@@ -54,6 +63,10 @@ OBS_EPSILON = 1e-8
 """Added to the running variance before the square root (SB3 VecNormalize's epsilon)."""
 OBS_CLIP = 10.0
 """Normalised observations are clipped to +-this (SB3 VecNormalize's clip_obs)."""
+CHECKPOINT_FORMAT = "uavtrack-checkpoint"
+CHECKPOINT_VERSION = 1
+"""The checkpoint format and the newest version read here: those of
+:mod:`uavtrack.train.checkpoint` (tests/test_torchfree.py keeps them equal)."""
 
 
 def frozen_normalizer(mean: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -181,13 +194,19 @@ class NumpyActor:
                                   "and at least one actor layer")
 
     @classmethod
-    def load(cls, path: str | Path) -> NumpyActor:
-        """Read ``STEM.json`` (or ``STEM``) and the weights it names."""
+    def load(cls, path: str | Path, agent: int = 0) -> NumpyActor:
+        """Read ``STEM.json`` (or ``STEM``) and the weights it names; or, for a saved policy
+        (``pretrained:NAME``, a run directory, a ``policy`` checkpoint), agent ``agent``'s
+        actor of :class:`NumpyPolicy`."""
         from safetensors import SafetensorError
         from safetensors.numpy import load_file
 
+        if _is_saved_policy(path):
+            return NumpyPolicy.load(path).actor(agent)
         card_path = card_path_of(path)
         card = read_json(card_path, CheckpointError)
+        if isinstance(card, dict) and card.get("format") == CHECKPOINT_FORMAT:
+            return NumpyPolicy.load(card_path).actor(agent)
         if not isinstance(card, dict) or card.get("format") != CARD_FORMAT:
             raise CheckpointError(f"{card_path} is not an exported uavtrack actor")
         weights = card.get("weights")
@@ -301,3 +320,187 @@ class ShieldedActor:
     def __call__(self, obs: Any) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
         return self.shield(obs, self.actor(obs))
+
+
+def _is_saved_policy(path: str | Path) -> bool:
+    """``pretrained:NAME`` or a directory (a run, a curriculum): what NumpyPolicy reads."""
+    return str(path).startswith("pretrained:") or Path(path).is_dir()
+
+
+def _verified_weights(manifest_path: Path, record: Any) -> bytes:
+    """The weights file a checkpoint manifest names, after its size and SHA-256 checks."""
+    where = f"checkpoint {manifest_path}"
+    if not isinstance(record, dict) or not all(k in record for k in ("file", "sha256", "size")):
+        raise CheckpointError(f"{where}: weights entry needs 'file', 'sha256' and 'size'")
+    name = record["file"]
+    if not isinstance(name, str) or not name or Path(name).name != name:
+        raise CheckpointError(f"{where}: weights file name {name!r} is not a plain file name")
+    path = manifest_path.with_name(name)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise CheckpointError(f"weights file {path} of {where} is missing") from None
+    if len(data) != record["size"]:
+        state = "truncated" if len(data) < record["size"] else "too long"
+        raise CheckpointError(f"weights file {path} is {state}: {len(data)} bytes, manifest "
+                              f"says {record['size']}")
+    if hashlib.sha256(data).hexdigest() != record["sha256"]:
+        raise CheckpointError(f"weights file {path}: sha256 checksum mismatch (corrupted)")
+    return data
+
+
+def read_policy_checkpoint(path: str | Path) -> tuple[Path, dict[str, Any],
+                                                      dict[str, np.ndarray]]:
+    """(manifest path, meta, tensors as float32 NumPy arrays) of a saved policy
+    (``pretrained:NAME``, a run or curriculum directory, a checkpoint's stem or files), with
+    the checks of :func:`uavtrack.train.checkpoint.load_checkpoint` and without torch."""
+    from safetensors.numpy import load as load_bytes
+
+    from uavtrack.policy_source import resolve_policy_path
+
+    stem = resolve_policy_path(path)
+    for suffix in (".state.safetensors", ".safetensors", ".json"):
+        if stem.name.endswith(suffix) and len(stem.name) > len(suffix):
+            stem = stem.with_name(stem.name[:-len(suffix)])
+            break
+    manifest_path = stem.with_name(stem.name + ".json")
+    where = f"checkpoint {manifest_path}"
+    if not manifest_path.is_file():
+        raise CheckpointError(f"{where}: manifest file is missing")
+    try:
+        manifest = json.loads(manifest_path.read_bytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"{where}: manifest is not readable JSON (truncated?): {e}"
+                              ) from None
+    if not isinstance(manifest, dict) or manifest.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{where}: not a uavtrack checkpoint (no format "
+                              f"{CHECKPOINT_FORMAT!r})")
+    version = manifest.get("format_version")
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise CheckpointError(f"{where}: invalid format_version {version!r}")
+    if version > CHECKPOINT_VERSION:
+        raise CheckpointError(f"{where}: format_version {version} is newer than supported "
+                              f"{CHECKPOINT_VERSION}; upgrade uavtrack")
+    if not isinstance(manifest.get("meta"), dict):
+        raise CheckpointError(f"{where}: manifest lacks its 'meta' object")
+    data = _verified_weights(manifest_path, manifest.get("weights"))
+    try:
+        tensors = load_bytes(data)
+    except Exception as e:  # SafetensorError derives from Exception only
+        raise CheckpointError(f"weights of {where}: not valid safetensors: {e}") from None
+    return manifest_path, manifest["meta"], tensors
+
+
+class NumpyPolicy:
+    """Every agent of a saved policy, run with NumPy only: ``NumpyPolicy.load(path)(obs)``.
+
+    The same callable as :class:`uavtrack.policy.LoadedPolicy`: obs (K, E, obs_dim) ->
+    actions (K, E, act_dim), agent k on row k; ``predict`` and ``num_agents`` as there.
+    float32 throughout, as in torch; the products are NumPy's, so the actions equal torch's
+    within 1e-5 (not bit for bit).
+    """
+
+    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], meta: dict[str, Any],
+                 path: Path, obs_norm: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        if not layers:
+            raise UsageError("NumpyPolicy needs at least one layer")
+        self.layers = [(np.ascontiguousarray(w, dtype=np.float32),
+                        np.ascontiguousarray(b, dtype=np.float32)) for w, b in layers]
+        """Per layer: weight (K, in, out), bias (K, 1, out), as in the checkpoint."""
+        self.meta, self.path, self.obs_norm = meta, path, obs_norm
+        self.num_agents = int(self.layers[0][0].shape[0])
+        self.obs_dim = int(self.layers[0][0].shape[1])
+        self.act_dim = int(self.layers[-1][0].shape[2])
+
+    @classmethod
+    def load(cls, path: str | Path) -> NumpyPolicy:
+        """Read a saved policy (:func:`read_policy_checkpoint`): all its agents' actors."""
+        manifest_path, meta, tensors = read_policy_checkpoint(path)
+        try:
+            sizes = [int(meta["obs_dim"]), *(int(h) for h in meta["hidden"]),
+                     int(meta["act_dim"])]
+            k = int(meta["num_agents"])
+        except (KeyError, TypeError, ValueError):
+            raise CheckpointError(f"{manifest_path} lacks the policy metadata (obs_dim, "
+                                  "act_dim, hidden, num_agents): not a uavtrack policy") from None
+        layers = []
+        for i in range(len(sizes) - 1):
+            w_name, b_name = f"actor.l{i}.weight", f"actor.l{i}.bias"
+            shapes = (k, sizes[i], sizes[i + 1]), (k, 1, sizes[i + 1])
+            got = tuple(tuple(tensors[n].shape) if n in tensors else None
+                        for n in (w_name, b_name))
+            if got != shapes:
+                raise CheckpointError(f"actor of {manifest_path}: tensors {w_name}/{b_name} "
+                                      f"have shapes {got}, expected {shapes}")
+            layers.append((tensors[w_name], tensors[b_name]))
+        extra = [n for n in tensors if n.startswith("actor.")
+                 and n not in {f"actor.l{i}.{p}" for i in range(len(sizes) - 1)
+                               for p in ("weight", "bias")}]
+        if extra:
+            raise CheckpointError(f"actor of {manifest_path}: unexpected tensor(s) {extra}")
+        norm = None
+        if "obs_norm.mean" in tensors:  # a PPO policy: its observation statistics
+            norm = frozen_normalizer(tensors["obs_norm.mean"], tensors["obs_norm.var"])
+        return cls(layers, meta, manifest_path, norm)
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        x = np.asarray(obs, dtype=np.float32)
+        k = self.num_agents
+        y = x.reshape(k, -1, x.shape[-1])
+        if y.shape[-1] != self.obs_dim:
+            raise UsageError(f"observation must end with obs_dim = {self.obs_dim}, "
+                             f"got shape {x.shape}")
+        return self._forward(y, slice(None)).reshape(*x.shape[:-1], -1)
+
+    def _forward(self, y: np.ndarray, agents: slice) -> np.ndarray:
+        """Agents ``agents``'s actors on y (agents, B, obs_dim), float32."""
+        if self.obs_norm is not None:
+            mean, std = (a[agents, None] for a in self.obs_norm)
+            y = np.clip((y - mean) / std, -OBS_CLIP, OBS_CLIP)
+        last = len(self.layers) - 1
+        for i, (w, b) in enumerate(self.layers):
+            y = np.matmul(y, w[agents])
+            y += b[agents]
+            if i < last:
+                np.maximum(y, 0.0, out=y)
+            else:
+                np.tanh(y, out=y)
+        return y
+
+    def predict(self, obs: Any, deterministic: bool = True, agent: int = 0
+                ) -> tuple[np.ndarray, None]:
+        """SB3-style ``(action, None)`` of agent ``agent`` for one observation (obs_dim,) or
+        a batch (n, obs_dim), as :meth:`uavtrack.policy.LoadedPolicy.predict`."""
+        if deterministic is not True:
+            raise UsageError(f"deterministic must be True, got {deterministic!r}: a saved "
+                             "policy holds only its deterministic actors")
+        agent = self._agent(agent)
+        x = np.asarray(obs, dtype=np.float32)
+        d = self.obs_dim
+        if x.ndim not in (1, 2) or x.shape[-1] != d:
+            raise UsageError(f"obs must have shape ({d},) or (n, {d}), got shape {x.shape}")
+        action = self._forward(x.reshape(1, -1, d), slice(agent, agent + 1))[0]
+        return (action[0] if x.ndim == 1 else action), None
+
+    def _agent(self, agent: Any) -> int:
+        k = self.num_agents
+        if isinstance(agent, bool) or not isinstance(agent, int | np.integer) \
+                or not 0 <= agent < k:
+            raise UsageError(f"agent must be an integer in 0..{k - 1}, got {agent!r}")
+        return int(agent)
+
+    def actor(self, agent: int = 0) -> NumpyActor:
+        """Agent ``agent``'s actor alone, as a :class:`NumpyActor` (its observation
+        normalisation, if any, in front)."""
+        agent = self._agent(agent)
+        layers = [(w[agent].T, b[agent, 0]) for w, b in self.layers]
+        card: dict[str, Any] = {
+            "format": CARD_FORMAT, "layers": len(layers),
+            "sizes": [self.obs_dim, *(int(w.shape[2]) for w, _ in self.layers)],
+            "observation": self.meta.get("observation", "paper"),
+            "source": {"checkpoint": str(self.path), "agent": agent}}
+        if self.obs_norm is not None:
+            card["observation_normalization"] = {
+                "mean": self.obs_norm[0][agent].tolist(), "std": self.obs_norm[1][agent].tolist(),
+                "clip": OBS_CLIP}
+        return NumpyActor(layers, card)

@@ -37,64 +37,31 @@ from uavtrack.onboard import (
     layer_names,
     normalizer_layer,
 )
+from uavtrack.policy_source import (
+    TRAINING_ONLY_WORLD_FIELDS,
+    curriculum_final_stage,
+    policy_task,
+    policy_world,
+    resolve_policy_path,
+    tested_world_fields,
+)
 from uavtrack.train import checkpoint as ckpt
 
 if TYPE_CHECKING:
     import gymnasium as gym
 
-    from uavtrack.config import WorldConfig
     from uavtrack.env.vector_env import UAVTrackingVectorEnv
     from uavtrack.safety import SafetyFilter
 
 __all__ = ["EXPORT_FORMATS", "ONNX_OPSET", "LoadedPolicy", "NumpyActor", "ObsNormalizer",
            "actor_layers", "actor_sequential", "curriculum_final_stage", "export_actor",
            "export_layers", "load_policy", "policy_module", "policy_task", "policy_world",
-           "resolve_policy_path"]
+           "resolve_policy_path", "tested_world_fields", "TRAINING_ONLY_WORLD_FIELDS"]
 
 EXPORT_FORMATS = ("safetensors", "onnx")
 #: The ONNX opset of ``export_actor(..., format="onnx")``: fixed, so a file does not change with
 #: the torch version that wrote it (Gemm, Relu, Tanh are in every opset since 7).
 ONNX_OPSET = 17
-
-
-def resolve_policy_path(path: str | Path) -> Path:
-    """A run directory means its ``policy`` checkpoint, a curriculum directory its final
-    stage's (:func:`curriculum_final_stage`), ``pretrained:NAME`` a shipped policy
-    (:mod:`uavtrack.pretrained`); anything else is a checkpoint path."""
-    from uavtrack import pretrained
-
-    if pretrained.is_pretrained(str(path)):
-        return pretrained.policy_stem(str(path))
-    path = Path(path)
-    if path.is_dir() and (path / "policy.json").exists():
-        return path / "policy"
-    stage = curriculum_final_stage(path)
-    if stage is not None:
-        if not (stage / "policy.json").exists():
-            raise ckpt.CheckpointError(f"{path} is a curriculum whose final stage "
-                                       f"'{stage.name}' is not finished (no policy.json)")
-        return stage / "policy"
-    if path.is_dir():
-        raise ckpt.CheckpointError(f"{path} is a directory without policy.json: not a finished run")
-    return path
-
-
-def curriculum_final_stage(path: str | Path) -> Path | None:
-    """The last stage's directory of a curriculum run (a directory with ``curriculum.json``
-    and no ``policy.json``, in the stage order of its ``resolved`` curriculum), else None."""
-    from uavtrack.io import read_json
-
-    path = Path(path)
-    record = path / "curriculum.json"
-    if not path.is_dir() or (path / "policy.json").exists() or not record.is_file():
-        return None
-    data = read_json(record, ckpt.CheckpointError)
-    resolved = data.get("resolved") if isinstance(data, dict) else None
-    stages = resolved.get("stages") if isinstance(resolved, dict) else None
-    last = stages[-1] if isinstance(stages, list) and stages else None
-    if not isinstance(last, dict) or not isinstance(last.get("name"), str):
-        raise ckpt.CheckpointError(f"{record}: no 'resolved' stages; not a curriculum run's record")
-    return path / last["name"]
 
 
 @dataclass
@@ -192,46 +159,6 @@ class LoadedPolicy:
 
         return UAVTrackingVectorEnv(num_envs, config=cfg, render_mode=render_mode)
 
-
-TRAINING_ONLY_WORLD_FIELDS = ("target_motion", "num_obstacles", "randomize", "collision_margin")
-"""World fields a policy's tests do not take from its training world: the task's own target and
-obstacles, no training randomisation, and a collision on contact (a margin is a training aid)."""
-
-
-def tested_world_fields(policy: LoadedPolicy) -> dict[str, Any]:
-    """The ``[world]`` fields of the run that trained ``policy`` which its tests fly with."""
-    config = policy.meta.get("config")
-    world = config.get("world") if isinstance(config, dict) else None
-    return {k: v for k, v in (world if isinstance(world, dict) else {}).items()
-            if k not in TRAINING_ONLY_WORLD_FIELDS}
-
-
-def policy_task(policy: LoadedPolicy, task: str | None = None) -> str:
-    """``task``, else the task of the run (or curriculum stage) that trained ``policy``."""
-    config = policy.meta.get("config")
-    run_cfg = config if isinstance(config, dict) else {}
-    stage = run_cfg.get("stage")
-    task = task or run_cfg.get("task") or (stage.get("task") if isinstance(stage, dict) else None)
-    if task is None:
-        raise UsageError(f"{policy.path}: cannot tell its task; pass --task")
-    return str(task)
-
-
-def policy_world(policy: LoadedPolicy, task: str | None = None,
-                 overrides: dict[str, Any] | None = None, where: str | None = None
-                 ) -> WorldConfig:
-    """The world ``uavtrack evaluate`` flies ``policy`` in: its training world as its tests fly
-    it (:func:`tested_world_fields`) in ``task`` (default: its own), ``overrides`` on top;
-    ``where`` names them in a ConfigError. UsageError when its observation does not fit."""
-    from uavtrack.options import checked_world
-
-    task = policy_task(policy, task)
-    cfg = checked_world(task, {**tested_world_fields(policy), **(overrides or {})},
-                        where or f"world of {policy.path}")
-    if cfg.obs_dim != policy.meta["obs_dim"]:
-        raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
-                         f"'{task}' with this config has {cfg.obs_dim}")
-    return cfg
 
 
 def load_policy(path: str | Path, expect: dict[str, Any] | None = None) -> LoadedPolicy:
@@ -340,6 +267,9 @@ def _card(policy: LoadedPolicy, agent: int) -> dict[str, Any]:
             "position_scale", "v_min", "v_max", "detection_range", "sensor_range",
             "sensor_angles_deg")},
         "action_scaling": {"a_max": world.get("a_max"), "omega_max": world.get("omega_max")},
+        # the task and test world of the policy: `uavtrack evaluate CARD` flies them
+        **({"task": task} if (task := _recorded_task(policy)) else {}),
+        "world": tested_world_fields(policy),
         "source": {"checkpoint": str(policy.path), "agent": agent,
                    "seed": policy.meta.get("seeds", [None] * policy.num_agents)[agent]},
         **({} if policy.obs_norm is None else {"observation_normalization": {
@@ -348,6 +278,14 @@ def _card(policy: LoadedPolicy, agent: int) -> dict[str, Any]:
             "in_network": "layer 0 (Linear: weight diag(1 / std), bias -mean / std), then "
                           "Hardtanh(-clip, clip)"}}),
     }
+
+
+def _recorded_task(policy: LoadedPolicy) -> str | None:
+    """The task of the run that trained ``policy``, None where it records none."""
+    try:
+        return policy_task(policy)
+    except UsageError:
+        return None
 
 
 def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,

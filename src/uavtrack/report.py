@@ -14,7 +14,6 @@ from uavtrack.errors import ConfigError, DataError, UsageError
 from uavtrack.evaluation import METRICS, EvalResult, evaluate, test_seeds
 from uavtrack.io import read_csv, read_json
 from uavtrack.plots import plot_curves, plot_episode
-from uavtrack.policy import load_policy
 from uavtrack.stats import iqm, summarize
 
 
@@ -99,6 +98,8 @@ def plot_run(run_dir: str | Path, window: int = 20) -> list[Path]:
             run_dir / "eval_curve.png", ylabel="evaluation return", xlabel="environment step",
             title=f"deterministic evaluation: {run_dir.name}", window=1, x=steps))
     if (run_dir / "policy.json").exists():
+        from uavtrack.policy import load_policy  # torch: here only, so evaluate's tables need none
+
         policy = load_policy(run_dir)
         cfg = _run_world(config, run_dir / "config.json")
         path, _ = episode_figure(policy, cfg, policy.num_agents, run_dir / "episode.png",

@@ -21,7 +21,7 @@ import dataclasses
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,10 +30,11 @@ from uavtrack.config import TASKS, WorldConfig, conditions, world_config
 from uavtrack.evaluation import Policy, evaluate, test_seeds
 from uavtrack.io import atomic_write_json, atomic_write_text
 from uavtrack.plots import save_figure
-from uavtrack.policy import load_policy
 from uavtrack.safety import SafetyConfig, SafetyFilter
 from uavtrack.stats import bootstrap_ci
-from uavtrack.train.curriculum import Curriculum, load_curriculum, preset_path, run_curriculum
+
+if TYPE_CHECKING:  # torch: E5's training only, so that `evaluate --grid` runs without it
+    from uavtrack.train.curriculum import Curriculum
 
 FINAL_TEST_EPISODES = 200
 METRICS = ("success", "tracking_ratio", "collided", "lost")
@@ -104,6 +105,8 @@ def scaled_preset(name: str, num_seeds: int, scale: float,
                   world: dict[str, Any] | None = None) -> Curriculum:
     """A shipped curriculum with ``num_seeds`` seeds, its stages' episodes scaled, and
     ``world`` fields set in every stage."""
+    from uavtrack.train.curriculum import load_curriculum, preset_path
+
     base = load_curriculum(preset_path(name), list(range(num_seeds)))
     stages = tuple(dataclasses.replace(s, episodes=max(1, round(s.episodes * scale)),
                                        world={**s.world, **(world or {})})
@@ -116,6 +119,7 @@ def _trained(out: Path, num_seeds: int, scale: float, progress: bool,
     """The three curricula E5 compares and E4's runs from scratch of ``scratch_algos`` (each
     trained unless finished): policy directories by label."""
     from uavtrack.experiments import e4_scratch_runs, train_scratch
+    from uavtrack.train.curriculum import run_curriculum
 
     runs = {"clean curriculum": ("curriculum", "curriculum-mn-ddpg", None),
             "robust (estimate)": ("field", "curriculum-field", None),
@@ -135,6 +139,8 @@ def _trained(out: Path, num_seeds: int, scale: float, progress: bool,
 
 def _policies(finals: dict[str, Path]) -> dict[str, tuple[str, Callable[[Any], Policy], int]]:
     """label -> (observation mode, cfg -> policy, agents)."""
+    from uavtrack.policy import load_policy
+
     out: dict[str, tuple[str, Callable[[Any], Policy], int]] = {}
     for label, stage_dir in finals.items():
         policy = load_policy(stage_dir)

@@ -24,7 +24,6 @@ Run directory::
 from __future__ import annotations
 
 import dataclasses
-import os
 import signal
 import time
 from collections.abc import Callable, Sequence
@@ -572,18 +571,11 @@ def trainer_class(learners: LearnerConfig | Sequence[LearnerConfig]) -> type[Tra
 
 
 def _progress(total: int, done: int, enabled: bool) -> Any:
-    """The episode bar: off when not ``enabled`` (--no-progress), else tqdm's own choice."""
-    from tqdm import tqdm
+    """The episode bar: off when not ``enabled`` (--no-progress), else tqdm's own choice
+    (:func:`uavtrack.progress.progress_bar`)."""
+    from uavtrack.progress import progress_bar
 
-    # disable=None: tqdm draws only on a terminal, so piped or logged output gets no
-    # carriage-return redraws; where TQDM_DISABLE is set no disable is passed, since an explicit
-    # argument would override that environment default of tqdm's.
-    if not enabled:
-        choice: dict[str, Any] = {"disable": True}
-    else:
-        choice = {} if "TQDM_DISABLE" in os.environ else {"disable": None}
-    return tqdm(total=total, initial=done, unit="ep", dynamic_ncols=True, mininterval=1.0,
-                **choice)
+    return progress_bar(total, enabled, initial=done, unit="ep", mininterval=1.0)
 
 
 def train(
