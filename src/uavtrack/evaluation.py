@@ -68,6 +68,7 @@ def evaluate(
     record: bool = False,
     make_world: Callable[[WorldConfig, int], TrackingWorld] | None = None,
     shield: SafetyFilter | None = None,
+    on_step: Callable[[], None] | None = None,
 ) -> EvalResult:
     """Run every agent on every test seed for one episode, without exploration noise.
     ``make_world(cfg, n)`` builds the n worlds (default :class:`TrackingWorld`; the 3D ones:
@@ -76,7 +77,8 @@ def evaluate(
     the command) and ``shield_change`` (the mean change per step, action units). A policy
     that hands over to guidance (:class:`~uavtrack.fallback.GuidanceFallback`: after each
     call, ``fallback_active`` says where guidance flew) adds ``fallback_share``, the share of
-    an episode's steps that guidance flew."""
+    an episode's steps that guidance flew. ``on_step()`` is called once per step of every world
+    (e.g. a progress bar)."""
 
     k, e = num_agents, len(seeds)
     n = k * e
@@ -95,6 +97,8 @@ def evaluate(
     handed = np.zeros(n)
     for _ in range(cfg.max_steps):
         action = np.asarray(policy(obs.reshape(k, e, -1)), dtype=np.float64).reshape(n, 2)
+        if on_step is not None:
+            on_step()
         if monitored:
             handed += alive & policy.fallback_active.reshape(n)  # type: ignore[attr-defined]
         if shield is not None:
