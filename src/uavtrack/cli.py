@@ -458,12 +458,15 @@ def _source(path: Path | None) -> str:
     return str(path) if path is not None else "command line"
 
 
-def _check_out(out: Path, force: bool) -> None:
+def _check_out(out: Path, force: bool, sources: dict[str, Path | None] | None = None) -> None:
     """Lock ``out`` for this command; refuse to write over another run unless --force, and
-    with --force remove only what uavtrack wrote there (refused if anything else is there)."""
+    with --force remove only what uavtrack wrote there (refused if anything else is there, or
+    if one of the command's ``sources``, option -> path, lies in ``out``)."""
     from uavtrack import rundir
     from uavtrack.limits import check_output_dir
 
+    if force:  # every source is checked before anything is touched
+        rundir.check_sources(out, sources or {})
     check_output_dir(out)  # a file, under a file, not writable: one line, before the lock
     rundir.acquire(out)  # one writer per run directory; released when the command ends
     if rundir.visible_entries(out) and not force:
@@ -517,6 +520,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         # Stopped before its first checkpoint: the whole run again, as its config.json says.
         latest = ckpt.latest_good_checkpoint(run_dir / "checkpoints", "ckpt-*")
         init = _restart_init(run_dir, config) if latest is None else None
+        _check_run_identity(run_dir, config, latest)
         keep = [str(k) for k in config.get("keep") or []]
         carry = None
         if latest is None:
@@ -529,17 +533,19 @@ def cmd_train(args: argparse.Namespace) -> int:
         _print_final(result)
         return 0
 
-    args.task, args.algo = args.task or "cv", args.algo or "mn-ddpg"
     overrides = _read_overrides(args.config)
     where = _source(args.config)
+    _check_conflicts(args, overrides, where)  # one value per setting, or an error
+    args.task = args.task or "cv"
     safety = _train_safety(args, overrides, where)
     world = checked_world(args.task, overrides.get("world", {}), where)
-    learner = make_config(LearnerConfig, {"algo": args.algo, **overrides.get("learner", {})},
-                          where)
-    # Precedence: command-line option, then the --config [train] table, then the default.
+    learner = make_config(LearnerConfig, {"algo": args.algo or "mn-ddpg",
+                                          **overrides.get("learner", {})}, where)
+    args.algo = learner.algo  # the one it trains, also when [learner] algo names it
+    # A setting comes from its option or from the --config [train] table (never both with
+    # different values: _check_conflicts), else its default.
     train_over = {"episodes": 300, "seeds": [0], **overrides.get("train", {})}
-    for key in ("episodes", "seeds", "eval_interval", "checkpoint_interval", "keep_best",
-                "tensorboard", "device"):
+    for key in _TRAIN_OPTIONS:
         if getattr(args, key) is not None:
             train_over[key] = getattr(args, key)
     settings = make_config(TrainSettings, {**train_over, "progress": not args.no_progress},
@@ -557,7 +563,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         require_flight("--flight3d")
         flight = dataclasses.asdict(FlightConfig())
     out = args.out or Path("runs") / f"{args.task}-{args.algo}{'-3d' if args.flight3d else ''}"
-    _check_out(out, args.force)
+    init_path = (None if args.init is None or str(args.init).startswith("pretrained:")
+                 else args.init)
+    _check_out(out, args.force, {"--init": init_path, "--config": args.config})
     _check_transfer(args.transfer, args.init, args.algo)
     init = None
     if args.init is not None:
@@ -579,6 +587,41 @@ def cmd_train(args: argparse.Namespace) -> int:
                    extra_config=extra, carry=carry, keep=args.keep or ())
     _print_final(result)
     return 0
+
+
+_TRAIN_OPTIONS = ("episodes", "seeds", "eval_interval", "checkpoint_interval", "keep_best",
+                  "tensorboard", "device")
+"""train options that are also [train] keys of --config."""
+
+
+def _check_conflicts(args: argparse.Namespace, overrides: dict[str, dict[str, Any]],
+                     where: str) -> None:
+    """A one-line UsageError naming both places when a setting is given as an option and in
+    the --config file with different values (the same value twice is fine; [world] keys
+    refine the --task preset and conflict with nothing)."""
+    pairs = [("algo", "learner", "algo"), *((k, "train", k) for k in _TRAIN_OPTIONS)]
+    for option, table, key in pairs:
+        given, tables = getattr(args, option), overrides.get(table, {})
+        if given is None or key not in tables or _same_value(given, tables[key]):
+            continue
+        shown = ",".join(map(str, given)) if isinstance(given, list) else given
+        flag = "--" + option.replace("_", "-")
+        raise UsageError(f"{flag}{'' if given is True else f' {shown}'} on the command line and "
+                         f"[{table}] {key} = {json.dumps(tables[key])} in {where} disagree; "
+                         "give the setting in one place")
+    enabled = overrides.get("safety", {}).get("enabled")
+    if args.shield and enabled is False:
+        raise UsageError(f"--shield on the command line and [safety] enabled = false in {where} "
+                         "disagree; give the setting in one place")
+
+
+def _same_value(a: Any, b: Any) -> bool:
+    """Equal as settings: the same type family and value (a list and a tuple alike)."""
+    if isinstance(a, bool) or isinstance(b, bool):
+        return a is b
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b, strict=True))
+    return type(a) is type(b) and a == b
 
 
 def _train_safety(args: argparse.Namespace, overrides: dict[str, dict[str, Any]],
@@ -625,6 +668,24 @@ def _run_config(run_dir: Path) -> dict[str, Any]:
     if missing:
         raise ConfigError(f"{path}: not a run config: it lacks {missing}")
     return config
+
+
+def _check_run_identity(run_dir: Path, config: dict[str, Any], latest: Checkpoint | None
+                        ) -> None:
+    """``train --resume``: refuse, naming the first differing field, a config.json that no
+    longer describes the run its checkpoint (else its marker) was written for; a run from
+    before the identity record resumes unchecked."""
+    from uavtrack import rundir
+    from uavtrack.train.identity import check_same, identity
+
+    current = identity(config)
+    where = str(run_dir / "config.json")
+    fix = "restore config.json, or start a new run in another directory"
+    if latest is not None:
+        check_same(latest.meta.get("identity"), current, f"checkpoint {latest.path}", where, fix)
+    marker = rundir.read_marker(run_dir) or {}
+    check_same(marker.get("identity"), current, f"the run's marker {run_dir / rundir.MARKER}",
+               where, fix)
 
 
 def _restart_init(run_dir: Path, config: dict[str, Any]) -> Checkpoint | None:
@@ -879,6 +940,7 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
             data = read_toml(source)
         except ValueError as e:
             raise CurriculumError(str(e)) from None
+        _check_curriculum_conflicts(args, data, str(source))
         # Options that change the run are written into its source, so --resume keeps them.
         if args.seeds is not None:
             data["seeds"] = args.seeds
@@ -894,7 +956,8 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
             require_tensorboard()  # before the run directory is made
         name = "custom" if args.config else args.preset or "curriculum"
         out = args.out or Path("runs") / f"curriculum-{name}"
-        _check_out(out, args.force)  # --force: finished stages would be skipped, not redone
+        # --force: finished stages would be skipped, not redone
+        _check_out(out, args.force, {"--config": args.config})
         rundir.write_marker(out, "curriculum")
         try:
             atomic_write_json(out / "curriculum.json", {"file": str(source), "source": data,
@@ -907,6 +970,23 @@ def cmd_curriculum(args: argparse.Namespace) -> int:
     report = curriculum_report(curriculum, out)
     print(f"wrote {report}")
     return 0
+
+
+def _check_curriculum_conflicts(args: argparse.Namespace, data: dict[str, Any],
+                                source: str) -> None:
+    """--seeds replaces the file's seeds (documented; said when they differ); --shield and
+    --tensorboard against the file's top-level ``enabled = false`` / ``tensorboard = false``
+    are errors naming both places."""
+    for flag, table, key, given in (("--shield", "safety", "enabled", args.shield),
+                                    ("--tensorboard", "train", "tensorboard",
+                                     args.tensorboard)):
+        if given and _table(data, table).get(key) is False:
+            raise UsageError(f"{flag} on the command line and [{table}] {key} = false in "
+                             f"{source} disagree; give the setting in one place")
+    theirs = data.get("seeds")
+    if args.seeds is not None and theirs is not None and not _same_value(args.seeds, theirs):
+        print(f"note: --seeds {','.join(map(str, args.seeds))} replaces the seeds {theirs} of "
+              f"{source}", file=sys.stderr)
 
 
 def _saved_curriculum_source(saved: Path) -> dict[str, Any]:

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from uavtrack import rundir
 from uavtrack.errors import ConfigError, DataError, UavtrackError
 
 __all__ = [
@@ -36,6 +37,7 @@ __all__ = [
     "read_csv",
     "read_json",
     "read_toml",
+    "replace_bytes",
     "to_jsonable",
 ]
 
@@ -75,7 +77,19 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     The new file keeps the mode of the file it replaces (or gets the usual umask mode).
     Raises an ``OSError`` (same errno, message naming ``path``) when the write fails; the
     previous content of ``path`` is then untouched and no temporary file is left behind.
+
+    This is where uavtrack writes every file of a run: a file written into a run directory
+    that this process writes (:func:`uavtrack.rundir.record_written`) is recorded, with its
+    size and sha256, in that directory's manifest of written files.
     """
+    path = replace_bytes(path, data)
+    rundir.record_written(path, data)
+    return path
+
+
+def replace_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """:func:`atomic_write_bytes` without recording the file in a run's manifest (the
+    manifest itself is written with it)."""
     path = Path(path)
     directory = path.parent
     tmp_name: str | None = None

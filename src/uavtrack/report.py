@@ -83,7 +83,14 @@ def episode_figure(policy: Any, cfg: WorldConfig, num_agents: int, path: Path, t
 
 def plot_run(run_dir: str | Path, window: int = 20) -> list[Path]:
     """Learning curves, evaluation curves and a test episode of the final policy of a run."""
+    from uavtrack.rundir import recording
+
     run_dir = Path(run_dir)
+    with recording(run_dir):  # the figures go into the run's manifest of written files
+        return _plot_run(run_dir, window)
+
+
+def _plot_run(run_dir: Path, window: int) -> list[Path]:
     config = read_run_config(run_dir)
     written = []
     if (run_dir / "metrics.csv").exists():

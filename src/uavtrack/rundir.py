@@ -1,11 +1,21 @@
 """What uavtrack owns in a run directory, and one writer per run directory.
 
 Ownership: every run or curriculum directory that uavtrack creates holds a marker file,
-``.uavtrack-run`` (JSON: which kind of directory it is). A directory counts as uavtrack's if it
-has the marker, or (made before the marker existed) a ``config.json`` or ``curriculum.json``
-that parses as uavtrack's. In such a directory only the files a run writes are uavtrack's
-(:func:`foreign_paths`); ``--force`` removes those and refuses, naming the first other path,
-when anything else is there (:func:`clear_run`).
+``.uavtrack-run`` (JSON: which kind of directory it is and, for a run, its identity: see
+``uavtrack.train.identity``). A directory counts as uavtrack's if it has the marker, or (made
+before the marker existed) a ``config.json`` or ``curriculum.json`` that parses as uavtrack's.
+
+Written files: every file uavtrack writes goes through ``uavtrack.io.atomic_write_bytes``,
+which calls :func:`record_written`; a file written into a run directory that this process
+writes (one it holds the lock of, or one inside :func:`recording`) is recorded in that
+directory's manifest, ``.uavtrack-files.json``, with its size and sha256 (TensorBoard's event
+files, which grow, by name). The manifest is rewritten atomically, under a ``flock`` of the
+directory, after each file it records. In a directory of uavtrack's, a file is uavtrack's only
+if the manifest records it with the content it has now, or, where the directory was written
+before the manifest existed (no manifest, or one started in a directory that already held
+files), if it is one the README names and it can be matched to the run (:class:`_Legacy`).
+``--force`` removes those and refuses, naming the first other path, when anything else is there
+(:func:`clear_run`).
 
 Lock: :func:`run_lock` / :func:`acquire` take an advisory ``fcntl.flock`` on ``<dir>/.lock``
 for as long as a command writes there; a second writer is refused at once with a
@@ -17,58 +27,74 @@ re-entrant within one process (a command that locks a run and then trains in it)
 from __future__ import annotations
 
 import contextlib
-import fnmatch
+import hashlib
 import json
 import os
+import re
 import shutil
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
 from uavtrack.errors import UsageError
 
-__all__ = ["LOCK", "MARKER", "acquire", "check_fresh_start", "clear_run", "foreign_paths",
-           "is_owned", "release", "release_all", "run_lock", "visible_entries", "write_marker"]
+__all__ = ["LOCK", "MANIFEST", "MARKER", "acquire", "check_fresh_start", "check_sources",
+           "clear_run", "foreign_paths", "is_owned", "read_marker", "record_written",
+           "recording", "release", "release_all", "run_lock", "visible_entries",
+           "write_marker"]
 
 MARKER = ".uavtrack-run"
 LOCK = ".lock"
-BOOKKEEPING = (MARKER, LOCK)
+MANIFEST = ".uavtrack-files.json"
+BOOKKEEPING = (MARKER, LOCK, MANIFEST)
 """Files that do not make a directory "hold another run"."""
 
-RUN_FILES = ("config.json", "metrics.csv", "eval.csv", "validation.csv", "final_eval.json",
-             "policy.json", "policy.safetensors", "report.md", "curriculum.json", "*.png",
-             "episode_*.gif", "episode_*.mp4", MARKER, LOCK)
-"""Files uavtrack writes at the top of a run or curriculum directory (patterns)."""
-_TMP = ".*.tmp"  # atomic_write_bytes' temporary files, left behind only by a hard kill
-CHECKPOINT_FILES = ("ckpt-*", _TMP)
+MANIFEST_FORMAT = "uavtrack-files"
+MANIFEST_VERSION = 1
+_TMP = re.compile(r"\.(?P<name>.+)\.[A-Za-z0-9_]{8}\.tmp")
+"""atomic_write_bytes' temporary files (``.NAME.XXXXXXXX.tmp``), left only by a hard kill."""
+_SUBDIRS = ("checkpoints", "tensorboard")
+"""The folders of a run that hold its files (not runs of their own)."""
 
 
 # ------------------------------------------------------------------------------ ownership
-def write_marker(directory: str | Path, kind: str) -> None:
-    """Mark ``directory`` as uavtrack's (``kind``: "run" or "curriculum"); kept if present."""
+def read_marker(directory: str | Path) -> dict[str, Any] | None:
+    """The marker's content, or None (no marker, or one that is not a JSON object)."""
+    try:
+        data = json.loads((Path(directory) / MARKER).read_bytes())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def write_marker(directory: str | Path, kind: str,
+                 identity: Mapping[str, Any] | None = None) -> None:
+    """Mark ``directory`` as uavtrack's (``kind``: "run" or "curriculum"), with the run's
+    ``identity`` when given; an existing marker is kept unless the identity changes."""
     from uavtrack.io import atomic_write_json
 
     path = Path(directory) / MARKER
-    if not path.is_file():
-        atomic_write_json(path, {"kind": kind, "written_by": "uavtrack"})
+    record: dict[str, Any] = {"kind": kind, "written_by": "uavtrack"}
+    if identity is not None:
+        record["identity"] = dict(identity)
+    if path.is_file() and (identity is None or read_marker(directory) == record):
+        return
+    atomic_write_json(path, record)
 
 
-def _parses(path: Path, keys: Sequence[str]) -> bool:
+def _parses(path: Path, keys: tuple[str, ...]) -> dict[str, Any] | None:
     try:
         data = json.loads(path.read_bytes())
     except (OSError, ValueError):
-        return False
-    return isinstance(data, dict) and all(k in data for k in keys)
+        return None
+    return data if isinstance(data, dict) and all(k in data for k in keys) else None
 
 
 def is_owned(directory: str | Path) -> bool:
     """True if uavtrack made ``directory``: the marker, or a run's / curriculum's record."""
     d = Path(directory)
-    return ((d / MARKER).is_file() or _parses(d / "config.json", ("world", "train"))
-            or _parses(d / "curriculum.json", ("source",)))
-
-
-def _matches(name: str, patterns: Sequence[str]) -> bool:
-    return any(fnmatch.fnmatchcase(name, p) for p in patterns)
+    return ((d / MARKER).is_file() or _parses(d / "config.json", ("world", "train")) is not None
+            or _parses(d / "curriculum.json", ("source",)) is not None)
 
 
 def _all_files(path: Path) -> list[Path]:
@@ -78,43 +104,312 @@ def _all_files(path: Path) -> list[Path]:
     return [p for p in sorted(path.rglob("*")) if p.is_symlink() or not p.is_dir()]
 
 
-def foreign_paths(directory: str | Path) -> list[Path]:
-    """Every path under ``directory`` that uavtrack did not write, sorted.
+# ------------------------------------------------------------------ the manifest of files
+_recording: dict[str, int] = {}  # resolved directory -> depth
 
-    In a directory of uavtrack's: its own top-level files (:data:`RUN_FILES`), ``checkpoints/``
-    ``ckpt-*`` files, anything under ``tensorboard/`` (event files, one folder per agent) and
-    sub-directories that are uavtrack's themselves (curriculum stages), checked the same way.
-    Everything in a directory that is not uavtrack's is foreign (empty folders are ignored).
+
+@contextlib.contextmanager
+def recording(directory: str | Path) -> Iterator[None]:
+    """Record the files written under ``directory`` in the block, as a command that holds its
+    lock does (``uavtrack plot``: figures of a run that may still be training)."""
+    key = str(Path(directory).resolve())
+    _recording[key] = _recording.get(key, 0) + 1
+    try:
+        yield
+    finally:
+        _recording[key] -= 1
+        if not _recording[key]:
+            del _recording[key]
+
+
+def _sha256_file(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def record_written(path: str | Path, data: bytes | None) -> None:
+    """Record ``path`` (just written with ``data``; None: a file that grows, a TensorBoard
+    event file) in the manifest of its run directory: the nearest folder above it with a
+    marker, inside a directory this process writes (locked, or :func:`recording`). Anything
+    else is not recorded."""
+    if not _held and not _recording:
+        return
+    p = Path(path)
+    if p.name in BOOKKEEPING:
+        return
+    p = p.parent.resolve() / p.name
+    roots = [Path(k).parent for k in _held] + [Path(k) for k in _recording]
+    inside = [r for r in roots if p.parent == r or r in p.parent.parents]
+    if not inside:
+        return
+    top = min(inside, key=lambda r: len(r.parts))
+    d = p.parent
+    while not (d / MARKER).is_file():
+        if d == top or d.parent == d:
+            return
+        d = d.parent
+    entry: dict[str, Any] = ({"append": True} if data is None else
+                             {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()})
+    _update_manifest(d, p.relative_to(d).as_posix(), entry)
+
+
+def _read_manifest(directory: Path) -> dict[str, Any] | None:
+    """The manifest of ``directory``; None if it has none; ``{"damaged": True}`` if it is not
+    one (nothing in it is trusted)."""
+    path = directory / MANIFEST
+    if not path.exists() and not path.is_symlink():
+        return None
+    if path.is_symlink() or not path.is_file():
+        return {"damaged": True}
+    try:
+        data = json.loads(path.read_bytes())
+    except (OSError, ValueError):
+        return {"damaged": True}
+    if (not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT
+            or not isinstance(data.get("files"), dict) or data.get("version") != MANIFEST_VERSION):
+        return {"damaged": True}
+    return data
+
+
+def _update_manifest(directory: Path, rel: str, entry: dict[str, Any]) -> None:
+    import fcntl
+
+    from uavtrack.io import replace_bytes
+
+    fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # against another writer of the manifest (plot)
+        manifest = _read_manifest(directory)
+        if manifest is None or manifest.get("damaged"):
+            top = rel.split("/", 1)[0]
+            others = [e for e in directory.iterdir() if e.name not in (*BOOKKEEPING, top)]
+            # complete: started with the directory, so every file of uavtrack's is in it
+            manifest = {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION,
+                        "complete": not others and manifest is None, "files": {}}
+        files = manifest["files"]
+        if files.get(rel) == entry:
+            return
+        kept = {k: v for k, v in files.items() if k != rel and (directory / k).is_file()}
+        manifest["files"] = {**kept, rel: entry}
+        text = json.dumps(manifest, sort_keys=True, indent=1) + "\n"
+        replace_bytes(directory / MANIFEST, text.encode())
+    finally:
+        os.close(fd)  # drops the flock
+
+
+def _proven(directory: Path, manifest: dict[str, Any] | None) -> set[str]:
+    """The files the manifest records that still hold what uavtrack wrote (relative paths)."""
+    if manifest is None or manifest.get("damaged"):
+        return set()
+    proven = set()
+    for rel, entry in manifest["files"].items():
+        if not isinstance(entry, dict) or ".." in rel.split("/") or rel.startswith("/"):
+            continue
+        path = directory / rel
+        if path.is_symlink() or not path.is_file():
+            continue
+        grows = entry.get("append") is True  # an event file: recorded by name
+        if grows or (entry.get("size") == path.stat().st_size
+                     and entry.get("sha256") == _sha256_file(path)):
+            proven.add(rel)
+    return proven
+
+
+class _Legacy:
+    """Which files of a directory written before the manifest existed are uavtrack's: those
+    the README names, matched to the run: its config.json; CSVs with the run's header; a
+    final_eval.json of the run's; policy and checkpoints whose recorded config is the run's,
+    with the weights their manifests' sha256 names; the event files of the run's agents;
+    ``plot``'s figures (PNG files); a curriculum's curriculum.json, report.md and the figures
+    and animations it shows (PNG, GIF)."""
+
+    PLOTS = ("learning_curve.png", "eval_curve.png", "episode.png")
+
+    def __init__(self, directory: Path) -> None:
+        self.d = directory
+        self.config = _parses(directory / "config.json", ("world", "train", "learners"))
+        self.curriculum = _parses(directory / "curriculum.json", ("source",))
+        self.figures: set[str] = set()
+        self.report = False
+        if self.curriculum is not None:
+            try:
+                text = (directory / "report.md").read_text()
+            except (OSError, UnicodeDecodeError):
+                text = ""
+            self.report = text.startswith("# Curriculum report")
+            if self.report:
+                self.figures = set(re.findall(r"!\[[^\]]*\]\(([^)/]+\.(?:png|gif))\)", text))
+        self._weights: set[str] = set()  # safetensors files named by a matched manifest
+        self._checked: dict[str, bool] = {}
+
+    def ok(self, rel: str) -> bool:
+        if rel not in self._checked:
+            self._checked[rel] = self._ok(rel)
+        return self._checked[rel]
+
+    def _ok(self, rel: str) -> bool:
+        path = self.d / rel
+        parts = rel.split("/")
+        if self.curriculum is not None and len(parts) == 1:
+            if rel == "curriculum.json":
+                return True
+            if rel == "report.md":
+                return self.report
+            if rel in self.figures:
+                return _is_png(path) if rel.endswith(".png") else _is_gif(path)
+        if self.config is None:
+            return False
+        if rel == "config.json":
+            return True
+        if rel in ("metrics.csv", "eval.csv", "validation.csv"):
+            return _first_line(path) == ",".join(_csv_header(rel))
+        if rel == "final_eval.json":
+            return _parses(path, ("agents", "test_seeds")) is not None
+        if rel in self.PLOTS:
+            return _is_png(path)
+        if rel == "policy.json" or (parts[0] == "checkpoints" and len(parts) == 2
+                                    and parts[1].startswith("ckpt-")
+                                    and rel.endswith(".json")):
+            return self._checkpoint(path)
+        if rel.endswith(".safetensors"):
+            stem = rel.removesuffix(".safetensors").removesuffix(".state")
+            self.ok(stem + ".json")  # its manifest names it, or nothing does
+            return rel in self._weights
+        if parts[0] == "tensorboard" and len(parts) == 3:
+            return (parts[1] in self._agent_runs()
+                    and parts[2].startswith("events.out.tfevents."))
+        return False
+
+    def _checkpoint(self, path: Path) -> bool:
+        """A checkpoint manifest (or policy.json) written for this run; its weights count."""
+        from uavtrack.train.identity import same_run
+
+        data = _parses(path, ("format", "meta", "weights"))
+        if data is None or data.get("format") != "uavtrack-checkpoint":
+            return False
+        meta = data["meta"]
+        if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict):
+            return False
+        if self.config is None or not same_run(meta["config"], self.config):
+            return False
+        for record in (data.get("weights"), data.get("state")):
+            if not isinstance(record, dict) or not isinstance(record.get("file"), str):
+                continue
+            weights = path.with_name(Path(record["file"]).name)
+            if (weights.is_file() and not weights.is_symlink()
+                    and weights.stat().st_size == record.get("size")
+                    and _sha256_file(weights) == record.get("sha256")):
+                self._weights.add(weights.relative_to(self.d).as_posix())
+        return True
+
+    def _agent_runs(self) -> set[str]:
+        from uavtrack.train.tensorboard import run_names
+
+        config: dict[str, Any] = self.config or {}
+        train, learners = config.get("train") or {}, config.get("learners") or []
+        try:
+            seeds = list(train["seeds"])
+            labels = list(train.get("labels") or [c["algo"] for c in learners])
+            return set(run_names(labels, seeds))
+        except (KeyError, TypeError, ValueError):
+            return set()
+
+
+def _is_png(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return f.read(8) == b"\x89PNG\r\n\x1a\n"
+    except OSError:
+        return False
+
+
+def _is_gif(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return f.read(6) in (b"GIF87a", b"GIF89a")
+    except OSError:
+        return False
+
+
+def _first_line(path: Path) -> str:
+    try:
+        with open(path, encoding="utf-8") as f:
+            return f.readline().rstrip("\n")
+    except (OSError, UnicodeDecodeError):
+        return ""
+
+
+def _csv_header(name: str) -> list[str]:
+    from uavtrack.train.trainer import EPISODE_COLUMNS, EVAL_COLUMNS, VALIDATION_COLUMNS
+
+    return {"metrics.csv": EPISODE_COLUMNS, "eval.csv": EVAL_COLUMNS,
+            "validation.csv": VALIDATION_COLUMNS}[name]
+
+
+def foreign_paths(directory: str | Path) -> list[Path]:
+    """Every path under ``directory`` that uavtrack cannot show it wrote, sorted.
+
+    In a directory of uavtrack's: the files its manifest records with their current content
+    and, where the manifest does not cover the whole directory (written before it existed),
+    the files :class:`_Legacy` matches to the run, are uavtrack's; sub-directories that are
+    uavtrack's themselves (curriculum stages) are checked the same way. Everything in a
+    directory that is not uavtrack's is foreign (empty folders are ignored).
     """
     d = Path(directory)
     if not d.is_dir():
         return []
     if not is_owned(d):  # all foreign but the lock file a command here has just taken
         return [p for p in _all_files(d) if p != d / LOCK]
+    manifest = _read_manifest(d)
+    proven = _proven(d, manifest)
+    complete = manifest is not None and manifest.get("complete") is True
+    legacy = None if complete else _Legacy(d)
+
+    def ours(rel: str) -> bool:
+        if rel in proven or (legacy is not None and legacy.ok(rel)):
+            return True
+        head, _, name = rel.rpartition("/")
+        tmp = _TMP.fullmatch(name)
+        return tmp is not None and ours(f"{head}/{tmp['name']}" if head else tmp["name"])
+
     foreign: list[Path] = []
     for entry in sorted(d.iterdir()):
-        name = entry.name
         if entry.is_symlink():
             foreign.append(entry)
-        elif entry.is_dir() and name == "checkpoints":
-            foreign += [p for p in _all_files(entry)
-                        if p.parent != entry or not _matches(p.name, CHECKPOINT_FILES)]
-        elif entry.is_dir() and name == "tensorboard":
-            foreign += [p for p in _all_files(entry)
-                        if not p.name.startswith("events.out.tfevents.")]
-        elif entry.is_dir():
+        elif entry.name in BOOKKEEPING and entry.is_file():
+            continue
+        elif entry.is_dir() and entry.name not in _SUBDIRS and is_owned(entry):
             foreign += foreign_paths(entry)
-        elif not _matches(name, (*RUN_FILES, _TMP)):
-            foreign.append(entry)
+        else:
+            foreign += [p for p in _all_files(entry)
+                        if p.is_symlink() or not ours(p.relative_to(d).as_posix())]
     return sorted(foreign)
 
 
 def visible_entries(directory: str | Path) -> list[Path]:
-    """The entries of ``directory`` other than the marker and the lock file, sorted."""
+    """The entries of ``directory`` other than the marker, the manifest and the lock file,
+    sorted."""
     d = Path(directory)
     if not d.is_dir():
         return []
     return sorted(p for p in d.iterdir() if p.name not in BOOKKEEPING)
+
+
+def check_sources(out: str | Path, sources: Mapping[str, str | Path | None]) -> None:
+    """``--force``: a UsageError naming the first source (option -> path: an ``--init``, a
+    ``--config``) that lies in ``out``, which --force would empty, before anything is
+    removed."""
+    target = Path(out).resolve()
+    for option, source in sources.items():
+        if source is None:
+            continue
+        path = Path(source).resolve()
+        if path == target or target in path.parents:
+            raise UsageError(f"--force refused: {option} {source} lies in --out {out}, which "
+                             "--force would empty; choose another --out")
 
 
 def clear_run(directory: str | Path) -> None:
@@ -131,10 +426,14 @@ def clear_run(directory: str | Path) -> None:
                          f"move it out of {d} or choose another --out")
     for entry in visible_entries(d):
         if entry.is_dir() and not entry.is_symlink():
-            if entry.name in ("checkpoints", "tensorboard") or is_owned(entry):
+            if entry.name in _SUBDIRS or is_owned(entry):
                 shutil.rmtree(entry)  # all uavtrack's: foreign_paths found nothing in it
+            else:  # uavtrack's files in a folder of no run's: they go, the folders stay
+                for path in _all_files(entry):
+                    path.unlink()
         else:
             entry.unlink()
+    (d / MANIFEST).unlink(missing_ok=True)  # last: it proves the files above until they go
 
 
 # ----------------------------------------------------------------------------------- lock
@@ -254,11 +553,10 @@ def check_fresh_start(directory: str | Path) -> None:
     ``tensorboard/``)."""
     d = Path(directory)
     if is_owned(d):
-        at_risk = [p for p in foreign_paths(d) if p.relative_to(d).parts[0] in
-                   ("checkpoints", "tensorboard")]
+        at_risk = [p for p in foreign_paths(d) if p.relative_to(d).parts[0] in _SUBDIRS]
     else:
         at_risk = [d / n for n in _FRESH_WRITES if (d / n).exists()]
-        at_risk += [p for sub in ("checkpoints", "tensorboard") if (d / sub).exists()
+        at_risk += [p for sub in _SUBDIRS if (d / sub).exists()
                     for p in _all_files(d / sub)]
     if at_risk:
         raise UsageError(f"{sorted(at_risk)[0]} was not written by uavtrack and a new run in "

@@ -262,6 +262,42 @@ def stage_done(stage_dir: Path) -> bool:
     return (stage_dir / "final_eval.json").exists() and (stage_dir / "policy.json").exists()
 
 
+def stage_extra(curriculum: Curriculum, stage: Stage) -> dict[str, Any]:
+    """What a stage's config.json holds besides its world, learners and settings."""
+    extra: dict[str, Any] = {"stage": dataclasses.asdict(stage),
+                             "curriculum": curriculum.to_dict()}
+    safety = stage.safety_config()
+    if safety is not None:  # as train --shield records it
+        extra["safety"] = dataclasses.asdict(safety)
+    return extra
+
+
+def check_stage(curriculum: Curriculum, stage: Stage, stage_dir: Path) -> None:
+    """A one-line ConfigError, naming the first differing field, when the finished run in
+    ``stage_dir`` is not the one this curriculum trains there (train/identity.py: its policy
+    file's identity, else its marker's; a stage written before the identity is not checked)."""
+    from uavtrack.io import read_json
+    from uavtrack.rundir import MARKER, read_marker
+    from uavtrack.train.identity import check_same, identity
+    from uavtrack.train.trainer import resolved_config
+
+    settings = stage_settings(curriculum, stage, progress=False)
+    expected = identity(resolved_config(
+        stage.world_config(), [stage.learner_config()] * len(settings.seeds), settings,
+        stage_extra(curriculum, stage)))
+    try:
+        policy = read_json(stage_dir / "policy.json", CurriculumError)
+    except OSError:
+        policy = None
+    meta = policy.get("meta") if isinstance(policy, dict) else None
+    stored = meta.get("identity") if isinstance(meta, dict) else None
+    where = stage_dir / "policy.json"
+    if stored is None:
+        stored, where = (read_marker(stage_dir) or {}).get("identity"), stage_dir / MARKER
+    check_same(stored, expected, str(where), f"stage {stage.name} of the curriculum",
+               f"move {stage_dir} away, or run the curriculum into another directory")
+
+
 def run_curriculum(
     curriculum: Curriculum, out: str | Path, progress: bool = True, log: Any = print,
 ) -> dict[str, Path]:
@@ -281,6 +317,7 @@ def _run_stages(curriculum: Curriculum, out: Path, progress: bool, log: Any) -> 
         stage_dir = out / stage.name
         dirs[stage.name] = stage_dir
         if stage_done(stage_dir):
+            check_stage(curriculum, stage, stage_dir)  # the stage this curriculum trains
             log(f"[{stage.name}] finished earlier: skipped")
             continue
         init = carry = None
@@ -295,15 +332,11 @@ def _run_stages(curriculum: Curriculum, out: Path, progress: bool, log: Any) -> 
             f"{len(curriculum.seeds)} seeds" + (f", from {stage.init_from}" if init else "")
             + (", through the safety filter" if safety else "")
             + (" (resuming)" if resume else ""))
-        extra: dict[str, Any] = {"stage": dataclasses.asdict(stage),
-                                 "curriculum": curriculum.to_dict()}
-        if safety is not None:  # as train --shield records it
-            extra["safety"] = dataclasses.asdict(safety)
         result: TrainResult = train(
             stage_dir, stage.world_config(), stage.learner_config(),
             stage_settings(curriculum, stage, progress), init=init,
             init_parts=stage.transfer, resume=resume, carry=carry, keep=stage.keep,
-            extra_config=extra)
+            extra_config=stage_extra(curriculum, stage))
         means = result.final.agent_means()
         log(f"[{stage.name}] test return {means['return'].mean():.1f}, success "
             f"{means['success'].mean():.2f}, tracking {means['tracking_ratio'].mean():.2f}, "

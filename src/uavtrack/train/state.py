@@ -15,8 +15,8 @@ the checkpoint's three files (tensors, arrays, JSON meta):
   ``trainer.acc.*``; meta ``step``, ``wall``, ``noise_offset``, ``metrics_rows``,
   ``eval_rows``, ``validation_rows``, ``csv_files`` (size and sha256 of the CSV rows it
   covers);
-- ``policy`` -> meta ``obs_dim``, ``act_dim``, ``observation``, ``hidden``, ...
-  (:func:`policy_meta`).
+- ``policy`` -> meta ``obs_dim``, ``act_dim``, ``observation``, ``hidden``, ..., ``config``
+  and ``identity`` (:func:`policy_meta`).
 
 A policy file (``policy.json`` + ``policy.safetensors``) holds the networks (``PARTS``; PPO's
 ``PPO_PARTS``) of every agent and the same policy meta.
@@ -168,11 +168,14 @@ class TrainingState:
 
 # --- policy files -----------------------------------------------------------------------------
 POLICY_META = ("obs_dim", "act_dim", "observation", "hidden", "twin_critics", "num_agents",
-               "seeds", "algos", "config")
+               "seeds", "algos", "config", "identity")
 
 
 def policy_meta(learner: ActorCritic | PPOLearner, config: dict[str, Any]) -> dict[str, Any]:
-    """What a loader needs to rebuild and check the networks."""
+    """What a loader needs to rebuild and check the networks, and the run's identity
+    (train/identity.py: what a resume or a curriculum checks the run against)."""
+    from uavtrack.train.identity import identity
+
     return {
         "obs_dim": learner.obs_dim,
         "act_dim": learner.act_dim,
@@ -183,6 +186,7 @@ def policy_meta(learner: ActorCritic | PPOLearner, config: dict[str, Any]) -> di
         "seeds": list(learner.seeds),
         "algos": [c.algo for c in learner.configs],
         "config": config,
+        "identity": identity(config),
     }
 
 

@@ -52,6 +52,7 @@ from uavtrack.agents.noise import GaussianDecayNoise, MixedNoise, Noise, Ornstei
 from uavtrack.agents.sac import SACLosses
 from uavtrack.errors import ConfigError
 from uavtrack.rollout import METRICS
+from uavtrack.rundir import record_written
 
 LOSS_INTERVAL = 1000
 """Environment steps between two points of the loss curves (and of ``time/fps``)."""
@@ -152,6 +153,10 @@ class TensorBoardLog:
         self.writers: list[Any] = [
             SummaryWriter(str(self.directory / name), purge_step=purge_step, flush_secs=10)
             for name in run_names(labels, seeds)]
+        for writer in self.writers:  # in the run's manifest of written files (they grow)
+            name = getattr(getattr(writer.file_writer, "event_writer", None), "_file_name", None)
+            if isinstance(name, str):
+                record_written(name, None)
         k = len(self.writers)
         self._recent: list[deque[tuple[float, float]]] = [deque(maxlen=SB3_WINDOW)
                                                           for _ in range(k)]

@@ -19,6 +19,8 @@ Run directory::
     final_eval.json      docs/model.md §5 metrics of that policy on the test seeds
     tensorboard/         with ``tensorboard``: live metrics, one TensorBoard run per agent
                          (train/tensorboard.py)
+    .uavtrack-run        the marker: a run of uavtrack's, and its identity (train/identity.py)
+    .uavtrack-files.json the manifest of the files written here (uavtrack/rundir.py)
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ from uavtrack.io import AtomicCsvWriter, atomic_write_json, check_csv_record
 from uavtrack.rollout import METRICS, EpisodeStats, learning_step
 from uavtrack.safety import SafetyConfig, SafetyFilter, safety_config
 from uavtrack.train import checkpoint as ckpt
+from uavtrack.train.identity import check_same, identity
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.state import (
     BestSnapshots,
@@ -209,7 +212,7 @@ class Trainer:
         """
         self.run_dir.mkdir(parents=True, exist_ok=True)
         rundir.check_fresh_start(self.run_dir)  # never remove or overwrite a user's file
-        rundir.write_marker(self.run_dir, "run")
+        rundir.write_marker(self.run_dir, "run", identity(self.config))
         stale = [*(self.run_dir / "checkpoints").glob("ckpt-*"),
                  *(self.run_dir / n for n in ("policy.json", "policy.safetensors",
                                               "final_eval.json", "validation.csv"))]
@@ -488,8 +491,13 @@ class Trainer:
             for suffix in (".json", ".safetensors", ".state.safetensors"):
                 stem.with_name(stem.name + suffix).unlink(missing_ok=True)
 
-    def restore(self, state: TrainingState) -> None:
-        """Continue from a state written by :meth:`save_checkpoint`."""
+    def restore(self, state: TrainingState, source: str | Path = "its checkpoint") -> None:
+        """Continue from a state written by :meth:`save_checkpoint` (of ``source``); refused
+        in one line naming the first differing field if it belongs to another run
+        (train/identity.py; a checkpoint written before the identity resumes unchecked)."""
+        check_same(state.policy.get("identity"), identity(self.config), f"checkpoint {source}",
+                   f"the run in {self.run_dir}", "resume it with the settings it started "
+                   "with, or start a new run in another directory")
         self.learner.load_state_dict(state.networks, self.parts + self.optim_parts)
         self._load_learner_state(state.learner)
         self.best = state.best
@@ -614,7 +622,7 @@ def train(
                                                                 "ckpt-*")
             if latest is None:
                 raise CheckpointError(f"no usable checkpoint in {Path(run_dir) / 'checkpoints'}")
-            trainer.restore(TrainingState.load(latest))
+            trainer.restore(TrainingState.load(latest), latest.path)
         else:
             if carry is not None and keep:
                 trainer.noise_offset = carry_over(trainer.learner, carry, keep)
