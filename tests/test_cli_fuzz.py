@@ -198,7 +198,12 @@ DAMAGES = ["none", "truncate_config", "garble_config", "config_no_world", "confi
            "empty_metrics", "delete_metrics", "truncate_policy_json", "truncate_weights",
            "delete_policy", "damage_checkpoint", "damage_checkpoint_json", "delete_checkpoints",
            "readonly", "delete_config", "curriculum_no_source", "truncate_curriculum",
-           "curriculum_source_str", "stage_truncate_config", "stage_delete_final_eval"]
+           "curriculum_source_str", "stage_truncate_config", "stage_delete_final_eval",
+           # edited run files: another run's settings, no identity (an older run), a file
+           # uavtrack did not write, no manifest (an older directory), a stage's policy swapped
+           "edit_seeds", "edit_lr", "edit_algo", "edit_task", "edit_episodes", "edit_hidden",
+           "edit_policy_hidden", "strip_identity", "user_file", "strip_manifest",
+           "stage_swapped_policy"]
 FAULTS = ["none", "none", "none", "enospc", "eacces", "memory"]
 
 
@@ -509,7 +514,53 @@ def _damage(run: Path, damage: str) -> None:
         "stage_truncate_config": lambda: _truncate(run / "a" / "config.json"),
         "stage_delete_final_eval": lambda: (stage / "final_eval.json").unlink(missing_ok=True),
     }
+    actions.update(_edits(run, stage))
     actions[damage]()
+
+
+def _edit_learners(key: str, value: Any) -> Callable[[Any], Any]:
+    def edit(d: Any) -> Any:
+        for c in d.get("learners", []):
+            c[key] = value
+        return d
+    return edit
+
+
+def _edit_train(key: str, value: Callable[[Any], Any]) -> Callable[[Any], Any]:
+    def edit(d: Any) -> Any:
+        d["train"][key] = value(d["train"][key])
+        return d
+    return edit
+
+
+def _edits(run: Path, stage: Path) -> dict[str, Callable[[], None]]:
+    """Edits of a run's files as a user (or another run) makes them."""
+    config = stage / "config.json"
+
+    def strip_identity() -> None:
+        for path in [stage / ".uavtrack-run", *(stage / "checkpoints").glob("ckpt-*.json")]:
+            _edit_json(path, lambda d: (d.get("meta", d).pop("identity", None), d)[1])
+
+    def policy_hidden(d: Any) -> Any:
+        d["meta"]["hidden"] = [9, 9]
+        return d
+
+    return {
+        "edit_seeds": lambda: _edit_json(config, _edit_train("seeds", lambda v: v[::-1])),
+        "edit_lr": lambda: _edit_json(config, _edit_learners("actor_lr", 0.5)),
+        "edit_algo": lambda: _edit_json(config, _edit_learners("algo", "td3")),
+        "edit_task": lambda: _edit_json(config, _with("task", "obstacles")),
+        "edit_episodes": lambda: _edit_json(config, _edit_train("episodes", lambda v: v + 1)),
+        "edit_hidden": lambda: _edit_json(config, _edit_learners("hidden", [4, 4])),
+        "edit_policy_hidden": lambda: _edit_json(stage / "policy.json", policy_hidden),
+        "strip_identity": strip_identity,
+        "user_file": lambda: (stage / "notes.png").write_text("the user's\n"),
+        "strip_manifest": lambda: [p.unlink() for p in run.rglob(".uavtrack-files.json")]
+        and None,
+        "stage_swapped_policy": lambda: [shutil.copy(run / "b" / n, run / "a" / n)
+                                         for n in ("policy.json", "policy.safetensors")
+                                         if (run / "b").is_dir()] and None,
+    }
 
 
 def _read_only(root: Path) -> None:
@@ -628,11 +679,47 @@ def test_every_command_line_ends_in_one_error_path(scenario: dict[str, Any],
         tmp = Path(name)
         try:
             argv = _prepare(scenario, tmp, finished)
+            before = _trees(tmp)
             rc, out, err = _invoke(argv, tmp, scenario["fault"])
         finally:
             _writable(tmp)
         event(f"{scenario['command']}: exit {rc}")  # --hypothesis-show-statistics counts them
         check_one_error_path(rc, out, err, argv)
+        check_nothing_lost(rc, err, argv, before)
+        check_no_silent_conflict(rc, argv, tmp)
+
+
+def _trees(tmp: Path) -> dict[str, bytes]:
+    """Every file of the scenario's run directories (not the lock files)."""
+    return {str(p): p.read_bytes() for sub in ("damaged", "copy") if (tmp / sub).is_dir()
+            for p in (tmp / sub).rglob("*") if p.is_file() and p.name != ".lock"}
+
+
+REFUSALS = ("--force refused", "not the same run", "disagree")
+
+
+def check_nothing_lost(rc: int | str | None, err: str, argv: list[str],
+                       before: dict[str, bytes]) -> None:
+    """A command refused for --force, a run's identity or a conflict changed no file."""
+    if rc == 2 and any(r in err for r in REFUSALS):
+        after = {k: Path(k).read_bytes() for k in before if Path(k).is_file()}
+        assert after == before, f"argv={argv}\nstderr={err!r}: files changed or removed"
+
+
+def check_no_silent_conflict(rc: int | str | None, argv: list[str], tmp: Path) -> None:
+    """A new run that trained has what its options said (the --config agreeing)."""
+    if rc != 0 or argv[:1] != ["train"] or "--resume" in argv or "--out" not in argv:
+        return
+    out = Path(argv[argv.index("--out") + 1])
+    path = (out if out.is_absolute() else tmp / out) / "config.json"
+    if not path.is_file():
+        return
+    config = json.loads(path.read_text())
+    if "--algo" in argv:
+        algo = argv[argv.index("--algo") + 1]
+        assert all(c["algo"] == algo for c in config["learners"]), f"argv={argv}"
+    if "--episodes" in argv:
+        assert config["train"]["episodes"] == int(argv[argv.index("--episodes") + 1]), argv
 
 
 # -------------------------------------------------------- the issue's cases, one by one

@@ -388,3 +388,34 @@ def test_curriculum_conflicts_and_notes(made: dict[str, Path], tmp_path: Path) -
                         str(tmp_path / "c"), "--no-progress"])
     assert rc == 2 and "--shield on the command line and [safety] enabled = false" in err
     assert not (tmp_path / "c").exists()
+
+
+# ------------------------------------------------------------------ sweep trials
+def test_a_missing_trial_is_trained_again_and_a_foreign_one_fails(made: dict[str, Path],
+                                                                  tmp_path: Path) -> None:
+    from uavtrack.sweep.command import settle_done
+    from uavtrack.sweep.spec import load_sweep
+    from uavtrack.sweep.trial import run_dir, run_group
+
+    (tmp_path / "tiny.toml").write_text(TINY)
+    (tmp_path / "s.toml").write_text('[sweep]\nseeds = [0]\n[base]\ntask = "cv"\n'
+                                     'config = "tiny.toml"\n[base.train]\nepisodes = 2\n'
+                                     '[space]\n"learner.critic_lr" = [1e-3, 2e-3, 3e-3]\n')
+    plan = load_sweep(tmp_path / "s.toml")
+    out = tmp_path / "out"
+    records = {g.name: run_group(g.to_dict(), out) for g in plan.groups}
+    assert all(r["status"] == "done" for r in records.values())
+    dirs = [run_dir(out, g.to_dict()) for g in plan.groups]
+    kept = _tree(dirs[0])
+    shutil.rmtree(dirs[1])  # deleted: trained again
+    shutil.rmtree(dirs[2])
+    _copy(made["run"], dirs[2])  # another run in its place: reported, left as it is
+    foreign = _tree(dirs[2])
+    log: list[str] = []
+    settle_done(plan, out, records, log.append)
+    assert records[plan.groups[0].name]["status"] == "done" and _tree(dirs[0]) == kept
+    assert records[plan.groups[1].name]["status"] == "done"
+    assert (dirs[1] / "final_eval.json").is_file() and "training it again" in log[0]
+    third = records[plan.groups[2].name]
+    assert third["status"] == "failed" and "not the same run" in third["error"]
+    assert _tree(dirs[2]) == foreign

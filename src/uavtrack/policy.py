@@ -249,7 +249,10 @@ def load_policy(path: str | Path, expect: dict[str, Any] | None = None) -> Loade
     actor = EnsembleMLP(sizes, k, output="tanh")
     weights = {n.removeprefix("actor."): t for n, t in state.tensors.items()
                if n.startswith("actor.")}
-    actor.load_state_dict(weights, what=f"actor of {state.path}")
+    try:  # weights that do not fit the sizes its metadata names (an edited policy.json)
+        actor.load_state_dict(weights, what=f"actor of {state.path}")
+    except ValueError as e:
+        raise ckpt.CheckpointError(f"{e}: the metadata does not match the weights") from None
     norm = None
     if "obs_norm.mean" in state.tensors:  # a PPO policy: its observation statistics
         norm = frozen_normalizer(state.tensors["obs_norm.mean"].numpy(),

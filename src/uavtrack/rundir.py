@@ -53,6 +53,8 @@ MANIFEST_FORMAT = "uavtrack-files"
 MANIFEST_VERSION = 1
 _TMP = re.compile(r"\.(?P<name>.+)\.[A-Za-z0-9_]{8}\.tmp")
 """atomic_write_bytes' temporary files (``.NAME.XXXXXXXX.tmp``), left only by a hard kill."""
+_CKPT = re.compile(r"checkpoints/ckpt-\d+(\.json|\.safetensors|\.state\.safetensors)")
+"""The names of a run's resumable checkpoints (train/trainer.py)."""
 _SUBDIRS = ("checkpoints", "tensorboard")
 """The folders of a run that hold its files (not runs of their own)."""
 
@@ -276,17 +278,34 @@ class _Legacy:
             return self._checkpoint(path)
         if rel.endswith(".safetensors"):
             stem = rel.removesuffix(".safetensors").removesuffix(".state")
-            self.ok(stem + ".json")  # its manifest names it, or nothing does
-            return rel in self._weights
+            if self.ok(stem + ".json"):  # its manifest names it, or nothing does
+                return rel in self._weights or self._damaged(self.d / f"{stem}.json")
+            return self._damaged(self.d / f"{stem}.json") and _CKPT.fullmatch(rel) is not None
         if parts[0] == "tensorboard" and len(parts) == 3:
             return (parts[1] in self._agent_runs()
                     and parts[2].startswith("events.out.tfevents."))
+        return False
+
+    def _damaged(self, manifest: Path) -> bool:
+        """A checkpoint of the run's own name whose manifest is missing or not JSON: what an
+        interrupted save (or a kill before writes were atomic) leaves, a run's to replace."""
+        rel = manifest.relative_to(self.d).as_posix()
+        if _CKPT.fullmatch(rel) is None:
+            return False
+        try:
+            json.loads(manifest.read_bytes())
+        except FileNotFoundError:
+            return True
+        except (OSError, ValueError):
+            return not manifest.is_symlink()
         return False
 
     def _checkpoint(self, path: Path) -> bool:
         """A checkpoint manifest (or policy.json) written for this run; its weights count."""
         from uavtrack.train.identity import same_run
 
+        if self._damaged(path):
+            return True
         data = _parses(path, ("format", "meta", "weights"))
         if data is None or data.get("format") != "uavtrack-checkpoint":
             return False

@@ -72,6 +72,29 @@ def create(out: Path, plan: SweepPlan, data: dict[str, Any]) -> None:
     atomic_write_json(out / PLAN, {"file": data, **plan.to_dict()})
 
 
+def settle_done(plan: SweepPlan, out: Path, records: dict[str, dict[str, Any]],
+                log: Any = print) -> None:
+    """Check every trial recorded as done against its run directory before its results are
+    read: a missing or unfinished run is trained again here (without Ray), another run's is
+    recorded as failed, naming the first differing field; ``records`` is updated."""
+    from uavtrack.errors import UavtrackError
+    from uavtrack.sweep.trial import MissingRun, check_done, run_dir, run_group
+
+    for group in plan.groups:
+        record = records.get(group.name)
+        if record is None or record.get("status") != "done":
+            continue
+        g = group.to_dict()
+        directory = run_dir(Path(out), g)
+        try:
+            check_done(g["payload"], directory)
+        except MissingRun as e:
+            log(f"trial {group.name}: {e}; training it again")
+            records[group.name] = run_group(g, out)
+        except UavtrackError as e:
+            record.update(status="failed", error=str(e).splitlines()[0])
+
+
 def run_command(args: argparse.Namespace, log: Any = print) -> int:
     from uavtrack import rundir
     from uavtrack.sweep.driver import import_ray, probe_address, run_sweep
@@ -97,6 +120,7 @@ def run_command(args: argparse.Namespace, log: Any = print) -> int:
         + (" (resuming)" if args.resume is not None else ""))
     outcome = run_sweep(plan, out, address=args.address, cpus=args.cpus,
                         resume=args.resume is not None, log=log)
+    settle_done(plan, out, outcome.records, log)
     for path in write_results(plan, out, outcome.records):
         log(f"wrote {path}")
     failed = outcome.failed()

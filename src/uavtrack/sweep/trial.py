@@ -110,17 +110,63 @@ def _train(payload: dict[str, Any], directory: Path,
     if payload["kind"] == "curriculum":
         return _train_curriculum(payload, directory, log)
     if stage_done(directory):
+        check_done(payload, directory)  # the trial's own run, not another one
         return {"action": "finished earlier"}
-    from uavtrack.sweep.spec import build_run
     from uavtrack.train.trainer import train
 
-    world, learners, settings = build_run(payload)
+    world, learners, settings, extra = _run_parts(payload, directory)
     latest = ckpt.latest_good_checkpoint(directory / "checkpoints", "ckpt-*")
-    extra = {"task": payload["task"], "init": None, "sweep": {"group": directory.name},
-             **payload.get("extra", {})}
     train(directory, world, learners, settings, resume_from=latest, extra_config=extra)
     return {"action": "resumed" if latest else "trained",
             "resumed_from": latest.path.name if latest else None}
+
+
+def _run_parts(payload: dict[str, Any], directory: Path) -> tuple[Any, Any, Any, dict[str, Any]]:
+    """What a run trial trains: world, learners, settings and the rest of its config."""
+    from uavtrack.sweep.spec import build_run
+
+    world, learners, settings = build_run(payload)
+    extra = {"task": payload["task"], "init": None, "sweep": {"group": directory.name},
+             **payload.get("extra", {})}
+    return world, learners, settings, extra
+
+
+def check_done(payload: dict[str, Any], directory: Path) -> None:
+    """A one-line UavtrackError unless ``directory`` holds the trial's finished run (a
+    curriculum: every finished stage its own, the final stages finished): missing or
+    unfinished ("retrain"), or another run's (the first differing field; not retrained)."""
+    from uavtrack.errors import ConfigError
+    from uavtrack.train.curriculum import check_stage, stage_done
+
+    if payload["kind"] == "curriculum":
+        from uavtrack.sweep.spec import build_curriculum
+
+        curriculum = build_curriculum(payload)
+        for stage in curriculum.stages:
+            if stage_done(directory / stage.name):
+                check_stage(curriculum, stage, directory / stage.name)
+        unfinished = [s.name for s in curriculum.final_stages()
+                      if not stage_done(directory / s.name)]
+        if unfinished:
+            raise MissingRun(f"{directory}: stage {unfinished[0]} is missing or unfinished")
+        return
+    if not stage_done(directory):
+        raise MissingRun(f"{directory} holds no finished run (missing or unfinished)")
+    from uavtrack.io import read_json
+    from uavtrack.train.identity import check_same, identity
+    from uavtrack.train.trainer import resolved_config
+
+    world, learners, settings, extra = _run_parts(payload, directory)
+    policy = read_json(directory / "policy.json", ConfigError)
+    meta = policy.get("meta") if isinstance(policy, dict) else None
+    check_same(meta.get("identity") if isinstance(meta, dict) else None,
+               identity(resolved_config(world, learners, settings, extra)),
+               str(directory / "policy.json"), f"trial {directory.name} of the sweep",
+               f"move {directory} away and resume the sweep")
+
+
+class MissingRun(UavtrackError):
+    """A trial recorded as done whose run is not (or no longer) on disk: train it again."""
 
 
 def _train_curriculum(payload: dict[str, Any], directory: Path,
