@@ -82,6 +82,9 @@ from collections.abc import Mapping
 import numpy as np
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
+_TWO_LOG_2PI = 2.0 * _LOG_2PI
+_EYE2 = np.eye(2)
+_EYE4 = np.eye(4)
 STATE_KEYS = ("model_x", "model_P", "mu", "x", "P")
 MODEL_NAMES = ("cv", "ct+", "ct-")
 
@@ -203,6 +206,7 @@ class IMMTracker:
         self._mu = np.broadcast_to(self.mu0, (self.n, m)).copy()
         self._x = np.zeros((self.n, 4))
         self._P = np.broadcast_to(np.eye(4), (self.n, 4, 4)).copy()
+        self._eyes = np.empty((0, 4, 4))  # I of I - K H, made at the first step
 
     # ---------------------------------------------------------------- views
     @property
@@ -259,16 +263,27 @@ class IMMTracker:
         detection) only predicts; its ``R`` is ignored."""
         z = np.asarray(z, dtype=np.float64).reshape(self.n, 2)
         R = np.asarray(R, dtype=np.float64).reshape(self.n, 2, 2)
-        seen = np.asarray(np.isfinite(z).all(axis=1))
-        if not np.isfinite(R[seen]).all():
+        # ufunc reductions called directly: ndarray.all/max/sum are these same reductions
+        # behind a Python wrapper that costs more than the work at small N.
+        seen = np.logical_and.reduce(np.isfinite(z), axis=1)
+        count = int(np.count_nonzero(seen))
+        every = count == self.n
+        if not np.logical_and.reduce(np.isfinite(R if every else R[seen]), axis=None):
             raise ValueError("step needs a finite R wherever z is finite")
         cbar = self._mix_and_predict()
-        loglik = self._update(np.where(seen[:, None], z, 0.0),
-                              np.where(seen[:, None, None], R, np.eye(2)), seen)
+        if count == 0:  # every detection missed: L_j = 1 for every model, exp(0) = 1 exactly
+            self._mu = cbar / np.add.reduce(cbar, axis=1, keepdims=True)
+            self._combine()
+            return
+        # z enters only elementwise, so it needs no copy where every row is seen; R goes to
+        # np.matmul and keeps the array np.where makes (the same layout as always).
+        loglik = self._update(z if every else np.where(seen[:, None], z, 0.0),
+                              np.where(seen[:, None, None], R, _EYE2), seen, every)
         # Mode probabilities: c_j L_j / sum; a missed detection has L_j = 1 for every model.
-        loglik = np.where(seen[:, None], loglik, 0.0)
-        weights = cbar * np.exp(loglik - loglik.max(axis=1, keepdims=True))
-        self._mu = weights / weights.sum(axis=1, keepdims=True)
+        if not every:
+            loglik = np.where(seen[:, None], loglik, 0.0)
+        weights = cbar * np.exp(loglik - np.maximum.reduce(loglik, axis=1, keepdims=True))
+        self._mu = weights / np.add.reduce(weights, axis=1, keepdims=True)
         self._combine()
 
     # ---------------------------------------------------------------- checkpoints
@@ -294,58 +309,90 @@ class IMMTracker:
         self._x, self._P = arrays["x"], arrays["P"]
 
     # ---------------------------------------------------------------- internals
+    # Speed at small N comes from few NumPy calls: the loops over model pairs of the original
+    # step (uavtrack.estimation.imm_reference, the readable specification) become one
+    # operation on an (N, M_from, M_to, ...) array, and only the sums over the source model
+    # stay loops, run in the original order from a zero start so that every float is the same
+    # (tests/test_imm_fast.py). The np.matmul calls are kept exactly as they were: NumPy hands
+    # each 4x4 product to BLAS, whose FMA kernels round differently from an explicit sum.
     def _mix_and_predict(self) -> np.ndarray:
         """IMM interaction then each model's prediction; returns the predicted mode
         probabilities ``cbar`` (N, M)."""
         m, mu, pi = self.num_models, self._mu, self.transition
-        cbar = np.zeros_like(mu)
-        for j in range(m):
-            for i in range(m):
-                cbar[:, j] += pi[i, j] * mu[:, i]
-        mixed_x = np.zeros_like(self._mx)
-        mixed_P = np.zeros_like(self._mP)
-        for j in range(m):
-            w = [pi[i, j] * mu[:, i] / cbar[:, j] for i in range(m)]  # omega_ij, (N,)
-            for i in range(m):
-                mixed_x[:, j] += w[i][:, None] * self._mx[:, i]
-            for i in range(m):
-                d = self._mx[:, i] - mixed_x[:, j]
-                mixed_P[:, j] += w[i][:, None, None] * (d[:, :, None] * d[:, None, :]
-                                                        + self._mP[:, i])
+        mx, mP = self._mx, self._mP
+        joint = mu[:, :, None] * pi  # pi_ij mu_i, (N, M_i, M_j)
+        cbar = _sum_over_axis1(joint, m)  # sum_i pi_ij mu_i
+        w = joint / cbar[:, None, :]  # omega_ij = pi_ij mu_i / cbar_j
+        mixed_x = _sum_over_axis1(w[..., None] * mx[:, :, None, :], m)  # (N, M_j, 4)
+        d = mx[:, :, None, :] - mixed_x[:, None]  # x_i - mixed x_j, (N, M_i, M_j, 4)
+        spread = d[..., :, None] * d[..., None, :]
+        spread += mP[:, :, None]
+        spread *= w[..., None, None]
+        mixed_P = _sum_over_axis1(spread, m)  # (N, M_j, 4, 4)
         self._mx = np.matmul(self.F, mixed_x[..., None])[..., 0]
         self._mP = np.matmul(np.matmul(self.F, mixed_P), self.FT) + self.Q
         return cbar
 
-    def _update(self, z: np.ndarray, R: np.ndarray, seen: np.ndarray) -> np.ndarray:
-        """Kalman update (H = [I 0], Joseph form) of every model where ``seen``; returns the
-        log-likelihoods (N, M) of the innovations."""
+    def _update(self, z: np.ndarray, R: np.ndarray, seen: np.ndarray,
+                every: bool = False) -> np.ndarray:
+        """Kalman update (H = [I 0], Joseph form) of every model where ``seen`` (``every``:
+        all of them); returns the log-likelihoods (N, M) of the innovations."""
         x, P = self._mx, self._mP
         y = z[:, None, :] - x[:, :, :2]  # (N, M, 2)
         S = P[:, :, :2, :2] + R[:, None]
-        a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+        flat = S.reshape(*S.shape[:2], 4)  # [a, b, c, d] of S = [[a, b], [c, d]]
+        a, b, c, d = flat[..., 0], flat[..., 1], flat[..., 2], flat[..., 3]
         det = a * d - b * c
-        S_inv = np.stack([np.stack([d, -b], -1), np.stack([-c, a], -1)], -2) / det[..., None, None]
-        maha = (y[..., 0] * (S_inv[..., 0, 0] * y[..., 0] + S_inv[..., 0, 1] * y[..., 1])
-                + y[..., 1] * (S_inv[..., 1, 0] * y[..., 0] + S_inv[..., 1, 1] * y[..., 1]))
-        loglik = -0.5 * (maha + np.log(det) + 2.0 * _LOG_2PI)
+        # S^-1 = [[d, -b], [-c, a]] / det, written into one contiguous array (np.matmul
+        # below must see the same memory layout as before).
+        S_inv = np.empty_like(S)
+        adj = S_inv.reshape(flat.shape)
+        adj[..., ::3] = flat[..., ::-3]  # d, a
+        np.negative(flat[..., 1:3], out=adj[..., 1:3])  # -b, -c
+        S_inv /= det[..., None, None]
+        # y^T S^-1 y = y0 (s00 y0 + s01 y1) + y1 (s10 y0 + s11 y1), term by term as before.
+        s_y = S_inv[..., 0] * y[..., 0, None]
+        s_y += S_inv[..., 1] * y[..., 1, None]
+        terms = y * s_y
+        maha = terms[..., 0] + terms[..., 1]
+        loglik = -0.5 * (maha + np.log(det) + _TWO_LOG_2PI)
         K = np.matmul(P[..., :, :2], S_inv)  # (N, M, 4, 2)
         x_new = x + np.matmul(K, y[..., None])[..., 0]
-        I_KH = np.broadcast_to(np.eye(4), P.shape).copy()
+        I_KH = self._identities(P.shape).copy()
         I_KH[..., :, :2] -= K
         P_new = (np.matmul(np.matmul(I_KH, P), I_KH.swapaxes(-1, -2))
                  + np.matmul(np.matmul(K, R[:, None]), K.swapaxes(-1, -2)))
-        self._mx = np.where(seen[:, None, None], x_new, x)
-        self._mP = np.where(seen[:, None, None, None], P_new, P)
+        if every:
+            self._mx, self._mP = x_new, P_new
+        else:
+            self._mx = np.where(seen[:, None, None], x_new, x)
+            self._mP = np.where(seen[:, None, None, None], P_new, P)
         return loglik
+
+    def _identities(self, shape: tuple[int, ...]) -> np.ndarray:
+        """A C-contiguous array of 4x4 identities of ``shape`` (N, M, 4, 4), kept (read only)
+        for the next step."""
+        if self._eyes.shape != shape:
+            self._eyes = np.broadcast_to(_EYE4, shape).copy()
+            self._eyes.flags.writeable = False
+        return self._eyes
 
     def _combine(self) -> None:
         """Combined estimate and covariance from the models and their probabilities."""
-        mu = self._mu
-        x = np.zeros((self.n, 4))
-        for j in range(self.num_models):
-            x += mu[:, j, None] * self._mx[:, j]
-        P = np.zeros((self.n, 4, 4))
-        for j in range(self.num_models):
-            d = self._mx[:, j] - x
-            P += mu[:, j, None, None] * (d[:, :, None] * d[:, None, :] + self._mP[:, j])
-        self._x, self._P = x, P
+        m, mu, mx = self.num_models, self._mu, self._mx
+        x = _sum_over_axis1(mu[:, :, None] * mx, m)
+        d = mx - x[:, None]
+        spread = d[..., :, None] * d[..., None, :]
+        spread += self._mP
+        spread *= mu[:, :, None, None]
+        self._x, self._P = x, _sum_over_axis1(spread, m)
+
+
+def _sum_over_axis1(terms: np.ndarray, m: int) -> np.ndarray:
+    """``0 + terms[:, 0] + ... + terms[:, m-1]`` elementwise, in that order: the sums of the
+    original loops (a zero-initialised accumulator, so -0.0 terms give +0.0 as they did), not
+    ``np.sum``, whose pairwise summation may add in another order."""
+    total = terms[:, 0] + 0.0  # a new C-contiguous array
+    for i in range(1, m):
+        total += terms[:, i]
+    return total
