@@ -240,14 +240,14 @@ class TrackingWorld:
 
         response_accel, response_yaw = accel, yaw_rate
         if self.commands.shape[1]:  # the airframe flies the commands of ``delay`` steps ago
-            queue = np.concatenate([self.commands, np.stack([accel, yaw_rate], 1)[:, None]], 1)
+            queue = np.concatenate([self.commands, _columns(accel, yaw_rate)[:, None]], 1)
             response_accel, response_yaw = queue[self._rows, -1 - self.delay].T
             self.commands = queue[:, 1:]
         if cfg.brake_max > 0:  # an airframe that slows by drag alone brakes less than it pushes
             response_accel = np.maximum(response_accel, -cfg.brake_max)
         if self.lagged:  # the airframe follows its commands with a first-order lag
             self.actuator = dist.first_order_lag(
-                self.actuator, np.stack([response_accel, response_yaw], 1),
+                self.actuator, _columns(response_accel, response_yaw),
                 self.lag_alpha[:, None])
             response_accel, response_yaw = self.actuator[:, 0], self.actuator[:, 1]
         elif self.imu:
@@ -317,8 +317,8 @@ class TrackingWorld:
         cfg = self.cfg
         k = np.minimum(self.steps[rows], cfg.max_steps)
         noise = self.obs_noise[rows, k]
-        fresh = np.stack([np.maximum(self.distance[rows] + noise[:, 0], 0.0),
-                          wrap_angle(self.phi_rel[rows] + noise[:, 1])], axis=1)
+        fresh = _columns(np.maximum(self.distance[rows] + noise[:, 0], 0.0),
+                         wrap_angle(self.phi_rel[rows] + noise[:, 1]))
         if self.misses:
             fresh = np.where(self.missing[rows, None], self.measured[rows], fresh)
         self.measured[rows] = fresh
@@ -400,7 +400,7 @@ class TrackingWorld:
         h, v = self.uav[:, HEADING], self.uav[:, SPEED]
         dx, dy = est[:, 0] - self.position[:, 0], est[:, 1] - self.position[:, 1]
         rvx, rvy = est[:, 2] - v * np.cos(h), est[:, 3] - v * np.sin(h)
-        rel = np.stack([np.cos(h) * rvx + np.sin(h) * rvy, -np.sin(h) * rvx + np.cos(h) * rvy], 1)
+        rel = _columns(np.cos(h) * rvx + np.sin(h) * rvy, -np.sin(h) * rvx + np.cos(h) * rvy)
         sigma = np.sqrt(np.maximum(cov[:, 0, 0] + cov[:, 1, 1], 0.0))
         return np.hypot(dx, dy), wrap_angle(np.arctan2(dy, dx) - h), rel, sigma
 
@@ -474,6 +474,15 @@ class TrackingWorld:
             self.tracker.load_state({n.removeprefix("estimator."): a for n, a in arrays.items()
                                      if n.startswith("estimator.")})
         self._drawn[:] = True
+
+
+def _columns(*columns: np.ndarray) -> np.ndarray:
+    """``np.stack(columns, axis=1)`` of 1-D arrays (the same array), without np.stack's Python
+    overhead, which at a few worlds costs more than the step's arithmetic."""
+    out = np.empty((len(columns[0]), len(columns)), dtype=np.result_type(*columns))
+    for j, column in enumerate(columns):
+        out[:, j] = column
+    return out
 
 
 def _sensor_std(value: float, floor: float) -> float:

@@ -111,7 +111,10 @@ def polar_to_cartesian(
     r = np.asarray(distance, dtype=np.float64)
     theta = np.asarray(uav_heading, dtype=np.float64) + np.asarray(bearing, dtype=np.float64)
     c, s = np.cos(theta), np.sin(theta)
-    z = np.stack([p[..., 0] + r * c, p[..., 1] + r * s], axis=-1)
+    east, north = p[..., 0] + r * c, p[..., 1] + r * s
+    z = np.empty((*np.broadcast_shapes(east.shape, north.shape), 2),
+                 dtype=np.result_type(east, north))  # np.stack(axis=-1), without its overhead
+    z[..., 0], z[..., 1] = east, north
     var_r = np.square(np.asarray(distance_std, dtype=np.float64))
     var_t = np.square(r * np.asarray(bearing_std, dtype=np.float64))  # cross-range variance
     var_g = np.square(np.asarray(gnss_std, dtype=np.float64))
