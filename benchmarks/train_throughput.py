@@ -29,6 +29,12 @@ aggregate and per-agent agent-steps/s per K, relative to K=1. The header names t
 AVX2 / AVX-512 flags, cache sizes, from /proc/cpuinfo and sysfs) and torch's threading,
 MKL / oneDNN and BLAS settings, so that numbers from different machines can be told apart.
 
+Seed groups (``--grouped``): the group size the trainer would choose on this machine
+(uavtrack.train.grouping: measured once and cached, or ``UAVTRACK_GROUP_SIZE``), its measured
+update-only rates, and every K of ``--ks`` above it measured again as the trainer would train
+it: K worlds, the learner as groups of at most that size (agents/grouped.py), in the same
+interleaved rounds; the scaling table shows both.
+
 The matrix-multiply rate of the machine is measured in the same run too (best short window,
 in every round): batched float32 products shaped like our layers ((16, 128, 64) x (16, 64, 64),
 the "practical ceiling") and one large 1024 x 1024 product ("peak").
@@ -44,6 +50,7 @@ The process exits with status 1 when a target fails (not with --quick); a failur
     python benchmarks/train_throughput.py [--seconds 5] [--rounds 5] [--quick] [--skip-sb3]
                                           [--threads 2] [--profile] [--ks 1,2,4,8,16,32]
                                           [--scaling-algo ddpg] [--thin-matmul torch]
+                                          [--grouped]
 """
 
 from __future__ import annotations
@@ -64,6 +71,7 @@ import torch
 
 import uavtrack
 from uavtrack.agents import LearnerConfig
+from uavtrack.agents.grouped import GroupedLearner
 from uavtrack.agents.learners import Learner, make_learner
 from uavtrack.agents.networks import actor_sizes, critic_sizes
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
@@ -192,20 +200,22 @@ class Loop:
     """Our training loop: ``Trainer._iteration`` without the metric bookkeeping."""
 
     env: UAVTrackingVectorEnv
-    learner: Learner
+    learner: Learner | GroupedLearner
     obs: np.ndarray
     active: np.ndarray
     episodes: np.ndarray
 
     @classmethod
-    def make(cls, algo: str, k: int, seed: int = 0) -> Loop:
+    def make(cls, algo: str, k: int, seed: int = 0, group: int | None = None) -> Loop:
         env = UAVTrackingVectorEnv(num_envs=k, task=TASK, autoreset_mode="SameStep")
         obs_dim = env.single_observation_space.shape[0]
         cfg = LearnerConfig(algo=algo, batch_size=BATCH, buffer_size=BUFFER,
                             learning_starts=LEARNING_STARTS, hidden=HIDDEN,
                             **LEARNER_OPTIONS)  # type: ignore[arg-type]
         seeds = list(range(seed, seed + k))
-        learner = make_learner(obs_dim, 2, cfg, seeds, device="cpu")
+        learner: Learner | GroupedLearner = (
+            make_learner(obs_dim, 2, cfg, seeds, device="cpu") if group is None
+            else GroupedLearner(obs_dim, 2, cfg, seeds, group, device="cpu"))
         obs, _ = env.reset(seed=seeds)
         active = np.ones(k, dtype=bool)
         episodes = np.zeros(k, dtype=np.int64)
@@ -213,7 +223,7 @@ class Loop:
         return cls(env, learner, obs, active, episodes)
 
     def step(self) -> None:
-        it = learning_step(self.learner, self.env, self.obs, self.active, 0)
+        it = learning_step(self.learner, self.env, self.obs, self.active, 0)  # type: ignore[arg-type]
         done = it.outcome.done
         if done.any():
             self.episodes += done
@@ -233,11 +243,14 @@ class Loop:
 
 
 class OursBench(Bench):
-    """Our learner: K agents on K worlds; agent-steps = iterations * K."""
+    """Our learner: K agents on K worlds; agent-steps = iterations * K. With ``group``: the
+    learner as groups of at most that many agents (the trainer's seed groups)."""
 
-    def __init__(self, algo: str, k: int) -> None:
-        self.name, self.k, self.algo = f"ours {algo}", k, algo
-        self.loop = Loop.make(algo, k)
+    def __init__(self, algo: str, k: int, group: int | None = None) -> None:
+        self.name, self.k, self.algo, self.group = f"ours {algo}", k, algo, group
+        if group is not None:
+            self.name += f" /{group}"
+        self.loop = Loop.make(algo, k, group=group)
         self.loop.warm_up()
 
     def run(self, seconds: float) -> tuple[float, float]:
@@ -430,6 +443,26 @@ def torch_settings() -> str:
             f"numpy BLAS {np_blas}")
 
 
+# --------------------------------------------------------------------------- seed groups
+def seed_group(algo: str, obs_dim: int) -> int:
+    """The group size the trainer chooses for ``algo`` here (printed with its measurement;
+    ``UAVTRACK_GROUP_SIZE=off``: no K is grouped)."""
+    from uavtrack.train import grouping
+
+    forced = grouping.override()
+    if forced is not None:
+        print(f"# seed groups: {grouping.ENV_VAR} = {forced or 'off'}")
+        return forced or 10**9
+    size = grouping.group_size(algo, HIDDEN, BATCH, "cpu", obs_dim)
+    key = grouping.cache_key(algo, HIDDEN, BATCH, "cpu", obs_dim)
+    entry = grouping._read_cache().get(key, {})
+    rates = ", ".join(f"K={k} {float(r):,.0f}" for k, r in (entry.get("rates") or {}).items())
+    print(f"# seed groups (uavtrack.train.grouping, {grouping.cache_path()}, measured "
+          f"{entry.get('measured', '?')}): group size {size}; synthetic update-only "
+          f"agent-updates per CPU second: {rates}")
+    return size
+
+
 # --------------------------------------------------------------------------- main
 def _load() -> str:
     try:
@@ -458,6 +491,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
                         help="the learner of the scaling table (default ddpg)")
     parser.add_argument("--thin-matmul", default="torch", choices=("torch", "numpy"),
                         help="LearnerConfig.thin_matmul of our rows (default torch)")
+    parser.add_argument("--grouped", action="store_true",
+                        help="also the trainer's seed groups: the group size it chooses here "
+                             "and every K of --ks above it trained as such groups")
     args = parser.parse_args(argv)
     try:
         args.ks = sorted({int(k) for k in args.ks.split(",") if k.strip()})
@@ -507,7 +543,8 @@ def _check_targets(benches: list[Bench], rate: dict[int, float], algo: str,
                    targets: dict[int, float]) -> bool:
     """PASS/FAIL lines for ours ``algo`` against SB3's (``BASELINE`` for ddpg)."""
     ok = True
-    ours_rate = {(b.algo, b.k): rate[id(b)] for b in benches if isinstance(b, OursBench)}
+    ours_rate = {(b.algo, b.k): rate[id(b)] for b in benches
+                 if isinstance(b, OursBench) and b.group is None}
     name = BASELINE if algo == "ddpg" else f"SB3 {algo.upper()}"
     base = next((rate[id(b)] for b in benches if b.name == name), None)
     for k, target in targets.items():
@@ -526,7 +563,9 @@ def _check_targets(benches: list[Bench], rate: dict[int, float], algo: str,
 def scaling_table(benches: list[Bench], rate: dict[int, float], algo: str) -> str:
     """Aggregate and per-agent agent-steps/s of ours ``algo`` at every measured K."""
     ours = sorted((b.k, rate[id(b)]) for b in benches
-                  if isinstance(b, OursBench) and b.algo == algo)
+                  if isinstance(b, OursBench) and b.algo == algo and b.group is None)
+    grouped = {b.k: (b.group, rate[id(b)]) for b in benches
+               if isinstance(b, OursBench) and b.algo == algo and b.group is not None}
     if not ours:
         return f"# scaling of ours {algo}: not measured"
     k1 = dict(ours).get(1)
@@ -539,13 +578,22 @@ def scaling_table(benches: list[Bench], rate: dict[int, float], algo: str) -> st
         rel = f"{r / k1:.2f}" if k1 else "-"
         per = f"{r / k / k1:.2f}" if k1 else "-"
         lines.append(f"| {k:>3} | {r:>23,.0f} | {r / k:>9,.0f} | {rel:>15} | {per:>15} |")
+        if k in grouped:
+            g, rg = grouped[k]
+            rel = f"{rg / k1:.2f}" if k1 else "-"
+            per = f"{rg / k / k1:.2f}" if k1 else "-"
+            lines.append(f"| {f'{k}/{g}':>3} | {rg:>23,.0f} | {rg / k:>9,.0f} | {rel:>15} | "
+                         f"{per:>15} |")
+    if grouped:
+        lines.append("(K/G: the K agents as groups of at most G, as the trainer trains them)")
     return "\n".join(lines)
 
 
 def _check_scaling(benches: list[Bench], rate: dict[int, float]) -> bool:
     """PASS/FAIL of ours ddpg K=16 against ours ddpg K=4 in aggregate agent-steps/s."""
     big, small, target = SCALING_TARGET
-    got = {b.k: rate[id(b)] for b in benches if isinstance(b, OursBench) and b.algo == "ddpg"}
+    got = {b.k: rate[id(b)] for b in benches
+           if isinstance(b, OursBench) and b.algo == "ddpg" and b.group is None}
     what = f"ours ddpg K={big} >= {target:g}x ours ddpg K={small} in aggregate agent-steps/s"
     if big not in got or small not in got:
         print(f"SKIP: {what} (not measured)")
@@ -606,6 +654,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = list(OURS) + [(args.scaling_algo, k) for k in args.ks]
     rows = sorted(set(rows), key=lambda r: (["ddpg", "td3", "sac"].index(r[0]), r[1]))
     benches += [OursBench(algo, k) for algo, k in rows]
+    if args.grouped:
+        group = seed_group(args.scaling_algo, obs_dim)
+        benches += [OursBench(args.scaling_algo, k, group) for k in args.ks if k > group]
     matmuls = matmul_benches()
     print(f"# set-up and warm-up: {time.perf_counter() - t0:.1f} s")
     rate = _measure(benches, matmuls, seconds, rounds)

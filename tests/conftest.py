@@ -23,6 +23,19 @@ if os.environ.get("CI"):
 # not stall every tiny tensor op (the CLI sets the same).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+
+@pytest.fixture(scope="session", autouse=True)
+def _own_cache_dir(tmp_path_factory):
+    """The measured seed-group sizes (train/grouping.py) of this session, not the user's: a run
+    of many seeds measures into a temporary cache (subprocesses inherit it)."""
+    before = os.environ.get("UAVTRACK_CACHE_DIR")
+    os.environ["UAVTRACK_CACHE_DIR"] = str(tmp_path_factory.mktemp("uavtrack-cache"))
+    yield
+    if before is None:
+        os.environ.pop("UAVTRACK_CACHE_DIR", None)
+    else:
+        os.environ["UAVTRACK_CACHE_DIR"] = before
+
 TWO_PI = 2.0 * math.pi
 
 

@@ -39,6 +39,7 @@ import torch
 from uavtrack import rundir
 from uavtrack.agents.actor_critic import Losses
 from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.grouped import GroupedLearner
 from uavtrack.agents.learners import Learner, make_learner
 from uavtrack.agents.sac import SACLosses
 from uavtrack.agents.state import (
@@ -57,6 +58,7 @@ from uavtrack.io import AtomicCsvWriter, atomic_write_json, check_csv_record
 from uavtrack.rollout import METRICS, EpisodeStats, learning_step
 from uavtrack.safety import SafetyConfig, SafetyFilter, safety_config
 from uavtrack.train import checkpoint as ckpt
+from uavtrack.train.grouping import run_group_size
 from uavtrack.train.identity import check_same, identity
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.state import (
@@ -114,6 +116,9 @@ class Trainer:
     """The learner's networks (policy file, kept snapshots, transfer)."""
     optim_parts: tuple[str, ...] = OPTIM_PARTS
     """What a training checkpoint adds to them."""
+    group_size: int | None = None
+    """The agents of one batched learner when the run trains as groups (train/grouping.py:
+    speed only), else None: one learner of all the agents."""
 
     def __init__(
         self,
@@ -170,11 +175,19 @@ class Trainer:
             require_tensorboard()  # before any work: a one-line error naming what to install
 
     def _build(self) -> tuple[UAVTrackingVectorEnv, Any]:
-        """The training worlds (one per agent) and the learner."""
+        """The training worlds (one per agent) and the learner: one batched learner, or, for
+        a run of more agents than one learner should hold on this machine, a GroupedLearner
+        of the same agents (train/grouping.py; the same numbers and files)."""
         env = UAVTrackingVectorEnv(self.k, config=self.world_cfg, autoreset_mode="SameStep",
                                    make_world=self._make_world())
-        return env, make_learner(self.world_cfg.obs_dim, 2, self.cfgs, self.settings.seeds,
-                                 device=self.settings.device)
+        obs_dim, seeds, device = self.world_cfg.obs_dim, self.settings.seeds, self.settings.device
+        c0 = self.cfgs[0]
+        size = run_group_size([c.algo for c in self.cfgs], [str(c.noise) for c in self.cfgs],
+                              c0.hidden, c0.batch_size, obs_dim, device)
+        self.group_size = size
+        if size is None:
+            return env, make_learner(obs_dim, 2, self.cfgs, seeds, device=device)
+        return env, GroupedLearner(obs_dim, 2, self.cfgs, seeds, size, device=device)
 
     def _world_seeds(self) -> list[int | None]:
         """The seed of each training world's first reset: world k, agent k's seed."""
@@ -335,8 +348,7 @@ class Trainer:
         for i in np.flatnonzero(finished):
             self._append_episode(int(i), int(i), metrics)
         if self.tb is not None:  # before episode_start: the noise scale of this episode
-            self.tb.episode(self.step, np.flatnonzero(finished), metrics,
-                            noise_scale(self.learner.noise))
+            self.tb.episode(self.step, np.flatnonzero(finished), metrics, self._noise_scale())
         self.stats.clear(finished)
         self.episodes += finished
         self.active &= self.episodes < self.settings.episodes
@@ -355,6 +367,11 @@ class Trainer:
         bar.set_postfix_str(f"return {ret:.1f} success {succ:.2f} "
                             f"{self.step * self.k / max(self.wall, 1e-9):.0f} agent-steps/s",
                             refresh=False)
+
+    def _noise_scale(self) -> np.ndarray:
+        """Each agent's exploration scale (K,), for TensorBoard."""
+        groups = getattr(self.learner, "groups", [self.learner])
+        return np.concatenate([noise_scale(g.noise) for g in groups])
 
     def _append_episode(self, agent: int, world: int, metrics: dict[str, np.ndarray]) -> None:
         """The metrics.csv row of the episode that ``world`` of ``agent`` just finished."""
@@ -460,10 +477,15 @@ class Trainer:
         )
 
     def _learner_state(self) -> LearnerState:
+        if isinstance(self.learner, GroupedLearner):
+            return self.learner.learner_state()
         return learner_state(self.learner)
 
     def _load_learner_state(self, state: LearnerState) -> None:
-        load_learner_state(self.learner, state)
+        if isinstance(self.learner, GroupedLearner):
+            self.learner.load_learner_state(state)
+        else:
+            load_learner_state(self.learner, state)
 
     def _csv_records(self) -> dict[str, dict[str, Any]]:
         """Size and sha256 of the rows of each CSV a checkpoint covers (checked on resume)."""

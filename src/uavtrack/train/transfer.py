@@ -69,10 +69,11 @@ def load_init(learner: ActorCritic | PPOLearner, init: ckpt.Checkpoint, parts: S
                    for name, t in tensors.items()}
     learner.load_state_dict(tensors, parts)
     # A target network not carried over starts as its online network, as at initialisation.
-    for net in ("actor", "critic"):
-        target = getattr(learner, f"{net}_target", None)
-        if net in parts and f"{net}_target" not in parts and target is not None:
-            target.flat.copy_(getattr(learner, net).flat)
+    for one in getattr(learner, "groups", [learner]):  # a GroupedLearner's groups
+        for net in ("actor", "critic"):
+            target = getattr(one, f"{net}_target", None)
+            if net in parts and f"{net}_target" not in parts and target is not None:
+                target.flat.copy_(getattr(one, net).flat)
 
 
 def carry_over(learner: ActorCritic, previous: ckpt.Checkpoint, keep: Sequence[str]) -> int:
