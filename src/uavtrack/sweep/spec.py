@@ -3,7 +3,9 @@
 Everything here is plain Python (no Ray): a sweep file is read, every configuration it declares
 is built as the trial would build it (WorldConfig, LearnerConfig, TrainSettings, or the whole
 curriculum) so that their own validation speaks before any work, and the configurations are
-packed into groups, one seed-batched training process each (see :func:`pack`).
+packed into groups, one seed-batched training process each (see :func:`pack`). However many
+agents a group holds, its trainer trains them as learners of the group size measured for the
+machine (train/grouping.py); the numbers are the same however the agents are grouped.
 
 File layout (TOML)::
 

@@ -53,8 +53,8 @@ TOLERANCE = 0.05
 AUTO_MIN = 8
 """The automatic choice is at least this; runs of at most this many agents are not split."""
 OBS_DIM, ACT_DIM = 12, 2
-WINDOW_S, WINDOWS = 0.12, 3
-"""Per K: the best of ``WINDOWS`` windows of about ``WINDOW_S`` CPU seconds each."""
+WINDOW_S, WINDOWS = 0.1, 6
+"""Per K: the best of ``WINDOWS`` interleaved windows of about ``WINDOW_S`` CPU seconds."""
 
 
 # ------------------------------------------------------------------------- the user's choice
@@ -219,8 +219,10 @@ def measure(algo: str, hidden: Sequence[int], batch_size: int, device: str = "cp
             obs_dim: int = OBS_DIM, ks: Sequence[int] = KS, window_s: float = WINDOW_S,
             windows: int = WINDOWS) -> dict[int, float]:
     """Aggregate agent-updates per CPU second of one learner of K agents, for every K of
-    ``ks``: synthetic transitions (no worlds), the best of ``windows`` windows of about
-    ``window_s`` CPU seconds (time.process_time: other processes on the cores count less)."""
+    ``ks``: synthetic transitions (no worlds); ``windows`` interleaved rounds, in each a window
+    of about ``window_s`` CPU seconds per K (time.process_time: other processes on the cores
+    count less, and load that comes and goes falls on every K alike); a K's rate is its best
+    window."""
     import torch
 
     from uavtrack.agents.config import LearnerConfig
@@ -229,10 +231,11 @@ def measure(algo: str, hidden: Sequence[int], batch_size: int, device: str = "cp
     cfg = LearnerConfig(algo=algo, hidden=tuple(hidden), batch_size=batch_size,
                         buffer_size=4 * batch_size, learning_starts=batch_size)
     rng = np.random.default_rng(0)
-    rates: dict[int, float] = {}
+    rates = dict.fromkeys(ks, 0.0)
     with torch.random.fork_rng(devices=[]):  # no global stream is touched
-        for k in ks:
-            learner = make_learner(obs_dim, ACT_DIM, cfg, list(range(k)), device=device)
+        learners = {k: make_learner(obs_dim, ACT_DIM, cfg, list(range(k)), device=device)
+                    for k in ks}
+        for k, learner in learners.items():
             for _ in range(2 * batch_size):
                 obs = rng.standard_normal((k, obs_dim)).astype(np.float32)
                 learner.observe(obs, rng.uniform(-1, 1, (k, ACT_DIM)).astype(np.float32),
@@ -240,8 +243,8 @@ def measure(algo: str, hidden: Sequence[int], batch_size: int, device: str = "cp
                                 np.zeros(k, dtype=np.float32))
             for _ in range(5):  # warm-up: allocator, caches
                 learner.update()
-            best = 0.0
-            for _ in range(windows):
+        for _ in range(windows):
+            for k, learner in learners.items():
                 n, start = 0, time.process_time()
                 while True:
                     learner.update()
@@ -249,8 +252,7 @@ def measure(algo: str, hidden: Sequence[int], batch_size: int, device: str = "cp
                     spent = time.process_time() - start
                     if spent >= window_s:
                         break
-                best = max(best, n * k / spent)
-            rates[k] = best
+                rates[k] = max(rates[k], n * k / spent)
     return rates
 
 
