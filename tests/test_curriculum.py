@@ -104,7 +104,7 @@ def test_shipped_presets_parse():
     assert full.stages[1].transfer == PARTS and full.stages[0].transfer == ()
     assert [s.keep_best for s in full.stages] == [None, None, True]
     quick = load_curriculum(preset_path("quick"), seeds=[7])
-    assert [s.episodes for s in quick.stages] == [40, 40, 60] and quick.seeds == (7,)
+    assert [s.episodes for s in quick.stages] == [40, 40, 200] and quick.seeds == (7,)
     # the robust preset: the final task from scratch at the default learning rates with a
     # replay buffer that holds the whole run, its snapshot chosen under the field conditions
     field = load_curriculum(preset_path("field"))

@@ -277,12 +277,13 @@ def test_every_mark_of_the_world_picture_has_a_legend_entry():
     assert labels == ["obstacle", "target", "UAV", "start", "target at the end", "D_e = 20 m"]
 
 
-def test_the_quick_report_says_it_is_not_meant_to_reach_the_targets():
+def test_the_quick_report_says_it_is_not_what_the_targets_measure():
     from uavtrack.experiments import _targets_note
     from uavtrack.train.curriculum import load_curriculum, preset_path
 
     note = _targets_note(load_curriculum(preset_path("quick")))
-    assert "not meant to reach them" in note[0] and "40 + 40 + 60 episodes" in note[0]
+    assert "not the measurement the targets are for" in note[0]
+    assert "40 + 40 + 200 episodes with 2 seed(s)" in note[0]
     assert _targets_note(load_curriculum(preset_path("curriculum"))) == []
 
 

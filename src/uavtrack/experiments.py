@@ -201,7 +201,7 @@ def _animation_lines(policy: Any, cfg: WorldConfig, path: Path, label: str) -> l
 
 
 def _targets_note(curriculum: Curriculum) -> list[str]:
-    """A paragraph for a curriculum shorter than the full one: not meant to reach the targets."""
+    """A paragraph for a curriculum shorter than the full one: not what the targets measure."""
     full = load_curriculum(preset_path("curriculum"))
     if sum(s.episodes for s in curriculum.stages) >= sum(s.episodes for s in full.stages):
         return []
@@ -209,7 +209,8 @@ def _targets_note(curriculum: Curriculum) -> list[str]:
             f"{len(full.seeds)} seeds, "
             + " + ".join(str(s.episodes) for s in full.stages) + " episodes) is meant to reach. "
             "This one trains " + " + ".join(str(s.episodes) for s in curriculum.stages)
-            + " episodes: a first look (as `--preset quick`), not meant to reach them.", ""]
+            + f" episodes with {len(curriculum.seeds)} seed(s): a first look (as `--preset "
+            "quick`), not the measurement the targets are for.", ""]
 
 
 # --------------------------------------------------------------------------------- E1-E4
