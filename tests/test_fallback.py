@@ -168,3 +168,37 @@ def test_e8s_fallback_rows_are_what_evaluate_fallback_flies(tmp_path, capsys):
         direct = json.loads(capsys.readouterr().out)["per_agent"]
         saved = json.loads(path.read_text())["per_agent"]
         assert saved == direct and np.mean(saved["fallback_share"]) > 0.3
+
+
+def test_an_exported_card_carries_the_fallback_and_flies_it_with_numpy(tmp_path):
+    from uavtrack.onboard import NumpyActor, ShieldedActor
+    from uavtrack.policy import export_actor, load_policy
+    from uavtrack.safety import SafetyConfig, SafetyFilter
+
+    policy = load_policy("pretrained:field")
+    cfg = world_config(**{**world_config("obstacles").to_dict(), "observation": "estimated-imu",
+                          "target_speed": 30.0})
+    fallback = GuidanceFallback.for_policy(policy, cfg, policy.meta)
+    card = export_actor(policy, 2, tmp_path / "actor", shield=SafetyFilter.for_world(cfg),
+                        fallback=fallback)
+    saved = json.loads(card.read_text())
+    assert saved["fallback"] == {"handover_speed": 23.0, "clear_fraction": 0.9}
+    onboard = ShieldedActor.load(card)
+    assert onboard.fallback is not None and onboard.fallback.handover_speed == 23.0
+    # The card's fallback on the NumPy actor acts as the library's on agent 2 of the policy,
+    # and the onboard stack sends what a filter of the same parameters makes of that.
+    world = TrackingWorld(cfg, 1)
+    world.reset_worlds(np.arange(1), [np.random.default_rng(5)])
+    shield = SafetyFilter.for_world(cfg, SafetyConfig())
+    handed = 0
+    for _ in range(60):
+        obs = world.observation()
+        library = GuidanceFallback(lambda o: policy(np.repeat(o, 5, 0))[2:3], cfg, 23.0)(obs)
+        sent = onboard(obs[0])
+        np.testing.assert_allclose(sent, shield(obs, library)[0], atol=1e-4)
+        handed += bool(onboard.fallback.fallback_active)
+        world.step(sent[None])
+    assert handed > 10
+    assert GuidanceFallback.from_card(NumpyActor.load(card), saved).handover_speed == 23.0
+    with pytest.raises(ConfigError, match="no fallback"):
+        GuidanceFallback.from_card(np.tanh, {"world": saved["world"]})

@@ -129,6 +129,28 @@ class GuidanceFallback:
             speed = trained_target_speed(training_world(meta, where)) + config.margin
         return cls(policy, cfg, speed, config.clear_fraction)
 
+    def to_card(self) -> dict[str, float]:
+        """The parameters an exported actor card carries (``fallback``)."""
+        return {"handover_speed": self.handover_speed, "clear_fraction": self.clear_fraction}
+
+    @classmethod
+    def from_card(cls, actor: Callable[[np.ndarray], np.ndarray], card: Mapping[str, Any],
+                  where: str = "the card") -> GuidanceFallback:
+        """``actor`` behind the fallback an exported card's ``fallback`` entry describes,
+        in the card's own test world (its ``world`` entry)."""
+        entry, world = card.get("fallback"), card.get("world")
+        if not isinstance(entry, Mapping) or not isinstance(world, Mapping):
+            raise ConfigError(f"{where} has no fallback (and world) entry; export it with "
+                              "'uavtrack export --fallback'")
+        try:
+            config = fallback_config(entry, f"the fallback of {where}")
+            if config.handover_speed is None:
+                raise ConfigError("its fallback entry lacks handover_speed")
+            return cls(actor, world_config(**world), config.handover_speed,
+                       config.clear_fraction)
+        except (ConfigError, TypeError) as e:
+            raise ConfigError(f"{where}: {e}") from None
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         action = np.asarray(self.policy(obs), dtype=np.float64)
         obs = np.asarray(obs, dtype=np.float64)

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from uavtrack.errors import CheckpointError, ConfigError, UsageError
+from uavtrack.fallback import GuidanceFallback
 from uavtrack.io import read_json
 from uavtrack.safety import SafetyFilter
 
@@ -288,17 +289,20 @@ class NumpyActor:
 
 class ShieldedActor:
     """An exported actor flown through the safety filter its card carries (NumPy only):
-    ``ShieldedActor.load(path)(obs) -> action``, one world or a batch (N, obs_dim).
+    ``ShieldedActor.load(path)(obs) -> action``, one world or a batch (N, obs_dim). A card with
+    a ``fallback`` entry (``uavtrack export --fallback``) puts the guidance fallback
+    (:mod:`uavtrack.fallback`) between the actor and the filter.
 
     The filter keeps state per world between calls (the obstacles it has seen, its commands on
     their way): call :meth:`reset` when an episode starts.
     """
 
-    def __init__(self, actor: NumpyActor, shield: SafetyFilter) -> None:
+    def __init__(self, actor: NumpyActor, shield: SafetyFilter,
+                 fallback: GuidanceFallback | None = None) -> None:
         if shield.airframe.obs_dim != actor.obs_dim:
             raise UsageError(f"the safety filter reads {shield.airframe.obs_dim} observation "
                              f"values but the actor takes {actor.obs_dim}")
-        self.actor, self.shield = actor, shield
+        self.actor, self.shield, self.fallback = actor, shield, fallback
 
     @classmethod
     def load(cls, path: str | Path) -> ShieldedActor:
@@ -309,7 +313,9 @@ class ShieldedActor:
             raise CheckpointError(f"{card_path_of(path)} has no safety filter; export it with "
                                   "'uavtrack export --shield'")
         try:
-            return cls(actor, SafetyFilter.from_card(entry))
+            fallback = (GuidanceFallback.from_card(actor, actor.card, str(card_path_of(path)))
+                        if "fallback" in actor.card else None)
+            return cls(actor, SafetyFilter.from_card(entry), fallback)
         except ConfigError as e:
             raise CheckpointError(f"{card_path_of(path)}: {e}") from None
 
@@ -319,7 +325,8 @@ class ShieldedActor:
 
     def __call__(self, obs: Any) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
-        return self.shield(obs, self.actor(obs))
+        proposal = self.actor(obs) if self.fallback is None else self.fallback(obs)
+        return self.shield(obs, proposal)
 
 
 def _is_saved_policy(path: str | Path) -> bool:

@@ -51,6 +51,7 @@ if TYPE_CHECKING:
     import gymnasium as gym
 
     from uavtrack.env.vector_env import UAVTrackingVectorEnv
+    from uavtrack.fallback import GuidanceFallback
     from uavtrack.safety import SafetyFilter
 
 __all__ = ["EXPORT_FORMATS", "ONNX_OPSET", "LoadedPolicy", "NumpyActor", "ObsNormalizer",
@@ -292,10 +293,13 @@ def _recorded_task(policy: LoadedPolicy) -> str | None:
 
 
 def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
-                 format: str = "safetensors", shield: SafetyFilter | None = None) -> Path:
+                 format: str = "safetensors", shield: SafetyFilter | None = None,
+                 fallback: GuidanceFallback | None = None) -> Path:
     """Write agent ``agent``'s actor for onboard use; returns the card ``<out>.json``.
     ``shield``: a safety filter whose parameters go into the card (``safety``), so that
-    :class:`uavtrack.onboard.ShieldedActor` flies the actor through it with NumPy alone.
+    :class:`uavtrack.onboard.ShieldedActor` flies the actor through it with NumPy alone;
+    ``fallback``: a guidance fallback whose parameters go into the card (``fallback``), which
+    ``ShieldedActor`` and :meth:`GuidanceFallback.from_card` put in front of the actor.
 
     ``format="safetensors"`` writes ``<out>.safetensors``: the state dict of the
     ``nn.Sequential`` of :func:`actor_sequential` ("0.weight" (out, in), "0.bias", "2.weight",
@@ -318,6 +322,8 @@ def export_actor(policy: LoadedPolicy, agent: int, out: str | Path,
             raise UsageError(f"the safety filter reads {shield.airframe.obs_dim} observation "
                              f"values but the actor takes {card['sizes'][0]}")
         card["safety"] = shield.to_card()
+    if fallback is not None:
+        card["fallback"] = fallback.to_card()
     if format == "onnx":
         onnx_path = out.with_name(out.name + ".onnx")
         card["onnx"] = {"file": onnx_path.name, "opset": ONNX_OPSET, "input": "obs",
