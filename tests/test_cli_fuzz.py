@@ -7,7 +7,8 @@ wrong types, sizes that cannot fit in memory, [world.randomize] entries), and sm
 directories: a finished tiny run and a tiny curriculum, made once per module, copied and damaged
 (truncated or garbled JSON, missing keys, truncated CSVs, damaged checkpoints, read-only
 folders), sometimes with a full disk or a denied write. ``main(argv)`` runs in process, in a
-fresh temporary working directory, and the property is exactly what the README promises:
+fresh temporary working directory, and the property is exactly what the guide promises
+(docs/guide/command-line.md):
 
 * the exit code (returned, or of a ``SystemExit``) is 0, 1 (training stopped), 2 (bad input) or
   130 (interrupted), and no other exception escapes;

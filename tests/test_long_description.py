@@ -1,5 +1,6 @@
 """The package's long description (pyproject's readme, docs/pypi.md): no link that breaks on a
-package index, and only commands that the README documents."""
+package index, and only commands that the README (its `uavtrack` commands) or the guide
+(docs/guide/) documents."""
 
 from __future__ import annotations
 
@@ -40,12 +41,21 @@ def _code_lines(text: str) -> list[str]:
     return lines
 
 
-def test_every_command_of_the_long_description_is_in_the_readme():
+def _flat(text: str) -> str:
+    return re.sub(r"\s+", " ", text)
+
+
+def test_every_command_of_the_long_description_is_documented():
     _, text = _long_description()
-    readme = re.sub(r"\s+", " ", (ROOT / "README.md").read_text())
+    readme = _flat((ROOT / "README.md").read_text())
+    guide = sorted((ROOT / "docs" / "guide").glob("*.md"))
+    docs = " ".join([readme, *(_flat(page.read_text()) for page in guide)])
     lines = _code_lines(text)
     assert sum(line.startswith("uavtrack ") for line in lines) >= 5
-    missing = [line for line in lines if re.sub(r"\s+", " ", line) not in readme]
+    missing = [line for line in lines if _flat(line) not in docs]
+    assert missing == [], f"not in the README or docs/guide: {missing}"
+    # Its first commands are the README's own tour.
+    missing = [line for line in lines if line.startswith("uavtrack ") and _flat(line) not in readme]
     assert missing == [], f"not in the README: {missing}"
 
 

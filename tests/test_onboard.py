@@ -170,7 +170,7 @@ def test_onnxruntime_torch_and_numpy_actor_agree(policy, agent, tmp_path):
 
 def test_safetensors_load_into_a_plain_sequential(exported, policy):
     card, _ = exported
-    # as the README shows it
+    # as the guide shows it (docs/guide/onboard.md)
     net = nn.Sequential(nn.Linear(OBS_DIM, 32), nn.ReLU(), nn.Linear(32, 16), nn.ReLU(),
                         nn.Linear(16, 2), nn.Tanh())
     net.load_state_dict(load_file(card.with_name("actor.safetensors")))
@@ -326,7 +326,7 @@ def test_exports_act_on_the_raw_observation_alike(which, policy, ppo_policy, tmp
     card = json.loads(card_path.read_text())
     hidden = [nn.Linear(OBS_DIM, 32), nn.ReLU(), nn.Linear(32, 16), nn.ReLU(), nn.Linear(16, 2),
               nn.Tanh()]
-    if which == "ppo":  # as the README shows it: the normalisation as the first two modules
+    if which == "ppo":  # as the guide shows it: the normalisation as the first two modules
         assert card["layout"] == "torch.nn.Sequential+Hardtanh"
         assert card["sizes"] == [OBS_DIM, OBS_DIM, 32, 16, 2] and card["layers"] == 4
         net = nn.Sequential(nn.Linear(OBS_DIM, OBS_DIM), nn.Hardtanh(-10, 10), *hidden)

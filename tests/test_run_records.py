@@ -1,5 +1,5 @@
 """No lost runs, no silent conflicts: --force checks its sources and removes only what the run's
-manifest (or, in a directory from before it, the README's list matched to the run) proves
+manifest (or, in a directory from before it, the guide's list matched to the run) proves
 uavtrack wrote; resume and curriculum stages check the run's identity; an option given twice
 with different values is an error naming both places."""
 
@@ -184,7 +184,7 @@ def _strip_manifests(root: Path) -> None:
 def test_force_in_a_run_from_before_the_manifest(made: dict[str, Path], tmp_path: Path) -> None:
     run = _copy(made["run"], tmp_path / "run")
     _strip_manifests(run)
-    assert foreign_paths(run) == []  # every file the README names, matched to the run
+    assert foreign_paths(run) == []  # every file the guide names, matched to the run
     for place, text in (("notes.png", "x"), ("report.md", "# mine\n"),
                         ("tensorboard/ppo-seed9/events.out.tfevents.1", "x")):
         (run / place).parent.mkdir(exist_ok=True)
