@@ -1,7 +1,7 @@
 """Onboard inference with NumPy alone: an exported actor card and :class:`NumpyActor`.
 
 This module imports neither torch nor the training code, so an onboard computer needs only
-``numpy`` and ``safetensors`` for it (see the README, "Onboard inference"). ``uavtrack export``
+``numpy`` and ``safetensors`` for it (see docs/guide/onboard.md). ``uavtrack export``
 (:func:`uavtrack.policy.export_actor`) writes the two files it reads:
 
 - ``STEM.safetensors``: the weights in ``torch.nn.Sequential`` layout, the state dict of

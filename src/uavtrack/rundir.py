@@ -13,7 +13,7 @@ files, which grow, by name). The manifest is rewritten atomically, under a ``flo
 directory, after each file it records. In a directory of uavtrack's, a file is uavtrack's only
 if the manifest records it with the content it has now, or, where the directory was written
 before the manifest existed (no manifest, or one started in a directory that already held
-files), if it is one the README names and it can be matched to the run (:class:`_Legacy`).
+files), if it is one the user guide names (docs/guide/run-directories.md) and it can be matched to the run (:class:`_Legacy`).
 ``--force`` removes those and refuses, naming the first other path, when anything else is there
 (:func:`clear_run`).
 
@@ -222,7 +222,7 @@ def _proven(directory: Path, manifest: dict[str, Any] | None) -> set[str]:
 
 class _Legacy:
     """Which files of a directory written before the manifest existed are uavtrack's: those
-    the README names, matched to the run: its config.json; CSVs with the run's header; a
+    the user guide names, matched to the run: its config.json; CSVs with the run's header; a
     final_eval.json of the run's; policy and checkpoints whose recorded config is the run's,
     with the weights their manifests' sha256 names; the event files of the run's agents;
     ``plot``'s figures (PNG files); a curriculum's curriculum.json, report.md and the figures

@@ -4,7 +4,7 @@
 
 # Names load on first use (PEP 562), so that `uavtrack.agents.guidance` and
 # `uavtrack.agents.config` (NumPy only) import without torch: the torch-free install runs the
-# CLI's demo, evaluate and animate (README, "Onboard inference").
+# CLI's demo, evaluate and animate (docs/guide/onboard.md).
 from __future__ import annotations
 
 import importlib
