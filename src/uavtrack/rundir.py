@@ -13,7 +13,8 @@ files, which grow, by name). The manifest is rewritten atomically, under a ``flo
 directory, after each file it records. In a directory of uavtrack's, a file is uavtrack's only
 if the manifest records it with the content it has now, or, where the directory was written
 before the manifest existed (no manifest, or one started in a directory that already held
-files), if it is one the user guide names (docs/guide/run-directories.md) and it can be matched to the run (:class:`_Legacy`).
+files), if it is one the user guide names (docs/guide/run-directories.md) and it can be
+matched to the run (:class:`_Legacy`).
 ``--force`` removes those and refuses, naming the first other path, when anything else is there
 (:func:`clear_run`).
 
