@@ -562,9 +562,9 @@ def main(argv: list[str] | None = None) -> int:
     # the caller: on an idle machine PASSIVE made every row ~3x slower (measured), on a loaded
     # one the default spin-waiting made multi-threaded rows 10-100x slower.
     wait_policy = os.environ.get("OMP_WAIT_POLICY", "not set")
-    from uavtrack.cli import _set_threads
+    from uavtrack.options import set_threads
 
-    _set_threads(args.threads)
+    set_threads(args.threads)
     if args.thin_matmul != "torch":
         LEARNER_OPTIONS["thin_matmul"] = args.thin_matmul
     sb3_version = _sb3_version(args.skip_sb3)
@@ -579,7 +579,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"# torch {torch.__version__}, torch.get_num_threads() = {torch.get_num_threads()}, "
           f"numpy {np.__version__}, gymnasium {gym.__version__}, stable-baselines3 "
           f"{sb3_version or 'skipped'}")
-    print(f"# training settings of the CLI (uavtrack.cli._set_threads): "
+    print(f"# training settings of the CLI (uavtrack.options.set_threads): "
           f"torch.backends.mkldnn.enabled = {torch.backends.mkldnn.enabled}")
     model, flags = cpu_info()
     print(f"# CPU {model}; flags {' '.join(flags) or 'none of ' + '/'.join(CPU_FLAGS)} "

@@ -11,6 +11,7 @@ import pytest
 
 import uavtrack.cli as cli
 from uavtrack import errors
+from uavtrack.cli import reproduce
 from uavtrack.config import load_world_config, world_config
 from uavtrack.errors import (
     CheckpointError,
@@ -200,7 +201,7 @@ def test_scale_out_of_range(scale, capsys, monkeypatch):
         raise AssertionError("no experiment may start")
 
     monkeypatch.setattr(uavtrack.experiments, "run_experiments", never)
-    monkeypatch.setattr(cli, "set_threads", lambda threads: None)
+    monkeypatch.setattr(reproduce, "set_threads", lambda threads: None)
     assert cli.main(["reproduce", "e2", "--scale", scale]) == 2
     assert "--scale must be in (0, 10]" in _one_line(capsys, "reproduce")
 
