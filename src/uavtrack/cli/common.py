@@ -58,8 +58,8 @@ def _seed_list(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
-
 def _existing_file(text: str) -> Path:
+    """An existing file (an argparse type)."""
     path = Path(text)
     if not path.is_file():
         raise argparse.ArgumentTypeError(f"file {text!r} does not exist")
@@ -80,6 +80,7 @@ def _config_file(text: str) -> Path:
 
 
 def _existing_path(text: str) -> Path:
+    """An existing file or directory (an argparse type)."""
     path = Path(text)
     if not path.exists():
         raise argparse.ArgumentTypeError(f"{text!r} does not exist")
@@ -99,7 +100,6 @@ def _policy_source(text: str) -> Path:
                 f"{', '.join(pretrained.PREFIX + n for n in pretrained.NAMES)}")
         return Path(text)
     return Path(text) if text == "pursuit" else _existing_path(text)
-
 
 
 class _Parser(argparse.ArgumentParser):
@@ -170,7 +170,6 @@ def _check_keys(data: dict[str, dict[str, Any]], path: Path) -> None:
 def _source(path: Path | None) -> str:
     """What a config error names: the --config file, else the command line."""
     return str(path) if path is not None else "command line"
-
 
 
 def _table(data: dict[str, Any], key: str) -> dict[str, Any]:

@@ -325,7 +325,6 @@ def _check_conflicts(args: argparse.Namespace, overrides: dict[str, dict[str, An
                          "disagree; give the setting in one place")
 
 
-
 def _train_safety(args: argparse.Namespace, overrides: dict[str, dict[str, Any]],
                   where: str) -> dict[str, Any] | None:
     """The safety filter a new run trains through (``--shield`` or ``[safety] enabled``), as
@@ -346,7 +345,6 @@ _RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "transfe
                  "flight3d", "shield")
 """train options a resumed run takes from its config.json: given with --resume, refused.
 --no-progress, --threads and --tensorboard apply (they do not change the run's results)."""
-
 
 
 def _run_config(run_dir: Path) -> dict[str, Any]:
@@ -440,7 +438,6 @@ def _carry_source(init: str | Path | None, keep: Sequence[str], algo: str
         raise UsageError(f"--keep {','.join(keep)}: {source} has no usable training checkpoint "
                          f"in {source / 'checkpoints'}")
     return carry
-
 
 
 def _print_final(result: Any) -> None:
