@@ -202,3 +202,17 @@ def test_an_exported_card_carries_the_fallback_and_flies_it_with_numpy(tmp_path)
     assert GuidanceFallback.from_card(NumpyActor.load(card), saved).handover_speed == 23.0
     with pytest.raises(ConfigError, match="no fallback"):
         GuidanceFallback.from_card(np.tanh, {"world": saved["world"]})
+
+
+def test_cli_export_fallback(tmp_path, capsys):
+    from uavtrack.onboard import ShieldedActor
+
+    assert main(["export", "pretrained:field", "--fallback", "--shield", "--agent", "1",
+                 "--out", str(tmp_path / "actor")]) == 0
+    assert "ShieldedActor.load" in capsys.readouterr().out
+    onboard = ShieldedActor.load(tmp_path / "actor.json")
+    assert onboard.fallback is not None and onboard.fallback.handover_speed == 23.0
+    assert main(["export", "pretrained:field", "--out", str(tmp_path / "plain")]) == 0
+    assert "fallback" not in json.loads((tmp_path / "plain.json").read_text())
+    assert main(["export", "pretrained:final", "--fallback", "--out", str(tmp_path / "x")]) == 2
+    assert "observation" in capsys.readouterr().err and not (tmp_path / "x.json").exists()
