@@ -15,7 +15,6 @@ observation that holds that velocity ('relative', 'estimated', 'estimated-imu').
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -30,6 +29,7 @@ from uavtrack.agents.guidance import (
 )
 from uavtrack.config import WorldConfig, world_config
 from uavtrack.errors import ConfigError
+from uavtrack.tables import from_table
 
 
 @dataclass(frozen=True)
@@ -65,17 +65,8 @@ def _bad(name: str, value: Any, why: str) -> None:
 
 
 def fallback_config(table: Mapping[str, Any], where: str = "[fallback]") -> FallbackConfig:
-    """A :class:`FallbackConfig` from a ``[fallback]`` table; unknown keys: a one-line error."""
-    if not isinstance(table, Mapping):
-        raise ConfigError(f"{where} must be a table, got {table!r}")
-    known = {f.name for f in dataclasses.fields(FallbackConfig)}
-    unknown = sorted(set(table) - known)
-    if unknown:
-        raise ConfigError(f"{where}: unknown key {unknown[0]!r}; known: {sorted(known)}")
-    try:
-        return FallbackConfig(**table)
-    except ConfigError as e:
-        raise ConfigError(f"{where}: {e}") from None
+    """A :class:`FallbackConfig` from a ``[fallback]`` table; unknown keys are a one-line error."""
+    return from_table(FallbackConfig, table, where)
 
 
 def trained_target_speed(training_world: WorldConfig) -> float:

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple, NoReturn, overload
 import numpy as np
 
 from uavtrack.errors import ConfigError
+from uavtrack.tables import from_table
 
 try:  # np.linalg.solve's own gufunc (LAPACK gesv), without its ~3 us of argument checks
     from numpy.linalg import _umath_linalg
@@ -148,16 +149,7 @@ def _bad(name: str, value: Any, why: str) -> NoReturn:
 
 def safety_config(table: Mapping[str, Any], where: str = "[safety]") -> SafetyConfig:
     """A :class:`SafetyConfig` from a ``[safety]`` table; unknown keys are a one-line error."""
-    if not isinstance(table, Mapping):
-        raise ConfigError(f"{where} must be a table, got {table!r}")
-    known = {f.name for f in dataclasses.fields(SafetyConfig)}
-    unknown = sorted(set(table) - known)
-    if unknown:
-        raise ConfigError(f"{where}: unknown key {unknown[0]!r}; known: {sorted(known)}")
-    try:
-        return SafetyConfig(**table)
-    except ConfigError as e:
-        raise ConfigError(f"{where}: {e}") from None
+    return from_table(SafetyConfig, table, where)
 
 
 @dataclass(frozen=True)
