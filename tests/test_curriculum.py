@@ -15,6 +15,7 @@ from uavtrack.config import world_config
 from uavtrack.experiments import curriculum_report
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.curriculum import (
+    PRESETS,
     CurriculumError,
     load_curriculum,
     parse_curriculum,
@@ -126,6 +127,18 @@ def test_shipped_presets_parse():
     assert fs.world == {**ff.world, "brake_max": 1.5, "collision_margin": 3.0, "randomize": {
         **ff.world["randomize"], "actuator_lag": {"low": 0.2, "high": 0.6}}}
     assert flight.train == {"validation_conditions": "airframe", "max_validation_collisions": 0.05}
+    # "field-fast": the robust preset's world, validation and buffer, 420 episodes, NumPy
+    # thin products
+    fast = load_curriculum(preset_path("field-fast"))
+    [fa] = fast.stages
+    assert (fa.episodes, fa.world, fast.train, fa.keep_best) == (
+        420, ff.world, field.train, True)
+    assert fa.learner == {**ff.learner, "thin_matmul": "numpy"}
+    from uavtrack.cli import build_parser
+
+    choices = next(a for a in build_parser()._subparsers._group_actions[0].choices[
+        "curriculum"]._actions if a.dest == "preset").choices
+    assert tuple(choices) == PRESETS
     with pytest.raises(CurriculumError, match="unknown preset 'slow'"):
         preset_path("slow")
     with pytest.raises(CurriculumError, match="does not exist"):

@@ -33,11 +33,13 @@ def add_arguments(sub: Subparsers) -> None:
                        help="the main job: sub-task 1 -> N1 -> sub-task 2 -> N2 -> final task")
     p.add_argument("--config", type=_existing_file, default=None,
                    help="curriculum TOML (default: the shipped presets/curriculum.toml)")
-    p.add_argument("--preset", choices=("curriculum", "quick", "field", "flight"), default=None,
+    # the names of train.curriculum.PRESETS (not imported: it needs torch, the parser must not)
+    p.add_argument("--preset", choices=("curriculum", "quick", "field", "field-fast", "flight"),
+                   default=None,
                    help="shipped curriculum to run when --config is not given; 'quick' is a "
                         "few-minute first run, 'field' trains a policy robust to the field "
-                        "conditions, 'flight' one for the 3D fixed-wing's limits (default: "
-                        "curriculum)")
+                        "conditions, 'field-fast' the same in a fifth of the time, 'flight' one "
+                        "for the 3D fixed-wing's limits (default: curriculum)")
     p.add_argument("--seeds", type=_seed_list, default=None,
                    help="override the curriculum's seeds: '0,1,2' or '0-4'")
     p.add_argument("--out", type=Path, default=None,

@@ -32,7 +32,7 @@ from uavtrack.train.settings import TrainSettings, check_device
 from uavtrack.train.trainer import TrainResult, train
 from uavtrack.train.transfer import KEEPABLE, stage_sources
 
-PRESETS = ("curriculum", "quick", "field", "flight")
+PRESETS = ("curriculum", "quick", "field", "field-fast", "flight")
 _STAGE_KEYS = {"name", "task", "episodes", "algo", "init_from", "transfer", "keep", "keep_best",
                "learner", "world", "safety"}
 _TOP_KEYS = {"seeds", "algo", "eval_episodes", "learner", "world", "train", "stage", "safety"}
