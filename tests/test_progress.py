@@ -98,10 +98,15 @@ def test_evaluate_grid_shows_its_conditions_on_a_terminal_only():
     assert done not in err
 
 
+# the same, the bar's delay made 0 s: every evaluation counts as a long one (timing-free)
+EVALUATE_LONG = EVALUATE.replace("from uavtrack.cli import main", (
+    "from uavtrack.cli import main\nimport uavtrack.cli.evaluate\n"
+    "uavtrack.cli.evaluate.BAR_DELAY = 0.0"))
+
+
 def test_a_long_evaluation_shows_its_steps_on_a_terminal():
-    # 400 steps of 1500 episodes: over a second, so the bar (delay 1 s) appears, and ends full
-    argv = ("evaluate", "pursuit", "--episodes", "1500")
-    _, err = _drive("on", tty=True, code=EVALUATE, argv=argv)
-    assert "evaluate" in err and "400/400" in err
-    _, err = _drive("on", tty=False, code=EVALUATE, argv=argv)
+    argv = ("evaluate", "pursuit", "--episodes", "20")
+    _, err = _drive("on", tty=True, code=EVALUATE_LONG, argv=argv)
+    assert "evaluate" in err and "400/400" in err  # drawn, and full at the end
+    _, err = _drive("on", tty=False, code=EVALUATE_LONG, argv=argv)
     assert err == ""

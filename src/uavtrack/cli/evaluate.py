@@ -32,6 +32,9 @@ if TYPE_CHECKING:
     from uavtrack.evaluation import Policy
     from uavtrack.safety import SafetyConfig
 
+BAR_DELAY = 1.0
+"""Seconds an evaluation runs before its progress bar appears (short ones stay quiet)."""
+
 
 def add_arguments(sub: Subparsers) -> None:
     """The ``uavtrack evaluate`` parser and its options, added to ``sub``."""
@@ -103,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
         result = evaluate_flight(policy, cfg, k, seeds, shield=shield)
     else:
         # one tick a step; drawn only past a second (a long evaluation) on a terminal
-        with progress_bar(cfg.max_steps, not args.no_progress, unit="step", delay=1.0,
+        with progress_bar(cfg.max_steps, not args.no_progress, unit="step", delay=BAR_DELAY,
                           desc="evaluate") as bar:
             result = evaluate(policy, cfg, k, seeds, shield=shield,
                               on_step=lambda: bar.update(1))
