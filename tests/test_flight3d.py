@@ -421,7 +421,8 @@ def test_training_in_3d_from_a_2d_run_resumes_deterministically(tmp_path):
                                  checkpoint_interval=10**9, eval_episodes=1,
                                  final_eval_episodes=2, progress=False)
         train(tmp_path / copy, world, LearnerConfig(algo="mn-ddpg"), settings,
-              resume_from=latest, extra_config={"flight3d": config["flight3d"]})
+              resume_from=latest,  # described as the command line started it
+              extra_config={k: config[k] for k in ("task", "init", "flight3d")})
         again.append(read_csv(tmp_path / copy / "metrics.csv")[1])
     strip = [[r[:-1] for r in rows] for rows in again]  # wall_time aside
     assert strip[0] == strip[1] and len(strip[0]) == 8
