@@ -627,6 +627,9 @@ def train(
     networks); ``carry`` + ``keep``: what else to
     take over from an earlier run's training checkpoint (train/transfer.py); ``resume_from``:
     the checkpoint to continue from when the caller has already loaded it (implies resume).
+    A resumed run must be described as it started (``world``, ``learners``, ``settings`` and the
+    ``extra_config`` entries that change its numbers, e.g. ``task``, ``init``, ``flight3d``): the
+    checkpoint's identity (train/identity.py) is checked against that description.
     """
     with rundir.run_lock(run_dir):  # one writer per run directory (re-entrant in a process)
         trainer = trainer_class(learners)(run_dir, world, learners, settings, init, init_parts,
