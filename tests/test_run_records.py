@@ -5,66 +5,25 @@ with different values is an error naming both places."""
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import hashlib
-import io
 import json
 import shutil
 from pathlib import Path
 
 import pytest
+from test_run_safety import CURRICULUM as SAFETY_CURRICULUM
+from test_run_safety import TRAIN, _main
 
-from uavtrack.cli import main
 from uavtrack.rundir import MANIFEST, MARKER, foreign_paths
 from uavtrack.train.identity import differs, identity
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-TINY = """\
-[world]
-max_steps = 20
-[learner]
-batch_size = 16
-buffer_size = 200
-learning_starts = 10
-[train]
-eval_interval = 25
-eval_episodes = 2
-final_eval_episodes = 2
-checkpoint_interval = 30
-"""
-
-CURRICULUM = """\
-seeds = [0]
-eval_episodes = 2
-[learner]
-batch_size = 16
-buffer_size = 200
-learning_starts = 10
-[world]
-max_steps = 20
-[train]
-eval_interval = 40
-eval_episodes = 2
-checkpoint_interval = 30
-[[stage]]
-name = "N1"
-task = "cv"
-episodes = 2
-[[stage]]
-name = "final"
-task = "maneuver"
-episodes = 2
-init_from = "N1"
-"""
-
-
-def _main(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = main(argv)
-    return rc, out.getvalue(), err.getvalue()
+# The CLI tests' tiny run and the safety tests' two-stage curriculum (its final stage on
+# "maneuver" here: no obstacles needed).
+TINY = TRAIN
+CURRICULUM = SAFETY_CURRICULUM.replace('task = "obstacles"', 'task = "maneuver"')
 
 
 def _tree(root: Path) -> dict[str, str]:
