@@ -23,10 +23,18 @@ TASKS: dict[str, dict[str, Any]] = {
     "cv": {"target_motion": "cv", "num_obstacles": 0},
     "maneuver": {"target_motion": "random", "num_obstacles": 0},
     "obstacles": {"target_motion": "random", "num_obstacles": 3},
+    # docs/model.md §12: the final task flown by a team (uavtrack.multi).
+    "multi": {"target_motion": "random", "num_obstacles": 3, "num_uavs": 2, "num_targets": 2},
 }
 TARGET_MOTIONS = ("cv", "ct", "random")
 OBSERVATION_MODES = {"paper": 12, "relative": 14, "estimated": 15, "estimated-imu": 17}
 ESTIMATORS = ("none", "imm")
+ASSIGNMENTS = ("hungarian", "fixed")
+MAX_TEAM = 16
+NEIGHBOUR_VALUES = 5
+"""Per observed teammate: presence, relative position (2) and relative velocity (2)."""
+"""Most UAVs or targets of a world: the optimal assignment enumerates injective maps, and the
+neighbour observations grow with the team."""
 # Fields that [world.randomize] may draw per episode (all are used only at reset or through
 # per-world values set there).
 RANDOMIZABLE = ("wind_speed", "gust_intensity", "gnss_noise", "gnss_bias", "distance_noise",
@@ -203,6 +211,26 @@ class WorldConfig:
     (one drawn uniformly), drawn per episode and world at reset from the world's generator.
     Fields: see ``RANDOMIZABLE``."""
 
+    # --- teams (docs/model.md §12; the single-UAV world is 1 x 1) ---
+    num_uavs: int = 1
+    """UAVs flying in each world (uavtrack.multi; the single-UAV envs need 1)."""
+    num_targets: int = 1
+    """Ground targets in each world; each drives its own schedule, with ``num_obstacles``
+    obstacles along its path."""
+    separation: float = 5.0
+    """Two UAVs nearer than this [m] collide (both are out); the range beams see a teammate as
+    a disc of half this radius, and ``info["cost"]`` grows inside ``cost_clearance`` of it."""
+    team_neighbours: int = 3
+    """Each UAV observes its this-many nearest teammates (fewer in smaller teams): presence,
+    relative position and relative velocity in its body frame, 5 values each."""
+    assignment: str = "hungarian"
+    """How a UAV is given a target: 'hungarian' (the least total distance from the UAVs to the
+    team's last fix of each target, every step; UAVs beyond the targets' count share them
+    evenly) or 'fixed' (UAV m keeps target m mod num_targets)."""
+    reassign_margin: float = 10.0
+    """'hungarian' changes the assignment only when that saves more than this total distance
+    [m]: no switching back and forth between two near-equal assignments."""
+
     def __post_init__(self) -> None:
         for name in ("sensor_angles_deg", "reward_weights"):
             value = getattr(self, name)
@@ -225,7 +253,18 @@ class WorldConfig:
         # [x, y, v, phi_rel, D] + one reading per beam (+ 2 relative-velocity values, + 1
         # estimate uncertainty, + 2 IMU values) + 2 per observed command.
         extra = OBSERVATION_MODES[self.observation] - OBSERVATION_MODES["paper"]
-        return 5 + len(self.sensor_angles_deg) + extra + 2 * self.observed_commands
+        return (5 + len(self.sensor_angles_deg) + extra + 2 * self.observed_commands
+                + NEIGHBOUR_VALUES * self.neighbours)
+
+    @property
+    def is_team(self) -> bool:
+        """More than one UAV or target: a world of uavtrack.multi."""
+        return self.num_uavs > 1 or self.num_targets > 1
+
+    @property
+    def neighbours(self) -> int:
+        """Teammates each UAV observes (the team block ends its observation)."""
+        return min(self.team_neighbours, self.num_uavs - 1)
 
     @property
     def uses_estimator(self) -> bool:
@@ -295,7 +334,7 @@ MAX_PATH_STEPS = 1_000_000
 _POSITIVE = ("dt", "uav_speed0", "v_max", "a_max", "omega_max", "target_speed", "segment_min",
              "sensor_range", "detection_range", "eligible_distance", "position_scale",
              "target_distance_min", "gust_time", "gnss_bias_time", "target_speed_min",
-             "cost_clearance")
+             "cost_clearance", "separation")
 MAX_MAGNITUDE = 1e12
 MIN_DT = 1e-6
 _BOUNDED = ("target_omega_max", "target_accel_max", "obstacle_lateral", "segment_max",
@@ -310,7 +349,7 @@ _NON_NEGATIVE = ("v_min", "target_omega_max", "obstacle_radius_min", "obstacle_g
                  "target_accel_max",
                  "uav_heading_spread_deg",
                  "target_bearing_spread_deg", "target_heading_spread_deg", "num_obstacles",
-                 "observed_commands")
+                 "observed_commands", "team_neighbours", "reassign_margin")
 
 # Checks between fields, in order: (field named in the error, is_bad(config), why). ``why`` is
 # formatted with the config as ``c``, e.g. "must be below v_max={c.v_max}".
@@ -362,6 +401,14 @@ _RULES: tuple[tuple[str, Callable[[WorldConfig], bool], str], ...] = (
      and not c.target_speed_min <= c.target_speed <= c.target_speed_max,
      "must lie in [target_speed_min, target_speed_max] = [{c.target_speed_min}, "
      "{c.target_speed_max}] when target_accel_max > 0"),
+    ("num_uavs", lambda c: not 1 <= c.num_uavs <= MAX_TEAM, f"must be in [1, {MAX_TEAM}]"),
+    ("num_targets", lambda c: not 1 <= c.num_targets <= MAX_TEAM,
+     f"must be in [1, {MAX_TEAM}]"),
+    ("separation", lambda c: c.separation >= c.sensor_range,
+     "must be below sensor_range={c.sensor_range} (the beams must see a teammate first)"),
+    ("team_neighbours", lambda c: c.team_neighbours > MAX_TEAM - 1,
+     f"must be at most {MAX_TEAM - 1}"),
+    ("assignment", lambda c: c.assignment not in ASSIGNMENTS, f"must be one of {ASSIGNMENTS}"),
     ("max_steps", lambda c: _world_too_big(c, "max_steps"),
      "is too long: one world's per-step rows would not fit in this machine's memory"),
     ("num_obstacles", lambda c: _world_too_big(c, "num_obstacles"),

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from uavtrack.config import NEIGHBOUR_VALUES
 from uavtrack.errors import CheckpointError, UsageError
 
 if TYPE_CHECKING:
@@ -121,10 +122,15 @@ def policy_world(policy: SavedPolicy, task: str | None = None,
     ``where`` names them in a ConfigError. UsageError when its observation does not fit."""
     from uavtrack.options import checked_world
 
+    fields = tested_world_fields(policy)
+    if task is not None:  # a task asked for sets its team's size (a single policy in a team)
+        fields = {k: v for k, v in fields.items() if k not in ("num_uavs", "num_targets")}
     task = policy_task(policy, task)
-    cfg = checked_world(task, {**tested_world_fields(policy), **(overrides or {})},
+    cfg = checked_world(task, {**fields, **(overrides or {})},
                         where or f"world of {policy.path}")
-    if policy.meta.get("obs_dim") is not None and cfg.obs_dim != policy.meta["obs_dim"]:
+    obs_dim = policy.meta.get("obs_dim")
+    own = cfg.obs_dim - NEIGHBOUR_VALUES * cfg.neighbours  # a single-UAV policy in a team
+    if obs_dim is not None and obs_dim not in (cfg.obs_dim, own):
         raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
                          f"'{task}' with this config has {cfg.obs_dim}")
     return cfg

@@ -59,21 +59,34 @@ class PursuitGuidance:
         wanted_speed = target_speed + self.distance_gain * (distance - self.standoff)
         accel = self.speed_gain * (wanted_speed - speed)
 
-        # Potential field: each beam pushes the heading away from its side, squared so that far
-        # obstacles barely matter; a blocked front beam turns toward the freer side.
-        angles = np.asarray(cfg.sensor_angles)
-        push = closeness**2
-        side = -np.sign(angles) * push
-        freer = np.sign((push * np.sign(angles)).sum(axis=-1) + 1e-9)
-        front = push[..., np.abs(angles) < 1e-6].sum(axis=-1)
-        repulsion = side.sum(axis=-1) - freer * front
-        threatened = push.max(axis=-1) > 0.0
+        closeness, angles = self._seen(obs, closeness, np.asarray(cfg.sensor_angles))
+        repulsion, front, threatened = potential_field(closeness, angles)
         yaw_rate = np.where(threatened, yaw_rate + self.avoid_gain * repulsion, yaw_rate)
         # Slow down in front of an obstacle: more time to turn away.
         accel = np.where(front > 0.25, -cfg.a_max, accel)
 
         action = np.stack([accel / cfg.a_max, yaw_rate / cfg.omega_max], axis=-1)
         return np.clip(action, -1.0, 1.0)
+
+
+    def _seen(self, obs: np.ndarray, closeness: np.ndarray, angles: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """What the potential field pushes away from: (..., B) closeness in [0, 1] at angles
+        (B,) or (..., B) from the heading; here the beams (a team adds its teammates)."""
+        return closeness, angles
+
+
+def potential_field(closeness: np.ndarray, angles: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each direction pushes the heading away from its side, squared so that far obstacles
+    barely matter; a blocked front turns toward the freer side. Returns the repulsion (yaw
+    direction, ...), the front's push and whether anything is near at all."""
+    push = closeness**2
+    side = -np.sign(angles) * push
+    freer = np.sign((push * np.sign(angles)).sum(axis=-1) + 1e-9)
+    front = np.where(np.abs(angles) < 1e-6, push, 0.0).sum(axis=-1)
+    repulsion = side.sum(axis=-1) - freer * front
+    return repulsion, front, push.max(axis=-1) > 0.0
 
 
 def estimated_target_speed(obs: np.ndarray, cfg: WorldConfig) -> np.ndarray:

@@ -68,6 +68,10 @@ def run(args: argparse.Namespace) -> int:
     if not 0 <= args.agent < k:
         raise UsageError(f"--agent must be in 0..{k - 1} ({source} holds {k} agents), "
                          f"got {args.agent}")
+    if cfg.is_team:
+        from uavtrack.cli import team
+
+        return team.animate(args, policy, cfg, k, source, algos)
     shield = _shield(args, cfg, policy)
     path = animate_episode(_fallback(args, cfg, policy), cfg, args.seed, args.out,
                            agent=args.agent, every=args.every, fps=args.fps, num_agents=k,

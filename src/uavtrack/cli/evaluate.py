@@ -91,6 +91,10 @@ def run(args: argparse.Namespace) -> int:
     if args.grid and args.flight3d:
         raise UsageError("--grid flies the 2D world's conditions; leave out --flight3d")
     learned, cfg, k, source, algos = _evaluation_subject(args)
+    if cfg.is_team:
+        from uavtrack.cli import team
+
+        return team.evaluate(args, learned, cfg, k, source, algos)
     shield = _shield(args, cfg, learned)
     policy = _fallback(args, cfg, learned)
     stage = curriculum_final_stage(args.checkpoint)  # None unless a curriculum directory

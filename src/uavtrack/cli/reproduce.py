@@ -31,14 +31,16 @@ def add_arguments(sub: Subparsers) -> None:
                                          "where noise and transfer pay off, E7 sim-to-sim "
                                          "transfer (figures, tables)")
     p.add_argument("experiment", choices=("e1", "e2", "e3", "e4", "e5", "e6", "e7", "e8",
-                                          "all"),
+                                          "e9", "all"),
                    help="e1-e4: the paper's experiments; e5: robustness (docs/model.md §8); "
                         "e6: learners x agility and clutter, on the sweep engine "
                         "(docs/results/e6); e7: the 2D policy in the 3D simulator, zero-shot "
                         "and fine-tuned (needs the flight extra); e8: safety and "
                         "generalisation, the shipped policies and pursuit guidance without and "
                         "through the safety filter ([safety] of --config) over E5's grid and "
-                        "past the training ranges (docs/results/e8); all: e1-e4")
+                        "past the training ranges (docs/results/e8); e9: teams of UAVs, "
+                        "learned (transferred and from scratch) against assignment + pursuit "
+                        "(docs/results/e9); all: e1-e4")
     p.add_argument("--seeds", type=_positive_int, default=None,
                    help=f"training seeds per learner (default: {_SEEDS}; e6: its sweep files' 10)")
     p.add_argument("--out", type=Path, default=Path("runs/reproduce"),
@@ -101,6 +103,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--cpus sizes a local Ray; a cluster (--address) has its own")
     if args.experiment == "e8":  # evaluations of shipped policies: nothing to train
         return _reproduce_e8(args)
+    if args.experiment == "e9":
+        return _reproduce_e9(args)
     if args.config is not None:
         raise UsageError("--config goes with e8 (its [safety] table)")
     if args.experiment == "e6":  # always on the sweep engine
@@ -143,5 +147,20 @@ def _reproduce_e8(args: argparse.Namespace) -> int:
     shield = safety_config(tables.get("safety", {}), f"[safety] of {_source(args.config)}")
     episodes = max(1, round(EPISODES * args.scale))
     for path in e8(args.out / "e8", episodes, shield, progress=not args.no_progress):
+        print(f"wrote {path}")
+    return 0
+
+
+def _reproduce_e9(args: argparse.Namespace) -> int:
+    from uavtrack.multi.e9 import e9
+
+    for option in ("config", "cpus", "address"):
+        if getattr(args, option) is not None:
+            raise UsageError(f"--{option} does not go with e9")
+    if args.ray or args.scratch_algos:
+        raise UsageError("--ray and --scratch-algos do not go with e9: its team runs train "
+                         "in this process")
+    for path in e9(args.out / "e9", _SEEDS if args.seeds is None else args.seeds, args.scale,
+                   progress=not args.no_progress):
         print(f"wrote {path}")
     return 0

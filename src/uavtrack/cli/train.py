@@ -225,6 +225,10 @@ def _new_run(args: argparse.Namespace) -> int:
     args.task = args.task or _TASK
     safety = _train_safety(args, overrides, where)
     world = checked_world(args.task, overrides.get("world", {}), where)
+    if world.is_team:
+        from uavtrack.cli import team
+
+        return team.train(args, world, overrides, where)
     given = {} if args.algo is None else {"algo": args.algo}  # else LearnerConfig's default
     learner = make_config(LearnerConfig, {**given, **overrides.get("learner", {})}, where)
     args.algo = learner.algo  # the one it trains, also when [learner] algo names it

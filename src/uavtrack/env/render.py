@@ -53,6 +53,45 @@ def draw_world(
     ax.grid(alpha=0.3)
 
 
+UAV_COLOURS = ("tab:blue", "tab:purple", "tab:cyan", "tab:olive", "tab:brown", "tab:pink")
+TARGET_COLOURS = ("tab:orange", "tab:red", "tab:gray", "goldenrod")
+
+
+def draw_team(
+    ax: Axes,
+    uav_tracks: np.ndarray,
+    target_tracks: np.ndarray,
+    obstacles: np.ndarray,
+    out: Sequence[bool] | np.ndarray = (),
+    eligible_distance: float | None = None,
+) -> None:
+    """Draw a team world: UAV tracks (M, T, >=3), target tracks (N, T, >=2), obstacles (O, 3);
+    a UAV that is ``out`` ends in a cross. Every kind of mark has a legend label."""
+    for i, (cx, cy, r) in enumerate(obstacles):
+        ax.add_patch(Circle((cx, cy), r, color="tab:red", alpha=0.35, lw=0,
+                            label="obstacle" if i == 0 else None))
+    for j, track in enumerate(target_tracks):
+        colour = TARGET_COLOURS[j % len(TARGET_COLOURS)]
+        ax.plot(track[:, 0], track[:, 1], "--", color=colour, lw=1.5, label=f"target {j}")
+        ax.plot(track[-1, 0], track[-1, 1], "*", color=colour, ms=10)
+        if eligible_distance is not None:
+            ax.add_patch(Circle((track[-1, 0], track[-1, 1]), eligible_distance, fill=False,
+                                ls=":", color=colour))
+    for j, track in enumerate(uav_tracks):
+        colour = UAV_COLOURS[j % len(UAV_COLOURS)]
+        ax.plot(track[:, 0], track[:, 1], "-", color=colour, lw=1.5, label=f"UAV {j}")
+        x, y, heading = track[-1, :3]
+        if len(out) and out[j]:
+            ax.plot(x, y, "x", color=colour, ms=9, mew=2)
+        else:
+            ax.annotate("", xy=(x + 15 * np.cos(heading), y + 15 * np.sin(heading)),
+                        xytext=(x, y), arrowprops={"arrowstyle": "->", "color": colour})
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(alpha=0.3)
+
+
 def figure_to_rgb(fig: Figure) -> np.ndarray:
     """(H, W, 3) uint8 picture of a figure drawn by Agg (as :func:`new_figure` makes them)."""
     canvas = fig.canvas

@@ -29,25 +29,28 @@ def range_readings(
     fy = obstacles[:, :, 1] - position[:, 1:2]
     radius = obstacles[:, :, 2]
     centre2 = fx**2 + fy**2
-    # Only worlds with an obstacle boundary nearer than the range can read less than the range:
-    # the beams of the others are done (usually most worlds, so this is the fast path).
-    near = np.flatnonzero((centre2 < (sensor_range + radius) ** 2).any(axis=1))
-    if near.size == 0:
+    # Only (world, obstacle) pairs whose boundary is nearer than the range can cut a beam
+    # short: the beams are intersected with those alone (usually a few of the N * M).
+    rows, cols = np.nonzero(centre2 < (sensor_range + radius) ** 2)
+    if rows.size == 0:
         return readings
-    if near.size < n:
-        fx, fy, radius, centre2 = fx[near], fy[near], radius[near], centre2[near]
-        heading = heading[near]
+    first = np.flatnonzero(np.diff(rows, prepend=-1))  # each row's first pair (rows sorted)
+    near = rows[first]
+    pairs = rows, cols
+    fx, fy, radius, centre2 = fx[pairs], fy[pairs], radius[pairs], centre2[pairs]
     r2 = radius**2
-    beam = heading[:, None] + angles[None, :]  # (K, B)
-    ux, uy = np.cos(beam), np.sin(beam)
+    beam = heading[near][:, None] + angles[None, :]  # (K, B), K worlds with a pair
+    owner = np.repeat(np.arange(near.size), np.diff(np.append(first, rows.size)))
+    ux, uy = np.cos(beam)[owner], np.sin(beam)[owner]  # (P, B), each pair's world's beams
     # Projection of the centre on the beam, and squared distance of the centre to the beam's line.
-    along = ux[:, :, None] * fx[:, None, :] + uy[:, :, None] * fy[:, None, :]  # (K, B, M)
-    miss2 = centre2[:, None, :] - along**2
-    half_chord = np.sqrt(np.maximum(r2[:, None, :] - miss2, 0.0))
+    along = ux * fx[:, None] + uy * fy[:, None]  # (P, B)
+    miss2 = centre2[:, None] - along**2
+    half_chord = np.sqrt(np.maximum(r2[:, None] - miss2, 0.0))
     entry = along - half_chord
-    hit = (miss2 <= r2[:, None, :]) & (entry >= 0.0)
-    dist = np.minimum(np.where(hit, entry, np.inf).min(axis=2), float(sensor_range))
-    dist[(centre2 < r2).any(axis=1)] = 0.0  # inside an obstacle: every beam reads 0
+    hit = (miss2 <= r2[:, None]) & (entry >= 0.0)
+    dist = np.minimum(np.minimum.reduceat(np.where(hit, entry, np.inf), first, axis=0),
+                      float(sensor_range))
+    dist[np.logical_or.reduceat(centre2 < r2, first)] = 0.0  # inside one: every beam reads 0
     readings[near] = dist
     return readings
 
@@ -74,36 +77,39 @@ def step_cost(position: np.ndarray, obstacles: np.ndarray, collided_now: np.ndar
 
 def place_obstacles(
     rng: np.random.Generator, cfg: WorldConfig, uav_xy: np.ndarray,
-    target_at: Callable[[float], np.ndarray], max_tries: int = 10_000,
+    target_at: Callable[[float], np.ndarray] | list[Callable[[float], np.ndarray]],
+    max_tries: int = 10_000,
 ) -> np.ndarray:
-    """``num_obstacles`` circles spread along the path the target will drive [R].
+    """``num_obstacles`` circles spread along the path the target will drive [R] (along each
+    path of a list ``target_at``: a team world's targets, in order).
 
     ``target_at(s)`` gives the target state [x, y, heading, speed] after it has driven ``s``
     metres. Centre = that point + l * the path normal there, s uniform in
     [obstacle_along_min, obstacle_along_max], l uniform in +-obstacle_lateral, radius uniform in
     [obstacle_radius_min, obstacle_radius_max]; so the UAV must leave the target's track to get
-    past them. A candidate is redrawn while it comes within ``obstacle_gap`` of the UAV start or
-    of an obstacle already placed.
+    past them. A candidate is redrawn while it comes within ``obstacle_gap`` of the UAV start
+    (every start of an (S, 2) ``uav_xy``) or of an obstacle already placed.
     """
     placed: list[tuple[float, float, float]] = []
-    ux, uy = float(uav_xy[0]), float(uav_xy[1])
+    starts = [(float(x), float(y)) for x, y in np.asarray(uav_xy, dtype=float).reshape(-1, 2)]
     gap = cfg.obstacle_gap
-    tries = 0
-    while len(placed) < cfg.num_obstacles:
-        tries += 1
-        if tries > max_tries:
-            raise ObstaclePlacementError(f"{placement_problem(cfg)} (no room found in "
-                                         f"{max_tries} tries)")
-        s = rng.uniform(cfg.obstacle_along_min, cfg.obstacle_along_max)
-        lateral = rng.uniform(-cfg.obstacle_lateral, cfg.obstacle_lateral)
-        radius = rng.uniform(cfg.obstacle_radius_min, cfg.obstacle_radius_max)
-        x, y, heading, _ = (float(a) for a in target_at(s))
-        cx, cy = x - lateral * math.sin(heading), y + lateral * math.cos(heading)
-        if math.hypot(cx - ux, cy - uy) < radius + gap:
-            continue
-        if any(math.hypot(cx - px, cy - py) < radius + r + gap for px, py, r in placed):
-            continue
-        placed.append((cx, cy, float(radius)))
+    for path in target_at if isinstance(target_at, list) else [target_at]:
+        tries, wanted = 0, len(placed) + cfg.num_obstacles
+        while len(placed) < wanted:
+            tries += 1
+            if tries > max_tries:
+                raise ObstaclePlacementError(f"{placement_problem(cfg)} (no room found in "
+                                             f"{max_tries} tries)")
+            s = rng.uniform(cfg.obstacle_along_min, cfg.obstacle_along_max)
+            lateral = rng.uniform(-cfg.obstacle_lateral, cfg.obstacle_lateral)
+            radius = rng.uniform(cfg.obstacle_radius_min, cfg.obstacle_radius_max)
+            x, y, heading, _ = (float(a) for a in path(s))
+            cx, cy = x - lateral * math.sin(heading), y + lateral * math.cos(heading)
+            if any(math.hypot(cx - ux, cy - uy) < radius + gap for ux, uy in starts):
+                continue
+            if any(math.hypot(cx - px, cy - py) < radius + r + gap for px, py, r in placed):
+                continue
+            placed.append((cx, cy, float(radius)))
     return np.array(placed, dtype=np.float64).reshape(-1, 3)
 
 
@@ -132,6 +138,7 @@ def check_placement(cfg: WorldConfig) -> None:
     area = 2 * tube * (cfg.obstacle_along_max - cfg.obstacle_along_min) + math.pi * tube**2
     if cfg.num_obstacles * math.pi * rho**2 > area:
         raise ObstaclePlacementError(f"{placement_problem(cfg)} (they do not fit in that area)")
+    from uavtrack.env.team_world import TeamWorld
     from uavtrack.env.world import TrackingWorld
 
-    TrackingWorld(cfg, 1).reset_world(0, np.random.default_rng(0))
+    (TeamWorld if cfg.is_team else TrackingWorld)(cfg, 1).reset_world(0, np.random.default_rng(0))

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from uavtrack.config import WorldConfig, randomize_bounds
+from uavtrack.config import NEIGHBOUR_VALUES, WorldConfig, randomize_bounds
 from uavtrack.env import disturbances as dist
 from uavtrack.env.dynamics import (
     HEADING,
@@ -36,6 +36,7 @@ from uavtrack.env.dynamics import (
 )
 from uavtrack.env.reward import reward_terms, total_reward
 from uavtrack.env.sensors import collided, place_obstacles, range_readings, step_cost
+from uavtrack.errors import ConfigError
 
 if TYPE_CHECKING:
     from uavtrack.estimation import IMMTracker
@@ -52,7 +53,13 @@ DISTURBANCE_ARRAYS = ("gust", "gust_drive", "gnss_bias", "gnss_drive", "position
 class TrackingWorld:
     """Arrays of N worlds: ``uav`` and ``target`` are (N, 4) rows [x, y, heading, speed]."""
 
+    team = False
+    """Rows are the UAVs of team worlds (uavtrack.multi.TeamWorld): a team config is theirs."""
+
     def __init__(self, cfg: WorldConfig, num_worlds: int) -> None:
+        if cfg.is_team and not self.team:
+            raise ConfigError(f"num_uavs={cfg.num_uavs}, num_targets={cfg.num_targets}: a team "
+                              "world; fly it with uavtrack.multi (parallel_env, TeamVectorEnv)")
         self.cfg = cfg
         self.n = num_worlds
         self.angles = np.asarray(cfg.sensor_angles)
@@ -129,7 +136,9 @@ class TrackingWorld:
         if self.agile:
             self.target_accels[i] = sample_accelerations(rng, cfg, len(rates))
         if cfg.num_obstacles > 0:
-            self.obstacles[i] = place_obstacles(rng, cfg, self.uav[i, :2], self._path_of(i, cfg))
+            self.obstacles[i] = place_obstacles(rng, cfg, self.uav[i, :2], path_of(
+                self.target[i], self.seg_end[i], self.turn_rates[i],
+                self.target_accels[i] if self.agile else None, cfg))
         # Optional disturbances draw only when switched on, so the default stream is unchanged.
         if cfg.wind_speed > 0:
             w_dir = rng.uniform(-np.pi, np.pi)
@@ -147,27 +156,6 @@ class TrackingWorld:
         self.lost[i] = False
         if sense:
             self._sense(np.array([i]), new_episode=True)
-
-    def _path_of(self, i: int, cfg: WorldConfig) -> Callable[[float], np.ndarray]:
-        """target_at(metres): the target's state after driving that far (obstacle placement)."""
-        if not self.agile:
-            horizon = round(cfg.obstacle_along_max / (cfg.target_speed * cfg.dt))
-            path = target_path(self.target[i], self.seg_end[i], self.turn_rates[i], horizon,
-                               cfg.dt)
-
-            def target_at(metres: float) -> np.ndarray:
-                return path[min(round(metres / (cfg.target_speed * cfg.dt)), horizon)]
-
-            return target_at
-        horizon = round(cfg.obstacle_along_max / (cfg.target_speed_min * cfg.dt))
-        path = accelerating_target_path(self.target[i], self.seg_end[i], self.turn_rates[i],
-                                        self.target_accels[i], horizon, cfg)
-        driven = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(path[:, :2], axis=0).T))))
-
-        def target_at_agile(metres: float) -> np.ndarray:
-            return path[min(int(np.searchsorted(driven, metres)), horizon)]
-
-        return target_at_agile
 
     def _episode_config(self, rng: np.random.Generator) -> WorldConfig:
         """Domain randomisation: this episode's values of the [world.randomize] fields."""
@@ -257,13 +245,7 @@ class TrackingWorld:
             self.gust = self.gust_phi * self.gust + self.gust_drive[self._rows, k]
             wind = wind + self.gust
         self.uav = self._fly(response_accel, response_yaw, wind)
-        turn = scheduled_turn_rate(self.seg_end, self.turn_rates, self.steps)
-        if self.agile:
-            target_accel = scheduled_turn_rate(self.seg_end, self.target_accels, self.steps)
-            self.target = accelerating_target_step(self.target, turn, target_accel, cfg.dt,
-                                                   cfg.target_speed_min, cfg.target_speed_max)
-        else:
-            self.target = target_step(self.target, turn, cfg.dt)
+        self._advance_targets()
         if self.gnss_on:
             self.gnss_bias = self.gnss_phi * self.gnss_bias + self.gnss_drive[self._rows, k, :2]
         if self.misses:
@@ -278,6 +260,12 @@ class TrackingWorld:
         terminated = self.collided | self.lost
         truncated = (self.steps >= cfg.max_steps) & ~terminated
         return total_reward(terms, cfg), terms, terminated, truncated
+
+    def _advance_targets(self) -> None:
+        """Every target drives one step of its schedule (before the step count moves on)."""
+        self.target = drive_targets(self.target, self.seg_end, self.turn_rates,
+                                    self.target_accels if self.agile else None, self.steps,
+                                    self.cfg)
 
     def _sense(self, idx: np.ndarray | slice, new_episode: bool) -> None:
         """Distance, bearing, sensor readings, collision and loss after a reset or a step, then
@@ -385,12 +373,19 @@ class TrackingWorld:
             imu = self._imu()
             obs[:, 8 + n_beams] = imu[:, 0] / cfg.a_max
             obs[:, 9 + n_beams] = imu[:, 1] / cfg.omega_max
+        own = cfg.obs_dim - NEIGHBOUR_VALUES * cfg.neighbours  # the team block comes last
         if cfg.observed_commands:
-            start = cfg.obs_dim - 2 * cfg.observed_commands
-            obs[:, start : cfg.obs_dim] = self.past_actions.reshape(self.n, -1)
+            obs[:, own - 2 * cfg.observed_commands : own] = self.past_actions.reshape(self.n, -1)
+        if own < cfg.obs_dim:
+            self._observe_team(obs[:, own:])
         obs = obs.astype(np.float32)
         np.maximum(obs, self._obs_low, out=obs)  # np.clip, without its Python wrapper
         return np.minimum(obs, self.obs_high, out=obs)
+
+    def _observe_team(self, out: np.ndarray) -> None:
+        """Fill ``out`` (N, 5 k) with what each UAV observes of its k nearest teammates (team
+        worlds only)."""
+        raise NotImplementedError("a single-UAV world has no teammates")
 
     def _estimated_geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """From the estimate: distance and bearing seen from the observed UAV position, the
@@ -474,6 +469,41 @@ class TrackingWorld:
             self.tracker.load_state({n.removeprefix("estimator."): a for n, a in arrays.items()
                                      if n.startswith("estimator.")})
         self._drawn[:] = True
+
+
+def path_of(target: np.ndarray, seg_end: np.ndarray, turn_rates: np.ndarray,
+            accels: np.ndarray | None, cfg: WorldConfig) -> Callable[[float], np.ndarray]:
+    """target_at(metres): the state of a target starting at ``target`` [x, y, heading, speed]
+    with this turn schedule (and ``accels``: an agile one) after driving that far (obstacle
+    placement)."""
+    if accels is None:
+        horizon = round(cfg.obstacle_along_max / (cfg.target_speed * cfg.dt))
+        path = target_path(target, seg_end, turn_rates, horizon, cfg.dt)
+
+        def target_at(metres: float) -> np.ndarray:
+            return path[min(round(metres / (cfg.target_speed * cfg.dt)), horizon)]
+
+        return target_at
+    horizon = round(cfg.obstacle_along_max / (cfg.target_speed_min * cfg.dt))
+    path = accelerating_target_path(target, seg_end, turn_rates, accels, horizon, cfg)
+    driven = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(path[:, :2], axis=0).T))))
+
+    def target_at_agile(metres: float) -> np.ndarray:
+        return path[min(int(np.searchsorted(driven, metres)), horizon)]
+
+    return target_at_agile
+
+
+def drive_targets(target: np.ndarray, seg_end: np.ndarray, turn_rates: np.ndarray,
+                  accels: np.ndarray | None, steps: np.ndarray, cfg: WorldConfig) -> np.ndarray:
+    """Targets (N, 4) after one step of their schedules (N, S) at step counts ``steps`` (N,);
+    ``accels``: agile targets' accelerations per segment."""
+    turn = scheduled_turn_rate(seg_end, turn_rates, steps)
+    if accels is not None:
+        target_accel = scheduled_turn_rate(seg_end, accels, steps)
+        return accelerating_target_step(target, turn, target_accel, cfg.dt,
+                                        cfg.target_speed_min, cfg.target_speed_max)
+    return target_step(target, turn, cfg.dt)
 
 
 def _columns(*columns: np.ndarray) -> np.ndarray:

@@ -1,0 +1,127 @@
+"""The team (``num_uavs`` / ``num_targets`` > 1, ``--task multi``) branches of ``train``,
+``evaluate`` and ``animate``: the team world of uavtrack.multi, its baseline and its metrics."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavtrack.cli.common import _check_out
+from uavtrack.config import NEIGHBOUR_VALUES, WorldConfig
+from uavtrack.errors import UsageError
+
+TEAM_UNSUPPORTED = ("grid", "flight3d", "shield", "fallback", "resume", "transfer", "keep",
+                    "tensorboard", "keep_best", "eval_interval", "checkpoint_interval",
+                    "device")
+"""Options of the single-UAV commands that team runs do not have (yet): each refused in one
+line rather than ignored."""
+
+
+def refuse_unsupported(args: argparse.Namespace) -> None:
+    for name in TEAM_UNSUPPORTED:
+        if getattr(args, name, None) not in (None, False):
+            raise UsageError(f"--{name.replace('_', '-')} is not available for teams "
+                             "(num_uavs or num_targets > 1)")
+
+
+def team_policy(policy: Any, cfg: WorldConfig) -> Any:
+    """What flies every UAV: the team baseline for pursuit guidance; a single-UAV policy on
+    each UAV's own observation (its teammate block left out); a team policy as it is."""
+    from uavtrack.agents.guidance import PursuitGuidance
+    from uavtrack.multi.guidance import TeamPursuit
+
+    if isinstance(policy, PursuitGuidance):
+        return TeamPursuit(cfg)
+    own = cfg.obs_dim - NEIGHBOUR_VALUES * cfg.neighbours
+    if int(policy.meta.get("obs_dim", cfg.obs_dim)) == own and own != cfg.obs_dim:
+        def single(obs: np.ndarray) -> np.ndarray:
+            return np.asarray(policy(obs[..., :own]))
+
+        return single
+    return policy
+
+
+def evaluate(args: argparse.Namespace, policy: Any, cfg: WorldConfig, k: int, source: str,
+             algos: list[str]) -> int:
+    """``uavtrack evaluate`` of a team world: the team metrics over the test seeds."""
+    from uavtrack.evaluation import test_seeds
+    from uavtrack.multi.evaluation import TEAM_METRICS, evaluate_team
+    from uavtrack.report import format_table, metrics_table
+
+    refuse_unsupported(args)
+    seeds = test_seeds(args.episodes, args.first_seed)
+    result = evaluate_team(team_policy(policy, cfg), cfg, k, seeds)
+    per_agent = result.agent_means()
+    rows = metrics_table(per_agent, TEAM_METRICS)
+    per_target = result.target_tracking.mean(axis=1)  # (K, N)
+    if args.json:
+        print(json.dumps({"policy": source, "task_config": cfg.to_dict(),
+                          "test_seeds": {"first": seeds[0], "count": len(seeds)},
+                          "agents": algos,
+                          "per_agent": {m: v.tolist() for m, v in per_agent.items()},
+                          "per_target_tracking": per_target.tolist(),
+                          "summary": rows}, indent=2))
+        return 0
+    print(f"{source}: {k} agent(s) x {len(seeds)} test episodes of {cfg.num_uavs} UAVs x "
+          f"{cfg.num_targets} targets (seeds {seeds[0]}..{seeds[-1]}); across agents: mean, "
+          "95% bootstrap CI, IQM")
+    print(format_table(rows))
+    print("tracking per target: " + ", ".join(f"{i}: {v:.3f}"
+                                             for i, v in enumerate(per_target.mean(axis=0))))
+    return 0
+
+
+def animate(args: argparse.Namespace, policy: Any, cfg: WorldConfig, k: int, source: str,
+            algos: list[str]) -> int:
+    """``uavtrack animate`` of a team world."""
+    from uavtrack.multi.animate import animate_team
+
+    refuse_unsupported(args)
+    path = animate_team(team_policy(policy, cfg), cfg, args.seed, args.out, agent=args.agent,
+                        num_agents=k, every=args.every, fps=args.fps, label=algos[args.agent])
+    print(f"wrote {path}: agent {args.agent} of {source} on every UAV, episode seed "
+          f"{args.seed}")
+    return 0
+
+
+def train(args: argparse.Namespace, world: WorldConfig, overrides: dict[str, dict[str, Any]],
+          where: str) -> int:
+    """``uavtrack train`` of a team world: a parameter-shared actor per seed."""
+    from uavtrack.errors import ConfigError
+    from uavtrack.multi.train import TeamTrainSettings, train_team
+    from uavtrack.policy import load_policy
+
+    refuse_unsupported(args)
+    table = dict(overrides.get("train", {}))
+    for key in ("episodes", "seeds"):
+        if getattr(args, key) is not None:
+            table[key] = getattr(args, key)
+    table.pop("progress", None)
+    known = {"episodes", "seeds", "worlds", "eval_every", "eval_episodes"}
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise ConfigError(f"{where}: [train] {unknown[0]} is not a team training setting; "
+                          f"team runs take {sorted(known)}")
+    if "seeds" in table:
+        table["seeds"] = tuple(table["seeds"])
+    learner = dict(overrides.get("learner", {}))
+    if args.algo is not None:
+        learner["algo"] = args.algo
+    settings = TeamTrainSettings(**table, learner=learner)
+    settings.learner_config()  # bad learner values: one line, before the run directory
+    out = args.out or Path("runs") / f"{args.task}-{learner.get('algo', 'td3')}"
+    _check_out(out, args.force, {"--config": args.config})
+    init = None if args.init is None else load_policy(args.init)
+    print(f"training {len(settings.seeds)} x {learner.get('algo', 'td3')} (one actor shared by "
+          f"{world.num_uavs} UAVs) on '{args.task}' for {settings.episodes} team episodes "
+          f"-> {out}")
+    result = train_team(world, settings, init=init, out=out, task=args.task,
+                        log=None if args.no_progress else print)
+    best = np.mean([b["team_tracking_ratio"] for b in result.best])
+    print(f"done in {result.seconds:.0f} s CPU: best validation team tracking {best:.3f} "
+          f"(mean over seeds); policy: {out / 'policy.json'}")
+    return 0

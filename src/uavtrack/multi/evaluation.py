@@ -1,0 +1,115 @@
+"""Deterministic team evaluation on fixed test seeds: the team metrics of docs/model.md §12.
+
+A policy maps observations (K, E * M, obs_dim) to actions (K, E * M, 2): K agents (seeds of a
+run, with one actor shared by every UAV of a team) on the same E test episodes of M UAVs each;
+all K * E team worlds run at once in one :class:`~uavtrack.env.team_world.TeamWorld`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from gymnasium.utils import seeding
+
+from uavtrack.config import WorldConfig
+from uavtrack.env.team_world import TeamWorld
+
+TEAM_METRICS = ("team_tracking_ratio", "min_target_tracking", "success", "collided",
+                "uav_collided", "lost", "near_misses", "return", "length")
+"""Per episode: team_tracking_ratio (share of target-steps with some UAV within D_e);
+min_target_tracking (the least tracked target's share of steps); success (the time limit with
+every UAV in play and no target lost); collided (a UAV hit an obstacle); uav_collided (two UAVs
+came nearer than the separation); lost (a target was lost); near_misses (share of UAV-steps in
+play with a cost in (0, 1): inside the clearance of an obstacle or a teammate without a
+collision); return (the UAVs' mean summed reward); length (steps)."""
+
+TeamPolicy = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class TeamEvalResult:
+    """Per-episode metrics (K, E); ``target_tracking`` (K, E, N); the recorded flights."""
+
+    metrics: dict[str, np.ndarray]
+    target_tracking: np.ndarray
+    trajectories: dict[str, np.ndarray] | None = None
+    """'uav' (K, E, T+1, M, 4), 'targets' (K, E, T+1, N, 4), 'out' (K, E, T+1, M),
+    'obstacles' (K, E, O, 3), 'length' (K, E); rows past an episode's end repeat its last."""
+
+    def agent_means(self) -> dict[str, np.ndarray]:
+        return {k: v.mean(axis=1) for k, v in self.metrics.items()}
+
+
+def evaluate_team(policy: TeamPolicy, cfg: WorldConfig, num_agents: int, seeds: list[int],
+                  record: bool = False) -> TeamEvalResult:
+    """Fly every agent's team on every test seed for one episode."""
+    k, e, m, nt = num_agents, len(seeds), cfg.num_uavs, cfg.num_targets
+    n = k * e
+    world = TeamWorld(cfg, n)
+    world.reset_worlds(np.arange(n), [seeding.np_random(seeds[i % e])[0] for i in range(n)])
+    alive = np.ones(n, dtype=bool)  # the world's episode goes on
+    in_play = np.ones(n * m, dtype=bool)
+    length = np.zeros(n)
+    tracked = np.zeros((n, nt))
+    returns = np.zeros(n * m)
+    near = np.zeros(n)
+    uav_steps = np.zeros(n)
+    hit_obstacle = np.zeros(n, dtype=bool)
+    hit_uav = np.zeros(n, dtype=bool)
+    lost = np.zeros(n, dtype=bool)
+    success = np.zeros(n, dtype=bool)
+    if record:
+        uav, targets, out = [world.uav.copy()], [world.world_targets.copy()], [world.out.copy()]
+    obs = world.observation()
+    for _ in range(cfg.max_steps):
+        action = np.asarray(policy(obs.reshape(k, e * m, -1)), dtype=np.float64).reshape(-1, 2)
+        reward, _, terminated, truncated = world.step(action)
+        info = world.info()
+        rows = in_play & np.repeat(alive, m)
+        returns += np.where(rows, reward, 0.0)
+        cost = info["cost"]
+        near += (rows & (cost > 0) & (cost < 1)).reshape(n, m).sum(axis=1)
+        uav_steps += rows.reshape(n, m).sum(axis=1)
+        length += alive
+        tracked += alive[:, None] & world.target_tracked
+        uav_hit = (rows & info["uav_collided"]).reshape(n, m).any(axis=1)
+        hit_uav |= uav_hit
+        hit_obstacle |= (rows & info["collided"] & ~info["uav_collided"]).reshape(n, m).any(1)
+        lost |= alive & world.target_lost.any(axis=1)
+        done = (terminated | truncated).reshape(n, m).all(axis=1)
+        success |= alive & done & ~lost & ~hit_uav & ~hit_obstacle
+        in_play &= ~terminated
+        if record:
+            keep = np.repeat(alive, m)[:, None]
+            uav.append(np.where(keep, world.uav, uav[-1]))
+            targets.append(np.where(np.repeat(alive, nt)[:, None], world.world_targets,
+                                    targets[-1]))
+            out.append(np.where(np.repeat(alive, m), world.out, out[-1]))
+        alive &= ~done
+        if not alive.any():
+            break
+        obs = world.observation()
+    steps = np.maximum(length, 1.0)
+    per_target = tracked / steps[:, None]
+    metrics = {
+        "team_tracking_ratio": per_target.mean(axis=1),
+        "min_target_tracking": per_target.min(axis=1),
+        "success": success.astype(float),
+        "collided": hit_obstacle.astype(float),
+        "uav_collided": hit_uav.astype(float),
+        "lost": lost.astype(float),
+        "near_misses": near / np.maximum(uav_steps, 1.0),
+        "return": returns.reshape(n, m).mean(axis=1),
+        "length": length,
+    }
+    traj = None
+    if record:
+        traj = {"uav": np.stack(uav, axis=1).reshape(k, e, -1, m, 4),
+                "targets": np.stack(targets, axis=1).reshape(k, e, -1, nt, 4),
+                "out": np.stack(out, axis=1).reshape(k, e, -1, m),
+                "obstacles": world.obstacles[::m].reshape(k, e, -1, 3),
+                "length": length.astype(np.int64).reshape(k, e)}
+    return TeamEvalResult({name: v.reshape(k, e) for name, v in metrics.items()},
+                          per_target.reshape(k, e, nt), traj)
