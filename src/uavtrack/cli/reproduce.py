@@ -101,10 +101,8 @@ def run(args: argparse.Namespace) -> int:
                          f"{args.experiment}")
     if args.cpus is not None and args.address is not None:
         raise UsageError("--cpus sizes a local Ray; a cluster (--address) has its own")
-    if args.experiment == "e8":  # evaluations of shipped policies: nothing to train
-        return _reproduce_e8(args)
-    if args.experiment == "e9":
-        return _reproduce_e9(args)
+    if args.experiment in ("e8", "e9"):  # the shipped policies' evaluations; the team runs
+        return {"e8": _reproduce_e8, "e9": _reproduce_e9}[args.experiment](args)
     if args.config is not None:
         raise UsageError("--config goes with e8 (its [safety] table)")
     if args.experiment == "e6":  # always on the sweep engine
