@@ -14,7 +14,8 @@ from uavtrack.config import world_config
 from uavtrack.env.world import TrackingWorld
 from uavtrack.onboard import NumpyActor, ShieldedActor
 from uavtrack.policy import export_actor, load_policy
-from uavtrack.safety import SafetyConfig, SafetyFilter, _relevant_boxes
+from uavtrack.safety import SafetyConfig, SafetyFilter
+from uavtrack.safety.model import relevant_boxes
 
 SEEDS = (1_000_000, 1_000_001, 1_000_003)  # test episodes of the final task that meet obstacles
 
@@ -187,7 +188,7 @@ def test_cells_off_a_backups_box_read_as_off_the_table():
     # the time is 0 and the distance the cap, as off the table. Every cell off each box, and
     # no cell that matters outside it.
     shield = SafetyFilter.for_world(LAGGED)
-    boxes = _relevant_boxes(shield.airframe, shield.config)
+    boxes = relevant_boxes(shield.airframe, shield.config)
     res, low = shield.config.resolution, shield.low
     nx, ny = shield.shape
     centres_x = low[0] + (np.arange(nx) + 0.5) * res
