@@ -4,6 +4,7 @@ import json
 import os
 import stat
 import sys
+import tempfile
 
 import numpy as np
 import pytest
@@ -33,7 +34,7 @@ def test_failed_write_keeps_old_file_and_leaves_no_temp(tmp_path, monkeypatch, f
         raise OSError(errno.ENOSPC, "No space left on device")
 
     if failing == "write":
-        monkeypatch.setattr(uio.tempfile, "NamedTemporaryFile", _failing_tempfile_factory(boom))
+        monkeypatch.setattr(tempfile, "NamedTemporaryFile", _failing_tempfile_factory(boom))
     else:
         monkeypatch.setattr(uio.os, failing, boom)
     with pytest.raises(OSError, match="metrics.json") as info:
@@ -46,7 +47,7 @@ def test_failed_write_keeps_old_file_and_leaves_no_temp(tmp_path, monkeypatch, f
 
 def _failing_tempfile_factory(boom):
     """A NamedTemporaryFile whose write() fails after writing part of the data."""
-    real = uio.tempfile.NamedTemporaryFile
+    real = tempfile.NamedTemporaryFile
 
     def factory(*args, **kwargs):
         handle = real(*args, **kwargs)

@@ -1,22 +1,20 @@
 """Crash-safe file writing: atomic replace for bytes, text, JSON and metrics CSV files.
 
 Every writer puts the data in a temporary file in the target's directory, flushes and fsyncs
-it, renames it over the target with ``os.replace`` and fsyncs the directory. A reader sees the
-old file or the new one, never a partial one; on failure the temporary file is removed and the
-old file is left as it was.
+it, renames it over the target with ``os.replace`` and fsyncs the directory
+(:func:`uavtrack.storage.atomic.replace_bytes`). A reader sees the old file or the new one,
+never a partial one; on failure the temporary file is removed and the old file is left as it
+was.
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import errno
 import hashlib
 import io
 import json
 import math
 import os
-import tempfile
 import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -24,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from uavtrack import rundir
 from uavtrack.errors import ConfigError, DataError, UavtrackError
+from uavtrack.storage.atomic import replace_bytes
+from uavtrack.storage.manifest import record_written
 
 __all__ = [
     "AtomicCsvWriter",
@@ -41,36 +40,6 @@ __all__ = [
     "to_jsonable",
 ]
 
-# Read once at import: os.umask can only be queried by setting it, which is not thread-safe.
-_UMASK = os.umask(0o022)
-os.umask(_UMASK)
-
-# Filesystems that cannot fsync a directory answer with one of these; the rename itself is done.
-_DIR_FSYNC_UNSUPPORTED = {errno.EINVAL, errno.ENOTSUP, errno.EBADF, errno.EACCES}
-
-
-def _path_error(exc: OSError, path: Path) -> OSError:
-    """An OSError of the same kind (errno preserved) whose message names ``path``."""
-    reason = exc.strerror or str(exc) or type(exc).__name__
-    if exc.errno is not None:
-        # OSError(errno, ...) picks the matching subclass (FileNotFoundError, PermissionError...).
-        return OSError(exc.errno, f"cannot write {path} atomically: {reason}", str(path))
-    return OSError(f"cannot write {path} atomically: {reason}")
-
-
-def _fsync_directory(directory: Path) -> None:
-    if os.name != "posix":
-        return
-    fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    try:
-        os.fsync(fd)
-    except OSError as exc:
-        if exc.errno not in _DIR_FSYNC_UNSUPPORTED:
-            raise
-    finally:
-        os.close(fd)
-
-
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     """Replace ``path`` with ``data`` atomically and durably; return the path.
 
@@ -79,43 +48,11 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     previous content of ``path`` is then untouched and no temporary file is left behind.
 
     This is where uavtrack writes every file of a run: a file written into a run directory
-    that this process writes (:func:`uavtrack.rundir.record_written`) is recorded, with its
-    size and sha256, in that directory's manifest of written files.
+    that this process writes (:func:`uavtrack.storage.manifest.record_written`) is recorded,
+    with its size and sha256, in that directory's manifest of written files.
     """
     path = replace_bytes(path, data)
-    rundir.record_written(path, data)
-    return path
-
-
-def replace_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
-    """:func:`atomic_write_bytes` without recording the file in a run's manifest (the
-    manifest itself is written with it)."""
-    path = Path(path)
-    directory = path.parent
-    tmp_name: str | None = None
-    try:
-        try:
-            mode = path.stat().st_mode & 0o7777
-        except FileNotFoundError:
-            mode = 0o666 & ~_UMASK
-        with tempfile.NamedTemporaryFile(
-            dir=directory, prefix=f".{path.name}.", suffix=".tmp", delete=False
-        ) as tmp:
-            tmp_name = tmp.name
-            tmp.write(data)
-            tmp.flush()
-            if hasattr(os, "fchmod"):  # NamedTemporaryFile creates 0600; match a normal file
-                os.fchmod(tmp.fileno(), mode)
-            os.fsync(tmp.fileno())
-        os.replace(tmp_name, path)
-        tmp_name = None
-        _fsync_directory(directory)
-    except OSError as exc:
-        raise _path_error(exc, path) from exc
-    finally:
-        if tmp_name is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp_name)
+    record_written(path, data)
     return path
 
 

@@ -1,57 +1,51 @@
-"""What uavtrack owns in a run directory, and one writer per run directory.
+"""What uavtrack owns in a run directory.
 
 Ownership: every run or curriculum directory that uavtrack creates holds a marker file,
 ``.uavtrack-run`` (JSON: which kind of directory it is and, for a run, its identity: see
 ``uavtrack.train.identity``). A directory counts as uavtrack's if it has the marker, or (made
 before the marker existed) a ``config.json`` or ``curriculum.json`` that parses as uavtrack's.
 
-Written files: every file uavtrack writes goes through ``uavtrack.io.atomic_write_bytes``,
-which calls :func:`record_written`; a file written into a run directory that this process
-writes (one it holds the lock of, or one inside :func:`recording`) is recorded in that
-directory's manifest, ``.uavtrack-files.json``, with its size and sha256 (TensorBoard's event
-files, which grow, by name). The manifest is rewritten atomically, under a ``flock`` of the
-directory, after each file it records. In a directory of uavtrack's, a file is uavtrack's only
-if the manifest records it with the content it has now, or, where the directory was written
-before the manifest existed (no manifest, or one started in a directory that already held
-files), if it is one the user guide names (docs/guide/run-directories.md) and it can be
-matched to the run (:class:`_Legacy`).
+Written files: in a directory of uavtrack's, a file is uavtrack's only if its manifest of
+written files (:mod:`uavtrack.storage.manifest`) records it with the content it has now, or,
+where the directory was written before the manifest existed (no manifest, or one started in a
+directory that already held files), if it is one the user guide names
+(docs/guide/run-directories.md) and it can be matched to the run (:class:`_Legacy`).
 ``--force`` removes those and refuses, naming the first other path, when anything else is there
 (:func:`clear_run`).
 
-Lock: :func:`run_lock` / :func:`acquire` take an advisory ``fcntl.flock`` on ``<dir>/.lock``
-for as long as a command writes there; a second writer is refused at once with a
-:class:`~uavtrack.errors.UsageError` naming the holder's pid. The kernel drops the lock with
-the process (also on SIGKILL), so a lock file left behind never blocks a resume. Locks are
-re-entrant within one process (a command that locks a run and then trains in it).
+One writer per run directory: the lock of :mod:`uavtrack.storage.lock` (:func:`run_lock`,
+:func:`acquire`, re-exported here with the manifest's :func:`record_written` and
+:func:`recording`).
 """
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
 import json
-import os
 import re
 import shutil
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from uavtrack.errors import UsageError
+from uavtrack.io import atomic_write_json
+from uavtrack.storage.lock import LOCK, acquire, release, release_all, run_lock
+from uavtrack.storage.manifest import (
+    BOOKKEEPING,
+    MANIFEST,
+    MARKER,
+    proven_files,
+    read_manifest,
+    record_written,
+    recording,
+    sha256_file,
+)
 
 __all__ = ["LOCK", "MANIFEST", "MARKER", "acquire", "check_fresh_start", "check_sources",
            "clear_run", "foreign_paths", "is_owned", "read_marker", "record_written",
            "recording", "release", "release_all", "run_lock", "visible_entries",
            "write_marker"]
 
-MARKER = ".uavtrack-run"
-LOCK = ".lock"
-MANIFEST = ".uavtrack-files.json"
-BOOKKEEPING = (MARKER, LOCK, MANIFEST)
-"""Files that do not make a directory "hold another run"."""
-
-MANIFEST_FORMAT = "uavtrack-files"
-MANIFEST_VERSION = 1
 _TMP = re.compile(r"\.(?P<name>.+)\.[A-Za-z0-9_]{8}\.tmp")
 """atomic_write_bytes' temporary files (``.NAME.XXXXXXXX.tmp``), left only by a hard kill."""
 _CKPT = re.compile(r"checkpoints/ckpt-\d+(\.json|\.safetensors|\.state\.safetensors)")
@@ -74,8 +68,6 @@ def write_marker(directory: str | Path, kind: str,
                  identity: Mapping[str, Any] | None = None) -> None:
     """Mark ``directory`` as uavtrack's (``kind``: "run" or "curriculum"), with the run's
     ``identity`` when given; an existing marker is kept unless the identity changes."""
-    from uavtrack.io import atomic_write_json
-
     path = Path(directory) / MARKER
     record: dict[str, Any] = {"kind": kind, "written_by": "uavtrack"}
     if identity is not None:
@@ -105,120 +97,6 @@ def _all_files(path: Path) -> list[Path]:
     if path.is_symlink() or not path.is_dir():
         return [path]
     return [p for p in sorted(path.rglob("*")) if p.is_symlink() or not p.is_dir()]
-
-
-# ------------------------------------------------------------------ the manifest of files
-_recording: dict[str, int] = {}  # resolved directory -> depth
-
-
-@contextlib.contextmanager
-def recording(directory: str | Path) -> Iterator[None]:
-    """Record the files written under ``directory`` in the block, as a command that holds its
-    lock does (``uavtrack plot``: figures of a run that may still be training)."""
-    key = str(Path(directory).resolve())
-    _recording[key] = _recording.get(key, 0) + 1
-    try:
-        yield
-    finally:
-        _recording[key] -= 1
-        if not _recording[key]:
-            del _recording[key]
-
-
-def _sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def record_written(path: str | Path, data: bytes | None) -> None:
-    """Record ``path`` (just written with ``data``; None: a file that grows, a TensorBoard
-    event file) in the manifest of its run directory: the nearest folder above it with a
-    marker, inside a directory this process writes (locked, or :func:`recording`). Anything
-    else is not recorded."""
-    if not _held and not _recording:
-        return
-    p = Path(path)
-    if p.name in BOOKKEEPING:
-        return
-    p = p.parent.resolve() / p.name
-    roots = [Path(k).parent for k in _held] + [Path(k) for k in _recording]
-    inside = [r for r in roots if p.parent == r or r in p.parent.parents]
-    if not inside:
-        return
-    top = min(inside, key=lambda r: len(r.parts))
-    d = p.parent
-    while not (d / MARKER).is_file():
-        if d == top or d.parent == d:
-            return
-        d = d.parent
-    entry: dict[str, Any] = ({"append": True} if data is None else
-                             {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()})
-    _update_manifest(d, p.relative_to(d).as_posix(), entry)
-
-
-def _read_manifest(directory: Path) -> dict[str, Any] | None:
-    """The manifest of ``directory``; None if it has none; ``{"damaged": True}`` if it is not
-    one (nothing in it is trusted)."""
-    path = directory / MANIFEST
-    if not path.exists() and not path.is_symlink():
-        return None
-    if path.is_symlink() or not path.is_file():
-        return {"damaged": True}
-    try:
-        data = json.loads(path.read_bytes())
-    except (OSError, ValueError):
-        return {"damaged": True}
-    if (not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT
-            or not isinstance(data.get("files"), dict) or data.get("version") != MANIFEST_VERSION):
-        return {"damaged": True}
-    return data
-
-
-def _update_manifest(directory: Path, rel: str, entry: dict[str, Any]) -> None:
-    import fcntl
-
-    from uavtrack.io import replace_bytes
-
-    fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)  # against another writer of the manifest (plot)
-        manifest = _read_manifest(directory)
-        if manifest is None or manifest.get("damaged"):
-            top = rel.split("/", 1)[0]
-            others = [e for e in directory.iterdir() if e.name not in (*BOOKKEEPING, top)]
-            # complete: started with the directory, so every file of uavtrack's is in it
-            manifest = {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION,
-                        "complete": not others and manifest is None, "files": {}}
-        files = manifest["files"]
-        if files.get(rel) == entry:
-            return
-        kept = {k: v for k, v in files.items() if k != rel and (directory / k).is_file()}
-        manifest["files"] = {**kept, rel: entry}
-        text = json.dumps(manifest, sort_keys=True, indent=1) + "\n"
-        replace_bytes(directory / MANIFEST, text.encode())
-    finally:
-        os.close(fd)  # drops the flock
-
-
-def _proven(directory: Path, manifest: dict[str, Any] | None) -> set[str]:
-    """The files the manifest records that still hold what uavtrack wrote (relative paths)."""
-    if manifest is None or manifest.get("damaged"):
-        return set()
-    proven = set()
-    for rel, entry in manifest["files"].items():
-        if not isinstance(entry, dict) or ".." in rel.split("/") or rel.startswith("/"):
-            continue
-        path = directory / rel
-        if path.is_symlink() or not path.is_file():
-            continue
-        grows = entry.get("append") is True  # an event file: recorded by name
-        if grows or (entry.get("size") == path.stat().st_size
-                     and entry.get("sha256") == _sha256_file(path)):
-            proven.add(rel)
-    return proven
 
 
 class _Legacy:
@@ -321,7 +199,7 @@ class _Legacy:
             weights = path.with_name(Path(record["file"]).name)
             if (weights.is_file() and not weights.is_symlink()
                     and weights.stat().st_size == record.get("size")
-                    and _sha256_file(weights) == record.get("sha256")):
+                    and sha256_file(weights) == record.get("sha256")):
                 self._weights.add(weights.relative_to(self.d).as_posix())
         return True
 
@@ -383,8 +261,8 @@ def foreign_paths(directory: str | Path) -> list[Path]:
         return []
     if not is_owned(d):  # all foreign but the lock file a command here has just taken
         return [p for p in _all_files(d) if p != d / LOCK]
-    manifest = _read_manifest(d)
-    proven = _proven(d, manifest)
+    manifest = read_manifest(d)
+    proven = proven_files(d, manifest)
     complete = manifest is not None and manifest.get("complete") is True
     legacy = None if complete else _Legacy(d)
 
@@ -454,112 +332,6 @@ def clear_run(directory: str | Path) -> None:
         else:
             entry.unlink()
     (d / MANIFEST).unlink(missing_ok=True)  # last: it proves the files above until they go
-
-
-# ----------------------------------------------------------------------------------- lock
-_held: dict[str, tuple[int, int]] = {}  # resolved lock path -> (fd, depth)
-
-
-def _lock_path(directory: str | Path) -> Path:
-    return Path(directory).resolve() / LOCK
-
-
-def acquire(directory: str | Path) -> None:
-    """Lock ``directory`` (created if missing) for this process; re-entrant.
-
-    UsageError naming the holder's pid when another process holds it.
-    """
-    import fcntl
-
-    d = Path(directory)
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-        path = _lock_path(d)
-        key = str(path)
-        if key in _held:
-            fd, depth = _held[key]
-            _held[key] = (fd, depth + 1)
-            return
-        # No O_TRUNC (a refused command leaves the file as it was), no following a symlink
-        # (a .lock link would have the pid written into its target).
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
-    except OSError as e:
-        raise UsageError(f"cannot lock run directory {d}: {e.strerror or e}") from None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        holder = _read_pid(fd)
-        os.close(fd)
-        raise UsageError(f"{d} is locked by pid {holder} (another uavtrack command writes "
-                         "there); wait for it to finish or choose another directory") from None
-    except OSError as e:
-        os.close(fd)
-        raise UsageError(f"cannot lock run directory {d}: {e.strerror or e}") from None
-    stamp = f"{os.getpid()}\n".encode()
-    os.pwrite(fd, stamp, 0)  # write before truncating: the file is never empty while held
-    os.ftruncate(fd, len(stamp))
-    _held[key] = (fd, 1)
-
-
-def _read_pid(fd: int, wait_s: float = 2.0) -> str:
-    """The holder's pid, waiting for it: a holder that has just taken the lock writes it a
-    moment later, over an empty file or a killed holder's pid."""
-    import time
-
-    deadline = time.monotonic() + wait_s
-    while True:
-        try:
-            text = os.pread(fd, 64, 0).decode(errors="replace").strip()
-        except OSError:
-            text = ""
-        if text.isdigit() and _alive(int(text)):
-            return text
-        if time.monotonic() >= deadline:
-            return text or "?"
-        time.sleep(0.01)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True  # exists, another user's
-    return True
-
-
-def release(directory: str | Path) -> None:
-    """Undo one :func:`acquire` of ``directory``; the lock goes with the last."""
-    key = str(_lock_path(directory))
-    if key not in _held:
-        return
-    fd, depth = _held[key]
-    if depth > 1:
-        _held[key] = (fd, depth - 1)
-        return
-    del _held[key]
-    os.ftruncate(fd, 0)  # no stale pid for the next one refused
-    os.close(fd)  # closing the only descriptor drops the flock
-
-
-def release_all() -> None:
-    """Drop every lock this process holds (the end of a command)."""
-    for key in list(_held):
-        fd, _ = _held.pop(key)
-        with contextlib.suppress(OSError):
-            os.close(fd)
-
-
-@contextlib.contextmanager
-def run_lock(directory: str | Path) -> Iterator[None]:
-    """Hold the lock of ``directory`` for the ``with`` block (see :func:`acquire`)."""
-    acquire(directory)
-    try:
-        yield
-    finally:
-        release(directory)
-
 
 
 _FRESH_WRITES = ("config.json", "metrics.csv", "eval.csv", "validation.csv", "final_eval.json",

@@ -52,7 +52,7 @@ from uavtrack.agents.noise import GaussianDecayNoise, MixedNoise, Noise, Ornstei
 from uavtrack.agents.sac import SACLosses
 from uavtrack.errors import ConfigError
 from uavtrack.rollout import METRICS
-from uavtrack.rundir import record_written
+from uavtrack.storage.manifest import record_written
 
 LOSS_INTERVAL = 1000
 """Environment steps between two points of the loss curves (and of ``time/fps``)."""

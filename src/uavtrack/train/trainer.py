@@ -20,7 +20,7 @@ Run directory::
     tensorboard/         with ``tensorboard``: live metrics, one TensorBoard run per agent
                          (train/tensorboard.py)
     .uavtrack-run        the marker: a run of uavtrack's, and its identity (train/identity.py)
-    .uavtrack-files.json the manifest of the files written here (uavtrack/rundir.py)
+    .uavtrack-files.json the manifest of the files written here (uavtrack/storage/manifest.py)
 """
 
 from __future__ import annotations
