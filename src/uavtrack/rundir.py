@@ -204,7 +204,7 @@ class _Legacy:
         return True
 
     def _agent_runs(self) -> set[str]:
-        from uavtrack.train.tensorboard import run_names
+        from uavtrack.train.run_layout import run_names
 
         config: dict[str, Any] = self.config or {}
         train, learners = config.get("train") or {}, config.get("learners") or []
@@ -241,7 +241,7 @@ def _first_line(path: Path) -> str:
 
 
 def _csv_header(name: str) -> list[str]:
-    from uavtrack.train.trainer import EPISODE_COLUMNS, EVAL_COLUMNS, VALIDATION_COLUMNS
+    from uavtrack.train.run_layout import EPISODE_COLUMNS, EVAL_COLUMNS, VALIDATION_COLUMNS
 
     return {"metrics.csv": EPISODE_COLUMNS, "eval.csv": EVAL_COLUMNS,
             "validation.csv": VALIDATION_COLUMNS}[name]

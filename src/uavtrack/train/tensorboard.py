@@ -38,7 +38,6 @@ package (``pip install tensorboard``, or the ``tensorboard`` extra of uavtrack).
 from __future__ import annotations
 
 import json
-import re
 import shutil
 from collections import deque
 from collections.abc import Mapping, Sequence
@@ -53,6 +52,7 @@ from uavtrack.agents.sac import SACLosses
 from uavtrack.errors import ConfigError
 from uavtrack.rollout import METRICS
 from uavtrack.storage.manifest import record_written
+from uavtrack.train.run_layout import run_names
 
 LOSS_INTERVAL = 1000
 """Environment steps between two points of the loss curves (and of ``time/fps``)."""
@@ -93,12 +93,6 @@ def _after_earlier_files(directory: Path) -> None:
     now = time.time()
     if stamps and max(stamps) >= int(now):
         time.sleep(max(stamps) + 1 - now)
-
-
-def run_names(labels: Sequence[str], seeds: Sequence[int]) -> list[str]:
-    """One TensorBoard run name per agent, ``<label>-seed<seed>``, safe as a folder name."""
-    return [f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', label)}-seed{seed}"
-            for label, seed in zip(labels, seeds, strict=True)]
 
 
 def noise_scale(noise: Noise) -> np.ndarray:

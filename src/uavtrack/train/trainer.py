@@ -60,6 +60,7 @@ from uavtrack.safety import SafetyConfig, SafetyFilter, safety_config
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.grouping import run_group_size
 from uavtrack.train.identity import check_same, identity
+from uavtrack.train.run_layout import EPISODE_COLUMNS, EVAL_COLUMNS, VALIDATION_COLUMNS
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.state import (
     BestSnapshots,
@@ -76,13 +77,6 @@ from uavtrack.train.tensorboard import (
     require_tensorboard,
 )
 from uavtrack.train.transfer import carry_over, load_init
-
-EPISODE_COLUMNS = ["agent", "seed", "algo", "episode", "env_step", "return", "length", "success",
-                   "tracking_ratio", "mean_distance", "collided", "lost", "mean_abs_accel",
-                   "wall_time"]
-EVAL_COLUMNS = ["agent", "seed", "algo", "env_step", "episode"] + [f"eval_{m}" for m in METRICS]
-VALIDATION_COLUMNS = (EVAL_COLUMNS[:5] + [f"validation_{m}" for m in METRICS]
-                      + ["best_so_far"])
 
 
 @dataclass
