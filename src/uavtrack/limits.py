@@ -23,10 +23,9 @@ from uavtrack.errors import ConfigError
 if TYPE_CHECKING:
     from uavtrack.agents.config import LearnerConfig
     from uavtrack.config import WorldConfig
-    from uavtrack.train.curriculum import Curriculum
     from uavtrack.train.settings import TrainSettings
 
-__all__ = ["check_bytes", "check_curriculum", "check_evaluation", "check_output_dir", "check_run",
+__all__ = ["check_bytes", "check_evaluation", "check_output_dir", "check_run",
            "eval_bytes", "memory_limit", "world_bytes"]
 
 _FALLBACK_MEMORY = 1 << 40
@@ -138,13 +137,3 @@ def check_output_dir(out: str | os.PathLike[str], option: str = "--out") -> None
         raise UsageError(f"{option} {out} lies under {existing}, which is a file")
     if existing.is_dir() and not os.access(existing, os.W_OK | os.X_OK):
         raise UsageError(f"{option} {out}: {existing} is not writable")
-
-
-def check_curriculum(curriculum: Curriculum, where: str) -> None:
-    """:func:`check_run` for every stage of a curriculum, before its first stage trains."""
-    from uavtrack.train.curriculum import stage_settings
-
-    for stage in curriculum.stages:
-        check_run(stage.world_config(), [stage.learner_config()],
-                  stage_settings(curriculum, stage, progress=False),
-                  f"{where}: stage {stage.name}")

@@ -65,8 +65,12 @@ def run(args: argparse.Namespace) -> int:
     """Run ``uavtrack curriculum``; the exit code (errors are raised, as ``main`` handles them)."""
     from uavtrack import rundir
     from uavtrack.io import atomic_write_json, read_toml
-    from uavtrack.limits import check_curriculum
-    from uavtrack.train.curriculum import parse_curriculum, preset_path, run_curriculum
+    from uavtrack.train.curriculum import (
+        check_curriculum,
+        parse_curriculum,
+        preset_path,
+        run_curriculum,
+    )
 
     set_threads(args.threads)
     if args.resume is not None:

@@ -469,8 +469,7 @@ def build_run(payload: dict[str, Any]) -> tuple[WorldConfig, list[LearnerConfig]
 
 def build_curriculum(payload: dict[str, Any]) -> Any:
     """A curriculum payload's Curriculum, every stage checked (CurriculumError)."""
-    from uavtrack.limits import check_curriculum
-    from uavtrack.train.curriculum import parse_curriculum
+    from uavtrack.train.curriculum import check_curriculum, parse_curriculum
 
     curriculum = parse_curriculum(payload["data"], "curriculum")
     check_curriculum(curriculum, "curriculum")

@@ -26,6 +26,7 @@ from uavtrack.config import TASKS, WorldConfig, world_config
 from uavtrack.env.sensors import check_placement
 from uavtrack.errors import CheckpointError, CurriculumError
 from uavtrack.io import read_toml
+from uavtrack.limits import check_run
 from uavtrack.rundir import run_lock, write_marker
 from uavtrack.safety import SafetyConfig, safety_config
 from uavtrack.train.settings import TrainSettings, check_device
@@ -255,6 +256,15 @@ def stage_settings(c: Curriculum, stage: Stage, progress: bool) -> TrainSettings
         train["keep_best"] = stage.keep_best
     return TrainSettings(episodes=stage.episodes, seeds=c.seeds,
                          final_eval_episodes=c.eval_episodes, progress=progress, **train)
+
+
+def check_curriculum(curriculum: Curriculum, where: str) -> None:
+    """:func:`~uavtrack.limits.check_run` for every stage of a curriculum, before its first
+    stage trains."""
+    for stage in curriculum.stages:
+        check_run(stage.world_config(), [stage.learner_config()],
+                  stage_settings(curriculum, stage, progress=False),
+                  f"{where}: stage {stage.name}")
 
 
 def stage_done(stage_dir: Path) -> bool:
