@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from uavtrack.agents.obs_normalization import OBS_CLIP, OBS_EPSILON, frozen_normalizer
 from uavtrack.errors import CheckpointError, ConfigError, UsageError
 from uavtrack.fallback import GuidanceFallback
 from uavtrack.io import read_json
@@ -60,22 +61,10 @@ NORMALIZED_LAYOUT = "torch.nn.Sequential+Hardtanh"
 normalisation as its first two modules (the module docstring); linear layer ``i`` is still
 ``f"{2 * i}.weight"``. A name of its own, so that a reader that knows only
 :data:`SEQUENTIAL_LAYOUT` refuses it instead of putting a ReLU where the clip is."""
-OBS_EPSILON = 1e-8
-"""Added to the running variance before the square root (SB3 VecNormalize's epsilon)."""
-OBS_CLIP = 10.0
-"""Normalised observations are clipped to +-this (SB3 VecNormalize's clip_obs)."""
 CHECKPOINT_FORMAT = "uavtrack-checkpoint"
 CHECKPOINT_VERSION = 1
 """The checkpoint format and the newest version read here: those of
 :mod:`uavtrack.train.checkpoint` (tests/test_torchfree.py keeps them equal)."""
-
-
-def frozen_normalizer(mean: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(mean, std) float32 of running statistics (float64): a policy trained with observation
-    normalisation (PPO) acts on ``clip((obs - mean) / std, -OBS_CLIP, OBS_CLIP)``, computed in
-    float32 by the trainer, the torch loader, :class:`NumpyActor` and the ONNX graph alike."""
-    return (np.asarray(mean, dtype=np.float32),
-            np.sqrt(np.asarray(var, dtype=np.float64) + OBS_EPSILON).astype(np.float32))
 
 
 def normalizer_layer(mean: np.ndarray, std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -11,8 +11,9 @@ Modelled on Stable-Baselines3's ``ppo.py`` (and CleanRL's ``ppo_continuous_actio
   read it unchanged. SB3's mean is linear; actions sampled around either are clipped to [-1, 1]
   for the env, and the unclipped sample is what the log-probability is taken of, as SB3;
 - value: a separate MLP obs-64-64-1 (ReLU);
-- observations normalised by a running mean and variance per agent (:class:`RunningMeanStd`,
-  SB3's ``VecNormalize`` formula, epsilon 1e-8, clip 10), saved with the policy;
+- observations normalised by a running mean and variance per agent (``RunningMeanStd`` of
+  ``agents/obs_normalization.py``, SB3's ``VecNormalize`` formula, epsilon 1e-8, clip 10),
+  saved with the policy;
 - :func:`gae` (SB3's ``RolloutBuffer.compute_returns_and_advantage``) and :func:`ppo_loss` (the
   clipped surrogate, optional value clipping, entropy; SB3's ``PPO.train``): the loss is in one
   place;
@@ -41,10 +42,10 @@ from torch import Tensor
 
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes, check_shapes, num_params
+from uavtrack.agents.obs_normalization import OBS_CLIP, RunningMeanStd
 from uavtrack.agents.optim import BatchedAdam
 from uavtrack.agents.state import LearnerState, restore_generators
 from uavtrack.errors import ConfigError
-from uavtrack.onboard import OBS_CLIP, frozen_normalizer
 
 PPO_PARTS = ("actor", "critic", "log_std", "obs_norm")
 """What a PPO policy file and a PPO-to-PPO transfer carry."""
@@ -60,32 +61,6 @@ def value_sizes(obs_dim: int, hidden: Sequence[int]) -> tuple[int, ...]:
 
 
 # --------------------------------------------------------------------- normalisation
-class RunningMeanStd:
-    """K running means and variances of (obs_dim,) vectors in float64: SB3's ``RunningMeanStd``
-    (parallel-variance update, count starting at 1e-4), one per agent."""
-
-    def __init__(self, num_agents: int, dim: int, epsilon: float = 1e-4) -> None:
-        self.mean = np.zeros((num_agents, dim))
-        self.var = np.ones((num_agents, dim))
-        self.count = np.full(num_agents, epsilon)
-
-    def update(self, x: np.ndarray, mask: np.ndarray) -> None:
-        """Fold in the batch ``x`` (K, n, dim) of the agents in ``mask`` (K,)."""
-        batch_mean, batch_var, n = x.mean(axis=1), x.var(axis=1), x.shape[1]
-        delta = batch_mean - self.mean
-        count = self.count[:, None]
-        total = count + n
-        m2 = self.var * count + batch_var * n + np.square(delta) * count * n / total
-        keep = mask[:, None]
-        self.mean = np.where(keep, self.mean + delta * n / total, self.mean)
-        self.var = np.where(keep, m2 / total, self.var)
-        self.count = np.where(mask, self.count + n, self.count)
-
-    def frozen(self) -> tuple[np.ndarray, np.ndarray]:
-        """(mean, std) float32 (K, dim): what acting, evaluation and the exports apply."""
-        return frozen_normalizer(self.mean, self.var)
-
-
 def normalize(obs: Tensor, mean: Tensor, std: Tensor) -> Tensor:
     """clip((obs - mean) / std, -10, 10) in float32 (the same ops as ``onboard.NumpyActor``)."""
     return torch.clamp((obs - mean) / std, -OBS_CLIP, OBS_CLIP)

@@ -30,8 +30,8 @@ from torch import Tensor, nn
 from torch.distributions import Normal
 
 from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.obs_normalization import OBS_CLIP, OBS_EPSILON
 from uavtrack.agents.reference.common import resolved, seed_streams, torch_generator
-from uavtrack.onboard import OBS_CLIP, OBS_EPSILON
 
 ADAM_EPS = 1e-5  # SB3's for its actor-critic policies
 
