@@ -352,7 +352,7 @@ def read_policy_checkpoint(path: str | Path) -> tuple[Path, dict[str, Any],
     the checks of :func:`uavtrack.train.checkpoint.load_checkpoint` and without torch."""
     from safetensors.numpy import load as load_bytes
 
-    from uavtrack.policy_source import resolve_policy_path
+    from uavtrack.saved_policy import resolve_policy_path
 
     stem = resolve_policy_path(path)
     for suffix in (".state.safetensors", ".safetensors", ".json"):

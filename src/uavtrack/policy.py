@@ -37,7 +37,7 @@ from uavtrack.onboard import (
     layer_names,
     normalizer_layer,
 )
-from uavtrack.policy_source import (
+from uavtrack.saved_policy import (
     TRAINING_ONLY_WORLD_FIELDS,
     curriculum_final_stage,
     policy_task,
