@@ -61,7 +61,7 @@ def make_config(cls: type, data: dict[str, Any], where: str) -> Any:
 def checked_world(task: str | None, overrides: dict[str, Any], where: str) -> WorldConfig:
     """``world_config(task, **overrides)``; its ConfigError names ``where`` too."""
     from uavtrack.config import world_config
-    from uavtrack.env.sensors import check_placement
+    from uavtrack.env.placement_check import check_placement
 
     try:
         cfg = world_config(task, **overrides)

@@ -114,24 +114,3 @@ def placement_problem(cfg: WorldConfig) -> str:
             f"{cfg.obstacle_along_min:g}-{cfg.obstacle_along_max:g} m along the target's path, "
             f"+-{cfg.obstacle_lateral:g} m sideways; lower num_obstacles or the radii, or widen "
             "obstacle_along_min..obstacle_along_max or obstacle_lateral")
-
-
-def check_placement(cfg: WorldConfig) -> None:
-    """Before any work: an ObstaclePlacementError if ``cfg``'s obstacles cannot be placed.
-
-    First an area bound that no placement can beat: the obstacles' discs grown by half the gap
-    do not overlap and lie within ``obstacle_lateral`` + that radius of a path of length
-    ``obstacle_along_max - obstacle_along_min`` (a tube of area at most 2 R L + pi R^2). Then
-    one trial episode draw from a fixed generator (its own; no other stream is touched), as a
-    training world draws it.
-    """
-    if cfg.num_obstacles <= 0:
-        return
-    rho = cfg.obstacle_radius_min + cfg.obstacle_gap / 2
-    tube = cfg.obstacle_lateral + rho
-    area = 2 * tube * (cfg.obstacle_along_max - cfg.obstacle_along_min) + math.pi * tube**2
-    if cfg.num_obstacles * math.pi * rho**2 > area:
-        raise ObstaclePlacementError(f"{placement_problem(cfg)} (they do not fit in that area)")
-    from uavtrack.env.world import TrackingWorld
-
-    TrackingWorld(cfg, 1).reset_world(0, np.random.default_rng(0))

@@ -23,7 +23,7 @@ from uavtrack.agents.config import ALGOS, LearnerConfig
 from uavtrack.agents.ppo import PPO_PARTS
 from uavtrack.agents.state import PARTS
 from uavtrack.config import TASKS, WorldConfig, world_config
-from uavtrack.env.sensors import check_placement
+from uavtrack.env.placement_check import check_placement
 from uavtrack.errors import CheckpointError, CurriculumError
 from uavtrack.io import read_toml
 from uavtrack.limits import check_run
