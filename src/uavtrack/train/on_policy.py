@@ -32,7 +32,7 @@ from uavtrack.agents.state import LearnerState
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
 from uavtrack.errors import ConfigError, TrainingError
 from uavtrack.rollout import step_env
-from uavtrack.train.trainer import Trainer
+from uavtrack.train.off_policy import Trainer
 
 
 def world_seeds(seed: int, worlds: int) -> list[int]:
