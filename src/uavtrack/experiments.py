@@ -1,4 +1,5 @@
-"""The paper's experiments (docs/model.md §6) and the curriculum report.
+"""The paper's experiments (docs/model.md §6) and the registry of every experiment (E5:
+robustness.py, E7: sim_to_sim.py); their training runs: experiment_runs.py.
 
 | id | paper      | what                                                                  |
 |----|------------|-----------------------------------------------------------------------|
@@ -15,21 +16,30 @@ after ``reproduce e4`` only adds what is missing. E1, E3 and E4 share one curric
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from uavtrack import robustness
-from uavtrack.agents.config import LearnerConfig
-from uavtrack.agents.guidance import PursuitGuidance
-from uavtrack.agents.ppo import PPO_PARTS
-from uavtrack.config import WorldConfig, world_config
-from uavtrack.errors import DataError
-from uavtrack.evaluation import METRICS, evaluate, test_seeds
-from uavtrack.io import atomic_write_text, read_csv, read_json
+from uavtrack.curriculum_report import _agent_rows, _per_label, curriculum_report
+from uavtrack.evaluation import evaluate, test_seeds
+from uavtrack.experiment_runs import (
+    E2_EPISODES,
+    E2_TEST_EPISODES,
+    E4_EPISODES,
+    FINAL_TEST_EPISODES,
+    PAPER_EXPERIMENTS,
+    ScratchRun,
+    e4_scratch_runs,
+    ensure_curriculum,
+    scaled_curriculum,
+    scratch_pair,
+    train_scratch,
+    trainings,
+)
+from uavtrack.io import atomic_write_text, read_csv
 from uavtrack.plots import plot_curves
 from uavtrack.policy import load_policy
 from uavtrack.report import (
@@ -37,60 +47,18 @@ from uavtrack.report import (
     csv_columns,
     curves_by_label,
     episode_figure,
-    format_table,
-    metrics_table,
 )
 from uavtrack.stats import first_sustained_episode, summarize
-from uavtrack.train.curriculum import (
-    Curriculum,
-    load_curriculum,
-    preset_path,
-    run_curriculum,
-    stage_done,
-    stage_settings,
-)
-from uavtrack.train.settings import TrainSettings
-from uavtrack.train.trainer import train
+
+__all__ = ["E4_THRESHOLD", "EXPERIMENTS", "PAPER_EXPERIMENTS", "ScratchRun", "curriculum_report",
+           "e1", "e2", "e3", "e4", "e4_scratch_runs", "e7", "run_experiments",
+           "scaled_curriculum", "train_scratch", "trainings"]
 
 # Evaluation return that counts as "solved" for E4's episodes-to-threshold column [R]: on the
 # final task N2 scores about 140 before fine-tuning, the classical pursuit guidance about 280,
 # and the fine-tuned policies level off near 290 (single evaluations dip when an episode ends
 # in a collision), so 200 lies clearly between the start and the plateau.
 E4_THRESHOLD = 200.0
-E2_TEST_EPISODES = 50  # [P]
-E2_EPISODES = 300  # training episodes of E2's runs and of E4's runs from scratch [R]
-E4_EPISODES = 800
-FINAL_TEST_EPISODES = 200
-
-
-def scaled_curriculum(num_seeds: int, scale: float, algo: str = "mn-ddpg") -> Curriculum:
-    """The shipped curriculum with ``num_seeds`` seeds and every stage's episodes scaled; for
-    PPO the transfer stages carry its parts (its networks, log-std and observation statistics)."""
-    base = load_curriculum(preset_path("curriculum"), list(range(num_seeds)))
-    stages = tuple(dataclasses.replace(
-        s, episodes=max(1, round(s.episodes * scale)), algo=algo,
-        transfer=PPO_PARTS if algo == "ppo" and s.transfer else s.transfer) for s in base.stages)
-    return dataclasses.replace(base, stages=stages)
-
-
-def _agent_rows(run_dir: Path, key: str = "agents") -> list[dict[str, Any]]:
-    """Per-agent test metrics from a run's final_eval.json ("last_weights": those of the
-    last weights where the run kept its best snapshot; [] otherwise)."""
-    path = run_dir / "final_eval.json"
-    results = read_json(path)
-    rows = results.get(key, []) if isinstance(results, dict) else None
-    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
-        raise DataError(f"{path}: {key!r} is not a list of per-agent results")
-    return rows
-
-
-def _per_label(rows: list[dict[str, Any]]) -> dict[str, dict[str, np.ndarray]]:
-    out: dict[str, dict[str, list[float]]] = {}
-    for row in rows:
-        d = out.setdefault(row["label"], {m: [] for m in METRICS})
-        for m in METRICS:
-            d[m].append(row[m])
-    return {label: {m: np.array(v) for m, v in d.items()} for label, d in out.items()}
 
 
 def _summary_table(groups: dict[str, dict[str, np.ndarray]], metrics: Sequence[str],
@@ -117,204 +85,9 @@ def _summary_table(groups: dict[str, dict[str, np.ndarray]], metrics: Sequence[s
     return "\n".join(md), "\n".join(csv) + "\n"
 
 
-# --------------------------------------------------------------------------- curriculum
-def curriculum_report(curriculum: Curriculum, out: str | Path) -> Path:
-    """report.md with a learning curve per stage, the final policy's flight and metrics."""
-    out = Path(out)
-    last = curriculum.stages[-1]
-    def means(rows: list[dict[str, Any]]) -> dict[str, float]:
-        return {m: float(np.mean([r[m] for r in rows])) for m in METRICS}
-
-    final_means = means(_agent_rows(out / last.name))
-    last_rows = _agent_rows(out / last.name, "last_weights")
-    cfg = last.world_config()
-    baseline = evaluate(PursuitGuidance(cfg), cfg, 1,
-                        test_seeds(curriculum.eval_episodes)).agent_means()
-    lines = ["# Curriculum report", "",
-             f"Seeds: {list(curriculum.seeds)}. Stages: "
-             + " -> ".join(f"{s.name} ({s.task}, {s.algo}, {s.episodes} episodes)"
-                           for s in curriculum.stages), "",
-             f"## Final policy on task `{last.task}`", "",
-             f"Mean over {len(curriculum.seeds)} seeds x {curriculum.eval_episodes} test episodes"
-             " (deterministic policy, test seeds disjoint from training), next to the classical "
-             "pursuit guidance on the same episodes and the project's quality targets:", ""]
-    if last_rows:
-        kept = stage_settings(curriculum, last, progress=False)
-        lines += [f"The final policy is each seed's best snapshot on {kept.validation_episodes} "
-                  "validation episodes (seeds disjoint from the test seeds), checked at every "
-                  "evaluation: the one that tracks best among those that collide in at most "
-                  f"{kept.max_validation_collisions:.1%} of them. 'Last weights' are the "
-                  "networks at the end of training.", ""]
-    columns = ["final policy", *(["last weights"] if last_rows else []), "pursuit guidance",
-               "target"]
-    lines += ["| metric | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
-    targets = {"success": ">= 0.95", "tracking_ratio": ">= 0.85", "collided": "<= 0.02"}
-    last_means = means(last_rows) if last_rows else {}
-    for m in ("return", "success", "tracking_ratio", "collided", "lost", "mean_distance"):
-        cells = [final_means[m], *([last_means[m]] if last_rows else []), float(baseline[m][0])]
-        lines.append(f"| {m} | " + " | ".join(f"{c:.3f}" for c in cells)
-                     + f" | {targets.get(m, '')} |")
-    lines += ["", *_targets_note(curriculum),
-              "Learning curves: the mean across seeds of each seed's moving average over 20 "
-              "episodes; the band is mean ± 1.96 sd/√n, a normal-approximation 95% interval "
-              "of that mean, which with few seeds is wide and only a rough guide.", ""]
-    offset = 0
-    for stage in curriculum.stages:
-        stage_dir = out / stage.name
-        curves = curves_by_label(stage_dir / "metrics.csv", "return")
-        png = plot_curves(
-            {f"{stage.name}: {k}": v for k, v in curves.items()}, out / f"curve_{stage.name}.png",
-            title=f"stage {stage.name}: task '{stage.task}' (episodes {offset}..."
-                  f"{offset + stage.episodes - 1} of the curriculum)")
-        offset += stage.episodes
-        policy = load_policy(stage_dir)
-        cfg = stage.world_config()
-        fig, _ = episode_figure(policy, cfg, policy.num_agents, out / f"episode_{stage.name}.png",
-                                title=f"{stage.name} policy on '{stage.task}'")
-        groups = _per_label(_agent_rows(stage_dir))
-        table = "\n".join(format_table(metrics_table(g)) for g in groups.values())
-        lines += [f"## Stage {stage.name}: task `{stage.task}`", "",
-                  f"![learning curve]({png.name})", "", f"![episode]({fig.name})", "",
-                  *(_animation_lines(policy, cfg, out / f"episode_{stage.name}.gif",
-                                     stage.algo) if stage is last else []),
-                  f"Final policy of the stage on {curriculum.eval_episodes} test episodes, "
-                  "across seeds (mean, 95% bootstrap CI, IQM):", "", table, ""]
-    return atomic_write_text(out / "report.md", "\n".join(lines))
-
-
-def _animation_lines(policy: Any, cfg: WorldConfig, path: Path, label: str) -> list[str]:
-    """Markdown of an animation (GIF) of agent 0 on the first test episode, written to
-    ``path``; without imageio (the ``anim`` extra) a line saying how to get one instead."""
-    from uavtrack.animate import animate_episode, check_output
-    from uavtrack.errors import UsageError
-
-    try:
-        check_output(path)
-    except UsageError as e:
-        return [f"(No animation: {e}.)", ""]
-    seed = test_seeds(1)[0]
-    animate_episode(policy, cfg, seed, path, agent=0, every=4,
-                    num_agents=policy.num_agents, label=label)
-    return [f"![animation of agent 0 on test episode {seed}]({path.name})", "",
-            f"Agent 0 on the first test episode (seed {seed}), a frame every 4 steps: the "
-            "world as above, beside the UAV-target distance and D_e.", ""]
-
-
-def _targets_note(curriculum: Curriculum) -> list[str]:
-    """A paragraph for a curriculum shorter than the full one: not what the targets measure."""
-    full = load_curriculum(preset_path("curriculum"))
-    if sum(s.episodes for s in curriculum.stages) >= sum(s.episodes for s in full.stages):
-        return []
-    return [f"The targets are what the full curriculum (`presets/curriculum.toml`: "
-            f"{len(full.seeds)} seeds, "
-            + " + ".join(str(s.episodes) for s in full.stages) + " episodes) is meant to reach. "
-            "This one trains " + " + ".join(str(s.episodes) for s in curriculum.stages)
-            + f" episodes with {len(curriculum.seeds)} seed(s): a first look (as `--preset "
-            "quick`), not the measurement the targets are for.", ""]
-
-
 # --------------------------------------------------------------------------------- E1-E4
-def _ensure_curriculum(out: Path, num_seeds: int, scale: float, progress: bool,
-                       algo: str = "mn-ddpg") -> tuple[Curriculum, Path]:
-    curriculum = scaled_curriculum(num_seeds, scale, algo)
-    directory = out / f"curriculum-{algo}"
-    run_curriculum(curriculum, directory, progress=progress)
-    curriculum_report(curriculum, directory)
-    return curriculum, directory
-
-
-SCRATCH_EXTRA = {"experiment": "ddpg-vs-mn-ddpg"}
-
-
-class ScratchRun(NamedTuple):
-    """A training run from scratch of the experiments: its task, learners and settings, and
-    what its config.json records besides."""
-
-    task: str
-    learners: list[LearnerConfig]
-    settings: TrainSettings
-    extra: dict[str, str]
-
-
-def scratch_pair(task: str, episodes: int, num_seeds: int, final_eval: int,
-                 keep_best: bool = False, progress: bool = False) -> ScratchRun:
-    """DDPG and MN-DDPG from scratch side by side in one batch (shapes agree)."""
-    seeds = list(range(num_seeds))
-    configs = [LearnerConfig(algo="ddpg")] * num_seeds + [LearnerConfig(algo="mn-ddpg")] * num_seeds
-    # Agent seeds must be distinct; DDPG agent i and MN-DDPG agent i use seeds i and 1000 + i.
-    settings = TrainSettings(episodes=episodes, seeds=tuple(seeds + [1000 + s for s in seeds]),
-                             labels=("ddpg",) * num_seeds + ("mn-ddpg",) * num_seeds,
-                             final_eval_episodes=final_eval, keep_best=keep_best,
-                             progress=progress)
-    return ScratchRun(task, configs, settings, SCRATCH_EXTRA)
-
-
-def scratch_single(algo: str, task: str, episodes: int, num_seeds: int, final_eval: int,
-                   keep_best: bool, progress: bool = False) -> ScratchRun:
-    """One more learner from scratch (E4's SAC and PPO rows), agents 0..num_seeds-1, in a
-    run of its own: its networks or its loop differ from the DDPG pair's."""
-    settings = TrainSettings(episodes=episodes, seeds=tuple(range(num_seeds)),
-                             labels=(algo,) * num_seeds, final_eval_episodes=final_eval,
-                             keep_best=keep_best, progress=progress)
-    return ScratchRun(task, [LearnerConfig(algo=algo)] * num_seeds, settings,
-                      {"experiment": f"e4-{algo}-from-scratch"})
-
-
-def train_scratch(run_dir: Path, run: ScratchRun) -> Path:
-    """Train ``run`` into ``run_dir`` unless it is finished (resumed from its checkpoint)."""
-    if stage_done(run_dir):
-        return run_dir
-    resume = any((run_dir / "checkpoints").glob("ckpt-*.json"))
-    train(run_dir, world_config(run.task), run.learners, run.settings, resume=resume,
-          extra_config={"task": run.task, **run.extra})
-    return run_dir
-
-
-def e4_scratch_runs(num_seeds: int, scale: float, scratch_algos: Sequence[str],
-                    progress: bool = False) -> dict[str, ScratchRun]:
-    """E4's runs from scratch by directory name: the DDPG/MN-DDPG pair, then one run per
-    learner of ``scratch_algos``; they choose their policies as the curriculum's final stage
-    does, with the same episode budget."""
-    episodes = max(1, round(E4_EPISODES * scale))
-    base = scaled_curriculum(num_seeds, scale)
-    keep_best = stage_settings(base, base.stages[-1], False).keep_best
-    runs = {"scratch": scratch_pair("obstacles", episodes, num_seeds, FINAL_TEST_EPISODES,
-                                    keep_best, progress)}
-    for algo in scratch_algos:
-        runs[f"scratch-{algo}"] = scratch_single(algo, "obstacles", episodes, num_seeds,
-                                                 FINAL_TEST_EPISODES, keep_best, progress)
-    return runs
-
-
-def trainings(which: str, out: str | Path, num_seeds: int, scale: float,
-              transfer_algos: Sequence[str] = ("mn-ddpg", "td3"),
-              scratch_algos: Sequence[str] = ()) -> dict[Path, Curriculum | ScratchRun]:
-    """Every training run of the experiments ``which`` ("e1" ... "e4", "all"), by directory:
-    a Curriculum or a ScratchRun. They are independent of each other, so they may run side
-    by side (``uavtrack reproduce --ray``: the sweep engine); the experiments then find them
-    finished and only evaluate and draw."""
-    out = Path(out)
-    names = PAPER_EXPERIMENTS if which == "all" else [which]
-    runs: dict[Path, Curriculum | ScratchRun] = {}
-    if {"e1", "e3", "e4"} & set(names):
-        runs[out / "curriculum-mn-ddpg"] = scaled_curriculum(num_seeds, scale)
-    if "e2" in names:
-        runs[out / "e2" / "run"] = scratch_pair(
-            "cv", max(1, round(E2_EPISODES * scale)), num_seeds, E2_TEST_EPISODES)
-    if "e4" in names:
-        for name, run in e4_scratch_runs(num_seeds, scale, scratch_algos).items():
-            runs[out / "e4" / name] = run
-        for algo in transfer_algos:
-            runs[out / f"curriculum-{algo}"] = scaled_curriculum(num_seeds, scale, algo)
-    if "e5" in names:  # E5's rows for E4's extra learners (its curricula train in E5 itself)
-        for name, run in e4_scratch_runs(num_seeds, scale, scratch_algos).items():
-            if name != "scratch":
-                runs[out / "e4" / name] = run
-    return runs
-
-
 def e1(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
-    curriculum, cdir = _ensure_curriculum(out.parent, num_seeds, scale, progress)
+    curriculum, cdir = ensure_curriculum(out.parent, num_seeds, scale, progress)
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for stage in curriculum.stages:
@@ -352,7 +125,7 @@ def _tail_mean(curve: np.ndarray) -> str:
 
 
 def e3(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
-    curriculum, cdir = _ensure_curriculum(out.parent, num_seeds, scale, progress)
+    curriculum, cdir = ensure_curriculum(out.parent, num_seeds, scale, progress)
     out.mkdir(parents=True, exist_ok=True)
     n1, n2 = curriculum.stages[0], curriculum.stages[1]
     cfg = n2.world_config()
@@ -388,7 +161,7 @@ def e4(out: Path, num_seeds: int, scale: float, progress: bool,
     transfer_runs = {}
     pretrain = {}
     for algo in transfer_algos:
-        curriculum, cdir = _ensure_curriculum(out.parent, num_seeds, scale, progress, algo)
+        curriculum, cdir = ensure_curriculum(out.parent, num_seeds, scale, progress, algo)
         final = curriculum.stages[-1]
         transfer_runs[f"{algo} + transfer"] = cdir / final.name
         pretrain[f"{algo} + transfer"] = sum(s.episodes for s in curriculum.stages[:-1])
@@ -458,7 +231,6 @@ def e7(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
     return run(out, num_seeds, scale, progress)
 
 
-PAPER_EXPERIMENTS = ["e1", "e2", "e3", "e4"]  # "all": the paper's; E5, E7 (ours) on their own
 EXPERIMENTS = {"e1": e1, "e2": e2, "e3": e3, "e4": e4, "e5": robustness.e5, "e7": e7}
 
 

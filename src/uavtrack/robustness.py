@@ -119,7 +119,7 @@ def _trained(out: Path, num_seeds: int, scale: float, progress: bool,
              scratch_algos: Sequence[str] = ()) -> dict[str, Path]:
     """The three curricula E5 compares and E4's runs from scratch of ``scratch_algos`` (each
     trained unless finished): policy directories by label."""
-    from uavtrack.experiments import e4_scratch_runs, train_scratch
+    from uavtrack.experiment_runs import e4_scratch_runs, train_scratch
     from uavtrack.train.curriculum import run_curriculum
 
     runs = {"clean curriculum": ("curriculum", "curriculum-mn-ddpg", None),

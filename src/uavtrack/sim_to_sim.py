@@ -29,7 +29,7 @@ from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import WorldConfig, world_config
 from uavtrack.evaluation import Policy, test_seeds
-from uavtrack.experiments import _ensure_curriculum
+from uavtrack.experiment_runs import ensure_curriculum
 from uavtrack.io import atomic_write_json, atomic_write_text, read_json
 from uavtrack.plots import save_figure
 from uavtrack.policy import load_policy
@@ -59,7 +59,7 @@ def e7(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
 
     require_flight("E7")
     t0 = time.perf_counter()
-    curriculum, directory = _ensure_curriculum(out.parent, num_seeds, scale, progress)
+    curriculum, directory = ensure_curriculum(out.parent, num_seeds, scale, progress)
     source = directory / curriculum.stages[-1].name
     matched = scaled_preset("flight", num_seeds, scale)
     run_curriculum(matched, out.parent / "curriculum-flight", progress=progress)
