@@ -1,7 +1,7 @@
 """One step of N worlds, and the statistics of their episodes (docs/model.md §5).
 
 The single definition of what a step yields and of every episode metric, shared by training
-(``train/trainer.py``), evaluation (``evaluation.py``) and the benchmarks:
+(``train/off_policy.py``), evaluation (``evaluation.py``) and the benchmarks:
 
 - :func:`step_world` steps a :class:`TrackingWorld` without resets (evaluation: each world
   flies one episode); :func:`step_env` steps a SameStep-autoreset vector env (training: an

@@ -1,8 +1,12 @@
 """Training: one run of K agents, what it saves, and the curriculum of runs (docs/model.md §4).
 
 - ``settings.py``: :class:`TrainSettings`, how long a run trains and which policy it delivers;
-- ``trainer.py``: the loop (``rollout.learning_step`` per iteration), metrics, evaluation,
-  checkpoints;
+- ``trainer.py``: :func:`train`, a run from start or resumed, with the loop it needs;
+- ``off_policy.py``: :class:`Trainer`, a run's worlds, learner, metrics, evaluation and
+  checkpoints, and the off-policy loop (``rollout.learning_step`` per iteration);
+- ``on_policy.py``: PPO's loop in the same run directory;
+- ``identity.py``: a run's identity; ``run_layout.py``: the names in its directory that others
+  read;
 - ``state.py``: what a resumable checkpoint and a policy file hold, as types;
 - ``transfer.py``: what a run takes over from an earlier one (``--init``, curriculum stages);
 - ``curriculum.py``: the stages of transfer learning by task decomposition;

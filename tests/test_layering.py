@@ -1,0 +1,164 @@
+"""The layers of uavtrack: which part may import which (docs/architecture.md).
+
+Read from the source, nothing imported: every import of a uavtrack module, at module level or
+inside a function (``if TYPE_CHECKING:`` blocks left out: they never run). A module may import
+modules of its own layer and of the layers below it, and no imports may form a cycle.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+PACKAGE = "uavtrack"
+
+LAYERS: list[tuple[str, tuple[str, ...]]] = [
+    ("base", ("errors", "tables", "stats", "progress", "storage", "io")),
+    ("config", ("config", "limits")),
+    ("safety filter", ("safety",)),
+    ("world core", ("env.world", "env.dynamics", "env.reward", "env.sensors", "env.placement_check",
+                    "env.disturbances", "env.autopilot", "env.render", "estimation")),
+    ("envs", ("env", "rollout", "evaluation", "options")),
+    ("learners", ("agents", "fallback")),
+    ("training", ("train", "rundir")),
+    ("policies", ("saved_policy", "onboard", "policy", "policy_source", "pretrained")),
+    ("studies", ("plots", "animate", "report", "demo", "curriculum_report", "experiment_runs",
+                 "experiments", "robustness", "sim_to_sim", "safety_study", "sweep",
+                 "integrations")),
+    ("cli", ("cli",)),
+]
+"""Lowest first; a module belongs to the layer of the longest name that is it or a package
+above it (``env.world`` is the world core, the rest of ``env`` the envs)."""
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for path in (SRC / PACKAGE).rglob("*.py"):
+        parts = list(path.relative_to(SRC).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        mods[".".join(parts)] = path
+    return mods
+
+
+MODULES = _modules()
+
+
+def _is_type_checking(node: ast.If) -> bool:
+    test = node.test
+    return ((isinstance(test, ast.Name) and test.id == "TYPE_CHECKING")
+            or (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"))
+
+
+def _resolve(name: str) -> str | None:
+    while name and name not in MODULES:
+        name = name.rpartition(".")[0]
+    return name or None
+
+
+def _imports(module: str, path: Path) -> set[str]:
+    """The uavtrack modules ``module`` imports (its own packages above it left out)."""
+    tree = ast.parse(path.read_text(), str(path))
+    skipped = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
+               and _is_type_checking(node) for part in node.body for n in ast.walk(part)}
+    found = set()
+    for node in ast.walk(tree):
+        if id(node) in skipped:
+            continue
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = module.split(".")
+                if path.name != "__init__.py":
+                    base = base[:-1]
+                base = base[:len(base) - node.level + 1]
+                stem = ".".join(base + ([node.module] if node.module else []))
+            else:
+                stem = node.module or ""
+            names = [stem] + [f"{stem}.{alias.name}" for alias in node.names]
+        else:
+            continue
+        for name in names:
+            target = _resolve(name) if name.split(".")[0] == PACKAGE else None
+            if target and target != module and not module.startswith(target + "."):
+                found.add(target)
+    return found
+
+
+GRAPH = {module: _imports(module, path) for module, path in MODULES.items()}
+
+
+def layer_of(module: str) -> int:
+    """The index in :data:`LAYERS` of ``module`` (KeyError: a module of no layer)."""
+    name = module.removeprefix(PACKAGE + ".")
+    best: tuple[int, int] | None = None
+    for index, (_, prefixes) in enumerate(LAYERS):
+        for prefix in prefixes:
+            if (name == prefix or name.startswith(prefix + ".")) and (
+                    best is None or len(prefix) > best[0]):
+                best = (len(prefix), index)
+    if best is None:
+        raise KeyError(f"{module} belongs to no layer: add it to LAYERS in {__file__}")
+    return best[1]
+
+
+def test_every_module_has_a_layer():
+    for module in MODULES:
+        if module != PACKAGE:  # the package itself re-exports the public names
+            layer_of(module)
+
+
+def test_no_module_imports_a_layer_above_its_own():
+    upward = [f"{m} ({LAYERS[layer_of(m)][0]}) imports {t} ({LAYERS[layer_of(t)][0]})"
+              for m, targets in sorted(GRAPH.items()) if m != PACKAGE
+              for t in sorted(targets) if layer_of(t) > layer_of(m)]
+    assert not upward, "upward imports:\n" + "\n".join(upward)
+
+
+def _cycle() -> list[str] | None:
+    """One import cycle (its modules in order, the first repeated last), or None."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(module: str) -> list[str] | None:
+        state[module] = 1
+        path.append(module)
+        for target in sorted(GRAPH[module]):
+            if state.get(target) == 1:
+                return path[path.index(target):] + [target]
+            if target not in state:
+                found = visit(target)
+                if found:
+                    return found
+        path.pop()
+        state[module] = 2
+        return None
+
+    for module in sorted(GRAPH):
+        if module not in state:
+            found = visit(module)
+            if found:
+                return found
+    return None
+
+
+def test_no_import_cycles():
+    cycle = _cycle()
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+
+
+@pytest.mark.parametrize("source, expected", [
+    ("from uavtrack.train.trainer import train\n", {"uavtrack.train.trainer"}),
+    ("def f():\n    from uavtrack import rundir\n", {"uavtrack.rundir"}),
+    ("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from uavtrack.policy import x\n",
+     set()),
+    ("from . import checkpoint\n", {"uavtrack.train.checkpoint"}),
+])
+def test_the_graph_reads_every_kind_of_import(tmp_path, source, expected):
+    path = tmp_path / "m.py"
+    path.write_text(source)
+    assert _imports("uavtrack.train.m", path) == expected
