@@ -19,9 +19,9 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("base", ("errors", "tables", "stats", "progress", "storage", "io")),
     ("config", ("config", "limits")),
     ("safety filter", ("safety",)),
-    ("world core", ("env.world", "env.dynamics", "env.reward", "env.sensors", "env.placement_check",
-                    "env.disturbances", "env.autopilot", "env.render", "estimation")),
-    ("envs", ("env", "rollout", "evaluation", "options")),
+    ("world core", ("env", "estimation")),
+    ("envs", ("env.tracking_env", "env.vector_env", "env.flight3d", "env.shield", "rollout",
+              "evaluation", "options")),
     ("learners", ("agents", "fallback")),
     ("training", ("train", "rundir")),
     ("policies", ("saved_policy", "onboard", "policy", "policy_source", "pretrained")),
@@ -31,7 +31,8 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("cli", ("cli",)),
 ]
 """Lowest first; a module belongs to the layer of the longest name that is it or a package
-above it (``env.world`` is the world core, the rest of ``env`` the envs)."""
+above it (``env.vector_env`` is an env, the rest of ``env`` the world core). A package may
+import its own modules whatever their layer (``env/__init__.py`` names the envs)."""
 
 
 def _modules() -> dict[str, Path]:
@@ -115,7 +116,8 @@ def test_every_module_has_a_layer():
 def test_no_module_imports_a_layer_above_its_own():
     upward = [f"{m} ({LAYERS[layer_of(m)][0]}) imports {t} ({LAYERS[layer_of(t)][0]})"
               for m, targets in sorted(GRAPH.items()) if m != PACKAGE
-              for t in sorted(targets) if layer_of(t) > layer_of(m)]
+              for t in sorted(targets)
+              if layer_of(t) > layer_of(m) and not t.startswith(m + ".")]
     assert not upward, "upward imports:\n" + "\n".join(upward)
 
 
