@@ -50,6 +50,7 @@ def recording(directory: str | Path) -> Iterator[None]:
 
 
 def sha256_file(path: Path) -> str:
+    """The sha256 of the file at ``path``, read in 1 MiB blocks."""
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
