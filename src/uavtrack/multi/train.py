@@ -22,7 +22,7 @@ import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -37,8 +37,10 @@ from uavtrack.evaluation import validation_seeds
 from uavtrack.io import atomic_write_json, atomic_write_text
 from uavtrack.multi.evaluation import TEAM_METRICS, evaluate_team
 from uavtrack.multi.vector_env import TeamVectorEnv
-from uavtrack.policy import LoadedPolicy
 from uavtrack.train import checkpoint as ckpt
+
+if TYPE_CHECKING:
+    from uavtrack.policy import LoadedPolicy
 
 OFF_POLICY = ("ddpg", "mn-ddpg", "td3")
 
