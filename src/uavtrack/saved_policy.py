@@ -96,9 +96,8 @@ def policy_world(policy: SavedPolicy, task: str | None = None,
     """The world ``uavtrack evaluate`` flies ``policy`` in: its training world as its tests fly
     it (:func:`tested_world_fields`) in ``task`` (default: its own), ``overrides`` on top;
     ``where`` names them in a ConfigError. UsageError when its observation does not fit."""
-    from uavtrack.options import checked_world
-
     from uavtrack.config import NEIGHBOUR_VALUES
+    from uavtrack.options import checked_world
 
     fields = tested_world_fields(policy)
     if task is not None:  # a task asked for sets its team's size (a single policy in a team)
