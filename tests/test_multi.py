@@ -277,15 +277,25 @@ def test_what_teams_do_not_have_is_a_one_line_error(argv, message, capsys, tmp_p
 def test_e9_trains_evaluates_and_reports_a_shape(tmp_path):
     from uavtrack.multi.e9 import e9
 
-    written = e9(tmp_path, num_seeds=1, scale=0.01, progress=False, shapes=((2, 1),))
+    written = e9(tmp_path, num_seeds=1, scale=0.01, progress=False, shapes=((2, 1),), gif=False)
     record = json.loads((tmp_path / "results.json").read_text())
     subjects = record["shapes"]["2x1"]["subjects"]
     assert set(subjects) == {"assignment + pursuit", "pretrained:final zero-shot",
                              "learned, transferred", "learned, scratch"}
     assert record["test_episodes"] == 2 and record["team_episodes"] == 3
-    assert (tmp_path / "team-2x2.gif").stat().st_size > 0 and len(written) == 3
+    assert len(written) == 2
     assert "## 2 UAVs x 1 targets" in (tmp_path / "results.md").read_text()
     # A second call evaluates the finished runs again without training them again.
     before = (tmp_path / "runs" / "2x1-scratch" / "policy.safetensors").read_bytes()
-    e9(tmp_path, num_seeds=1, scale=0.01, progress=False, shapes=((2, 1),))
+    e9(tmp_path, num_seeds=1, scale=0.01, progress=False, shapes=((2, 1),), gif=False)
     assert (tmp_path / "runs" / "2x1-scratch" / "policy.safetensors").read_bytes() == before
+
+
+def test_animate_writes_a_gif_of_the_team(tmp_path, capsys):
+    code, out, _ = _main(["animate", "pursuit", "--task", "multi", "--every", "100", "--out",
+                          str(tmp_path / "team.gif")], capsys)
+    data = (tmp_path / "team.gif").read_bytes()
+    assert code == 0 and data[:6] == b"GIF89a" and "every UAV" in out
+    import imageio.v3 as iio
+
+    assert len(iio.imread(tmp_path / "team.gif", index=None)) >= 2

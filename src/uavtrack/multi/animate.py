@@ -34,8 +34,9 @@ def animate_team(policy: TeamPolicy, cfg: WorldConfig, seed: int, path: str | Pa
     half = (everything.max(axis=0) - everything.min(axis=0)).max() / 2 + 30
     low, high = centre - half, centre + half  # a square view: the aspect stays equal
     frames = []
+    fig, ax = new_figure((6.0, 6.0), 80)  # one figure, cleared for every frame
     for t in frame_steps(steps, every):
-        fig, ax = new_figure((6.0, 6.0), 80)
+        ax.cla()
         draw_team(ax, traj["uav"][: t + 1].transpose(1, 0, 2),
                   traj["targets"][: t + 1].transpose(1, 0, 2), traj["obstacles"], traj["out"][t],
                   cfg.eligible_distance)

@@ -38,9 +38,10 @@ SHOWN = ("team_tracking_ratio", "min_target_tracking", "collided", "uav_collided
 
 
 def e9(out: Path, num_seeds: int = 5, scale: float = 1.0, progress: bool = True,
-       shapes: tuple[tuple[int, int], ...] = SHAPES) -> list[Path]:
-    """Train, evaluate and report E9 into ``out``; the files written. A finished run (its
-    policy present) is evaluated again, not trained again."""
+       shapes: tuple[tuple[int, int], ...] = SHAPES, gif: bool = True) -> list[Path]:
+    """Train, evaluate and report E9 into ``out``; the files written (the GIF unless
+    ``gif`` is False). A finished run (its policy present) is evaluated again, not trained
+    again."""
     from uavtrack.policy import load_policy
 
     started_wall, started_cpu = time.time(), time.process_time()
@@ -78,15 +79,14 @@ def e9(out: Path, num_seeds: int = 5, scale: float = 1.0, progress: bool = True,
         rows[shape] = {"subjects": table, "baseline_validation_tracking": baseline_val,
                        "episodes_to_baseline": {kind: _first_reaching(curve, baseline_val)
                                                 for kind, curve in curves.items()}}
-    gif = _gif(out, single)
     record = {"shapes": rows, "seeds": num_seeds, "team_episodes": episodes,
               "test_episodes": len(tests), "scale": scale,
               "cpu": platform.processor() or platform.machine(),
               "cpu_seconds": time.process_time() - started_cpu,
               "wall_seconds": time.time() - started_wall}
     written = [atomic_write_json(out / "results.json", record),
-               atomic_write_text(out / "results.md", _markdown(record)), gif]
-    return written
+               atomic_write_text(out / "results.md", _markdown(record))]
+    return [*written, _gif(out, single)] if gif else written
 
 
 def _own_part(policy: Any, cfg: WorldConfig) -> Any:
@@ -132,7 +132,7 @@ def _gif(out: Path, single: Any) -> Path:
     else:
         policy, label = single, "pretrained:final zero-shot"
     return animate_team(_own_part(policy, cfg), cfg, test_seeds(1)[0], out / "team-2x2.gif",
-                        every=3, num_agents=policy.num_agents, label=label)
+                        every=4, num_agents=policy.num_agents, label=label)
 
 
 def _markdown(record: dict[str, Any]) -> str:
