@@ -2,7 +2,9 @@
 
 Baseline: "PettingZoo ParallelEnv" (``uavtrack.multi.parallel_env``, one team world, a dict of
 actions per step, reset when its UAVs are done). Batched: ``TeamVectorEnv(W)`` (SameStep
-autoreset), random actions; a step of W worlds x M UAVs counts as W * M UAV-steps. Both with
+autoreset), random actions (short episodes: many resets), and flown by the team baseline (its
+actions computed outside the timing: the long episodes of a training); a step of W worlds x M
+UAVs counts as W * M UAV-steps. The target is judged on random actions. Both with
 the estimator and the disturbances off (the ``multi`` task's defaults) and the assignment
 layer on (``assignment = "hungarian"``, vectorised across worlds). CPU time of this process,
 so another job on the machine does not count against it.
@@ -25,6 +27,7 @@ import time
 import numpy as np
 
 from uavtrack.multi import TeamVectorEnv, parallel_env
+from uavtrack.multi.guidance import TeamPursuit
 
 TARGET_WORLDS, TARGET_RATE = 1024, 300_000.0
 BASELINE = "PettingZoo ParallelEnv"
@@ -46,18 +49,24 @@ def pettingzoo_rate(uavs: int, targets: int, seconds: float) -> float:
     return steps / (time.process_time() - start)
 
 
-def batched_rate(worlds: int, uavs: int, targets: int, seconds: float) -> float:
+def batched_rate(worlds: int, uavs: int, targets: int, seconds: float,
+                 flown: bool = False) -> float:
+    """Random actions; ``flown``: the team baseline's actions, computed outside the timing
+    (longer episodes, so fewer resets per step: the steady state of a training)."""
     env = TeamVectorEnv(worlds, num_uavs=uavs, num_targets=targets)
-    env.reset(seed=0)
+    obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
     chunk = rng.uniform(-1, 1, (16, worlds, uavs, 2)).astype(np.float32)
-    steps, k = 0, 0
-    start = time.process_time()
-    while time.process_time() - start < seconds:
-        env.step(chunk[k % 16])
+    guide = TeamPursuit(env.config)
+    steps, k, spent = 0, 0, 0.0
+    while spent < seconds:
+        action = guide(obs) if flown else chunk[k % 16]
+        start = time.process_time()
+        obs, *_ = env.step(action)
+        spent += time.process_time() - start
         k += 1
         steps += worlds * uavs
-    return steps / (time.process_time() - start)
+    return steps / spent
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,8 +87,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| {BASELINE} (baseline) | {base:,.0f} | 1.0 |")
     ok = True
     for w in sizes:
+        flown = batched_rate(w, args.uavs, args.targets, args.seconds, flown=True)
+        print(f"| TeamVectorEnv, {w} worlds, flown by the baseline | {flown:,.0f} | "
+              f"{flown / base:,.1f} |")
         rate = batched_rate(w, args.uavs, args.targets, args.seconds)
-        print(f"| TeamVectorEnv, {w} worlds | {rate:,.0f} | {rate / base:,.1f} |")
+        print(f"| TeamVectorEnv, {w} worlds, random actions | {rate:,.0f} | {rate / base:,.1f} |")
         if w == TARGET_WORLDS and args.uavs == 2:
             verdict = "PASS" if rate >= TARGET_RATE else "FAIL"
             ok &= rate >= TARGET_RATE

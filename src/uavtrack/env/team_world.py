@@ -242,12 +242,14 @@ class TeamWorld(TrackingWorld):
             return
         fix = (self.tracker.x[alive, :2] if self.tracker is not None
                else self._target_fix(alive)[0])
-        # Each target's fix from the nearest UAV that follows it.
+        # Each target's fix from the nearest UAV that follows it (with no more UAVs than
+        # targets, each target has at most one).
         key = (alive // self.m) * self.k + self.assigned.ravel()[alive]
-        order = np.lexsort((self.measured[alive, 0], key))
-        _, first = np.unique(key[order], return_index=True)
-        nearest = order[first]
-        self.picture.reshape(-1, 2)[key[nearest]] = fix[nearest]
+        if self.m > self.k:
+            order = np.lexsort((self.measured[alive, 0], key))
+            _, first = np.unique(key[order], return_index=True)
+            key, fix = key[order[first]], fix[order[first]]
+        self.picture.reshape(-1, 2)[key] = fix
         worlds = np.arange(self.num_worlds)
         cost = self._picture_cost(worlds, self.position)
         best = self._best_assignment(worlds, self.position, cost)
