@@ -115,18 +115,18 @@ def test_a_target_is_tracked_by_any_uav_and_lost_only_when_no_uav_is_in_range():
 def test_the_teammate_block_holds_the_nearest_teammates_in_the_body_frame():
     cfg = world_config("multi", num_uavs=3, num_targets=1, num_obstacles=0, team_neighbours=1)
     heading = math.pi / 2  # UAV 0 flies north: a teammate east of it is on its right (-y body)
-    world = _placed(cfg, [[0, 0, heading, 20], [30, 0, 0, 25], [0, 100, 0, 20]],
+    world = _placed(cfg, [[0, 0, heading, 20], [30, 0, 0, 25], [0, 40, 0, 20]],
                     [[0, 50, heading, 20]])
     block = world.observation()[0, -5:]
     vx, vy = 25 - 20 * math.cos(heading), 0 - 20 * math.sin(heading)  # world frame
     body = (math.cos(heading) * vx + math.sin(heading) * vy,
             -math.sin(heading) * vx + math.cos(heading) * vy)
-    expected = [1.0, 0.0, -30 / cfg.detection_range, body[0] / cfg.v_max, body[1] / cfg.v_max]
+    expected = [1.0, 0.0, -30 / cfg.sensor_range, body[0] / cfg.v_max, body[1] / cfg.v_max]
     assert block == pytest.approx(expected, abs=1e-6)
     world.out[1] = True  # an absent teammate is not observed: the next nearest is
-    # UAV 2 100 m north, flying east at 20 m/s: 20 m/s back and 20 m/s to the right of UAV 0.
+    # UAV 2 40 m north, flying east at 20 m/s: 20 m/s back and 20 m/s to the right of UAV 0.
     assert world.observation()[0, -5:] == pytest.approx(
-        [1.0, 100 / cfg.detection_range, 0.0, -20 / cfg.v_max, -20 / cfg.v_max], abs=1e-6)
+        [1.0, 40 / cfg.sensor_range, 0.0, -20 / cfg.v_max, -20 / cfg.v_max], abs=1e-6)
 
 
 def test_the_near_miss_cost_grows_inside_the_clearance_of_a_teammate():

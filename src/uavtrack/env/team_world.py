@@ -266,8 +266,9 @@ class TeamWorld(TrackingWorld):
 
     # ------------------------------------------------------------ observation
     def _observe_team(self, out: np.ndarray) -> None:
-        """Per UAV, its k nearest teammates in play: presence, relative position / L_T and
-        relative velocity / v_max in its body frame (absent: zeros); positions as observed."""
+        """Per UAV, its k nearest teammates in play: presence, relative position / L_s (the
+        beams' range: beyond it clipped to +-1) and relative velocity / v_max in its body
+        frame (absent: zeros); positions as observed."""
         cfg = self.cfg
         m, kn = self.m, cfg.neighbours
         heading, speed = self.uav[:, HEADING], self.uav[:, SPEED]
@@ -287,8 +288,8 @@ class TeamWorld(TrackingWorld):
         block = out.reshape(self.n, kn, 5)
         c, s_ = cos_h[:, None], sin_h[:, None]
         block[..., 0] = present
-        block[..., 1] = (c * rel[..., 0] + s_ * rel[..., 1]) / cfg.detection_range
-        block[..., 2] = (-s_ * rel[..., 0] + c * rel[..., 1]) / cfg.detection_range
+        block[..., 1] = (c * rel[..., 0] + s_ * rel[..., 1]) / cfg.sensor_range
+        block[..., 2] = (-s_ * rel[..., 0] + c * rel[..., 1]) / cfg.sensor_range
         block[..., 3] = (c * rel[..., 2] + s_ * rel[..., 3]) / cfg.v_max
         block[..., 4] = (-s_ * rel[..., 2] + c * rel[..., 3]) / cfg.v_max
         block[~present] = 0.0

@@ -25,7 +25,7 @@ class TeamPursuit(PursuitGuidance):
             return closeness, angles
         block = obs[..., cfg.obs_dim - NEIGHBOUR_VALUES * k:].reshape(*obs.shape[:-1], k, 5)
         present = block[..., 0] > 0.5
-        dx, dy = block[..., 1] * cfg.detection_range, block[..., 2] * cfg.detection_range
+        dx, dy = block[..., 1] * cfg.sensor_range, block[..., 2] * cfg.sensor_range
         bearing = np.arctan2(dy, dx)
         edge = np.hypot(dx, dy) - cfg.separation / 2  # to the teammate's disc, as a beam sees it
         mates = np.where(present & (np.abs(bearing) <= np.pi / 2),
