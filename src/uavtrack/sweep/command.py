@@ -34,6 +34,17 @@ def _resumed_plan(args: argparse.Namespace) -> tuple[SweepPlan, Path]:
     return plan, out
 
 
+def saved_plan(out: Path) -> SweepPlan:
+    """The plan a sweep directory started with (its ``sweep.json``)."""
+    from uavtrack.errors import ConfigError
+    from uavtrack.io import read_json
+
+    record = read_json(out / PLAN, ConfigError)
+    if not isinstance(record, dict) or "source" not in record:
+        raise ConfigError(f"{out / PLAN}: not a sweep plan (no 'source')")
+    return parse_sweep(record["source"], str(record.get("where", out / PLAN)))
+
+
 SHIPPED = ("quick", "e6-scratch", "e6-curriculum", "e6-fast-scratch", "e6-fast-curriculum")
 """Sweep files in presets/sweeps/, by name."""
 
@@ -114,8 +125,15 @@ def run_command(args: argparse.Namespace, log: Any = print) -> int:
 
         create(out, plan, read_toml(args.sweep))
     packed = "seeds" if all(len(g.configs) == 1 for g in plan.groups) else "network shapes"
-    log(f"sweep {plan.name}: {len(plan.configurations)} configurations x {len(plan.seeds)} "
-        f"seeds in {len(plan.groups)} trials (packed by {packed}), {plan.cpus_per_trial:g} CPU "
+    a = plan.adaptive
+    what = (f"{len(plan.configurations)} configurations x {len(plan.seeds)} seeds in "
+            f"{len(plan.groups)} trials (packed by {packed})" if a is None or a.search == "grid"
+            else f"{a.samples} configurations sampled by {a.search} (seed {a.seed}) x "
+            f"{len(plan.seeds)} seeds")
+    if a is not None:
+        what += (f", reporting {a.objective} ({a.mode}) every evaluation"
+                 + (f" to {a.scheduler}" if a.scheduler else ""))
+    log(f"sweep {plan.name}: {what}, {plan.cpus_per_trial:g} CPU "
         f"each, on {args.address or 'a local Ray'} -> {out}"
         + (" (resuming)" if args.resume is not None else ""))
     outcome = run_sweep(plan, out, address=args.address, cpus=args.cpus,
@@ -128,8 +146,11 @@ def run_command(args: argparse.Namespace, log: Any = print) -> int:
     for name, error in failed.items():
         if name not in unfinished:
             log(f"trial {name} failed: {error}")
-    done = len(plan.groups) - len(failed)
-    log(f"sweep {plan.name}: {done}/{len(plan.groups)} trials done"
+    trials = len(outcome.records)
+    stopped = sum(r["status"] == "early-stopped" for r in outcome.records.values())
+    done = trials - len(failed) - stopped
+    log(f"sweep {plan.name}: {done}/{trials} trials done"
+        + (f", {stopped} early-stopped by the scheduler" if stopped else "")
         + (f", {len(failed) - len(unfinished)} failed (see {out / 'trials'})"
            if len(failed) > len(unfinished) else "")
         + (f", {len(unfinished)} not finished (continue with uavtrack sweep --resume {out})"

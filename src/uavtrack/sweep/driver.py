@@ -25,6 +25,7 @@ import os
 import shutil
 import socket
 import tempfile
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,11 +48,12 @@ Log = Callable[[str], None]
 @dataclass
 class SweepOutcome:
     records: dict[str, dict[str, Any]]
-    """Each group's trial record (status "done", "failed", "error" or "missing")."""
+    """Each group's trial record (status "done", "failed", "error" or "missing"; under a
+    scheduler also "early-stopped", which is no failure)."""
 
     def failed(self) -> dict[str, str]:
         return {name: str(r.get("error") or r["status"]) for name, r in self.records.items()
-                if r["status"] != "done"}
+                if r["status"] not in ("done", "early-stopped")}
 
 
 def import_ray() -> Any:
@@ -156,9 +158,94 @@ def trainable_class() -> type:
     return SweepTrial
 
 
+def _node() -> dict[str, Any]:
+    import ray
+
+    node_id = ray.get_runtime_context().get_node_id()
+    return {"node_id": node_id, "node_ip": ray.util.get_node_ip_address(),
+            "node_resources": _custom_resources(ray, node_id)}
+
+
+def reporting_trainable_class() -> type:
+    """The trainable of a sweep under a scheduler or searcher: each ``step`` trains the group
+    to its next evaluation and reports it (trial.ReportingRun), so the scheduler can stop it
+    there; a searcher's trial first builds its sampled configuration (a value a trial refuses:
+    a failed trial with the one-line reason). A class trainable for the reason above."""
+    from ray import tune
+
+    from uavtrack.sweep.trial import ReportingRun, failed_report, read_record
+
+    class ReportingTrial(tune.Trainable):
+        def setup(self, config: dict[str, Any]) -> None:
+            self.trial_config = config
+            self.run: ReportingRun | None = None
+            self.reports: Any = None
+            self.checkpoints: str | None = None
+
+        def step(self) -> dict[str, Any]:
+            if self.reports is None:
+                self.reports = self._reports()
+            result = dict(next(self.reports))
+            # The run's own checkpoint cadence: Tune records each new one as the trial's.
+            latest = self._latest_checkpoint()
+            if latest is not None and latest != self.checkpoints and not result.get("done"):
+                self.checkpoints = latest
+                result["should_checkpoint"] = True
+            return result
+
+        def _latest_checkpoint(self) -> str | None:
+            if self.run is None:
+                return None
+            names = sorted((self.run.directory / "checkpoints").glob("ckpt-*.json"))
+            return names[-1].name if names else None
+
+        def _reports(self) -> Any:
+            from uavtrack.errors import UavtrackError
+            from uavtrack.io import atomic_write_json
+            from uavtrack.sweep.command import saved_plan
+            from uavtrack.sweep.spec import sampled_group
+            from uavtrack.sweep.trial import record_path
+
+            config, out = self.trial_config, Path(self.trial_config["out"])
+            group, params = config.get("group"), config.get("params")
+            if group is None:  # a searcher's sample: validated as a grid point would be
+                name = self.trial_name
+                try:
+                    group = sampled_group(saved_plan(out), name, dict(params)).to_dict()
+                except UavtrackError as e:
+                    error = str(e).splitlines()[0]
+                    record = read_record(out, name) or {"group": name, "configs": [name],
+                                                        "attempts": []}
+                    record.update(params=params, status="failed", error=error)
+                    record_path(out, name).parent.mkdir(parents=True, exist_ok=True)
+                    atomic_write_json(record_path(out, name), record)
+                    yield failed_report(error)
+                    return
+            self.run = ReportingRun(group, out, _node(), config["threads"], params)
+            yield from self.run.reports()
+
+        def save_checkpoint(self, checkpoint_dir: str) -> dict[str, Any]:
+            # The state is the run directory's checkpoint (train/checkpoint.py): Tune's holds
+            # its name; a restored trial resumes from the run's newest good one.
+            return {"run_checkpoint": self.run.save_checkpoint() if self.run else None}
+
+        def load_checkpoint(self, checkpoint: Any) -> None:
+            pass
+
+        def cleanup(self) -> None:
+            if self.reports is not None:  # stopped between reports: recorded early-stopped
+                self.reports.close()
+
+    return ReportingTrial
+
+
 def trial_name(trial: Any) -> str:
-    """A trial's name and directory: its group's (Tune's default spells out the config)."""
-    return str(trial.config["group"]["name"])
+    """A trial's name and directory: its group's (Tune's default spells out the config); a
+    searcher's trials c000, c001, ... in the order Tune creates them."""
+    group = trial.config.get("group")
+    if group is None:
+        return f"c{int(str(trial.trial_id).rsplit('_', 1)[-1]):03d}"
+    return str(group["name"])
 
 
 def _progress_callback(total: int, log: Log) -> Any:
@@ -297,26 +384,98 @@ def run_sweep(plan: SweepPlan, out: str | Path, address: str | None = None,
     on the cluster at ``address``. Finished groups are not trained again."""
     out = Path(out).resolve()
     errors = run_groups([g.to_dict() for g in plan.groups], out, address, cpus, resume,
-                        plan.cpus_per_trial, plan.max_failures, log)
+                        plan.cpus_per_trial, plan.max_failures, log, plan=plan)
+    if plan.adaptive is not None and plan.adaptive.search != "grid":
+        return SweepOutcome(_sampled_records(out, errors))
     return SweepOutcome(_records(plan, out, errors))
+
+
+def check_fits(ray: Any, cpus_per_trial: float, where: str) -> None:
+    """A one-line UsageError when no node of the Ray cluster has ``cpus_per_trial`` CPUs:
+    Tune would keep such a trial pending for ever."""
+    most = max((float(n.get("Resources", {}).get("CPU", 0.0)) for n in ray.nodes()
+                if n.get("Alive")), default=0.0)
+    if cpus_per_trial > most:
+        raise UsageError(f"[sweep] cpus_per_trial = {cpus_per_trial:g} but the largest node of "
+                         f"{where} has {most:g} CPUs, so no trial could start; lower "
+                         "cpus_per_trial" + (" or raise --cpus" if where == "the local Ray"
+                                             else " or add a larger node"))
+
+
+def _domain(tune: Any, d: Any) -> Any:
+    """A [space] dimension as a searcher's domain (a grid's values: a choice among them)."""
+    lo, hi = d.values[0], d.values[-1]
+    if d.kind in ("grid", "choice"):
+        return tune.choice(list(d.values))
+    if d.kind == "randint":
+        return tune.randint(lo, hi + 1)  # Tune's upper bound is exclusive; ours inclusive
+    return (tune.loguniform if d.kind == "loguniform" else tune.uniform)(lo, hi)
+
+
+def _adaptive_setup(plan: SweepPlan, tune: Any, groups: list[dict[str, Any]], out: Path,
+                    threads: int) -> tuple[Any, dict[str, Any], dict[str, Any]]:
+    """The trainable, the param space and the TuneConfig arguments of a sweep under a
+    scheduler or searcher."""
+    a = plan.adaptive
+    assert a is not None
+    kwargs: dict[str, Any] = {"metric": a.objective, "mode": a.mode}
+    space: dict[str, Any] = {"out": str(out), "threads": threads}
+    if a.search == "grid":
+        space["group"] = tune.grid_search(groups)
+    else:
+        space["params"] = {d.path: _domain(tune, d) for d in plan.dimensions}
+        kwargs["num_samples"] = a.samples
+        if a.search == "optuna":
+            from ray.tune.search.optuna import OptunaSearch
+
+            kwargs["search_alg"] = OptunaSearch(seed=a.seed)
+        else:
+            from ray.tune.search.hyperopt import HyperOptSearch
+
+            kwargs["search_alg"] = HyperOptSearch(random_state_seed=a.seed)
+    if a.scheduler == "asha":
+        from ray.tune.schedulers import ASHAScheduler
+
+        kwargs["scheduler"] = ASHAScheduler(time_attr="training_iteration",
+                                            max_t=a.max_evaluations,
+                                            grace_period=a.grace_period,
+                                            reduction_factor=a.reduction_factor)
+    elif a.scheduler == "pbt":
+        kwargs["scheduler"] = _pbt(plan, tune)
+    return reporting_trainable_class(), space, kwargs
 
 
 def run_groups(groups: list[dict[str, Any]], out: Path, address: str | None = None,
                cpus: int | None = None, resume: bool = False, cpus_per_trial: float = 1.0,
                max_failures: int = 2, log: Log = print,
-               experiment: str = EXPERIMENT) -> dict[str, str]:
+               experiment: str = EXPERIMENT, plan: SweepPlan | None = None) -> dict[str, str]:
     """One Tune trial per group (a Group as a dict; ``run_dir`` in it places its run
     directory, else ``out/runs/NAME``), records under ``out/trials``, Tune's state under
-    ``out/ray/EXPERIMENT``; the Ray errors of the trials that ended in one, by group."""
+    ``out/ray/EXPERIMENT``; the Ray errors of the trials that ended in one, by group. A
+    ``plan`` with a scheduler or searcher (``plan.adaptive``) runs its trials reporting every
+    evaluation (a searcher's: sampled, ``groups`` unused)."""
     if address is not None:
         probe_address(address)
+    if address is None and cpus_per_trial > (cpus or os.cpu_count() or 1):
+        raise UsageError(f"[sweep] cpus_per_trial = {cpus_per_trial:g} but the local Ray has "
+                         f"{cpus or os.cpu_count() or 1} CPUs, so no trial could start; lower "
+                         "cpus_per_trial or raise --cpus")
     for pid in end_orphans(out):
         log(f"sweep: ended pid {pid}, left running by the killed driver's local Ray")
     ray = import_ray()
     from ray import tune
 
     threads = max(1, int(cpus_per_trial))
-    run = tune.with_resources(trainable_class(), {"cpu": cpus_per_trial})
+    adaptive = plan is not None and plan.adaptive is not None
+    if adaptive:
+        assert plan is not None
+        trainable, space, tune_kwargs = _adaptive_setup(plan, tune, groups, out, threads)
+        searched = plan.adaptive is not None and plan.adaptive.search != "grid"
+        total = plan.adaptive.samples if searched and plan.adaptive else len(groups)
+    else:
+        trainable, tune_kwargs, searched, total = trainable_class(), {}, False, len(groups)
+        space = {"group": tune.grid_search(groups), "out": str(out), "threads": threads}
+    run = tune.with_resources(trainable, {"cpu": cpus_per_trial})
     storage = out / "ray"
     # A short temp dir: Ray's socket paths must fit the 107-byte limit of Unix sockets.
     temp_dir = None if address is not None else tempfile.mkdtemp(prefix="uavtrack-ray-",
@@ -329,39 +488,74 @@ def run_groups(groups: list[dict[str, Any]], out: Path, address: str | None = No
             atomic_write_json(storage / SESSION, {"temp_dir": temp_dir,
                                                   "driver_pid": os.getpid()})
         _init_ray(ray, address, cpus, temp_dir)
+        check_fits(ray, cpus_per_trial, "the local Ray" if address is None else address)
         restore = resume and tune.Tuner.can_restore(str(storage / experiment))
         if resume:
             log("sweep: restoring Tune's experiment state" if restore else
                 "sweep: Tune saved no state before the driver stopped; every trial starts "
                 "again, finished runs are kept and interrupted ones resume from their "
                 "checkpoints")
+        tuner = None
         if restore:
-            tuner = tune.Tuner.restore(str(storage / experiment), run, resume_unfinished=True,
-                                       resume_errored=True)
-        else:  # a fresh sweep, or one killed before Tune saved its state: finished runs skip
+            tuner = _restored(tune, storage / experiment, run, searched, log)
+        if tuner is None:  # a fresh sweep, or one without (usable) Tune state: finished runs skip
             tuner = tune.Tuner(
                 run,
-                param_space={"group": tune.grid_search(groups), "out": str(out),
-                             "threads": threads},
+                param_space=space,
                 tune_config=tune.TuneConfig(trial_name_creator=trial_name,
-                                            trial_dirname_creator=trial_name),
+                                            trial_dirname_creator=trial_name, **tune_kwargs),
                 run_config=tune.RunConfig(
                     name=experiment, storage_path=str(storage), verbose=0,
                     failure_config=tune.FailureConfig(max_failures=max_failures),
-                    callbacks=[_progress_callback(len(groups), log)]))
+                    callbacks=[_progress_callback(total, log)]))
         grid = tuner.fit()
         errors = {}
         for i in range(len(grid)):
             result = grid[i]
             if result.error is not None and result.config:
                 msg = str(result.error).strip().splitlines()
-                errors[result.config["group"]["name"]] = msg[-1] if msg else "trial error"
+                name = (Path(result.path).name if searched
+                        else result.config["group"]["name"])
+                errors[name] = msg[-1] if msg else "trial error"
     finally:
         ray.shutdown()
         if temp_dir is not None:
             shutil.rmtree(temp_dir, ignore_errors=True)
             (storage / SESSION).unlink(missing_ok=True)
     return errors
+
+
+def _restored(tune: Any, path: Path, run: Any, searched: bool, log: Log) -> Any:
+    """Tune's experiment restored from ``path``; None after moving a damaged state aside (the
+    sweep then starts its unfinished trials again, as without state), or a one-line
+    UsageError for a searcher's sweep, whose samples would not be drawn again."""
+    try:
+        return tune.Tuner.restore(str(path), run, resume_unfinished=True, resume_errored=True)
+    except Exception as e:  # noqa: BLE001  # Tune raises many kinds for a damaged state file
+        why = (str(e).strip().splitlines() or [type(e).__name__])[-1][:200]
+    if searched:
+        raise UsageError(f"Tune's saved state in {path} is damaged ({why}); a searcher's sweep "
+                         "cannot continue without it: start a new sweep (the finished runs "
+                         f"stay in {path.parent.parent / 'runs'})")
+    aside = path.with_name(f"{path.name}.damaged-{int(time.time())}")
+    path.rename(aside)
+    log(f"sweep: Tune's saved state is damaged ({why}); moved to {aside.name}, every "
+        "unfinished trial starts again (finished runs are kept, interrupted ones resume from "
+        "their checkpoints)")
+    return None
+
+
+def _sampled_records(out: Path, errors: dict[str, str]) -> dict[str, dict[str, Any]]:
+    """A searcher's trials, by name, from their records (Tune's error where one ended in it)."""
+    records = {}
+    for path in sorted((out / "trials").glob("*.json")):
+        record = read_record(out, path.stem)
+        if record is None:
+            continue
+        if path.stem in errors and record.get("status") != "done":
+            record = {**record, "status": "error", "error": errors[path.stem]}
+        records[path.stem] = record
+    return records
 
 
 def _records(plan: SweepPlan, out: Path, errors: dict[str, str]) -> dict[str, dict[str, Any]]:
@@ -373,3 +567,19 @@ def _records(plan: SweepPlan, out: Path, errors: dict[str, str]) -> dict[str, di
             record = {**record, "status": "error", "error": errors[g.name]}
         records[g.name] = record
     return records
+
+
+def _pbt(plan: SweepPlan, tune: Any) -> Any:
+    """Population based training over the [space]'s learner fields: every
+    ``perturbation_interval`` evaluations a trial in the bottom quarter takes over a top
+    trial's run (its checkpoint and history) and perturbs the values (x0.8 / x1.2, or a new
+    draw)."""
+    from ray.tune.schedulers import PopulationBasedTraining
+
+    a = plan.adaptive
+    assert a is not None
+    return PopulationBasedTraining(
+        time_attr="training_iteration", perturbation_interval=a.perturbation_interval,
+        hyperparam_mutations={"params": {d.path: _domain(tune, d) for d in plan.dimensions}},
+        quantile_fraction=0.25, resample_probability=0.25, log_config=False,
+        require_attrs=True)

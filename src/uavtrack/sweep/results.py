@@ -46,10 +46,58 @@ def row_params(plan: SweepPlan) -> tuple[str, ...]:
     return (*plan.params, "stage") if branching(plan) else plan.params
 
 
+def validation_history(directory: Path) -> list[tuple[int, dict[str, float]]]:
+    """A run's validation checks (validation.csv): per env step, each validation metric and
+    keep_best's score averaged over the run's agents, in order; [] without the file."""
+    from uavtrack.io import read_csv, read_json
+    from uavtrack.rollout import METRICS
+    from uavtrack.train.settings import TrainSettings
+
+    path = directory / "validation.csv"
+    if not path.is_file():
+        return []
+    header, lines = read_csv(path)
+    limit = read_json(directory / "config.json")["train"]["max_validation_collisions"]
+    settings = TrainSettings(max_validation_collisions=limit)
+    col = {name: i for i, name in enumerate(header)}
+    by_step: dict[int, list[list[str]]] = {}
+    for line in lines:
+        by_step.setdefault(int(line[col["env_step"]]), []).append(line)
+    history = []
+    for step, rows in sorted(by_step.items()):
+        means = {m: np.array([float(r[col[f"validation_{m}"]]) for r in rows]) for m in METRICS}
+        values = {m: float(v.mean()) for m, v in means.items()}
+        values["score"] = float(settings.validation_score(means).mean())
+        history.append((step, values))
+    return history
+
+
+def _adaptive_cells(plan: SweepPlan, directory: Path, record: dict[str, Any]
+                    ) -> dict[str, Any]:
+    """A scheduled or searched trial's training budget and its objective: the env steps and
+    training episodes (all its agents) it used, the objective at its last and at its best
+    validation check (what the scheduler compared)."""
+    a = plan.adaptive
+    assert a is not None
+    metric = a.objective.removeprefix("validation_")
+    cells: dict[str, Any] = {"env_steps": record.get("env_steps", ""),
+                             "episodes": record.get("episodes", "")}
+    try:
+        values = [h[metric] for _, h in validation_history(directory)]
+    except (UavtrackError, OSError, KeyError, ValueError, TypeError):
+        values = []  # a trial that failed before its first check
+    cells[a.objective] = values[-1] if values else math.nan
+    cells[f"{a.objective}_best"] = (max if a.mode == "max" else min)(values) if values \
+        else math.nan
+    return cells
+
+
 def collect(plan: SweepPlan, out: Path, records: dict[str, dict[str, Any]]
             ) -> list[dict[str, Any]]:
     """One row per configuration (and final stage): its parameters, status, seeds and
-    statistics."""
+    statistics (under a scheduler or searcher also its budget and objective)."""
+    if plan.adaptive is not None and plan.adaptive.search != "grid":
+        return _sampled_rows(plan, out, records)
     rows = []
     for group in plan.groups:
         record = records.get(group.name, {})
@@ -63,6 +111,8 @@ def collect(plan: SweepPlan, out: Path, records: dict[str, dict[str, Any]]
                                        "error": record.get("error") or ""}
                 if branching(plan):
                     row["stage"] = stage
+                if plan.adaptive is not None:
+                    row.update(_adaptive_cells(plan, directory, record))
                 if row["status"] == "done":
                     try:
                         row.update(_statistics(plan, directory, label,
@@ -70,6 +120,26 @@ def collect(plan: SweepPlan, out: Path, records: dict[str, dict[str, Any]]
                     except (UavtrackError, OSError, KeyError, ValueError) as e:
                         row.update(status="unreadable", error=str(e).splitlines()[0])
                 rows.append(row)
+    return rows
+
+
+def _sampled_rows(plan: SweepPlan, out: Path, records: dict[str, dict[str, Any]]
+                  ) -> list[dict[str, Any]]:
+    """A searcher's trials, one row each in the order Tune created them."""
+    rows = []
+    for name, record in sorted(records.items()):
+        params = record.get("params") or {}
+        directory = out / "runs" / name
+        row: dict[str, Any] = {"config": name, **{p: params.get(p, "") for p in plan.params},
+                               "group": name, "status": record.get("status", "missing"),
+                               "error": record.get("error") or ""}
+        row.update(_adaptive_cells(plan, directory, record))
+        if row["status"] == "done":
+            try:
+                row.update(_statistics(plan, directory, None, 0))
+            except (UavtrackError, OSError, KeyError, ValueError) as e:
+                row.update(status="unreadable", error=str(e).splitlines()[0])
+        rows.append(row)
     return rows
 
 
@@ -94,6 +164,10 @@ def _statistics(plan: SweepPlan, directory: Path, label: str | None,
 
 def _columns(plan: SweepPlan, rows: list[dict[str, Any]]) -> list[str]:
     cols = ["config", *row_params(plan), "group", "status", "seeds"]
+    if plan.adaptive is not None:  # only then: a grid's table stays as it always was
+        a = plan.adaptive.objective
+        cols[cols.index("status") + 1:cols.index("status") + 1] = [
+            "env_steps", "episodes", a, f"{a}_best"]
     cols += [f"{m}_{k}" for m in plan.metrics for k in STATS]
     cols += ["threshold_reached", "episodes_to_threshold"]
     if plan.kind == "curriculum":
@@ -126,27 +200,51 @@ def _cell(value: Any) -> Any:
 def _markdown(plan: SweepPlan, out: Path, rows: list[dict[str, Any]]) -> Path:
     head = ["config", *row_params(plan), "seeds", *plan.metrics,
             f"episodes to eval return >= {plan.threshold:g}"]
+    searched = plan.adaptive is not None and plan.adaptive.search != "grid"
+    configs, trials = ((len(rows), len(rows)) if searched
+                       else (len(plan.configurations), len(plan.groups)))
     lines = [f"# Sweep {plan.name}", "",
-             f"{len(plan.configurations)} configurations x {len(plan.seeds)} seeds in "
-             f"{len(plan.groups)} trials. Per configuration, across seeds: mean [95% bootstrap "
+             f"{configs} configurations x {len(plan.seeds)} seeds in "
+             f"{trials} trials. Per configuration, across seeds: mean [95% bootstrap "
              "CI] (IQM) of the final policy's test metrics; episodes to threshold: the median "
              "over the seeds that reached it of the first training episode from which the "
              "periodic evaluation return stays at or above it"
              + (" (after the pre-training stages; with them in brackets)"
                 if plan.kind == "curriculum" else "") + ".", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    a = plan.adaptive
+    if a is not None:  # the trial's status and budget, and what the scheduler compared
+        lines[2] += (f" Trials report every validation check to Tune ({a.objective}, "
+                     f"{a.mode}; scheduler {a.scheduler or 'none'}, search {a.search}): status "
+                     "done (trained to the end), early-stopped (stopped by the scheduler: no "
+                     "test metrics) or failed; env steps and training episodes (all seeds) "
+                     "each used.")
+        head[1 + len(row_params(plan)):1 + len(row_params(plan))] = [
+            "status", "env steps", "episodes", f"{a.objective} (last, best)"]
+        lines[4] = "| " + " | ".join(head) + " |"
+        lines[5] = "|" + "---|" * len(head)
     for r in rows:
         params = [_short(r.get(p)) for p in row_params(plan)]
+        budget = [] if a is None else [
+            r["status"], str(r.get("env_steps", "")), str(r.get("episodes", "")),
+            _objective_cell(r, a.objective)]
         if r["status"] != "done":
-            cells = [r["config"], *params, "-", f"{r['status']}: {r['error']}"] + [""] * (
-                len(plan.metrics))
+            cells = [r["config"], *params, *budget, "-", f"{r['status']}: {r['error']}"
+                     if a is None or r["error"] else ""] + [""] * (len(plan.metrics))
         else:
-            cells = [r["config"], *params, str(r["seeds"])]
+            cells = [r["config"], *params, *budget, str(r["seeds"])]
             cells += [f"{r[m + '_mean']:.3f} [{r[m + '_ci_low']:.3f}, {r[m + '_ci_high']:.3f}] "
                       f"({r[m + '_iqm']:.3f})" for m in plan.metrics]
             cells.append(_threshold_cell(r))
         lines.append("| " + " | ".join(cells) + " |")
     return atomic_write_text(out / "results.md", "\n".join(lines) + "\n")
+
+
+def _objective_cell(r: dict[str, Any], objective: str) -> str:
+    last, best = r.get(objective, math.nan), r.get(f"{objective}_best", math.nan)
+    if not isinstance(last, float) or math.isnan(last):
+        return "-"
+    return f"{last:.3f}, {best:.3f}"
 
 
 def _threshold_cell(r: dict[str, Any]) -> str:

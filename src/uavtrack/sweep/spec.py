@@ -19,6 +19,9 @@ File layout (TOML)::
     cpus_per_trial = 1
     max_failures = 2              # retries of a trial lost to a crash or a lost node
     threshold = 200.0             # evaluation return for "episodes to threshold"
+    scheduler = "asha"            # or "pbt": trials report every evaluation; stops or exploits
+    search = "optuna"             # or "hyperopt", "grid" (default): an adaptive searcher
+    objective = "validation_tracking_ratio"   # what schedulers and searchers compare
 
     [base]                        # a training run, as `uavtrack train` takes it ...
     task = "obstacles"
@@ -60,7 +63,8 @@ from uavtrack.errors import ConfigError
 from uavtrack.rollout import METRICS
 from uavtrack.train.settings import TrainSettings
 
-__all__ = ["Configuration", "Group", "SweepError", "SweepPlan", "load_sweep", "parse_sweep"]
+__all__ = ["Adaptive", "Configuration", "Group", "SweepError", "SweepPlan", "load_sweep",
+           "parse_sweep", "sampled_group"]
 
 SEED_STRIDE = 100_000
 """pack = "shapes": configuration j of a group trains seed s as agent seed s + j * SEED_STRIDE
@@ -69,7 +73,15 @@ seeds, 1,000,000+)."""
 MAX_CONFIGURATIONS = 10_000
 RANDOM_KINDS = ("uniform", "loguniform", "randint", "choice")
 _SWEEP_KEYS = {"seeds", "metrics", "samples", "seed", "pack", "max_agents", "cpus_per_trial",
-               "max_failures", "threshold", "name"}
+               "max_failures", "threshold", "name", "scheduler", "search", "objective", "mode",
+               "grace_period", "reduction_factor", "perturbation_interval"}
+SCHEDULERS = ("asha", "pbt")
+SEARCHES = ("grid", "optuna", "hyperopt")
+OBJECTIVES = tuple(f"validation_{m}" for m in METRICS) + ("validation_score",)
+"""What a scheduler or searcher may compare: a metric of the validation check (keep_best's,
+on the validation seeds; never the test seeds), averaged over the trial's seeds."""
+_HIGHER_IS_BETTER = {"validation_return", "validation_success", "validation_tracking_ratio",
+                     "validation_length", "validation_score"}
 _RUN_BASE_KEYS = {"task", "algo", "config", "world", "learner", "train"}
 # A trial's seeds and labels come from the sweep; progress bars would fill a worker's log.
 _FIXED_TRAIN = {"seeds", "labels", "progress"}
@@ -117,6 +129,23 @@ class Group:
 
 
 @dataclass(frozen=True)
+class Adaptive:
+    """[sweep] scheduler / search: trials that report every evaluation to Tune."""
+
+    scheduler: str | None
+    search: str  # "grid": the plan's configurations; else a searcher samples [space]
+    objective: str
+    mode: str  # "max" or "min"
+    samples: int  # a searcher's trials
+    seed: int  # the searcher's seed
+    grace_period: int  # asha: evaluations before a trial may be stopped
+    reduction_factor: float
+    perturbation_interval: int  # pbt: evaluations between exploit / explore
+    max_evaluations: int
+    """An upper bound on one trial's reports (ASHA's max_t): its evaluations and the last."""
+
+
+@dataclass(frozen=True)
 class SweepPlan:
     source: dict[str, Any]
     """The sweep file's content, with a run base's --config file read into it."""
@@ -134,6 +163,8 @@ class SweepPlan:
     pretrain_episodes: dict[str, dict[str, int]] = field(default_factory=dict)
     """Curriculum base: per configuration, each final stage's pre-training episodes (the
     stages along its init_from chain)."""
+    adaptive: Adaptive | None = None
+    """[sweep] scheduler or search given: trials report to Tune after every evaluation."""
 
     @property
     def params(self) -> tuple[str, ...]:
@@ -180,7 +211,13 @@ def parse_sweep(data: dict[str, Any], where: str = "sweep",
     if not isinstance(metrics, list) or not metrics or not all(m in METRICS for m in metrics):
         fail(f"[sweep] metrics must be a non-empty list of {list(METRICS)}, got {metrics!r}")
     dims = _dimensions(_table(data, "space", fail), kind, fail)
-    configs = _configurations(dims, opts, fail)
+    search = opts.get("search", "grid")
+    if search not in SEARCHES:
+        fail(f"[sweep] search must be one of {list(SEARCHES)}, got {search!r}")
+    # A searcher samples [space] itself, trial by trial: each sample is validated when its
+    # trial starts (a bad one is a failed trial); here only the base is built.
+    configs = (_configurations(dims, opts, fail) if search == "grid"
+               else (Configuration("base", {}),))
     payloads = {c.name: _payload(source["base"], kind, c, seeds, _prefixed(fail, c), base_dir)
                 for c in configs}
     pack = opts.get("pack", "seeds")
@@ -210,8 +247,95 @@ def parse_sweep(data: dict[str, Any], where: str = "sweep",
         fail(f"[sweep] name must be letters, digits, '.', '-' or '_', got {name!r}")
     pretrain = ({c.name: _pretrain_episodes(payloads[c.name]) for c in configs}
                 if kind == "curriculum" else {})
+    adaptive = _adaptive(opts, kind, pack, dims, payloads, fail)
+    if adaptive is not None and adaptive.search != "grid":
+        configs, groups = (), ()  # sampled as the sweep runs
     return SweepPlan(source, where, kind, dims, configs, groups, seeds, tuple(metrics),
-                     float(cpus), failures, float(threshold), name, pretrain)
+                     float(cpus), failures, float(threshold), name, pretrain, adaptive)
+
+
+def _adaptive(opts: dict[str, Any], kind: str, pack: str, dims: Sequence[Dimension],
+              payloads: dict[str, dict[str, Any]],
+              fail: Callable[[str], NoReturn]) -> Adaptive | None:
+    """[sweep] scheduler / search / objective / ...: checked; None when neither is given
+    (the sweep runs as a grid of one-step trials, as it always did)."""
+    keys = {"objective", "mode", "grace_period", "reduction_factor", "perturbation_interval"}
+    scheduler, search = opts.get("scheduler"), opts.get("search", "grid")
+    if scheduler is None and search == "grid":
+        given = sorted(keys & set(opts))
+        if given:
+            fail(f"[sweep] {given[0]} needs scheduler = {' | '.join(map(repr, SCHEDULERS))} or "
+                 "search = 'optuna' | 'hyperopt'")
+        return None
+    if scheduler is not None and scheduler not in SCHEDULERS:
+        fail(f"[sweep] scheduler must be one of {list(SCHEDULERS)}, got {scheduler!r}")
+    what = f"scheduler = {scheduler!r}" if scheduler is not None else f"search = {search!r}"
+    if kind == "curriculum":
+        fail(f"[sweep] {what} needs a run base; a curriculum base runs as a grid")
+    if pack != "seeds":
+        fail(f"[sweep] {what} needs pack = 'seeds': a trial stopped or exploited must be one "
+             "configuration")
+    first = next(iter(payloads.values()))
+    if not first["train"].get("keep_best", False):
+        fail(f"[sweep] {what} compares validation checks: set [base.train] keep_best = true "
+             "(the periodic evaluation flies the test seeds, which nothing may tune on)")
+    objective = opts.get("objective", "validation_tracking_ratio")
+    if objective not in OBJECTIVES:
+        fail(f"[sweep] objective must be one of {list(OBJECTIVES)}, got {objective!r}")
+    mode = opts.get("mode", "max" if objective in _HIGHER_IS_BETTER else "min")
+    if mode not in ("max", "min"):
+        fail(f"[sweep] mode must be 'max' or 'min', got {mode!r}")
+    samples = opts.get("samples", 1)
+    if search != "grid":
+        if not dims:
+            fail(f"[sweep] search = {search!r} needs a [space] to sample")
+        if not _positive_int(samples):
+            fail(f"[sweep] samples (the searcher's trials) must be a positive integer, got "
+                 f"{samples!r}")
+    grace = opts.get("grace_period", 1)
+    if not _positive_int(grace):
+        fail(f"[sweep] grace_period must be a positive integer (evaluations), got {grace!r}")
+    factor = opts.get("reduction_factor", 3)
+    if not _number(factor) or factor <= 1:
+        fail(f"[sweep] reduction_factor must be a number > 1, got {factor!r}")
+    interval = opts.get("perturbation_interval", 2)
+    if not _positive_int(interval):
+        fail(f"[sweep] perturbation_interval must be a positive integer (evaluations), got "
+             f"{interval!r}")
+    if scheduler == "pbt":
+        if search != "grid":
+            fail("[sweep] scheduler = 'pbt' explores its own values: leave search = 'grid'")
+        numeric = [d for d in dims if all(_number(v) for v in d.values)]
+        if not numeric or any(not d.path.startswith("learner.") for d in dims):
+            fail("[sweep] scheduler = 'pbt' mutates learner fields of numbers only "
+                 "([space] learner.F); the world and training settings stay fixed")
+    return Adaptive(scheduler, search, objective, mode, samples, opts.get("seed", 0), grace,
+                    float(factor), interval, _evaluation_bound(payloads.values(), dims))
+
+
+def _evaluation_bound(payloads: Any, dims: Sequence[Dimension]) -> int:
+    """The most reports one trial makes: every evaluation (each eval_interval env steps,
+    episodes at their longest) and the last one."""
+    if any(d.path in ("train.episodes", "train.eval_interval", "world.max_steps")
+           for d in dims):
+        return 10**6  # a searcher may draw any of them: no useful bound
+    bound = 1
+    for p in payloads:
+        world, _, settings = build_run(p)
+        bound = max(bound, math.ceil(settings.episodes * world.max_steps
+                                     / settings.eval_interval) + 1)
+    return bound
+
+
+def sampled_group(plan: SweepPlan, name: str, params: dict[str, Any]) -> Group:
+    """A searcher's sample as its trial's group, built and validated as a grid point is
+    (SweepError naming the sample on a value a trial refuses)."""
+    def fail(msg: str) -> NoReturn:
+        raise SweepError(f"{plan.where}: {msg}")
+
+    c = Configuration(name, params)
+    return Group(name, (name,), (None,), _payload(plan.source["base"], plan.kind, c,
+                                                  plan.seeds, _prefixed(fail, c), None))
 
 
 # ------------------------------------------------------------------------------ the base

@@ -10,10 +10,11 @@ error of a failed one).
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -191,3 +192,141 @@ def _train_curriculum(payload: dict[str, Any], directory: Path,
     run_curriculum(curriculum, directory, progress=False, log=log or (lambda _: None))
     return {"action": "resumed" if resumed or done else "trained",
             "stages_done_before": done, "resumed_from": sorted(resumed)[-1] if resumed else None}
+
+
+# ------------------------------------------------------- trials under a scheduler / searcher
+def validation_report(directory: Path, settings: Any) -> dict[str, Any]:
+    """A run's last validation check (the validation.csv rows of its last env step) as one
+    Tune report: each validation metric and keep_best's score averaged over the run's agents
+    (the trial's seeds), and the env steps and training episodes (all agents) so far."""
+    import numpy as np
+
+    from uavtrack.io import read_csv
+    from uavtrack.rollout import METRICS
+
+    header, rows = read_csv(directory / "validation.csv")
+    col = {name: i for i, name in enumerate(header)}
+    last = max(int(r[col["env_step"]]) for r in rows)
+    latest = [r for r in rows if int(r[col["env_step"]]) == last]
+    means = {m: np.array([float(r[col[f"validation_{m}"]]) for r in latest]) for m in METRICS}
+    report: dict[str, Any] = {f"validation_{m}": float(means[m].mean()) for m in METRICS}
+    report["validation_score"] = float(settings.validation_score(means).mean())
+    report["env_steps"] = last
+    report["episodes"] = sum(int(r[col["episode"]]) for r in latest)
+    return report
+
+
+def failed_report(error: str) -> dict[str, Any]:
+    """The one report of a trial that could not train: NaN metrics (a searcher records it as
+    failed), done."""
+    from uavtrack.rollout import METRICS
+
+    return {**{f"validation_{m}": math.nan for m in (*METRICS, "score")}, "env_steps": 0,
+            "episodes": 0, "done": True, "status": "failed", "error": error}
+
+
+class ReportingRun:
+    """A group trained under a Tune scheduler or searcher: :meth:`reports` yields one report
+    per evaluation of the run (:func:`validation_report`) and a last one, with ``done``, when
+    it ends. Closing the generator between two reports (the scheduler stopped the trial)
+    records the trial as early-stopped with the steps and episodes it used; its run directory
+    keeps its last checkpoint. The same record, lock and resume rules as :func:`run_group`."""
+
+    def __init__(self, group: dict[str, Any], out: str | Path, node: dict[str, Any] | None = None,
+                 threads: int = 1, params: dict[str, Any] | None = None) -> None:
+        self.group, self.out, self.node, self.threads = group, Path(out), node, threads
+        self.params = params
+        self.directory = run_dir(self.out, group)
+        self.trainer: Any = None
+        """The trainer while it is paused at a report (None before and after)."""
+
+    def _record(self, record: dict[str, Any]) -> None:
+        atomic_write_json(record_path(self.out, self.group["name"]), record)
+
+    def reports(self) -> Iterator[dict[str, Any]]:
+        from uavtrack import rundir
+        from uavtrack.options import set_threads
+
+        name = self.group["name"]
+        record = read_record(self.out, name) or {"group": name, "configs": self.group["configs"],
+                                                 "attempts": []}
+        if self.params is not None:
+            record["params"] = self.params
+        attempt: dict[str, Any] = {"started": time.time(), "pid": os.getpid(),
+                                   "host": socket.gethostname(), **(self.node or {})}
+        record["attempts"].append(attempt)
+        record_path(self.out, name).parent.mkdir(parents=True, exist_ok=True)
+        record.update(status="running", error=None, run_dir=os.path.relpath(self.directory,
+                                                                            self.out))
+        self._record(record)
+        set_threads(self.threads)
+        t0 = time.perf_counter()
+        last: dict[str, Any] = {}
+        try:
+            _lock(self.directory)
+            train = self._train(attempt)
+            try:
+                for report in train:
+                    last = report
+                    record.update(env_steps=report["env_steps"], episodes=report["episodes"])
+                    self._record(record)
+                    yield report
+            finally:
+                train.close()  # closed before the lock is released
+                rundir.release(self.directory)
+            record["status"] = "done"
+        except GeneratorExit:  # stopped by the scheduler after its last report
+            attempt["wall_s"] = round(time.perf_counter() - t0, 3)
+            record["status"] = "early-stopped"
+            self._record(record)
+            raise
+        except TrainingError as e:
+            record.update(status="failed", error=f"training stopped: {_first_line(e)}")
+        except UavtrackError as e:
+            record.update(status="failed", error=_first_line(e))
+        attempt["wall_s"] = round(time.perf_counter() - t0, 3)
+        if record["status"] == "done":
+            _, _, settings, _ = _run_parts(self.group["payload"], self.directory)
+            last = validation_report(self.directory, settings)
+            record.update(env_steps=last["env_steps"], episodes=last["episodes"])
+            final = {**last, "done": True, "status": "done", "error": ""}
+        else:
+            final = {**failed_report(record["error"]), **{k: v for k, v in last.items()
+                                                           if k in ("env_steps", "episodes")}}
+        self._record(record)
+        yield final
+
+    def _train(self, attempt: dict[str, Any]) -> Iterator[dict[str, Any]]:
+        from uavtrack.train import checkpoint as ckpt
+        from uavtrack.train.curriculum import stage_done
+        from uavtrack.train.trainer import train_steps
+
+        payload, directory = self.group["payload"], self.directory
+        if stage_done(directory):
+            check_done(payload, directory)
+            attempt["action"] = "finished earlier"
+            return
+        world, learners, settings, extra = _run_parts(payload, directory)
+        latest = ckpt.latest_good_checkpoint(directory / "checkpoints", "ckpt-*")
+        attempt.update(action="resumed" if latest else "trained",
+                       resumed_from=latest.path.name if latest else None)
+        steps = train_steps(directory, world, learners, settings, resume_from=latest,
+                            extra_config=extra)
+        try:
+            for trainer in steps:
+                self.trainer = trainer
+                yield validation_report(directory, settings)
+        finally:
+            self.trainer = None
+            steps.close()  # a stopped trial: its lock and worlds go now, not at collection
+
+    def save_checkpoint(self) -> str | None:
+        """The run's checkpoint at the paused trainer's step (written unless the run's own
+        cadence just wrote it), by name; None when no trainer is paused."""
+        trainer = self.trainer
+        if trainer is None:
+            return None
+        path = self.directory / "checkpoints" / f"ckpt-{trainer.step:09d}.json"
+        if not path.is_file():
+            trainer.save_checkpoint()
+        return path.name

@@ -28,7 +28,7 @@ from __future__ import annotations
 import dataclasses
 import signal
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Generator, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -243,6 +243,15 @@ class Trainer:
 
     def run(self) -> TrainResult:
         """Train until every agent has finished its episodes; then the final evaluation."""
+        for _ in self.evaluations():
+            pass
+        return self.finish()
+
+    def evaluations(self) -> Iterator[int]:
+        """The training loop of :meth:`run` without its final evaluation, pausing after each
+        periodic evaluation (it yields the env step): a caller that reports every evaluation
+        (a sweep trial under a Tune scheduler) drives it, and closing it between two stops
+        the run there (its last checkpoint stays)."""
         s = self.settings
         bar = _progress(s.episodes * self.k, int(self.episodes.sum()), s.progress)
         last_ckpt = self.step
@@ -257,6 +266,7 @@ class Trainer:
                     self.tb.fps(self.step, self._fps())
                 if self.step // s.eval_interval > before // s.eval_interval:
                     self._evaluate()
+                    yield self.step
                 if self.step - last_ckpt >= s.checkpoint_interval:
                     self.save_checkpoint()
                     last_ckpt = self.step
@@ -276,7 +286,6 @@ class Trainer:
         self.metrics.flush()
         self.evals.flush()
         self.save_checkpoint()
-        return self.finish()
 
     def _fps(self) -> float:
         """Environment steps of each agent per second of the run's wall time so far."""
@@ -631,6 +640,32 @@ def train(
     ``extra_config`` entries that change its numbers, e.g. ``task``, ``init``, ``flight3d``): the
     checkpoint's identity (train/identity.py) is checked against that description.
     """
+    steps = train_steps(run_dir, world, learners, settings, init, init_parts, resume,
+                        extra_config, carry, keep, resume_from)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            result: TrainResult = done.value
+            return result
+
+
+def train_steps(
+    run_dir: str | Path,
+    world: WorldConfig,
+    learners: LearnerConfig | Sequence[LearnerConfig],
+    settings: TrainSettings,
+    init: ckpt.Checkpoint | None = None,
+    init_parts: Sequence[str] | None = None,
+    resume: bool = False,
+    extra_config: dict[str, Any] | None = None,
+    carry: ckpt.Checkpoint | None = None,
+    keep: Sequence[str] = (),
+    resume_from: ckpt.Checkpoint | None = None,
+) -> Generator[Trainer, None, TrainResult]:
+    """:func:`train`, pausing after each periodic evaluation (it yields the trainer, whose
+    files are flushed then); its return value is :func:`train`'s. Closing it stops the run
+    there, its lock released and its worlds closed."""
     with rundir.run_lock(run_dir):  # one writer per run directory (re-entrant in a process)
         trainer = trainer_class(learners)(run_dir, world, learners, settings, init, init_parts,
                                           extra_config)
@@ -645,6 +680,8 @@ def train(
                 trainer.noise_offset = carry_over(trainer.learner, carry, keep)
             trainer.start()
         try:
-            return trainer.run()
+            for _ in trainer.evaluations():
+                yield trainer
+            return trainer.finish()
         finally:
             trainer.env.close()  # the 3D worlds' simulators
