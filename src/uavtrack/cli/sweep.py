@@ -19,7 +19,8 @@ def add_arguments(sub: Subparsers) -> None:
     p.add_argument("sweep", nargs="?", default=None, metavar="SWEEP.toml",
                    help="the sweep file: [sweep] seeds, metrics, ...; [base] a run or a "
                         "curriculum; [space] the parameters (docs/sweeps.md); or a shipped "
-                        "one: 'quick', or E6's e6-scratch, e6-curriculum, e6-fast-scratch, "
+                        "one: 'quick', 'tune-final' (ASHA on the final task), or "
+                        "E6's e6-scratch, e6-curriculum, e6-fast-scratch, "
                         "e6-fast-curriculum")
     p.add_argument("--out", type=Path, default=None,
                    help="sweep directory (default: runs/sweep-<name>)")

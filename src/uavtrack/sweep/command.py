@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,8 @@ def saved_plan(out: Path) -> SweepPlan:
     return parse_sweep(record["source"], str(record.get("where", out / PLAN)))
 
 
-SHIPPED = ("quick", "e6-scratch", "e6-curriculum", "e6-fast-scratch", "e6-fast-curriculum")
+SHIPPED = ("quick", "tune-final", "e6-scratch", "e6-curriculum", "e6-fast-scratch",
+           "e6-fast-curriculum")
 """Sweep files in presets/sweeps/, by name."""
 
 
@@ -108,7 +110,7 @@ def settle_done(plan: SweepPlan, out: Path, records: dict[str, dict[str, Any]],
 
 def run_command(args: argparse.Namespace, log: Any = print) -> int:
     from uavtrack import rundir
-    from uavtrack.sweep.driver import import_ray, probe_address, run_sweep
+    from uavtrack.sweep.driver import import_ray, probe_address, require_searcher, run_sweep
     from uavtrack.sweep.results import write_results
 
     if args.cpus is not None and args.address is not None:
@@ -118,6 +120,11 @@ def run_command(args: argparse.Namespace, log: Any = print) -> int:
     if args.address is not None:
         probe_address(args.address)  # seconds, before Ray's own long wait
     import_ray()
+    require_searcher(plan)
+    if plan.cpus_per_trial > (args.cpus or os.cpu_count() or 1) and args.address is None:
+        raise UsageError(f"[sweep] cpus_per_trial = {plan.cpus_per_trial:g} but the local Ray "
+                         f"has {args.cpus or os.cpu_count() or 1} CPUs, so no trial could "
+                         "start; lower cpus_per_trial or raise --cpus")
     if args.resume is not None:
         rundir.acquire(out)
     else:
@@ -127,7 +134,8 @@ def run_command(args: argparse.Namespace, log: Any = print) -> int:
     packed = "seeds" if all(len(g.configs) == 1 for g in plan.groups) else "network shapes"
     a = plan.adaptive
     what = (f"{len(plan.configurations)} configurations x {len(plan.seeds)} seeds in "
-            f"{len(plan.groups)} trials (packed by {packed})" if a is None or a.search == "grid"
+            f"{len(plan.groups) or len(plan.configurations)} trials (packed by {packed})"
+            if a is None or a.search == "grid"
             else f"{a.samples} configurations sampled by {a.search} (seed {a.seed}) x "
             f"{len(plan.seeds)} seeds")
     if a is not None:

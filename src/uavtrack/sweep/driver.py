@@ -70,6 +70,20 @@ def import_ray() -> Any:
     return ray
 
 
+def require_searcher(plan: SweepPlan) -> None:
+    """A one-line UsageError unless the package of the plan's searcher imports."""
+    search = plan.adaptive.search if plan.adaptive is not None else "grid"
+    if search == "grid":
+        return
+    import importlib
+
+    try:
+        importlib.import_module(search)
+    except ImportError as e:
+        raise UsageError(f"[sweep] search = {search!r} needs the {search} package ({e}); "
+                         "install it with pip install 'uavtrack[tune]'") from None
+
+
 def probe_address(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:
     """A UsageError within ``timeout`` seconds unless ``HOST:PORT`` accepts a connection:
     ``ray.init`` itself would wait far longer for an unreachable cluster."""
@@ -85,7 +99,7 @@ def probe_address(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:
         raise UsageError(f"cannot reach a Ray cluster at {address}: {why}; start one with "
                          f"`ray start --head --port {port_text}` there, or leave out "
                          "--address to run on this machine") from None
-    if len(answer) < 4 or answer[3] != _HTTP2_SETTINGS:
+    if not _settings_frame(answer):
         raise UsageError(f"{address} accepts connections but is not a Ray head (its GCS speaks "
                          f"gRPC; this answered {answer[:16]!r}); give the port `ray start "
                          "--head --port` chose (6379 by default)")
@@ -94,6 +108,17 @@ def probe_address(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:
 _HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
 _HTTP2_SETTINGS = 0x04
 """Frame type of the SETTINGS frame an HTTP/2 (gRPC) server opens its side with."""
+
+
+def _settings_frame(header: bytes) -> bool:
+    """Whether 9 bytes are the header of an HTTP/2 server's opening SETTINGS frame: type 4,
+    flags 0 (an ACK is not an opening), stream 0, a payload of 6-byte settings (a server
+    that answers garbage rarely passes all four)."""
+    if len(header) < 9:
+        return False
+    length = int.from_bytes(header[:3], "big")
+    return (header[3] == _HTTP2_SETTINGS and header[4] == 0 and header[5:9] == b"\0" * 4
+            and length % 6 == 0 and length <= 16384)
 
 
 def _http2_answer(sock: socket.socket) -> bytes:
@@ -211,7 +236,7 @@ def reporting_trainable_class() -> type:
             if group is None:  # a searcher's sample: validated as a grid point would be
                 name = self.trial_name
                 try:
-                    group = sampled_group(saved_plan(out), name, dict(params)).to_dict()
+                    group = sampled_group(saved_plan(out), name, dict(params or {})).to_dict()
                 except UavtrackError as e:
                     error = str(e).splitlines()[0]
                     record = read_record(out, name) or {"group": name, "configs": [name],
@@ -221,16 +246,21 @@ def reporting_trainable_class() -> type:
                     atomic_write_json(record_path(out, name), record)
                     yield failed_report(error)
                     return
+            _adopt(getattr(self, "donor", None), group, out)
             self.run = ReportingRun(group, out, _node(), config["threads"], params)
             yield from self.run.reports()
 
         def save_checkpoint(self, checkpoint_dir: str) -> dict[str, Any]:
             # The state is the run directory's checkpoint (train/checkpoint.py): Tune's holds
-            # its name; a restored trial resumes from the run's newest good one.
-            return {"run_checkpoint": self.run.save_checkpoint() if self.run else None}
+            # where it is; a restored trial resumes from its run's newest good one.
+            if self.run is None:
+                return {"run_dir": None, "run_checkpoint": None}
+            return {"run_dir": str(self.run.directory),
+                    "run_checkpoint": self.run.save_checkpoint()}
 
         def load_checkpoint(self, checkpoint: Any) -> None:
-            pass
+            # Another trial's checkpoint: PBT's exploit, adopted when the trial starts.
+            self.donor = checkpoint if isinstance(checkpoint, dict) else None
 
         def cleanup(self) -> None:
             if self.reports is not None:  # stopped between reports: recorded early-stopped
@@ -239,13 +269,38 @@ def reporting_trainable_class() -> type:
     return ReportingTrial
 
 
+def _adopt(donor: dict[str, Any] | None, group: dict[str, Any], out: Path) -> None:
+    """PBT's exploit: a checkpoint of another trial's run (trial.adopt_run)."""
+    from uavtrack.sweep.trial import adopt_run, run_dir
+
+    if donor and donor.get("run_checkpoint") and donor.get("run_dir") and \
+            Path(donor["run_dir"]) != run_dir(out, group):
+        adopt_run(Path(donor["run_dir"]), donor["run_checkpoint"], group, out)
+
+
 def trial_name(trial: Any) -> str:
-    """A trial's name and directory: its group's (Tune's default spells out the config); a
-    searcher's trials c000, c001, ... in the order Tune creates them."""
-    group = trial.config.get("group")
-    if group is None:
-        return f"c{int(str(trial.trial_id).rsplit('_', 1)[-1]):03d}"
-    return str(group["name"])
+    """A trial's name and directory: its group's (Tune's default spells out the config)."""
+    return str(trial.config["group"]["name"])
+
+
+def sample_names(out: Path, experiment: str) -> Callable[[Any], str]:
+    """A searcher's trial names: c000, c001, ... in the order Tune creates the trials (the
+    same on every run of the same seeded search), after every name a trial of this sweep
+    already has (a restored sweep's own trials keep theirs)."""
+    taken = {p.stem for p in (out / "trials").glob("c*.json")}
+    taken |= {p.name for p in (out / "ray" / experiment).glob("c*") if p.is_dir()}
+    names: dict[str, str] = {}
+
+    def name(trial: Any) -> str:
+        if trial.trial_id not in names:  # Tune asks for the name and the directory alike
+            n = 0
+            while f"c{n:03d}" in taken:
+                n += 1
+            taken.add(f"c{n:03d}")
+            names[trial.trial_id] = f"c{n:03d}"
+        return names[trial.trial_id]
+
+    return name
 
 
 def _progress_callback(total: int, log: Log) -> Any:
@@ -385,7 +440,7 @@ def run_sweep(plan: SweepPlan, out: str | Path, address: str | None = None,
     out = Path(out).resolve()
     errors = run_groups([g.to_dict() for g in plan.groups], out, address, cpus, resume,
                         plan.cpus_per_trial, plan.max_failures, log, plan=plan)
-    if plan.adaptive is not None and plan.adaptive.search != "grid":
+    if plan.adaptive is not None and plan.adaptive.sampled:
         return SweepOutcome(_sampled_records(out, errors))
     return SweepOutcome(_records(plan, out, errors))
 
@@ -420,13 +475,18 @@ def _adaptive_setup(plan: SweepPlan, tune: Any, groups: list[dict[str, Any]], ou
     assert a is not None
     kwargs: dict[str, Any] = {"metric": a.objective, "mode": a.mode}
     space: dict[str, Any] = {"out": str(out), "threads": threads}
-    if a.search == "grid":
+    if a.scheduler == "pbt":  # the grid's points as the first population, built as they start
+        space["params"] = tune.grid_search([dict(c.params) for c in plan.configurations])
+    elif a.search == "grid":
         space["group"] = tune.grid_search(groups)
     else:
         space["params"] = {d.path: _domain(tune, d) for d in plan.dimensions}
         kwargs["num_samples"] = a.samples
         if a.search == "optuna":
+            import optuna
             from ray.tune.search.optuna import OptunaSearch
+
+            optuna.logging.set_verbosity(optuna.logging.WARNING)  # a line per study otherwise
 
             kwargs["search_alg"] = OptunaSearch(seed=a.seed)
         else:
@@ -470,8 +530,9 @@ def run_groups(groups: list[dict[str, Any]], out: Path, address: str | None = No
     if adaptive:
         assert plan is not None
         trainable, space, tune_kwargs = _adaptive_setup(plan, tune, groups, out, threads)
-        searched = plan.adaptive is not None and plan.adaptive.search != "grid"
-        total = plan.adaptive.samples if searched and plan.adaptive else len(groups)
+        searched = plan.adaptive is not None and plan.adaptive.sampled
+        total = (plan.adaptive.samples if plan.adaptive and plan.adaptive.search != "grid"
+                 else len(plan.configurations))
     else:
         trainable, tune_kwargs, searched, total = trainable_class(), {}, False, len(groups)
         space = {"group": tune.grid_search(groups), "out": str(out), "threads": threads}
@@ -496,14 +557,15 @@ def run_groups(groups: list[dict[str, Any]], out: Path, address: str | None = No
                 "again, finished runs are kept and interrupted ones resume from their "
                 "checkpoints")
         tuner = None
+        namer = sample_names(out, experiment) if searched else trial_name
         if restore:
             tuner = _restored(tune, storage / experiment, run, searched, log)
         if tuner is None:  # a fresh sweep, or one without (usable) Tune state: finished runs skip
             tuner = tune.Tuner(
                 run,
                 param_space=space,
-                tune_config=tune.TuneConfig(trial_name_creator=trial_name,
-                                            trial_dirname_creator=trial_name, **tune_kwargs),
+                tune_config=tune.TuneConfig(trial_name_creator=namer,
+                                            trial_dirname_creator=namer, **tune_kwargs),
                 run_config=tune.RunConfig(
                     name=experiment, storage_path=str(storage), verbose=0,
                     failure_config=tune.FailureConfig(max_failures=max_failures),
@@ -529,10 +591,13 @@ def _restored(tune: Any, path: Path, run: Any, searched: bool, log: Log) -> Any:
     """Tune's experiment restored from ``path``; None after moving a damaged state aside (the
     sweep then starts its unfinished trials again, as without state), or a one-line
     UsageError for a searcher's sweep, whose samples would not be drawn again."""
-    try:
-        return tune.Tuner.restore(str(path), run, resume_unfinished=True, resume_errored=True)
-    except Exception as e:  # noqa: BLE001  # Tune raises many kinds for a damaged state file
-        why = (str(e).strip().splitlines() or [type(e).__name__])[-1][:200]
+    why = state_damage(path)
+    if why is None:
+        try:
+            return tune.Tuner.restore(str(path), run, resume_unfinished=True,
+                                      resume_errored=True)
+        except Exception as e:  # noqa: BLE001  # Tune raises many kinds for a damaged state
+            why = (str(e).strip().splitlines() or [type(e).__name__])[-1][:200]
     if searched:
         raise UsageError(f"Tune's saved state in {path} is damaged ({why}); a searcher's sweep "
                          "cannot continue without it: start a new sweep (the finished runs "
@@ -542,6 +607,28 @@ def _restored(tune: Any, path: Path, run: Any, searched: bool, log: Log) -> Any:
     log(f"sweep: Tune's saved state is damaged ({why}); moved to {aside.name}, every "
         "unfinished trial starts again (finished runs are kept, interrupted ones resume from "
         "their checkpoints)")
+    return None
+
+
+def state_damage(path: Path) -> str | None:
+    """What is wrong with the Tune state files in ``path``, or None: every file Tune restores
+    from is read here first, because Tune reads some of them only once the restored sweep
+    runs, and a damaged one then ends it in a traceback (or trials without their config)."""
+    import json
+    import pickle
+
+    for f in sorted(p for p in path.iterdir() if p.is_file() and not p.name.startswith(".")):
+        try:
+            if f.name.startswith("experiment_state-"):
+                data = json.loads(f.read_text())
+                if not isinstance(data, dict) or not isinstance(data.get("trial_data"), list) \
+                        or not isinstance(data.get("runner_data"), dict):
+                    return f"{f.name} is not Tune's experiment state"
+            elif f.suffix == ".pkl" or "-state-" in f.name:
+                with f.open("rb") as fh:
+                    pickle.load(fh)  # noqa: S301  # Tune's own files, as Tune reads them
+        except Exception as e:  # noqa: BLE001  # any failure to read is damage
+            return f"{f.name}: {(str(e).strip().splitlines() or [type(e).__name__])[0][:160]}"
     return None
 
 
@@ -574,8 +661,13 @@ def _pbt(plan: SweepPlan, tune: Any) -> Any:
     ``perturbation_interval`` evaluations a trial in the bottom quarter takes over a top
     trial's run (its checkpoint and history) and perturbs the values (x0.8 / x1.2, or a new
     draw)."""
+    import warnings
+
     from ray.tune.schedulers import PopulationBasedTraining
 
+    # Tune suggests reuse_actors + reset_config: a trial's trainer is rebuilt from its run
+    # directory on every exploit anyway, so a reused actor would save only its start-up.
+    warnings.filterwarnings("ignore", message="Consider boosting PBT performance")
     a = plan.adaptive
     assert a is not None
     return PopulationBasedTraining(

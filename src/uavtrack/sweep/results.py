@@ -96,7 +96,7 @@ def collect(plan: SweepPlan, out: Path, records: dict[str, dict[str, Any]]
             ) -> list[dict[str, Any]]:
     """One row per configuration (and final stage): its parameters, status, seeds and
     statistics (under a scheduler or searcher also its budget and objective)."""
-    if plan.adaptive is not None and plan.adaptive.search != "grid":
+    if plan.adaptive is not None and plan.adaptive.sampled:
         return _sampled_rows(plan, out, records)
     rows = []
     for group in plan.groups:
@@ -200,7 +200,7 @@ def _cell(value: Any) -> Any:
 def _markdown(plan: SweepPlan, out: Path, rows: list[dict[str, Any]]) -> Path:
     head = ["config", *row_params(plan), "seeds", *plan.metrics,
             f"episodes to eval return >= {plan.threshold:g}"]
-    searched = plan.adaptive is not None and plan.adaptive.search != "grid"
+    searched = plan.adaptive is not None and plan.adaptive.sampled
     configs, trials = ((len(rows), len(rows)) if searched
                        else (len(plan.configurations), len(plan.groups)))
     lines = [f"# Sweep {plan.name}", "",

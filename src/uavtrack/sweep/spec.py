@@ -144,6 +144,12 @@ class Adaptive:
     max_evaluations: int
     """An upper bound on one trial's reports (ASHA's max_t): its evaluations and the last."""
 
+    @property
+    def sampled(self) -> bool:
+        """Trials built from their values as they start (a searcher's samples; PBT's, whose
+        values change): named c000, c001, ... by Tune's order, results from their records."""
+        return self.search != "grid" or self.scheduler == "pbt"
+
 
 @dataclass(frozen=True)
 class SweepPlan:
@@ -248,8 +254,9 @@ def parse_sweep(data: dict[str, Any], where: str = "sweep",
     pretrain = ({c.name: _pretrain_episodes(payloads[c.name]) for c in configs}
                 if kind == "curriculum" else {})
     adaptive = _adaptive(opts, kind, pack, dims, payloads, fail)
-    if adaptive is not None and adaptive.search != "grid":
-        configs, groups = (), ()  # sampled as the sweep runs
+    if adaptive is not None and adaptive.sampled:  # built as the trials start
+        groups = ()
+        configs = configs if adaptive.search == "grid" else ()  # PBT's first population
     return SweepPlan(source, where, kind, dims, configs, groups, seeds, tuple(metrics),
                      float(cpus), failures, float(threshold), name, pretrain, adaptive)
 
@@ -292,6 +299,15 @@ def _adaptive(opts: dict[str, Any], kind: str, pack: str, dims: Sequence[Dimensi
         if not _positive_int(samples):
             fail(f"[sweep] samples (the searcher's trials) must be a positive integer, got "
                  f"{samples!r}")
+    grace, factor, interval = _schedule_options(opts, fail)
+    if scheduler == "pbt":
+        _check_pbt(search, dims, fail)
+    return Adaptive(scheduler, search, objective, mode, samples, opts.get("seed", 0), grace,
+                    factor, interval, _evaluation_bound(payloads.values(), dims))
+
+
+def _schedule_options(opts: dict[str, Any],
+                      fail: Callable[[str], NoReturn]) -> tuple[int, float, int]:
     grace = opts.get("grace_period", 1)
     if not _positive_int(grace):
         fail(f"[sweep] grace_period must be a positive integer (evaluations), got {grace!r}")
@@ -302,15 +318,16 @@ def _adaptive(opts: dict[str, Any], kind: str, pack: str, dims: Sequence[Dimensi
     if not _positive_int(interval):
         fail(f"[sweep] perturbation_interval must be a positive integer (evaluations), got "
              f"{interval!r}")
-    if scheduler == "pbt":
-        if search != "grid":
-            fail("[sweep] scheduler = 'pbt' explores its own values: leave search = 'grid'")
-        numeric = [d for d in dims if all(_number(v) for v in d.values)]
-        if not numeric or any(not d.path.startswith("learner.") for d in dims):
-            fail("[sweep] scheduler = 'pbt' mutates learner fields of numbers only "
-                 "([space] learner.F); the world and training settings stay fixed")
-    return Adaptive(scheduler, search, objective, mode, samples, opts.get("seed", 0), grace,
-                    float(factor), interval, _evaluation_bound(payloads.values(), dims))
+    return grace, float(factor), interval
+
+
+def _check_pbt(search: str, dims: Sequence[Dimension], fail: Callable[[str], NoReturn]) -> None:
+    if search != "grid":
+        fail("[sweep] scheduler = 'pbt' explores its own values: leave search = 'grid'")
+    if not dims or any(not d.path.startswith("learner.") or not all(_number(v) for v in d.values)
+                       for d in dims):
+        fail("[sweep] scheduler = 'pbt' mutates learner fields of numbers only "
+             "([space] learner.F); the world and training settings stay fixed")
 
 
 def _evaluation_bound(payloads: Any, dims: Sequence[Dimension]) -> int:

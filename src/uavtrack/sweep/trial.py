@@ -14,7 +14,7 @@ import math
 import os
 import socket
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -296,7 +296,7 @@ class ReportingRun:
         self._record(record)
         yield final
 
-    def _train(self, attempt: dict[str, Any]) -> Iterator[dict[str, Any]]:
+    def _train(self, attempt: dict[str, Any]) -> Generator[dict[str, Any], None, None]:
         from uavtrack.train import checkpoint as ckpt
         from uavtrack.train.curriculum import stage_done
         from uavtrack.train.trainer import train_steps
@@ -330,3 +330,41 @@ class ReportingRun:
         if not path.is_file():
             trainer.save_checkpoint()
         return path.name
+
+
+def adopt_run(donor: Path, checkpoint: str, group: dict[str, Any], out: Path) -> None:
+    """PBT's exploit: the trial's run directory becomes the donor trial's run at
+    ``checkpoint`` (its metric files and that checkpoint, copied), described by the trial's
+    own new configuration, so that the trial continues the donor's training with its
+    perturbed values: the checkpoint's and the marker's identity become the trial's (the
+    learning rates live in the learner, built from the configuration, not in the
+    checkpoint's optimiser moments)."""
+    import shutil
+
+    from uavtrack import rundir
+    from uavtrack.io import read_json
+    from uavtrack.train.identity import identity
+    from uavtrack.train.trainer import resolved_config
+
+    directory = run_dir(out, group)
+    world, learners, settings, extra = _run_parts(group["payload"], directory)
+    config = resolved_config(world, learners, settings, extra)
+    stem = checkpoint.removesuffix(".json")
+    sources = [donor / n for n in ("metrics.csv", "eval.csv", "validation.csv")]
+    sources += sorted((donor / "checkpoints").glob(f"{stem}.*"))
+    if not (donor / "checkpoints" / f"{stem}.json").is_file():
+        raise UavtrackError(f"PBT: {donor} no longer holds checkpoint {stem}")
+    with rundir.run_lock(directory):
+        rundir.clear_run(directory)
+        (directory / "checkpoints").mkdir(parents=True, exist_ok=True)
+        for path in sources:
+            if path.is_file():
+                target = directory / path.relative_to(donor)
+                shutil.copyfile(path, target)
+                rundir.record_written(target, target.read_bytes())
+        manifest_path = directory / "checkpoints" / f"{stem}.json"
+        manifest = read_json(manifest_path)
+        manifest["meta"].update(identity=identity(config), config=config)
+        atomic_write_json(manifest_path, manifest)
+        atomic_write_json(directory / "config.json", config)
+        rundir.write_marker(directory, "run", identity(config))
