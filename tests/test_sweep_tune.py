@@ -305,3 +305,41 @@ def test_the_shipped_tuning_sweep_runs_asha_on_the_final_task() -> None:
     assert payload["task"] == "obstacles" and payload["train"]["keep_best"] is True
     # 300 episodes of at most 400 steps, an evaluation every 10,000: 12 and the last
     assert plan.adaptive.max_evaluations == 13
+
+
+def test_a_reporting_run_pauses_at_evaluations_and_pbt_adopts_another_run(
+        tmp_path: Path) -> None:
+    """Without Ray: a trial's reports come one per evaluation; closed between two it is
+    early-stopped; PBT's exploit continues a donor's checkpoint with the trial's own values."""
+    from uavtrack.sweep import load_sweep
+    from uavtrack.sweep.spec import sampled_group
+    from uavtrack.sweep.trial import ReportingRun, adopt_run, read_record
+
+    path = _write(tmp_path, '[sweep]\nseeds = [0, 1]\nscheduler = "pbt"\n' + BASE
+                  + '[space]\n"learner.critic_lr" = [1e-3, 2e-3]\n')
+    plan = load_sweep(path)
+    out = tmp_path / "out"
+    donor = ReportingRun(sampled_group(plan, "c000", {"learner.critic_lr": 1e-3}).to_dict(),
+                         out, params={"learner.critic_lr": 1e-3})
+    reports = donor.reports()
+    first, second = next(reports), next(reports)
+    assert (first["env_steps"], second["env_steps"]) == (25, 50)  # eval_interval 25
+    assert first["episodes"] == 2 and set(first) >= {"validation_tracking_ratio",
+                                                     "validation_score"}
+    checkpoint = donor.save_checkpoint()
+    assert checkpoint == "ckpt-000000050.json"
+    reports.close()  # what a scheduler's stop does
+    record = read_record(out, "c000")
+    assert record is not None
+    assert (record["status"], record["env_steps"]) == ("early-stopped", 50)
+
+    group = sampled_group(plan, "c001", {"learner.critic_lr": 2e-3}).to_dict()
+    adopt_run(out / "runs" / "c000", checkpoint, group, out)
+    taker = ReportingRun(group, out, params={"learner.critic_lr": 2e-3})
+    steps = [r["env_steps"] for r in taker.reports() if not r.get("done")]
+    assert steps[0] == 75  # continued after the donor's step 50, not from 0
+    config = json.loads((out / "runs" / "c001" / "config.json").read_text())
+    assert config["learners"][0]["critic_lr"] == 2e-3
+    final = json.loads((out / "runs" / "c001" / "final_eval.json").read_text())
+    assert len(final["agents"]) == 2
+    assert read_record(out, "c001")["status"] == "done"

@@ -198,7 +198,7 @@ def reporting_trainable_class() -> type:
     a failed trial with the one-line reason). A class trainable for the reason above."""
     from ray import tune
 
-    from uavtrack.sweep.trial import ReportingRun, failed_report, read_record
+    from uavtrack.sweep.trial import ReportingRun, failed_sample
 
     class ReportingTrial(tune.Trainable):
         def setup(self, config: dict[str, Any]) -> None:
@@ -219,48 +219,33 @@ def reporting_trainable_class() -> type:
             return result
 
         def _latest_checkpoint(self) -> str | None:
-            if self.run is None:
-                return None
-            names = sorted((self.run.directory / "checkpoints").glob("ckpt-*.json"))
-            return names[-1].name if names else None
+            return None if self.run is None else _newest_checkpoint(self.run.directory)
+
+        def _group(self) -> dict[str, Any]:
+            return trial_group(self.trial_config, self.trial_name)
 
         def _reports(self) -> Any:
             from uavtrack.errors import UavtrackError
-            from uavtrack.io import atomic_write_json
-            from uavtrack.sweep.command import saved_plan
-            from uavtrack.sweep.spec import sampled_group
-            from uavtrack.sweep.trial import record_path
 
             config, out = self.trial_config, Path(self.trial_config["out"])
-            group, params = config.get("group"), config.get("params")
-            if group is None:  # a searcher's sample: validated as a grid point would be
-                name = self.trial_name
-                try:
-                    group = sampled_group(saved_plan(out), name, dict(params or {})).to_dict()
-                except UavtrackError as e:
-                    error = str(e).splitlines()[0]
-                    record = read_record(out, name) or {"group": name, "configs": [name],
-                                                        "attempts": []}
-                    record.update(params=params, status="failed", error=error)
-                    record_path(out, name).parent.mkdir(parents=True, exist_ok=True)
-                    atomic_write_json(record_path(out, name), record)
-                    yield failed_report(error)
-                    return
-            _adopt(getattr(self, "donor", None), group, out)
+            params = config.get("params")
+            try:
+                group = self._group()
+            except UavtrackError as e:  # a searcher's sample: failed as a grid point would
+                yield failed_sample(out, self.trial_name, params, str(e).splitlines()[0])
+                return
             self.run = ReportingRun(group, out, _node(), config["threads"], params)
             yield from self.run.reports()
 
-        def save_checkpoint(self, checkpoint_dir: str) -> dict[str, Any]:
-            # The state is the run directory's checkpoint (train/checkpoint.py): Tune's holds
-            # where it is; a restored trial resumes from its run's newest good one.
-            if self.run is None:
-                return {"run_dir": None, "run_checkpoint": None}
-            return {"run_dir": str(self.run.directory),
-                    "run_checkpoint": self.run.save_checkpoint()}
+        def save_checkpoint(self, checkpoint_dir: str) -> None:
+            # The run directory's checkpoint at this evaluation and its metric files, copied
+            # into Tune's checkpoint: the run prunes its own (keep_checkpoints), and PBT may
+            # hand this one to another trial later.
+            if self.run is not None:
+                export_checkpoint(self.run, Path(checkpoint_dir))
 
         def load_checkpoint(self, checkpoint: Any) -> None:
-            # Another trial's checkpoint: PBT's exploit, adopted when the trial starts.
-            self.donor = checkpoint if isinstance(checkpoint, dict) else None
+            _load_exported(self, checkpoint)
 
         def cleanup(self) -> None:
             if self.reports is not None:  # stopped between reports: recorded early-stopped
@@ -269,13 +254,62 @@ def reporting_trainable_class() -> type:
     return ReportingTrial
 
 
-def _adopt(donor: dict[str, Any] | None, group: dict[str, Any], out: Path) -> None:
-    """PBT's exploit: a checkpoint of another trial's run (trial.adopt_run)."""
+EXPORT = "uavtrack-checkpoint.json"
+"""In a Tune checkpoint of a sweep trial: the run directory and checkpoint it copies."""
+
+
+def _newest_checkpoint(directory: Path) -> str | None:
+    names = sorted((directory / "checkpoints").glob("ckpt-*.json"))
+    return names[-1].name if names else None
+
+
+def trial_group(config: dict[str, Any], name: str) -> dict[str, Any]:
+    """A trial's group: the grid's, or built from its (sampled) values; a value a trial
+    refuses raises the SweepError naming it."""
+    from uavtrack.sweep.command import saved_plan
+    from uavtrack.sweep.spec import sampled_group
+
+    if config.get("group") is not None:
+        return dict(config["group"])
+    return sampled_group(saved_plan(Path(config["out"])), name,
+                         dict(config.get("params") or {})).to_dict()
+
+
+def _load_exported(trial: Any, checkpoint: Any) -> None:
+    """A sweep trial's Tune checkpoint restored: another trial's is PBT's exploit, and the
+    trial continues that run with its own new values (adopted now, while Tune's copy is sure
+    to exist); its own needs nothing: the trial resumes from its run's newest good one."""
+    from uavtrack.io import read_json
     from uavtrack.sweep.trial import adopt_run, run_dir
 
-    if donor and donor.get("run_checkpoint") and donor.get("run_dir") and \
-            Path(donor["run_dir"]) != run_dir(out, group):
-        adopt_run(Path(donor["run_dir"]), donor["run_checkpoint"], group, out)
+    if not isinstance(checkpoint, str | os.PathLike):
+        return
+    where = Path(checkpoint) / EXPORT
+    if not where.is_file():
+        return
+    export = read_json(where)
+    group = trial._group()
+    out = Path(trial.trial_config["out"])
+    if Path(export["run_dir"]) != run_dir(out, group):
+        adopt_run(Path(checkpoint), export["checkpoint"], group, out,
+                  donor_name=export["run_dir"])
+
+
+def export_checkpoint(run: Any, directory: Path) -> None:
+    """The paused run's checkpoint (written now unless its cadence just did) and its metric
+    files, laid out as in a run directory, into ``directory``; nothing when none is paused."""
+    from uavtrack.io import atomic_write_json
+
+    name = run.save_checkpoint()
+    if name is None:
+        return
+    stem = name.removesuffix(".json")
+    (directory / "checkpoints").mkdir(parents=True, exist_ok=True)
+    for path in [*(run.directory / n for n in ("metrics.csv", "eval.csv", "validation.csv")),
+                 *(run.directory / "checkpoints").glob(f"{stem}.*")]:
+        if path.is_file():
+            shutil.copyfile(path, directory / path.relative_to(run.directory))
+    atomic_write_json(directory / EXPORT, {"run_dir": str(run.directory), "checkpoint": name})
 
 
 def trial_name(trial: Any) -> str:
@@ -342,11 +376,16 @@ def _progress_callback(total: int, log: Log) -> Any:
 
         def on_trial_recover(self, iteration: int, trials: list[Any], trial: Any,
                              **info: Any) -> None:
-            log(f"sweep: trial {trial_name(trial)} failed ({_error_line(trial)}); retried "
+            log(f"sweep: trial {_shown_name(trial)} failed ({_error_line(trial)}); retried "
                 f"({trial.num_failures} of at most {trial.max_failures} retries)")
             self._show(trials)
 
     return Progress()
+
+
+def _shown_name(trial: Any) -> str:
+    """The name a trial was given (a grid's group, or a searcher's c000, ...)."""
+    return str(getattr(trial, "custom_trial_name", None) or trial)
 
 
 def _error_line(trial: Any) -> str:
@@ -569,6 +608,8 @@ def run_groups(groups: list[dict[str, Any]], out: Path, address: str | None = No
                 run_config=tune.RunConfig(
                     name=experiment, storage_path=str(storage), verbose=0,
                     failure_config=tune.FailureConfig(max_failures=max_failures),
+                    # a sweep trial's Tune checkpoints copy its run's: the newest few suffice
+                    checkpoint_config=tune.CheckpointConfig(num_to_keep=4 if adaptive else None),
                     callbacks=[_progress_callback(total, log)]))
         grid = tuner.fit()
         errors = {}

@@ -225,6 +225,17 @@ def failed_report(error: str) -> dict[str, Any]:
             "episodes": 0, "done": True, "status": "failed", "error": error}
 
 
+def failed_sample(out: Path, name: str, params: dict[str, Any] | None,
+                  error: str) -> dict[str, Any]:
+    """A sampled configuration a trial refuses: recorded as the failed trial ``name`` with
+    its one-line reason; the trial's one report."""
+    record = read_record(out, name) or {"group": name, "configs": [name], "attempts": []}
+    record.update(params=params, status="failed", error=error)
+    record_path(out, name).parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(record_path(out, name), record)
+    return failed_report(error)
+
+
 class ReportingRun:
     """A group trained under a Tune scheduler or searcher: :meth:`reports` yields one report
     per evaluation of the run (:func:`validation_report`) and a last one, with ``done``, when
@@ -332,9 +343,11 @@ class ReportingRun:
         return path.name
 
 
-def adopt_run(donor: Path, checkpoint: str, group: dict[str, Any], out: Path) -> None:
+def adopt_run(donor: Path, checkpoint: str, group: dict[str, Any], out: Path,
+              donor_name: str | None = None) -> None:
     """PBT's exploit: the trial's run directory becomes the donor trial's run at
-    ``checkpoint`` (its metric files and that checkpoint, copied), described by the trial's
+    ``checkpoint`` (its metric files and that checkpoint, copied from ``donor``: a run
+    directory, or a Tune checkpoint laid out as one), described by the trial's
     own new configuration, so that the trial continues the donor's training with its
     perturbed values: the checkpoint's and the marker's identity become the trial's (the
     learning rates live in the learner, built from the configuration, not in the
@@ -353,7 +366,7 @@ def adopt_run(donor: Path, checkpoint: str, group: dict[str, Any], out: Path) ->
     sources = [donor / n for n in ("metrics.csv", "eval.csv", "validation.csv")]
     sources += sorted((donor / "checkpoints").glob(f"{stem}.*"))
     if not (donor / "checkpoints" / f"{stem}.json").is_file():
-        raise UavtrackError(f"PBT: {donor} no longer holds checkpoint {stem}")
+        raise UavtrackError(f"PBT: {donor_name or donor} no longer holds checkpoint {stem}")
     with rundir.run_lock(directory):
         rundir.clear_run(directory)
         (directory / "checkpoints").mkdir(parents=True, exist_ok=True)
@@ -368,3 +381,8 @@ def adopt_run(donor: Path, checkpoint: str, group: dict[str, Any], out: Path) ->
         atomic_write_json(manifest_path, manifest)
         atomic_write_json(directory / "config.json", config)
         rundir.write_marker(directory, "run", identity(config))
+    record = read_record(out, group["name"])
+    if record is not None:  # where its history came from
+        record.setdefault("exploited", []).append(
+            {"from": str(donor_name or donor), "checkpoint": checkpoint})
+        atomic_write_json(record_path(out, group["name"]), record)
