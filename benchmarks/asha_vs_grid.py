@@ -52,6 +52,47 @@ def compare(grid: Path, asha: Path) -> dict[str, Any]:
             "target_met": grid_best - asha_best <= 0.01 and asha_steps <= 0.5 * grid_steps}
 
 
+def simulate_asha(grid: Path, grace: int, factor: float, max_t: int) -> dict[str, Any]:
+    """Tune's ASHA rule (ray.tune.schedulers.async_hyperband, one bracket) replayed on the
+    grid's recorded validation checks, trials one at a time in grid order, as a sweep with
+    --cpus 1 runs them: a trial trained under ASHA repeats the grid's run exactly, so this
+    gives what that ASHA sweep would have done (checked against a real one)."""
+    import math
+
+    import numpy as np
+
+    from uavtrack.sweep.results import validation_history
+
+    plan = json.loads((grid / "sweep.json").read_text())
+    count = int(math.log(max_t / grace) / math.log(factor) + 1)
+    rungs: list[tuple[float, dict[str, float]]] = [
+        (grace * factor ** k, {}) for k in reversed(range(count))]
+    used, best = {}, {}
+    for c in plan["configurations"]:
+        history = validation_history(grid / "runs" / c["name"])[1:]  # reports: after step 0
+        for iteration, (step, values) in enumerate(history, start=1):
+            stop = False
+            for milestone, recorded in rungs:
+                if iteration < milestone or c["name"] in recorded:
+                    continue
+                if recorded and values["tracking_ratio"] < np.nanpercentile(
+                        list(recorded.values()), (1 - 1 / factor) * 100):
+                    stop = True
+                recorded[c["name"]] = values["tracking_ratio"]
+                break
+            used[c["name"]] = step
+            best[c["name"]] = max(best.get(c["name"], 0.0), values["tracking_ratio"])
+            if stop:
+                break
+    total = sum(validation_history(grid / "runs" / c["name"])[-1][0]
+                for c in plan["configurations"])
+    grid_best = max(max(h["tracking_ratio"] for _, h in validation_history(grid / "runs" / n))
+                    for n in used)
+    return {"grace_period": grace, "reduction_factor": factor, "env_steps": used,
+            "step_fraction": sum(used.values()) / total, "best": max(best.values()),
+            "gap": grid_best - max(best.values())}
+
+
 def markdown(result: dict[str, Any]) -> str:
     params = [k for k in result["rows"][0] if k not in ("config", "grid", "asha")]
     head = ["config", *params, "grid env steps", "grid best val. tracking", "ASHA status",
@@ -80,7 +121,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("asha", type=Path)
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("--md", type=Path, default=None)
+    p.add_argument("--simulate", nargs=3, action="append", default=[],
+                   metavar=("GRACE", "FACTOR", "MAX_T"),
+                   help="also replay ASHA with these settings on the grid's checks")
     args = p.parse_args(argv)
+    for grace, factor, max_t in args.simulate:
+        sim = simulate_asha(args.grid, int(grace), float(factor), int(max_t))
+        sys.stdout.write(f"simulated ASHA grace {grace} factor {factor}: "
+                         f"{100 * sim['step_fraction']:.1f}% of the steps, best "
+                         f"{sim['best']:.4f} (gap {sim['gap']:.4f}), steps {sim['env_steps']}\n")
     result = compare(args.grid, args.asha)
     text = markdown(result)
     sys.stdout.write(text)
