@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import signal
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -221,6 +221,15 @@ class Trainer:
 
     def run(self) -> TrainResult:
         """Train until every agent has finished its episodes; then the final evaluation."""
+        for _ in self.evaluations():
+            pass
+        return self.finish()
+
+    def evaluations(self) -> Iterator[int]:
+        """The training loop of :meth:`run` without its final evaluation, pausing after each
+        periodic evaluation (it yields the env step): a caller that reports every evaluation
+        (a sweep trial under a Tune scheduler) drives it, and closing it between two stops
+        the run there (its last checkpoint stays)."""
         s = self.settings
         bar = _progress(s.episodes * self.k, int(self.episodes.sum()), s.progress)
         last_ckpt = self.step
@@ -235,6 +244,7 @@ class Trainer:
                     self.tb.fps(self.step, self._fps())
                 if self.step // s.eval_interval > before // s.eval_interval:
                     self._evaluate()
+                    yield self.step
                 if self.step - last_ckpt >= s.checkpoint_interval:
                     self.save_checkpoint()
                     last_ckpt = self.step
@@ -254,7 +264,6 @@ class Trainer:
         self.metrics.flush()
         self.evals.flush()
         self.save_checkpoint()
-        return self.finish()
 
     def _fps(self) -> float:
         """Environment steps of each agent per second of the run's wall time so far."""

@@ -22,7 +22,7 @@ Run directory::
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Generator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,7 @@ from uavtrack.train.state import TrainingState
 from uavtrack.train.transfer import carry_over
 
 __all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "VALIDATION_COLUMNS", "TrainResult", "Trainer",
-           "resolved_config", "train", "trainer_class"]
+           "resolved_config", "train", "train_steps", "trainer_class"]
 
 
 def trainer_class(learners: LearnerConfig | Sequence[LearnerConfig]) -> type[Trainer]:
@@ -77,6 +77,32 @@ def train(
     ``extra_config`` entries that change its numbers, e.g. ``task``, ``init``, ``flight3d``): the
     checkpoint's identity (train/identity.py) is checked against that description.
     """
+    steps = train_steps(run_dir, world, learners, settings, init, init_parts, resume,
+                        extra_config, carry, keep, resume_from)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            result: TrainResult = done.value
+            return result
+
+
+def train_steps(
+    run_dir: str | Path,
+    world: WorldConfig,
+    learners: LearnerConfig | Sequence[LearnerConfig],
+    settings: TrainSettings,
+    init: ckpt.Checkpoint | None = None,
+    init_parts: Sequence[str] | None = None,
+    resume: bool = False,
+    extra_config: dict[str, Any] | None = None,
+    carry: ckpt.Checkpoint | None = None,
+    keep: Sequence[str] = (),
+    resume_from: ckpt.Checkpoint | None = None,
+) -> Generator[Trainer, None, TrainResult]:
+    """:func:`train`, pausing after each periodic evaluation (it yields the trainer, whose
+    files are flushed then); its return value is :func:`train`'s. Closing it stops the run
+    there, its lock released and its worlds closed."""
     with rundir.run_lock(run_dir):  # one writer per run directory (re-entrant in a process)
         trainer = trainer_class(learners)(run_dir, world, learners, settings, init, init_parts,
                                           extra_config)
@@ -91,6 +117,8 @@ def train(
                 trainer.noise_offset = carry_over(trainer.learner, carry, keep)
             trainer.start()
         try:
-            return trainer.run()
+            for _ in trainer.evaluations():
+                yield trainer
+            return trainer.finish()
         finally:
             trainer.env.close()  # the 3D worlds' simulators
