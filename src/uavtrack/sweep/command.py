@@ -8,9 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from uavtrack.errors import UsageError
+from uavtrack.sweep.plan_record import PLAN
 from uavtrack.sweep.spec import SweepPlan, load_sweep, parse_sweep
-
-PLAN = "sweep.json"
 
 
 def _resumed_plan(args: argparse.Namespace) -> tuple[SweepPlan, Path]:
@@ -33,17 +32,6 @@ def _resumed_plan(args: argparse.Namespace) -> tuple[SweepPlan, Path]:
     # The saved source holds the base as resolved then (its --config file read in).
     plan = parse_sweep(record["source"], str(record.get("where", saved)))
     return plan, out
-
-
-def saved_plan(out: Path) -> SweepPlan:
-    """The plan a sweep directory started with (its ``sweep.json``)."""
-    from uavtrack.errors import ConfigError
-    from uavtrack.io import read_json
-
-    record = read_json(out / PLAN, ConfigError)
-    if not isinstance(record, dict) or "source" not in record:
-        raise ConfigError(f"{out / PLAN}: not a sweep plan (no 'source')")
-    return parse_sweep(record["source"], str(record.get("where", out / PLAN)))
 
 
 SHIPPED = ("quick", "tune-final", "e6-scratch", "e6-curriculum", "e6-fast-scratch",

@@ -266,7 +266,7 @@ def _newest_checkpoint(directory: Path) -> str | None:
 def trial_group(config: dict[str, Any], name: str) -> dict[str, Any]:
     """A trial's group: the grid's, or built from its (sampled) values; a value a trial
     refuses raises the SweepError naming it."""
-    from uavtrack.sweep.command import saved_plan
+    from uavtrack.sweep.plan_record import saved_plan
     from uavtrack.sweep.spec import sampled_group
 
     if config.get("group") is not None:

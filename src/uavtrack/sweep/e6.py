@@ -26,7 +26,8 @@ from uavtrack.experiments import _agent_rows, _eval_curve
 from uavtrack.io import atomic_write_json, atomic_write_text, read_json, read_toml
 from uavtrack.plots import save_figure
 from uavtrack.stats import bootstrap_diff_ci, first_sustained_episode, summarize
-from uavtrack.sweep.command import PLAN, sweep_file
+from uavtrack.sweep.command import sweep_file
+from uavtrack.sweep.plan_record import PLAN
 from uavtrack.sweep.spec import SweepPlan, parse_sweep
 from uavtrack.sweep.trial import read_record
 
