@@ -299,3 +299,20 @@ def test_animate_writes_a_gif_of_the_team(tmp_path, capsys):
     import imageio.v3 as iio
 
     assert len(iio.imread(tmp_path / "team.gif", index=None)) >= 2
+
+
+def test_a_recorded_team_flight_holds_each_uav_and_target_step_by_step():
+    cfg = world_config("multi", num_uavs=3, num_targets=2)
+    seeds = [5, 6]
+    result = evaluate_team(TeamPursuit(cfg), cfg, 1, seeds, record=True)
+    traj = result.trajectories
+    assert traj is not None
+    world = TeamWorld(cfg, 2)
+    world.reset_worlds(np.arange(2), [seeding.np_random(s)[0] for s in seeds])
+    guide = TeamPursuit(cfg)
+    for t in range(1, 6):
+        world.step(guide(world.observation()))
+        for e in range(2):
+            assert np.array_equal(traj["uav"][0, e, t], world.uav[e * 3:(e + 1) * 3])
+            assert np.array_equal(traj["targets"][0, e, t],
+                                  world.world_targets[e * 2:(e + 1) * 2])

@@ -106,9 +106,14 @@ def evaluate_team(policy: TeamPolicy, cfg: WorldConfig, num_agents: int, seeds: 
     }
     traj = None
     if record:
-        traj = {"uav": np.stack(uav, axis=1).reshape(k, e, -1, m, 4),
-                "targets": np.stack(targets, axis=1).reshape(k, e, -1, nt, 4),
-                "out": np.stack(out, axis=1).reshape(k, e, -1, m),
+        def per_world(rows: list[np.ndarray], width: int) -> np.ndarray:
+            """(T+1, n * width, ...) steps of rows -> (K, E, T+1, width, ...)."""
+            steps = np.stack(rows)
+            steps = steps.reshape(len(rows), n, width, *steps.shape[2:]).swapaxes(0, 1)
+            return steps.reshape(k, e, *steps.shape[1:])
+
+        traj = {"uav": per_world(uav, m), "targets": per_world(targets, nt),
+                "out": per_world(out, m),
                 "obstacles": world.obstacles[::m].reshape(k, e, -1, 3),
                 "length": length.astype(np.int64).reshape(k, e)}
     return TeamEvalResult({name: v.reshape(k, e) for name, v in metrics.items()},
