@@ -185,11 +185,86 @@ STAGE_VALUES: dict[str, list[Any]] = {
     "keep_best": [True, "x"],
     "bogus_stage_key": [1],
 }
+# Numeric edge values for every numeric field of a table (issue "every input checked"): past
+# float64 (1e308 times anything), not numbers, a signed zero, integers past int64 and 10**30.
+EDGES: list[Any] = [1e308, -1e308, math.inf, -math.inf, math.nan, -0.0, 10**30, -(10**30),
+                    2**63, 2**64, -1, 5e-324]
+
+
+def _with_edges(values: dict[str, list[Any]], cls: type, skip: tuple[str, ...] = ()
+                ) -> dict[str, list[Any]]:
+    """``values`` plus, for every numeric field of dataclass ``cls``, its default and EDGES."""
+    import dataclasses
+
+    out = {k: list(v) for k, v in values.items()}
+    for f in dataclasses.fields(cls):
+        if f.name in skip or not any(t in str(f.type) for t in ("float", "int")) or \
+                "tuple" in str(f.type) or "dict" in str(f.type):
+            continue
+        default = f.default if f.default is not None else EDGES[0]
+        out.setdefault(f.name, [default])
+        out[f.name] += [e for e in EDGES if e not in out[f.name] or e != e]
+    return out
+
+
+def _world_values() -> dict[str, list[Any]]:
+    from uavtrack.config import WorldConfig
+
+    values = _with_edges(WORLD_VALUES, WorldConfig)
+    values["randomize"] += [{"wind_speed": {"low": 0.0, "high": 1e308}},
+                            {"gnss_noise": [0.0, math.inf]}, {"actuator_delay": [0.0, 1e308]},
+                            {"target_omega_max": {"low": -0.0, "high": 10**30}},
+                            {"wind_speed": {"low": 0.0, "high": 11.0}},
+                            {"bearing_noise": [math.nan]}, {"miss_probability": [-0.0, 1.0]}]
+    return values
+
+
+def _learner_values() -> dict[str, list[Any]]:
+    from uavtrack.agents.config import LearnerConfig
+
+    values = _with_edges(LEARNER_VALUES, LearnerConfig)
+    values["batch_size"] += [101, 1000]  # more than the tiny run's buffer of 100
+    return values
+
+
+def _train_values() -> dict[str, list[Any]]:
+    from uavtrack.train.settings import TrainSettings
+
+    values = _with_edges(TRAIN_VALUES, TrainSettings)
+    values["seeds"] += [[2**63], [2**64], [10**30], [0, 2**63 - 1]]
+    return values
+
+
+def _safety_values() -> dict[str, list[Any]]:
+    from uavtrack.safety import SafetyConfig
+
+    return _with_edges({"enabled": [False, True, "x"], "backup_turns": [[1.0, 0.0], [],
+                                                                         [math.nan], [2.0]],
+                        "bogus_safety_key": [1]}, SafetyConfig)
+
+
+def _fallback_values() -> dict[str, list[Any]]:
+    from uavtrack.fallback import FallbackConfig
+
+    return _with_edges({"enabled": [False, True, "x"], "bogus_fallback_key": [1]},
+                       FallbackConfig)
+
+
+WORLD_VALUES = _world_values()
+LEARNER_VALUES = _learner_values()
+TRAIN_VALUES = _train_values()
+SAFETY_VALUES = _safety_values()
+FALLBACK_VALUES = _fallback_values()
+EDGE_TEXTS = ["1e308", "-0", "-0.0", "inf", "nan", "1" + "0" * 30, str(2**63), str(2**64),
+              "-" + "1" * 25]
 NUMBER_TEXTS = ["1", "2", "0", "-1", "1e12", "1000000000000", "nan", "inf", "-inf", "1.5", "x",
                 "", "99999999999999999999999", "0x10", " 1"]
-SEED_TEXTS = ["0", "1", "-1", "1000000000000", "18446744073709551616", "x", "1.5", ""]
+SEED_TEXTS = ["0", "1", "-1", "1000000000000", "18446744073709551616", "x", "1.5", "",
+              *EDGE_TEXTS]
 SEED_LISTS = ["0", "0,1", "0-1", "1-0", "-1", "0,0", "x", "", "0-", "2,3", "0-1000000000000",
-              "18446744073709551616"]
+              "18446744073709551616", "9223372036854775807", "9223372036854775808",
+              "9223372036854775806-9223372036854775808", *EDGE_TEXTS]
+COUNT_TEXTS = ["1", "2", "0", "-1", "1e12", "1000000000000", "nan", "x", *EDGE_TEXTS]
 DEVICES = ["cpu", "cuda", "cuda:0", "cuda:7", "banana", "meta", "cpu:99", "", "mps", "CPU",
            "cuda:-1", "cpu:0"]
 OUT_KINDS = ["new", "nested", "file", "under_file", "readonly", "readonly_under", "run_copy",
@@ -238,6 +313,9 @@ def train_configs(draw: st.DrawFn) -> str:
         "learner": draw(_table(LEARNER_VALUES, TINY["learner"])),
         "train": draw(_table(TRAIN_VALUES, TINY["train"])),
     }
+    for name, values in (("safety", SAFETY_VALUES), ("fallback", FALLBACK_VALUES)):
+        if draw(st.integers(0, 3)) == 0:
+            data[name] = draw(_table(values, {}))
     if kind == "unknown_table":
         data["bogus"] = {"a": 1}
     return _toml(data)
@@ -313,25 +391,24 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
     if command == "demo":
         argv = ["demo", "--out", "{out}", *_maybe(draw, "--task", _mostly(["cv", "obstacles",
                                                                            "banana"], 2)),
-                "--episodes", draw(_mostly(["1", "2", "0", "-1", "1e12", "1000000000000",
-                                            "x"], 2)),
+                "--episodes", draw(_mostly(["1", "2", *COUNT_TEXTS[2:]], 2)),
                 *_maybe(draw, "--seed", _mostly(SEED_TEXTS, 2))]
     elif command == "train":
         s["config"] = draw(train_configs())
         argv = ["train", "--no-progress", "--out", "{out}",
                 *(["--config", "{config}"] if draw(st.integers(0, 5)) else []),
-                "--episodes", draw(_mostly(["1", "2", "0", "-1", "1e12", "nan", "x"], 2)),
+                "--episodes", draw(_mostly(COUNT_TEXTS, 2)),
                 *_maybe(draw, "--seeds", _mostly(SEED_LISTS, 2)),
                 *_maybe(draw, "--device", _mostly(DEVICES, 2)),
                 *_maybe(draw, "--task", _mostly(["cv", "maneuver", "obstacles", "x"], 3), 3),
                 *_maybe(draw, "--algo", _mostly(["ddpg", "mn-ddpg", "td3", "x"], 3), 3),
-                *_maybe(draw, "--eval-interval", _mostly(["40", "1", "0", "-1", "1e12"], 2), 3),
+                *_maybe(draw, "--eval-interval", _mostly(["40", "1", *COUNT_TEXTS[2:]], 2), 3),
                 *_maybe(draw, "--checkpoint-interval",
                         _mostly(["5", "1000000000000", "0", "x"], 2), 3),
                 *_maybe(draw, "--init", _mostly(["{run}", "{damaged}", "{missing}", "{file}"],
                                                 2), 3),
-                *_maybe(draw, "--threads", _mostly(["1", "0", "-1", "1e12", "1000000000000"]),
-                        4),
+                *_maybe(draw, "--threads", _mostly(["1", "0", "-1", "1e12", "1000000000000",
+                                                    "4097", "64", *EDGE_TEXTS]), 4),
                 *draw(_pick([[], [], ["--force"], ["--keep-best"], ["--keep", "replay"],
                              ["--keep", "replay,x"], ["--transfer", "actor"],
                              ["--transfer", "actor,log_std"], ["--transfer", "x"]]))]
@@ -346,17 +423,16 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
         s["config"] = draw(train_configs())
         argv = ["evaluate", draw(_pick(["{damaged}", "{damaged}", "pursuit", "{missing}",
                                         "{file}", "pretrained:nope"])),
-                "--episodes", draw(_mostly(["1", "2", "0", "-1", "1e12", "1000000000000",
-                                            "nan"], 2)),
+                "--episodes", draw(_mostly(["1", "2", *COUNT_TEXTS[2:]], 2)),
                 *_maybe(draw, "--first-seed", _mostly(SEED_TEXTS, 2)),
+                *draw(_pick([[], [], [], ["--shield"], ["--fallback"]])),
                 *_maybe(draw, "--task", _mostly(["cv", "maneuver", "obstacles", "x"], 3), 3),
                 *_maybe(draw, "--config", _pick(["{config}", "{missing}", "{file}"])),
                 *draw(_pick([[], [], [], ["--grid"], ["--grid", "--flight3d"]])),
                 *draw(_pick([[], ["--json"]]))]
     elif command == "plot":
         argv = ["plot", draw(_pick(["{damaged}", "{damaged}", "{missing}", "{file}"])),
-                *_maybe(draw, "--window", _pick(["1", "20", "0", "-1", "1e12",
-                                                 "1000000000000"]))]
+                *_maybe(draw, "--window", _pick(["1", "20", *COUNT_TEXTS[2:]]))]
     elif command == "curriculum":
         s["config"] = draw(curriculum_configs())
         argv = ["curriculum", "--no-progress", "--out", "{out}",
@@ -371,8 +447,11 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
                 *draw(_pick([[], [], ["--seeds", "3"], ["--force"], ["--preset", "quick"]]))]
     elif command == "reproduce":  # always something wrong: a right one trains for hours
         argv = ["reproduce", draw(_pick(["e1", "e5", "all", "e9"])),
-                "--scale", draw(_pick(["0", "-1", "nan", "inf", "11", "1e12", "x"])),
-                *_maybe(draw, "--seeds", _pick(["0", "-1", "1e12", "x", "1000000000000"])),
+                "--scale", draw(_pick(["0", "-1", "nan", "inf", "11", "1e12", "x", *EDGE_TEXTS])),
+                *_maybe(draw, "--seeds", _pick(["0", "-1", "1e12", "x", "1000000000000",
+                                                *EDGE_TEXTS])),
+                *_maybe(draw, "--threads", _pick(["0", "4097", "64", *EDGE_TEXTS])),
+                *_maybe(draw, "--cpus", _pick(["0", "64", *EDGE_TEXTS])),
                 *_maybe(draw, "--transfer-algos", _pick(["", "banana", "td3,x", ","])),
                 *_maybe(draw, "--scratch-algos", _pick(["", "ddpg", "sac,sac", "sac,x"])),
                 "--out", "{out}", "--no-progress"]
@@ -393,10 +472,10 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
         argv = ["animate", draw(_pick(["{damaged}", "pursuit", "{missing}"])),
                 "--out", draw(_pick(["{tmp}/e.gif", "{tmp}/e.txt", "{file}/e.gif",
                                      "{tmp}/e.mp4"])),
-                "--every", draw(_pick(["5", "0", "-1", "1000000000000"])),
+                "--every", draw(_pick(["5", "0", "-1", "1000000000000", *EDGE_TEXTS])),
                 *_maybe(draw, "--seed", _pick(SEED_TEXTS)),
                 *_maybe(draw, "--agent", _pick(["0", "3", "-1"])),
-                *_maybe(draw, "--fps", _pick(["5", "0", "1e12"])),
+                *_maybe(draw, "--fps", _pick(["5", "0", "1e12", "101", *EDGE_TEXTS])),
                 *_maybe(draw, "--config", _pick(["{config}"]))]
         s["config"] = draw(train_configs())
     else:
@@ -762,9 +841,12 @@ def test_bad_devices_leave_nothing_behind(device: str, message: str, tmp_path: P
 @pytest.mark.parametrize(("table", "setting"), [
     ({"learner": {"buffer_size": 10**12}}, "buffer_size = 1000000000000"),
     ({"learner": {"hidden": [100000, 100000]}}, "hidden = [100000, 100000]"),
-    ({"learner": {"batch_size": 10**12}}, "batch_size = 1000000000000"),
+    ({"learner": {"batch_size": 10**12}},
+     "LearnerConfig.batch_size must be at most buffer_size = 100 (a batch is drawn from"),
+    ({"learner": {"batch_size": 10**6, "buffer_size": 10**6, "hidden": [4096, 4096]}},
+     "batch_size = 1000000"),
     ({"train": {"final_eval_episodes": 10**12}}, "final_eval_episodes = 1000000000000"),
-    ({"world": {"max_steps": 10**12}}, "max_steps is too long"),
+    ({"world": {"max_steps": 10**12}}, "max_steps must be at most 1e+07"),
     ({"world": {"target_speed": 1e-7}}, "target_speed is too slow"),
 ])
 def test_sizes_that_cannot_fit_are_refused_up_front(table: dict[str, Any], setting: str,
@@ -878,7 +960,7 @@ def test_nan_stop_says_which_checkpoint_is_kept(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--threads", "1000000000000"], "--threads must be at most 4096"),
+    (["--threads", "1000000000000"], "--threads: must be at most 4096"),
     (["--seeds", "0-1000000000000"], "at most 100000 seeds"),
 ])
 def test_huge_thread_and_seed_counts_are_refused(argv: list[str], message: str,
@@ -889,12 +971,24 @@ def test_huge_thread_and_seed_counts_are_refused(argv: list[str], message: str,
 
 
 @pytest.mark.parametrize(("world", "message"), [
-    ({"target_omega_max": 1e308}, "WorldConfig.target_omega_max must be at most 1e+12"),
-    ({"obstacle_lateral": 1e308}, "WorldConfig.obstacle_lateral must be at most 1e+12"),
-    ({"segment_max": 1e308}, "WorldConfig.segment_max must be at most 1e+12"),
+    ({"target_omega_max": 1e308}, "WorldConfig.target_omega_max must be at most 6.28319"),
+    ({"obstacle_lateral": 1e308}, "WorldConfig.obstacle_lateral must be at most 1e+06"),
+    ({"segment_max": 1e308}, "WorldConfig.segment_max must be at most 1e+09"),
     ({"dt": 1e-308}, "WorldConfig.dt must be at least 1e-06 s"),
-    ({"num_obstacles": 2**62}, "WorldConfig.num_obstacles is too many"),
-    ({"max_steps": 2**62}, "WorldConfig.max_steps is too long"),
+    ({"num_obstacles": 2**62}, "WorldConfig.num_obstacles must be at most 10000"),
+    ({"max_steps": 2**62}, "WorldConfig.max_steps must be at most 1e+07"),
+    ({"actuator_delay": 1e308}, "WorldConfig.actuator_delay must be at most 1e+09"),
+    ({"bearing_noise": 1e308}, "WorldConfig.bearing_noise must be at most 3.14159"),
+    ({"xi1": 1e308}, "WorldConfig.xi1 must be at most 1e+06"),
+    ({"wind_speed": 1e308}, "WorldConfig.wind_speed must be at most 1000"),
+    ({"wind_speed": 10.0}, "WorldConfig.wind_speed must be below v_min=10.0"),
+    ({"position_scale": 5e-324}, "WorldConfig.position_scale must be at least 0.001"),
+    ({"reward_weights": [1.0, 1.0, 1.0, 1e308]}, "WorldConfig.reward_weights must be at most"),
+    ({"randomize": {"wind_speed": {"low": 0.0, "high": 1e308}}},
+     "WorldConfig.randomize.wind_speed: the value 1e+308 is invalid: WorldConfig.wind_speed "
+     "must be at most 1000"),
+    ({"randomize": {"actuator_delay": [0.0, 1e308]}},
+     "WorldConfig.randomize.actuator_delay: the value 1e+308 is invalid"),
 ])
 def test_world_values_that_would_overflow_are_named(world: dict[str, Any], message: str,
                                                     tmp_path: Path) -> None:

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from uavtrack.errors import ConfigError
+from uavtrack.limits import REWARD_MAX, WORLD, check_ranges
 
 TASKS: dict[str, dict[str, Any]] = {
     # docs/model.md §2: the task decomposition of the paper [P].
@@ -292,30 +293,9 @@ def _type_problem(type_name: str, value: Any) -> str | None:
 MAX_PATH_STEPS = 1_000_000
 """Most steps of the target's path that obstacle placement computes (obstacle_along_max /
 (target_speed * dt); 300 by default): a slower target would need gigabytes for it."""
-_POSITIVE = ("dt", "uav_speed0", "v_max", "a_max", "omega_max", "target_speed", "segment_min",
-             "sensor_range", "detection_range", "eligible_distance", "position_scale",
-             "target_distance_min", "gust_time", "gnss_bias_time", "target_speed_min",
-             "cost_clearance")
-MAX_MAGNITUDE = 1e12
-MIN_DT = 1e-6
-_BOUNDED = ("target_omega_max", "target_accel_max", "obstacle_lateral", "segment_max",
-            "uav_heading_spread_deg", "target_bearing_spread_deg", "target_heading_spread_deg")
-"""Fields drawn uniformly in +-value (or rounded to steps): above MAX_MAGNITUDE the draw
-overflows; every real value is far below."""
-_NON_NEGATIVE = ("v_min", "target_omega_max", "obstacle_radius_min", "obstacle_gap",
-                 "obstacle_lateral", "obstacle_along_min", "xi1", "xi2", "wind_speed",
-                 "distance_noise", "bearing_noise", "gust_intensity", "gnss_noise",
-                 "gnss_bias", "beam_noise", "actuator_lag", "actuator_delay", "brake_max",
-                 "collision_margin",
-                 "target_accel_max",
-                 "uav_heading_spread_deg",
-                 "target_bearing_spread_deg", "target_heading_spread_deg", "num_obstacles",
-                 "observed_commands")
-
 # Checks between fields, in order: (field named in the error, is_bad(config), why). ``why`` is
 # formatted with the config as ``c``, e.g. "must be below v_max={c.v_max}".
 _RULES: tuple[tuple[str, Callable[[WorldConfig], bool], str], ...] = (
-    ("max_steps", lambda c: c.max_steps < 1, "must be >= 1"),
     ("v_min", lambda c: c.v_min >= c.v_max, "must be below v_max={c.v_max}"),
     ("uav_speed0", lambda c: not c.v_min <= c.uav_speed0 <= c.v_max,
      "must lie in [v_min, v_max] = [{c.v_min}, {c.v_max}]"),
@@ -323,7 +303,6 @@ _RULES: tuple[tuple[str, Callable[[WorldConfig], bool], str], ...] = (
      "must be >= segment_min={c.segment_min}"),
     ("segment_min", lambda c: round(c.segment_min / c.dt) < 1,
      "must last at least one step dt={c.dt}"),
-    ("ct_probability", lambda c: not 0.0 <= c.ct_probability <= 1.0, "must be in [0, 1]"),
     ("obstacle_radius_max", lambda c: c.obstacle_radius_max < c.obstacle_radius_min,
      "must be >= obstacle_radius_min={c.obstacle_radius_min}"),
     ("obstacle_along_max", lambda c: c.obstacle_along_max < c.obstacle_along_min,
@@ -341,6 +320,12 @@ _RULES: tuple[tuple[str, Callable[[WorldConfig], bool], str], ...] = (
     ("reward_weights",
      lambda c: len(c.reward_weights) != 4 or any(not math.isfinite(w) for w in c.reward_weights),
      "must be 4 finite numbers"),
+    ("reward_weights", lambda c: any(abs(w) > REWARD_MAX for w in c.reward_weights),
+     f"must be at most {REWARD_MAX:g} in magnitude (rewards must stay inside float32)"),
+    # At v_min against the wind the ground speed must stay positive: every commanded speed
+    # then makes headway, and the UAV can always close on a target that stands still.
+    ("wind_speed", lambda c: c.wind_speed > 0 and c.wind_speed >= c.v_min,
+     "must be below v_min={c.v_min} so that the UAV makes headway against it"),
     ("target_motion", lambda c: c.target_motion not in TARGET_MOTIONS,
      f"must be one of {TARGET_MOTIONS}"),
     ("observation", lambda c: c.observation not in OBSERVATION_MODES,
@@ -348,12 +333,9 @@ _RULES: tuple[tuple[str, Callable[[WorldConfig], bool], str], ...] = (
     ("observed_commands", lambda c: c.observed_commands > c.max_steps,
      "must not exceed the episode, max_steps = {c.max_steps}"),
     ("estimator", lambda c: c.estimator not in ESTIMATORS, f"must be one of {ESTIMATORS}"),
-    ("miss_probability", lambda c: not 0.0 <= c.miss_probability < 1.0, "must be in [0, 1)"),
-    ("miss_burst", lambda c: c.miss_burst < 1.0, "must be >= 1 (steps)"),
     ("miss_burst", lambda c: c.miss_probability / (1.0 - c.miss_probability) > c.miss_burst,
      "must be >= miss_probability / (1 - miss_probability) = "
      "{c.miss_probability}/(1 - {c.miss_probability}) for a Gilbert-Elliott chain"),
-    ("beam_dropout", lambda c: not 0.0 <= c.beam_dropout <= 1.0, "must be in [0, 1]"),
     ("actuator_delay", lambda c: round(c.actuator_delay / c.dt) > c.max_steps,
      "must not exceed the episode, max_steps * dt = {c.max_steps} * {c.dt} s"),
     ("target_speed_max", lambda c: c.target_speed_max < c.target_speed_min,
@@ -382,22 +364,13 @@ def _world_too_big(c: WorldConfig, name: str) -> bool:
 
 
 def _validate(c: WorldConfig) -> None:
-    """Raise ConfigError naming the first invalid field: types, signs, then the rules."""
+    """Raise ConfigError naming the first invalid field: types, ranges (uavtrack.limits.WORLD),
+    then the rules between fields."""
     for f in dataclasses.fields(c):
         why = _type_problem(str(f.type), getattr(c, f.name))
         if why is not None:
             _fail(c, f.name, why)
-    for name in _POSITIVE:
-        if getattr(c, name) <= 0:
-            _fail(c, name, "must be > 0")
-    for name in _NON_NEGATIVE:
-        if getattr(c, name) < 0:
-            _fail(c, name, "must be >= 0")
-    if c.dt < MIN_DT:  # steps are counted as round(seconds / dt): keep that finite
-        _fail(c, "dt", f"must be at least {MIN_DT:g} s")
-    for name in _BOUNDED:
-        if abs(getattr(c, name)) > MAX_MAGNITUDE:
-            _fail(c, name, f"must be at most {MAX_MAGNITUDE:g}")
+    check_ranges("WorldConfig", c, WORLD)
     for name, is_bad, why in _RULES:
         if is_bad(c):
             _fail(c, name, why.format(c=c))

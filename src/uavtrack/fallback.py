@@ -15,7 +15,6 @@ observation that holds that velocity ('relative', 'estimated', 'estimated-imu').
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -29,6 +28,7 @@ from uavtrack.agents.guidance import (
 )
 from uavtrack.config import WorldConfig, world_config
 from uavtrack.errors import ConfigError
+from uavtrack.limits import FALLBACK, check_ranges
 from uavtrack.tables import from_table
 
 
@@ -50,14 +50,7 @@ class FallbackConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
             _bad("enabled", self.enabled, "must be true or false")
-        for name, low, high in (("handover_speed", 0.0, 1000.0), ("margin", 0.0, 100.0),
-                                ("clear_fraction", 0.0, 1.0)):
-            value = getattr(self, name)
-            if value is None and name == "handover_speed":
-                continue
-            if (isinstance(value, bool) or not isinstance(value, int | float)
-                    or not math.isfinite(value) or not low <= value <= high):
-                _bad(name, value, f"must be a number in [{low:g}, {high:g}]")
+        check_ranges("FallbackConfig", self, FALLBACK)  # uavtrack.limits: one range per field
 
 
 def _bad(name: str, value: Any, why: str) -> None:

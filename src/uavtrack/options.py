@@ -8,14 +8,13 @@ import dataclasses
 from typing import TYPE_CHECKING, Any
 
 from uavtrack.errors import ConfigError, UsageError
+from uavtrack.limits import MAX_SEED, SEED, check_threads
 
 if TYPE_CHECKING:
     from uavtrack.config import WorldConfig
 
 MAX_SEEDS = 100_000
 """Most seeds (agents side by side) a --seeds list may name; their sizes are checked later."""
-MAX_THREADS = 4096
-"""Most torch CPU threads --threads may ask for."""
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -29,10 +28,14 @@ def parse_seeds(text: str) -> list[int]:
                 raise ValueError
             if len(seeds) + last - first >= MAX_SEEDS:  # one agent each: refuse before a list
                 raise OverflowError
+            if SEED.problem(last) is not None:
+                raise ValueError(f"seeds must be at most {MAX_SEED} (64-bit), got {text!r}")
             seeds.extend(range(first, last + 1))
     except OverflowError:
         raise ValueError(f"at most {MAX_SEEDS} seeds (one agent each), got {text!r}") from None
-    except ValueError:
+    except ValueError as e:
+        if str(e).startswith("seeds must be"):
+            raise
         raise ValueError(
             f"expected non-negative seeds like '0,1,2' or '0-4', got {text!r}") from None
     if len(set(seeds)) != len(seeds):
@@ -79,11 +82,20 @@ spin against each other, 9-17x slower (issue 14)."""
 
 
 def set_threads(threads: int | None) -> None:
-    """Torch settings for training: the thread count and a speed-up that keeps results exact."""
+    """Torch settings for training: the thread count and a speed-up that keeps results exact.
+
+    More threads than this process's CPUs is a note on stderr, not an error: the run is the
+    same, only slower, and a container may show fewer CPUs than it gets."""
+    import sys
+
     import torch
 
-    if threads is not None and threads > MAX_THREADS:
-        raise UsageError(f"--threads must be at most {MAX_THREADS}, got {threads}")
+    try:
+        note = check_threads(threads)
+    except ConfigError as e:
+        raise UsageError(str(e)) from None
+    if note is not None:
+        print(f"note: {note}", file=sys.stderr)
     torch.set_num_threads(threads if threads is not None else DEFAULT_THREADS)
     # oneDNN is slower than the default kernels for these tiny layers (about 9% per update).
     # torch annotates this module attribute as its descriptor (ContextProp); it takes a bool.

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple, NoReturn, overload
 import numpy as np
 
 from uavtrack.errors import ConfigError
+from uavtrack.limits import SAFETY, check_ranges
 from uavtrack.tables import from_table
 
 try:  # np.linalg.solve's own gufunc (LAPACK gesv), without its ~3 us of argument checks
@@ -114,20 +115,7 @@ class SafetyConfig:
             if f.name == "backup_turns":
                 continue
             _check_type(f.name, getattr(self, f.name), str(f.type))
-        for name in ("margin", "drift", "wind_window", "actuator_lag", "actuator_delay",
-                     "brake_max", "range_tolerance", "max_speed"):
-            value = getattr(self, name)
-            if value is not None and value < 0:
-                _bad(name, value, "must be >= 0")
-        for name, low, high in (("assumed_radius", 1e-3, 1000.0), ("horizon", 1e-3, 60.0),
-                                ("resolution", 0.05, 10.0), ("margin", 0.0, 1000.0),
-                                ("drift", 0.0, 100.0)):
-            if not low <= getattr(self, name) <= high:
-                _bad(name, getattr(self, name), f"must lie in [{low:g}, {high:g}]")
-        for name, low, high in (("memory", 1, 1000), ("blends", 1, 100)):
-            value = getattr(self, name)
-            if not isinstance(value, int) or not low <= value <= high:
-                _bad(name, value, f"must be an integer in [{low}, {high}]")
+        check_ranges("SafetyConfig", self, SAFETY)  # uavtrack.limits: one range per field
 
 
 def _check_type(name: str, value: Any, annotation: str) -> None:

@@ -5,8 +5,6 @@ Values: docs/model.md §4.1 (learning), §4.2 (noise), §4.4 (TD3). [P] paper, [
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -14,6 +12,7 @@ import numpy as np
 
 from uavtrack.agents.noise import NOISE_KINDS
 from uavtrack.errors import ConfigError
+from uavtrack.limits import HIDDEN_LAYERS, HIDDEN_WIDTH, LEARNER
 
 ALGOS = ("ddpg", "mn-ddpg", "td3", "ppo", "sac")
 THIN_MATMULS = ("torch", "numpy")  # networks.THIN_MATMULS (no import: networks needs torch)
@@ -137,14 +136,21 @@ class LearnerConfig:
             or not all(_is_int(h) and h >= 1 for h in hidden)
         ):
             _fail("hidden", "a non-empty tuple of positive ints", hidden)
-        _check(self, "actor_lr", lambda v: v > 0, "> 0")
-        _check(self, "critic_lr", lambda v: v > 0, "> 0")
-        _check(self, "gamma", lambda v: 0 < v <= 1, "in (0, 1]")
-        _check(self, "tau", lambda v: 0 < v <= 1, "in (0, 1]")
-        _check(self, "batch_size", lambda v: v >= 1, ">= 1", integer=True)
-        _check(self, "buffer_size", lambda v: v >= 1, ">= 1", integer=True)
-        _check(self, "learning_starts", lambda v: v >= 0, ">= 0", integer=True)
-        _check(self, "critic_warmup", lambda v: v >= 0, ">= 0", integer=True)
+        if len(hidden) > HIDDEN_LAYERS or any(h > (HIDDEN_WIDTH.high or 0) for h in hidden):
+            _fail("hidden", f"at most {HIDDEN_LAYERS} layers of at most "
+                  f"{HIDDEN_WIDTH.high:g} units", hidden)
+        _check(self, "actor_lr")
+        _check(self, "critic_lr")
+        _check(self, "gamma")
+        _check(self, "tau")
+        _check(self, "batch_size")
+        _check(self, "buffer_size")
+        _check(self, "learning_starts")
+        _check(self, "critic_warmup")
+        if self.algo != "ppo" and self.batch_size > self.buffer_size:
+            # A batch is drawn from the replay buffer, which never holds more than its size.
+            _fail("batch_size", f"at most buffer_size = {self.buffer_size} (a batch is drawn "
+                  "from the replay buffer, which holds no more)", self.batch_size)
         if self.critic_warmup and self.algo in ("sac", "ppo"):
             _fail("critic_warmup", f"0 for algo {self.algo!r} (it holds the actor of ddpg, "
                   "mn-ddpg and td3)", self.critic_warmup)
@@ -152,16 +158,16 @@ class LearnerConfig:
             _fail("start_when_full", "a bool", self.start_when_full)
         if self.noise not in NOISE_KINDS:
             _fail("noise", f"one of {NOISE_KINDS}", self.noise)
-        _check(self, "ou_beta", lambda v: 0 < v <= 1, "in (0, 1]")
-        _check(self, "ou_sigma", lambda v: v >= 0, ">= 0")
-        _check(self, "ou_mean", lambda v: True, "finite")
-        _check(self, "gauss_sigma0_sq", lambda v: v >= 0, ">= 0")
-        _check(self, "gauss_delta", lambda v: v >= 0, ">= 0")
+        _check(self, "ou_beta")
+        _check(self, "ou_sigma")
+        _check(self, "ou_mean")
+        _check(self, "gauss_sigma0_sq")
+        _check(self, "gauss_delta")
         if not isinstance(self.twin_critics, bool):
             _fail("twin_critics", "a bool", self.twin_critics)
-        _check(self, "policy_delay", lambda v: v >= 1, ">= 1", integer=True)
-        _check(self, "target_policy_noise", lambda v: v >= 0, ">= 0")
-        _check(self, "target_noise_clip", lambda v: v >= 0, ">= 0")
+        _check(self, "policy_delay")
+        _check(self, "target_policy_noise")
+        _check(self, "target_noise_clip")
         if self.thin_matmul not in THIN_MATMULS:
             _fail("thin_matmul", f"one of {THIN_MATMULS}", self.thin_matmul)
         _check_ppo(self)
@@ -178,16 +184,16 @@ def _check_ppo(cfg: LearnerConfig) -> None:
                       getattr(cfg, name))
         return
     for name in ("n_worlds", "n_steps", "n_epochs", "minibatch_size"):
-        _check(cfg, name, lambda v: v >= 1, ">= 1", integer=True)
-    _check(cfg, "lr", lambda v: v > 0, "> 0")
-    _check(cfg, "clip_range", lambda v: v > 0, "> 0")
+        _check(cfg, name)
+    _check(cfg, "lr")
+    _check(cfg, "clip_range")
     if cfg.clip_range_vf is not None:
-        _check(cfg, "clip_range_vf", lambda v: v > 0, "> 0 (or unset: no value clipping)")
-    _check(cfg, "gae_lambda", lambda v: 0 <= v <= 1, "in [0, 1]")
-    _check(cfg, "ent_coef", lambda v: v >= 0, ">= 0")
-    _check(cfg, "vf_coef", lambda v: v >= 0, ">= 0")
-    _check(cfg, "max_grad_norm", lambda v: v > 0, "> 0")
-    _check(cfg, "log_std_init", lambda v: True, "finite")
+        _check(cfg, "clip_range_vf")
+    _check(cfg, "gae_lambda")
+    _check(cfg, "ent_coef")
+    _check(cfg, "vf_coef")
+    _check(cfg, "max_grad_norm")
+    _check(cfg, "log_std_init")
     if not isinstance(cfg.normalize_obs, bool):
         _fail("normalize_obs", "a bool", cfg.normalize_obs)
     n_worlds, n_steps, minibatch = (int(getattr(cfg, n)) for n in
@@ -211,12 +217,14 @@ def _check_sac(cfg: LearnerConfig) -> None:
         if getattr(cfg, name) != want:
             _fail(name, f"{want!r} (or unset) for algo 'sac', which explores by sampling its "
                   "policy and has no policy delay or target smoothing", getattr(cfg, name))
-    _check(cfg, "lr", lambda v: v > 0, "> 0")
-    _check(cfg, "ent_coef", lambda v: v > 0, "> 0")
+    _check(cfg, "lr")
+    _check(cfg, "ent_coef")
+    if cfg.ent_coef == 0:  # alpha is learned as log(alpha), and a fixed 0 is no SAC
+        _fail("ent_coef", "> 0 for algo 'sac'", cfg.ent_coef)
     if not isinstance(cfg.learn_ent_coef, bool):
         _fail("learn_ent_coef", "a bool", cfg.learn_ent_coef)
     if cfg.target_entropy is not None:
-        _check(cfg, "target_entropy", lambda v: True, "finite (or unset: -act_dim)")
+        _check(cfg, "target_entropy")
 
 
 def _fail(name: str, what: str, value: object) -> None:
@@ -227,10 +235,9 @@ def _is_int(v: object) -> bool:
     return isinstance(v, int | np.integer) and not isinstance(v, bool)
 
 
-def _check(
-    cfg: LearnerConfig, name: str, ok: Callable[[Any], bool], what: str, integer: bool = False
-) -> None:
-    v = getattr(cfg, name)
-    kind_ok = _is_int(v) if integer else (_is_int(v) or isinstance(v, float | np.floating))
-    if not kind_ok or not math.isfinite(v) or not ok(v):
-        _fail(name, ("an int " if integer else "") + what, v)
+def _check(cfg: LearnerConfig, name: str) -> None:
+    """Field ``name`` in its range (uavtrack.limits.LEARNER), else "must be <range>"."""
+    v, rng = getattr(cfg, name), LEARNER[name]
+    plain = int(v) if _is_int(v) else float(v) if isinstance(v, np.floating) else v
+    if rng.problem(plain) is not None:
+        _fail(name, rng.describe(), v)

@@ -13,8 +13,10 @@ from uavtrack.cli.common import (
     _config_file,
     _evaluation_subject,
     _fallback,
+    _fps,
     _policy_source,
     _positive_int,
+    _seed,
     _shield,
 )
 from uavtrack.config import TASKS
@@ -37,7 +39,7 @@ def add_arguments(sub: Subparsers) -> None:
     p.add_argument("--task", choices=tasks, default=None,
                    help="task (default: the task the policy was trained on; obstacles for "
                         "pursuit; needed for a model that records none)")
-    p.add_argument("--seed", type=int, default=TEST_SEED_OFFSET,
+    p.add_argument("--seed", type=_seed, default=TEST_SEED_OFFSET,
                    help="seed of the episode (default: %(default)s, the first test episode)")
     p.add_argument("--out", type=Path, default=Path("episode.gif"),
                    help="output file, .gif (needs imageio) or .mp4 (also imageio-ffmpeg) "
@@ -53,7 +55,7 @@ def add_arguments(sub: Subparsers) -> None:
     p.add_argument("--fallback", action="store_true", help=FALLBACK_HELP)
     p.add_argument("--every", type=_positive_int, default=2,
                    help="a frame every EVERY steps, and the last step (default: %(default)s)")
-    p.add_argument("--fps", type=_positive_int, default=15,
+    p.add_argument("--fps", type=_fps, default=15,
                    help="frames per second (default: %(default)s)")
 
 
@@ -62,8 +64,6 @@ def run(args: argparse.Namespace) -> int:
     from uavtrack.animate import animate_episode, check_output
 
     check_output(args.out)  # extension, imageio and encoder, before any work
-    if args.seed < 0:
-        raise UsageError(f"--seed must be non-negative, got {args.seed}")
     policy, cfg, k, source, algos = _evaluation_subject(args)  # the policy evaluate flies
     if not 0 <= args.agent < k:
         raise UsageError(f"--agent must be in 0..{k - 1} ({source} holds {k} agents), "

@@ -18,7 +18,8 @@ from typing import TYPE_CHECKING, Any, NoReturn, TypeAlias
 from uavtrack.agents.config import ALGOS
 from uavtrack.config import CONDITIONS
 from uavtrack.errors import ConfigError, UsageError
-from uavtrack.options import DEFAULT_THREADS, checked_world, parse_seeds
+from uavtrack.limits import MAX_COUNT, OPTIONS, TRAIN, Range
+from uavtrack.options import DEFAULT_THREADS, MAX_SEEDS, checked_world, parse_seeds
 
 if TYPE_CHECKING:
     from uavtrack.config import WorldConfig
@@ -32,22 +33,45 @@ _CONFIG_TABLES = {"world", "learner", "train", "safety", "fallback"}
 
 
 # ----------------------------------------------------------------------------- arguments
-def _int_at_least(minimum: int, what: str) -> Callable[[str], int]:
-    """An argparse type: an integer >= ``minimum``, else "expected <what>, got '<text>'"."""
+def _int_in(rng: Range, what: str) -> Callable[[str], int]:
+    """An argparse type: an integer in ``rng`` (uavtrack.limits), else "expected <what>, got
+    '<text>'" (not an integer, or below the range) or "must be at most N, got '<text>'"."""
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
-            value = minimum - 1
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        why = rng.problem(value)
+        if why is not None:
+            if rng.low is not None and value < rng.low:
+                raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"{why}, got {text!r}")
         return value
 
     return parse
 
 
-_positive_int = _int_at_least(1, "a positive integer")
-_seed = _int_at_least(0, "a non-negative seed")  # an episode seed: 0 is one
+_positive_int = _int_in(Range(1, MAX_COUNT, integer=True), "a positive integer")
+_seed = _int_in(OPTIONS["--seed"], "a non-negative seed")  # an episode seed: 0 is one
+_episodes = _int_in(OPTIONS["--episodes"], "a positive integer")  # evaluate, demo
+_train_episodes = _int_in(TRAIN["episodes"], "a positive integer")
+_interval = _int_in(TRAIN["eval_interval"], "a positive integer")  # TRAIN's, for both
+_threads = _int_in(OPTIONS["--threads"], "a positive integer")
+_cpus = _int_in(OPTIONS["--cpus"], "a positive integer")
+_fps = _int_in(OPTIONS["--fps"], "a positive integer")
+_seed_count = _int_in(Range(1, MAX_SEEDS, integer=True, why="one agent each"),
+                      "a positive integer")
+
+
+def _note_cpus(cpus: int | None, option: str = "--cpus") -> None:
+    """A note (not an error) when ``cpus`` asks Ray for more CPUs than this machine has: Ray
+    then runs more trials at once than there are cores, each slower, with the same results."""
+    from uavtrack.limits import cpu_count
+
+    if cpus is not None and cpus > cpu_count():
+        print(f"note: {option} {cpus} is more than the {cpu_count()} CPU(s) this process may "
+              "use; the trials will take turns (results are the same, only slower)",
+              file=sys.stderr)
 
 
 def _seed_list(text: str) -> list[int]:

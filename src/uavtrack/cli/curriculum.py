@@ -14,11 +14,11 @@ from uavtrack.cli.common import (
     _check_out,
     _existing_file,
     _existing_path,
-    _positive_int,
     _refuse_with_resume,
     _same_value,
     _seed_list,
     _table,
+    _threads,
 )
 from uavtrack.errors import CurriculumError, UsageError
 from uavtrack.options import set_threads
@@ -56,7 +56,7 @@ def add_arguments(sub: Subparsers) -> None:
                    help="train every stage through the safety filter (docs/model.md §10), as "
                         "a top-level [safety] enabled = true; a stage's own [stage.safety] "
                         "enabled = false leaves it out (default: as the file says)")
-    p.add_argument("--threads", type=_positive_int, default=None,
+    p.add_argument("--threads", type=_threads, default=None,
                    help=THREADS_HELP)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 

@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
-from uavtrack.cli.common import _positive_int, _seed
+from uavtrack.cli.common import (
+    _episodes,
+    _seed,
+)
 from uavtrack.config import TASKS
 
 if TYPE_CHECKING:
@@ -21,7 +24,7 @@ def add_arguments(sub: Subparsers) -> None:
                    help="task to fly (default: %(default)s)")
     p.add_argument("--seed", type=_seed, default=0,
                    help="first episode seed (default: %(default)s)")
-    p.add_argument("--episodes", type=_positive_int, default=50,
+    p.add_argument("--episodes", type=_episodes, default=50,
                    help="episodes to evaluate for the summary (default: %(default)s)")
 
 

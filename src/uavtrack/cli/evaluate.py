@@ -13,10 +13,10 @@ from uavtrack.cli.common import (
     FALLBACK_HELP,
     SHIPPED_CONDITIONS,
     _config_file,
+    _episodes,
     _evaluation_subject,
     _fallback,
     _policy_source,
-    _positive_int,
     _seed,
     _shield,
 )
@@ -48,7 +48,7 @@ def add_arguments(sub: Subparsers) -> None:
     p.add_argument("--task", choices=tasks, default=None,
                    help="task (default: the task the policy was trained on; needed for a model "
                         "that records none, e.g. a Stable-Baselines3 .zip)")
-    p.add_argument("--episodes", type=_positive_int, default=100,
+    p.add_argument("--episodes", type=_episodes, default=100,
                    help="test episodes (default: %(default)s)")
     p.add_argument("--first-seed", type=_seed, default=TEST_SEED_OFFSET,
                    help="seed of the first test episode; the episodes use FIRST, FIRST+1, ... "

@@ -10,13 +10,17 @@ from typing import TYPE_CHECKING
 from uavtrack.cli.common import (
     ALGO_CHOICES,
     THREADS_HELP,
+    _cpus,
     _existing_file,
-    _positive_int,
+    _note_cpus,
     _read_overrides,
+    _seed_count,
     _source,
+    _threads,
 )
 from uavtrack.errors import UsageError
-from uavtrack.options import MAX_SEEDS, set_threads
+from uavtrack.limits import OPTIONS
+from uavtrack.options import set_threads
 
 if TYPE_CHECKING:
     from uavtrack.cli.common import Subparsers
@@ -39,7 +43,7 @@ def add_arguments(sub: Subparsers) -> None:
                         "generalisation, the shipped policies and pursuit guidance without and "
                         "through the safety filter ([safety] of --config) over E5's grid and "
                         "past the training ranges (docs/results/e8); all: e1-e4")
-    p.add_argument("--seeds", type=_positive_int, default=None,
+    p.add_argument("--seeds", type=_seed_count, default=None,
                    help=f"training seeds per learner (default: {_SEEDS}; e6: its sweep files' 10)")
     p.add_argument("--out", type=Path, default=Path("runs/reproduce"),
                    help="output directory (default: %(default)s)")
@@ -60,12 +64,12 @@ def add_arguments(sub: Subparsers) -> None:
                    help="train the experiments' runs side by side on Ray first, one trial "
                         "each (the sweep engine; needs the sweep extra); the same results "
                         "(default: one after another in this process)")
-    p.add_argument("--cpus", type=_positive_int, default=None,
+    p.add_argument("--cpus", type=_cpus, default=None,
                    help="with --ray or e6: CPUs of the local Ray (default: all of this "
                         "machine's)")
     p.add_argument("--address", default=None, metavar="HOST:PORT",
                    help="with --ray or e6: join this Ray cluster instead (docs/sweeps.md)")
-    p.add_argument("--threads", type=_positive_int, default=None,
+    p.add_argument("--threads", type=_threads, default=None,
                    help=THREADS_HELP)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -80,10 +84,10 @@ def run(args: argparse.Namespace) -> int:
     from uavtrack.experiments import run_experiments
 
     set_threads(args.threads)
-    if not 0 < args.scale <= 10:
-        raise UsageError(f"--scale must be in (0, 10], got {args.scale}")
-    if args.seeds is not None and args.seeds > MAX_SEEDS:
-        raise UsageError(f"--seeds must be at most {MAX_SEEDS}, got {args.seeds}")
+    scale = OPTIONS["--scale"]
+    if scale.problem(args.scale) is not None:
+        raise UsageError(f"--scale must be {scale.describe()}, got {args.scale}")
+    _note_cpus(args.cpus)
     algos = _names(args.transfer_algos)
     bad = [a for a in algos if a not in ALGO_CHOICES]
     if bad or not algos:

@@ -6,7 +6,11 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from uavtrack.cli.common import _existing_path, _positive_int
+from uavtrack.cli.common import (
+    _cpus,
+    _existing_path,
+    _note_cpus,
+)
 
 if TYPE_CHECKING:
     from uavtrack.cli.common import Subparsers
@@ -26,7 +30,7 @@ def add_arguments(sub: Subparsers) -> None:
     p.add_argument("--address", default=None, metavar="HOST:PORT",
                    help="join the Ray cluster whose head listens there (`ray start --head "
                         "--port PORT`) (default: start a local Ray on this machine)")
-    p.add_argument("--cpus", type=_positive_int, default=None,
+    p.add_argument("--cpus", type=_cpus, default=None,
                    help="CPUs of the local Ray (default: all of this machine's)")
     p.add_argument("--resume", type=_existing_path, default=None, metavar="DIR",
                    help="continue an interrupted sweep: finished trials are kept, interrupted "
@@ -37,4 +41,5 @@ def run(args: argparse.Namespace) -> int:
     """Run ``uavtrack sweep``; the exit code (errors are raised, as ``main`` handles them)."""
     from uavtrack.sweep.command import run_command
 
+    _note_cpus(args.cpus)
     return run_command(args)

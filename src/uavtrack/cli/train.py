@@ -22,13 +22,15 @@ from uavtrack.cli.common import (
     _check_out,
     _config_file,
     _existing_path,
+    _interval,
     _policy_source,
-    _positive_int,
     _read_overrides,
     _refuse_with_resume,
     _same_value,
     _seed_list,
     _source,
+    _threads,
+    _train_episodes,
     field_default,
 )
 from uavtrack.config import TASKS
@@ -93,7 +95,7 @@ def add_arguments(sub: Subparsers) -> None:
                         f"(default: {_TASK})")
     p.add_argument("--algo", choices=ALGO_CHOICES, default=None,
                    help=f"learner (default: {field_default(LearnerConfig, 'algo')})")
-    p.add_argument("--episodes", type=_positive_int, default=None,
+    p.add_argument("--episodes", type=_train_episodes, default=None,
                    help="training episodes per agent (default: [train] episodes of --config, "
                         f"else {_default('episodes')})")
     p.add_argument("--seeds", type=_seed_list, default=None,
@@ -126,10 +128,10 @@ def add_arguments(sub: Subparsers) -> None:
                         "are taken from the run's config.json)")
     p.add_argument("--force", action="store_true",
                    help="write into --out even if it holds another run (its files are replaced)")
-    p.add_argument("--eval-interval", type=_positive_int, default=None,
+    p.add_argument("--eval-interval", type=_interval, default=None,
                    help=f"environment steps between evaluations (default: "
                         f"{_default('eval_interval')})")
-    p.add_argument("--checkpoint-interval", type=_positive_int, default=None,
+    p.add_argument("--checkpoint-interval", type=_interval, default=None,
                    help=f"environment steps between resumable checkpoints (default: "
                         f"{_default('checkpoint_interval')})")
     p.add_argument("--keep-best", action="store_true", default=None,
@@ -155,7 +157,7 @@ def add_arguments(sub: Subparsers) -> None:
                         "environment), and evaluations fly through it too (default: off)")
     p.add_argument("--device", default=None,
                    help=f"torch device, e.g. cpu or cuda (default: {_default('device')})")
-    p.add_argument("--threads", type=_positive_int, default=None,
+    p.add_argument("--threads", type=_threads, default=None,
                    help=THREADS_HELP)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 

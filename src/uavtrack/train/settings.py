@@ -9,6 +9,7 @@ import numpy as np
 
 from uavtrack.config import CONDITIONS, world_config
 from uavtrack.errors import ConfigError
+from uavtrack.limits import SEED, TRAIN, check_range
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,7 @@ class TrainSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"TrainSettings.{name} must be a positive integer, got {value!r}")
+            check_range("TrainSettings", name, value, TRAIN[name])  # the upper bound
         if not self.seeds:
             raise ConfigError("TrainSettings.seeds must hold at least one seed")
         if len(set(self.seeds)) != len(self.seeds):
@@ -87,8 +89,10 @@ class TrainSettings:
         if any(s < 0 for s in self.seeds):
             raise ConfigError(f"TrainSettings.seeds must be non-negative integers, got "
                               f"{list(self.seeds)}")
+        for seed in self.seeds:
+            check_range("TrainSettings", "seeds", seed, SEED)
         c = self.max_validation_collisions
-        if isinstance(c, bool) or not isinstance(c, int | float) or not 0 <= c <= 1:
+        if TRAIN["max_validation_collisions"].problem(c) is not None:
             raise ConfigError(f"TrainSettings.max_validation_collisions must be a fraction in "
                              f"[0, 1], got {c!r}")
         _check_validation_conditions(self.validation_conditions)
