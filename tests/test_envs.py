@@ -335,3 +335,30 @@ def test_stepping_before_reset_is_refused():
         venv.step(np.zeros((3, 2)))
     venv.reset(seed=0)
     venv.step(np.zeros((3, 2)))  # after reset: fine
+
+
+def test_every_env_and_wrapper_refuses_a_step_before_reset():
+    """Gymnasium's ResetNeeded from the single env, the vector env, both safety wrappers and
+    the SB3 adapter (and the 3D env, which steps through the 2D env's step)."""
+    import gymnasium as gym
+
+    from uavtrack.env.shield import ShieldVectorWrapper, ShieldWrapper
+    from uavtrack.env.tracking_env import UAVTrackingEnv
+    from uavtrack.env.vector_env import UAVTrackingVectorEnv
+
+    steps = [lambda: UAVTrackingEnv(task="cv").step(np.zeros(2)),
+             lambda: gym.make("uavtrack/CV-v0").step(np.zeros(2)),
+             lambda: UAVTrackingVectorEnv(2, "cv").step(np.zeros((2, 2))),
+             lambda: ShieldWrapper(UAVTrackingEnv(task="obstacles")).step(np.zeros(2)),
+             lambda: ShieldVectorWrapper(UAVTrackingVectorEnv(2, "obstacles")).step(
+                 np.zeros((2, 2)))]
+    try:
+        from uavtrack.integrations.sb3 import UAVTrackingSB3VecEnv
+    except ImportError:
+        pass
+    else:
+        steps.append(lambda: UAVTrackingSB3VecEnv(UAVTrackingVectorEnv(
+            2, "cv", autoreset_mode="SameStep")).step(np.zeros((2, 2))))
+    for step in steps:
+        with pytest.raises(gym.error.ResetNeeded):
+            step()

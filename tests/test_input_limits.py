@@ -287,3 +287,32 @@ def test_every_recorded_run_config_still_loads(path: Path) -> None:
     for learner in config["learners"]:
         make_config(LearnerConfig, learner, str(path))
     make_config(TrainSettings, config["train"], str(path))
+
+
+def test_a_run_that_can_never_update_says_so(tmp_path: Path) -> None:
+    config = _config(tmp_path, "learner", "learning_starts", 20)  # 1 episode x 20 steps
+    out, captured = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(captured):
+        rc = main(["train", "--task", "cv", "--config", str(config), "--out",
+                   str(tmp_path / "run"), "--no-progress"])
+    assert rc == 0, captured.getvalue()
+    assert ("note: " + str(config) + ": learning_starts = 20 is not below the 20 transitions"
+            in captured.getvalue())
+
+
+def test_resource_requests_that_cannot_fit_are_refused() -> None:
+    """A PPO rollout and the per-episode returns are sized before any work."""
+    from uavtrack.agents.config import LearnerConfig
+    from uavtrack.config import world_config
+    from uavtrack.errors import ConfigError
+    from uavtrack.limits import check_run
+    from uavtrack.train.settings import TrainSettings
+
+    world = world_config("cv")
+    ppo = LearnerConfig(algo="ppo", n_worlds=10**6, n_steps=10**6, minibatch_size=10**6)
+    with pytest.raises(ConfigError, match=r"^x: n_worlds x n_steps = 1000000 x 1000000 for 1 "):
+        check_run(world, [ppo], TrainSettings(), "x")
+    with pytest.raises(ConfigError, match=r"^x: episodes = 1000000000 for 100000 agent\(s\)"):
+        check_run(world, [LearnerConfig(buffer_size=10, batch_size=8, hidden=(4,))],
+                  TrainSettings(episodes=10**9, seeds=tuple(range(100_000)),
+                                final_eval_episodes=1, eval_episodes=1), "x")

@@ -41,7 +41,7 @@ if TYPE_CHECKING:
 __all__ = ["FALLBACK", "LEARNER", "OPTIONS", "SAFETY", "TRAIN", "WORLD", "Range", "check_bytes",
            "check_curriculum", "check_evaluation", "check_output_dir", "check_range",
            "check_run", "check_threads", "check_value", "cpu_count", "eval_bytes", "memory_limit",
-           "world_bytes"]
+           "never_updates", "world_bytes"]
 
 
 # ------------------------------------------------------------------------------- ranges
@@ -435,6 +435,24 @@ def check_run(world: WorldConfig, learners: Iterable[LearnerConfig], settings: T
         evaluations["validation_episodes"] = settings.validation_episodes
     for name, episodes in evaluations.items():
         check_evaluation(world, k, episodes, where, f"{name} = {episodes}: an evaluation")
+
+
+def never_updates(world: WorldConfig, learner: LearnerConfig, settings: TrainSettings
+                  ) -> str | None:
+    """A note when an off-policy learner can never update in this run: it updates once it has
+    seen more than ``learning_starts`` transitions (or, ``start_when_full``, a full buffer),
+    and an agent sees at most episodes x max_steps of them. A note, not an error: a run may be
+    meant to only fill a buffer for a later ``--keep replay``."""
+    if learner.algo == "ppo":
+        return None
+    most = settings.episodes * world.max_steps
+    if learner.start_when_full and learner.buffer_size > most:
+        return (f"buffer_size = {learner.buffer_size} with start_when_full is more than the "
+                f"{most} transitions an agent sees (episodes x max_steps): it never updates")
+    if learner.learning_starts >= most:
+        return (f"learning_starts = {learner.learning_starts} is not below the {most} "
+                "transitions an agent sees (episodes x max_steps): it never updates")
+    return None
 
 
 def check_output_dir(out: str | os.PathLike[str], option: str = "--out") -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -216,7 +217,7 @@ def _resume(args: argparse.Namespace) -> int:
 
 def _new_run(args: argparse.Namespace) -> int:
     """``train`` without --resume: options and --config -> world, learner, settings -> train."""
-    from uavtrack.limits import check_run
+    from uavtrack.limits import check_run, never_updates
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
     from uavtrack.train.trainer import train
@@ -255,6 +256,9 @@ def _new_run(args: argparse.Namespace) -> int:
         init = ckpt.load_checkpoint(resolve_policy_path(args.init))
     carry = _carry_source(args.init, args.keep or [], args.algo)
     extra = _run_record(args, flight, safety)
+    idle = None if args.keep else never_updates(world, learner, settings)
+    if idle is not None:  # said (once every check passed), not silently a run that learns nothing
+        print(f"note: {where}: {idle}", file=sys.stderr)
     print(f"training {len(settings.seeds)} x {args.algo} on '{args.task}'"
           f"{' in 3D' if args.flight3d else ''} for {settings.episodes} episodes -> {out}")
     result = train(out, world, learner, settings, init=init, init_parts=args.transfer,
