@@ -189,9 +189,9 @@ def test_bad_numeric_options_of_every_command(tmp_path: Path, monkeypatch: pytes
 
 @pytest.mark.parametrize(("change", "message"), [
     (('task = "cv"\nepisodes = 2', f'task = "cv"\nepisodes = {10**30}'),
-     "TrainSettings.episodes must be at most 1e+09"),
+     "stage 1 (N1): episodes must be at most 1e+09"),
     (("eval_episodes = 2\n[learner]", f"eval_episodes = {10**30}\n[learner]"),
-     "eval_episodes"),
+     "eval_episodes must be at most 1e+15"),
     (("max_steps = 20", "max_steps = 20\nwind_speed = 1e308"), "wind_speed must be at most"),
     (("buffer_size = 200", "buffer_size = 8"), "batch_size must be at most buffer_size = 8"),
 ])

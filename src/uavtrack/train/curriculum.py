@@ -26,6 +26,7 @@ from uavtrack.config import TASKS, WorldConfig, world_config
 from uavtrack.env.sensors import check_placement
 from uavtrack.errors import CheckpointError, CurriculumError
 from uavtrack.io import read_toml
+from uavtrack.limits import SEED, TRAIN, Range
 from uavtrack.rundir import run_lock, write_marker
 from uavtrack.safety import SafetyConfig, safety_config
 from uavtrack.train.settings import TrainSettings, check_device
@@ -132,6 +133,9 @@ def parse_curriculum(data: dict[str, Any], where: str = "curriculum",
     eval_episodes = data.get("eval_episodes", 200)
     if not _positive_int(eval_episodes):
         fail(f"eval_episodes must be a positive integer, got {eval_episodes!r}")
+    _in_range("eval_episodes", eval_episodes, TRAIN["final_eval_episodes"], fail)
+    for seed in seeds:
+        _in_range("seeds", seed, SEED, fail)
     curriculum = Curriculum(tuple(stages), tuple(seeds), eval_episodes,
                             _table(data, "train", fail))
     try:  # every stage's settings and device, before the first stage trains
@@ -159,6 +163,7 @@ def _parse_stage(raw: Any, i: int, earlier: list[Stage], shared: dict[str, Any],
     episodes = raw.get("episodes")
     if not _positive_int(episodes):
         fail(f"episodes must be a positive integer, got {episodes!r}")
+    _in_range("episodes", episodes, TRAIN["episodes"], fail)
     algo = raw.get("algo", shared["algo"])
     if not isinstance(algo, str) or algo not in ALGOS:
         fail(f"algo must be one of {list(ALGOS)}, got {algo!r}")
@@ -213,6 +218,13 @@ def _prefixed(fail: Callable[[str], NoReturn], label: str) -> Callable[[str], No
         fail(f"{label}: {msg}")
 
     return fail_stage
+
+
+def _in_range(key: str, value: object, rng: Range, fail: Callable[[str], NoReturn]) -> None:
+    """``fail`` naming the curriculum key (not the TrainSettings field it becomes)."""
+    why = rng.problem(value)
+    if why is not None:
+        fail(f"{key} {why}, got {value!r}")
 
 
 def _positive_int(value: object) -> TypeGuard[int]:
