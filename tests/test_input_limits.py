@@ -316,3 +316,35 @@ def test_resource_requests_that_cannot_fit_are_refused() -> None:
         check_run(world, [LearnerConfig(buffer_size=10, batch_size=8, hidden=(4,))],
                   TrainSettings(episodes=10**9, seeds=tuple(range(100_000)),
                                 final_eval_episodes=1, eval_episodes=1), "x")
+
+
+@pytest.mark.parametrize("field", ["target_omega_max", "obstacle_lateral",
+                                   "uav_heading_spread_deg", "target_bearing_spread_deg",
+                                   "target_heading_spread_deg"])
+def test_a_negative_zero_is_zero(field: str) -> None:
+    """-0.0 reads as 0.0: a draw uniform in [-x, x] refused x = -0.0 at the first reset."""
+    from uavtrack.agents.guidance import PursuitGuidance
+    from uavtrack.config import world_config
+    from uavtrack.evaluation import evaluate
+
+    cfg = world_config("obstacles", max_steps=5, **{field: -0.0})
+    assert math.copysign(1.0, getattr(cfg, field)) == 1.0
+    evaluate(PursuitGuidance(cfg), cfg, 1, [0])
+
+
+@pytest.mark.parametrize(("changes", "message"), [
+    ({"target_speed": 5e-324}, "WorldConfig.target_speed must be at least 1e-09"),
+    ({"target_accel_max": 1.0, "target_speed_min": 1e-6},
+     "WorldConfig.target_speed_min is too slow to place obstacles behind an agile target"),
+    ({"randomize": {"target_accel_max": [0.0, 1.0]}, "target_speed_min": 1e-6},
+     "WorldConfig.target_speed_min is too slow"),
+])
+def test_slow_targets_are_refused_before_placement(changes: dict[str, Any], message: str
+                                                   ) -> None:
+    """Obstacle placement lays out the target's path at its lowest speed: a target that
+    would take gigabytes of path steps (or divide by an underflowed speed) is refused."""
+    from uavtrack.config import world_config
+    from uavtrack.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=f"^{message}"):
+        world_config("obstacles", **changes)

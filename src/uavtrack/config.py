@@ -348,10 +348,15 @@ _RULES: tuple[tuple[str, Callable[[WorldConfig], bool], str], ...] = (
      "is too long: one world's per-step rows would not fit in this machine's memory"),
     ("num_obstacles", lambda c: _world_too_big(c, "num_obstacles"),
      "is too many: one world's obstacles would not fit in this machine's memory"),
-    ("target_speed", lambda c: c.num_obstacles > 0
-     and c.obstacle_along_max / (c.target_speed * c.dt) > MAX_PATH_STEPS,
+    ("target_speed", lambda c: c.num_obstacles > 0 and c.upper("target_accel_max") == 0
+     and c.obstacle_along_max > MAX_PATH_STEPS * c.target_speed * c.dt,
      "is too slow to place obstacles: driving obstacle_along_max={c.obstacle_along_max} m "
      f"takes more than {MAX_PATH_STEPS} steps of dt={{c.dt}} s"),
+    # an agile target's path is laid out at its lowest speed (env/world.py, _path_of)
+    ("target_speed_min", lambda c: c.num_obstacles > 0 and c.upper("target_accel_max") > 0
+     and c.obstacle_along_max > MAX_PATH_STEPS * c.target_speed_min * c.dt,
+     "is too slow to place obstacles behind an agile target: driving obstacle_along_max="
+     f"{{c.obstacle_along_max}} m takes more than {MAX_PATH_STEPS} steps of dt={{c.dt}} s"),
 )
 
 

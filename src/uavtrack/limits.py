@@ -120,11 +120,16 @@ def check_value(label: str, value: object, rng: Range) -> None:
 
 
 def check_ranges(owner: str, obj: object, ranges: Mapping[str, Range]) -> None:
-    """:func:`check_range` for every field of ``obj`` named in ``ranges`` (None: unset, fine)."""
+    """:func:`check_range` for every field of ``obj`` named in ``ranges`` (None: unset, fine).
+
+    A field given as -0.0 becomes 0.0 (``obj`` is a config dataclass, frozen or not): a draw
+    uniform in [-x, x] refuses x = -0.0 (its high end below its low end)."""
     for name, rng in ranges.items():
         value = getattr(obj, name)
         if value is not None:
             check_range(owner, name, value, rng)
+            if isinstance(value, float) and value == 0.0 and math.copysign(1.0, value) < 0:
+                object.__setattr__(obj, name, 0.0)
 
 
 MAX_COUNT = 10**15
@@ -186,7 +191,9 @@ WORLD: dict[str, Range] = {
     "uav_speed0": _pos(SPEED_MAX, why=_SPEED), "v_min": _nonneg(SPEED_MAX, why=_SPEED),
     "v_max": _pos(SPEED_MAX, why=_SPEED), "a_max": _pos(ACCEL_MAX, why="100 g"),
     "omega_max": _pos(TURN_MAX, why="a full turn per second"),
-    "target_speed": _pos(SPEED_MAX, why=_SPEED), "segment_min": _pos(TIME_MAX, why=_TIME),
+    # 1 nm/s: speed * dt (dt >= 1e-6) stays far from underflow; slower targets are caught by
+    # obstacle placement's path limit (config.py)
+    "target_speed": Range(1e-9, SPEED_MAX, why=_SPEED), "segment_min": _pos(TIME_MAX, why=_TIME),
     "segment_max": _nonneg(TIME_MAX, why=_TIME),
     "target_omega_max": _nonneg(TURN_MAX, why="a full turn per second"),
     "ct_probability": _FRACTION,
@@ -229,7 +236,7 @@ WORLD: dict[str, Range] = {
     "collision_margin": _nonneg(DISTANCE_MAX, why=_DIST),
     "cost_clearance": _pos(DISTANCE_MAX, why=_DIST),
     "target_accel_max": _nonneg(ACCEL_MAX, why="100 g"),
-    "target_speed_min": _pos(SPEED_MAX, why=_SPEED),
+    "target_speed_min": Range(1e-9, SPEED_MAX, why=_SPEED),
     "target_speed_max": _nonneg(SPEED_MAX, why=_SPEED),
 }
 """Every numeric WorldConfig field; [world.randomize] bounds obey the same ranges (each bound
