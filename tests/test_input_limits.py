@@ -348,3 +348,17 @@ def test_slow_targets_are_refused_before_placement(changes: dict[str, Any], mess
 
     with pytest.raises(ConfigError, match=f"^{message}"):
         world_config("obstacles", **changes)
+
+
+def test_a_safety_table_that_cannot_fit_is_refused_before_any_file(finished: Path,
+                                                                    tmp_path: Path) -> None:
+    out = shutil.copytree(finished, tmp_path / "run")
+    before = _tree(out)
+    config = tmp_path / "c.toml"
+    config.write_text(TINY_RUN_TOML.replace("[train]\n", "[train]\nepisodes = 1\n")
+                      + "[safety]\nenabled = true\nhorizon = 60.0\nresolution = 0.05\n")
+    message = "the safety filter's backup table (horizon = 60.0, resolution = 0.05"
+    _refused(["train", "--task", "obstacles", "--config", str(config), "--out", str(out),
+              "--force", "--no-progress"], message, "GiB of memory")
+    assert _tree(out) == before
+    _refused(["evaluate", "pursuit", "--episodes", "1", "--config", str(config)], message)

@@ -35,13 +35,14 @@ from uavtrack.errors import ConfigError
 if TYPE_CHECKING:
     from uavtrack.agents.config import LearnerConfig
     from uavtrack.config import WorldConfig
+    from uavtrack.safety import SafetyConfig
     from uavtrack.train.curriculum import Curriculum
     from uavtrack.train.settings import TrainSettings
 
 __all__ = ["FALLBACK", "LEARNER", "OPTIONS", "SAFETY", "TRAIN", "WORLD", "Range", "check_bytes",
            "check_curriculum", "check_evaluation", "check_output_dir", "check_range",
-           "check_run", "check_threads", "check_value", "cpu_count", "eval_bytes", "memory_limit",
-           "never_updates", "world_bytes"]
+           "check_run", "check_safety", "check_threads", "check_value", "cpu_count",
+           "eval_bytes", "memory_limit", "never_updates", "world_bytes"]
 
 
 # ------------------------------------------------------------------------------- ranges
@@ -462,6 +463,22 @@ def never_updates(world: WorldConfig, learner: LearnerConfig, settings: TrainSet
     return None
 
 
+def check_safety(world: WorldConfig, safety: SafetyConfig, where: str) -> None:
+    """Refuse a safety filter whose backup table (uavtrack.safety.backup_table) cannot fit in
+    memory: one table per backup turn, speed (1 m/s apart from v_min to v_max) and, with an
+    actuator lag, 9 yaw-rate states, each of cells ``resolution`` wide over the reach of a
+    backup (v_max x horizon, plus the disc and margin), two float32 values a cell."""
+    speeds = math.floor(world.v_max - world.v_min + 0.5) + 1
+    lag = world.actuator_lag if safety.actuator_lag is None else safety.actuator_lag
+    tables = len(safety.backup_turns) * speeds * (9 if lag > 0 else 1)
+    reach = (world.v_max * safety.horizon + safety.assumed_radius + safety.margin
+             + 2 * safety.resolution)
+    cells = (reach / safety.resolution + 1) * (2 * reach / safety.resolution + 1)
+    check_bytes(8.0 * tables * cells, f"the safety filter's backup table (horizon = "
+                f"{safety.horizon}, resolution = {safety.resolution}, v_max = {world.v_max})",
+                where)
+
+
 def check_output_dir(out: str | os.PathLike[str], option: str = "--out") -> None:
     """Refuse an output directory that cannot be one, before any work: an existing file, a
     path under a file, or one whose nearest existing folder is not writable."""
@@ -487,3 +504,6 @@ def check_curriculum(curriculum: Curriculum, where: str) -> None:
         check_run(stage.world_config(), [stage.learner_config()],
                   stage_settings(curriculum, stage, progress=False),
                   f"{where}: stage {stage.name}")
+        safety = stage.safety_config()
+        if safety is not None:
+            check_safety(stage.world_config(), safety, f"{where}: stage {stage.name}")

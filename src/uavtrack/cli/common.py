@@ -257,6 +257,7 @@ def _shield(args: argparse.Namespace, cfg: WorldConfig, policy: Any = None
     """The safety filter ``evaluate`` flies through (``--shield`` or ``[safety] enabled``):
     the [safety] table of --config, else that of the run that trained ``policy`` through a
     filter, else the defaults."""
+    from uavtrack.limits import check_safety
     from uavtrack.safety import SafetyFilter, safety_config
 
     given = _read_overrides(args.config).get("safety")
@@ -271,6 +272,7 @@ def _shield(args: argparse.Namespace, cfg: WorldConfig, policy: Any = None
             print(f"note: {policy.path} was trained through the safety filter; --shield flies "
                   "it as it was trained", file=sys.stderr)
         return None
+    check_safety(cfg, safety, f"[safety] of {_source(args.config)}")  # before its table
     return SafetyFilter.for_world(cfg, safety)
 
 

@@ -217,7 +217,7 @@ def _resume(args: argparse.Namespace) -> int:
 
 def _new_run(args: argparse.Namespace) -> int:
     """``train`` without --resume: options and --config -> world, learner, settings -> train."""
-    from uavtrack.limits import check_run, never_updates
+    from uavtrack.limits import check_run, check_safety, never_updates
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
     from uavtrack.train.trainer import train
@@ -241,6 +241,10 @@ def _new_run(args: argparse.Namespace) -> int:
                            where)
     _check_device(settings.device, where)
     check_run(world, [learner], settings, where)  # sizes that cannot fit in memory
+    if safety is not None:
+        from uavtrack.safety import safety_config
+
+        check_safety(world, safety_config(safety), f"[safety] of {where}")
     if settings.tensorboard:
         from uavtrack.train.tensorboard import require_tensorboard
 
