@@ -3,7 +3,9 @@ r"""A property-based fuzzer of the command line (issue 13): one error path for e
 Hypothesis draws a subcommand with options and values (numbers of every sign and size, nan,
 inf, strings, paths that do not exist / are files / lie under a file / are read-only folders,
 device strings), small TOML config files with random tables, keys and values (unknown keys,
-wrong types, sizes that cannot fit in memory, [world.randomize] entries), and small damaged run
+wrong types, sizes that cannot fit in memory, [world.randomize] entries; every numeric field
+of [world], [learner], [train], [safety] and [fallback] also takes the edge values EDGES:
+1e308, +-inf, nan, -0.0, 5e-324, -1, 2**63, 2**64, +-10**30), and small damaged run
 directories: a finished tiny run and a tiny curriculum, made once per module, copied and damaged
 (truncated or garbled JSON, missing keys, truncated CSVs, damaged checkpoints, read-only
 folders), sometimes with a full disk or a denied write. ``main(argv)`` runs in process, in a

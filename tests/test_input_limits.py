@@ -101,6 +101,7 @@ CONFIG_CASES = [
      "WorldConfig.randomize.wind_speed: the value 1e+308 is invalid"),
     ("world", "randomize", {"wind_speed": [0.0, 12.0]},
      "WorldConfig.wind_speed must be below v_min=10.0"),
+    ("world", "randomize", 1e308, "WorldConfig.randomize must be a table, got 1e+308"),
     ("learner", "actor_lr", 1e308, "LearnerConfig.actor_lr must be in (0, 1]"),
     ("learner", "critic_lr", -0.0, "LearnerConfig.critic_lr must be in (0, 1]"),
     ("learner", "buffer_size", -5, "LearnerConfig.buffer_size must be an int in [1, 1e+15]"),

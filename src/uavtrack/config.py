@@ -376,6 +376,8 @@ def _validate(c: WorldConfig) -> None:
         if why is not None:
             _fail(c, f.name, why)
     check_ranges("WorldConfig", c, WORLD)
+    if not isinstance(c.randomize, dict):  # before the rules, which read its ranges
+        raise ConfigError(f"WorldConfig.randomize must be a table, got {c.randomize!r}")
     for name, is_bad, why in _RULES:
         if is_bad(c):
             _fail(c, name, why.format(c=c))
