@@ -363,3 +363,14 @@ def test_a_safety_table_that_cannot_fit_is_refused_before_any_file(finished: Pat
               "--force", "--no-progress"], message, "GiB of memory")
     assert _tree(out) == before
     _refused(["evaluate", "pursuit", "--episodes", "1", "--config", str(config)], message)
+
+
+def test_a_vector_env_of_too_many_worlds_is_refused() -> None:
+    from uavtrack.env.vector_env import UAVTrackingVectorEnv
+    from uavtrack.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"num_envs must be at most 1e\+15"):
+        UAVTrackingVectorEnv(10**30, "cv")
+    with pytest.raises(ConfigError, match=r"^UAVTrackingVectorEnv: num_envs = 1000000000000 "
+                                          r"worlds needs about"):
+        UAVTrackingVectorEnv(10**12, "cv")

@@ -42,7 +42,7 @@ if TYPE_CHECKING:
 __all__ = ["FALLBACK", "LEARNER", "OPTIONS", "SAFETY", "TRAIN", "WORLD", "Range", "check_bytes",
            "check_curriculum", "check_evaluation", "check_output_dir", "check_range",
            "check_run", "check_safety", "check_threads", "check_value", "cpu_count",
-           "eval_bytes", "memory_limit", "never_updates", "world_bytes"]
+           "NUM_ENVS", "eval_bytes", "memory_limit", "never_updates", "world_bytes"]
 
 
 # ------------------------------------------------------------------------------- ranges
@@ -303,6 +303,9 @@ FALLBACK: dict[str, Range] = {
     "clear_fraction": _FRACTION,
 }
 """Every numeric FallbackConfig field."""
+
+NUM_ENVS = Range(1, MAX_COUNT, integer=True, why="worlds are also checked against memory")
+"""Worlds of a vector env (``UAVTrackingVectorEnv(num_envs, ...)``)."""
 
 MAX_THREADS = 4096
 """Most torch CPU threads --threads may ask for (more than this machine has: a warning)."""

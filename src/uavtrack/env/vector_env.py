@@ -31,6 +31,7 @@ from uavtrack.env.render import draw_world, figure_to_rgb, new_figure
 from uavtrack.env.tracking_env import check_action
 from uavtrack.env.world import TrackingWorld
 from uavtrack.errors import ConfigError
+from uavtrack.limits import NUM_ENVS, check_bytes, check_value, eval_bytes
 
 
 class UAVTrackingVectorEnv(VectorEnv):
@@ -71,7 +72,10 @@ class UAVTrackingVectorEnv(VectorEnv):
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.config = config
         self.render_mode = render_mode
-        self.num_envs = int(num_envs)
+        n = int(num_envs) if isinstance(num_envs, np.integer) else num_envs
+        check_value("UAVTrackingVectorEnv num_envs", n, NUM_ENVS)
+        check_bytes(eval_bytes(config, n), f"num_envs = {n} worlds", "UAVTrackingVectorEnv")
+        self.num_envs = int(n)
         self.world = (make_world or TrackingWorld)(config, self.num_envs)
         high = self.world.obs_high
         self.single_observation_space = spaces.Box(-high, high, dtype=np.float32)
