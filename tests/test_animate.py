@@ -177,5 +177,10 @@ def test_cli_without_imageio_names_pip_install_imageio(tmp_path, monkeypatch):
 
 
 def test_cli_negative_seed_is_refused(tmp_path):
-    rc, _, err = _main(["animate", "pursuit", "--seed", "-1", "--out", str(tmp_path / "e.gif")])
-    assert rc == 2 and "--seed must be non-negative" in _one_line_error(err)
+    """An argument error, as for every seed option (the seed's range: uavtrack.limits)."""
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), pytest.raises(SystemExit) as exit_:
+        main(["animate", "pursuit", "--seed", "-1", "--out", str(tmp_path / "e.gif")])
+    assert exit_.value.code == 2
+    assert "--seed: expected a non-negative seed, got '-1'" in _one_line_error(err.getvalue())
+    assert not (tmp_path / "e.gif").exists()
