@@ -41,7 +41,7 @@ if TYPE_CHECKING:
 
 __all__ = ["FALLBACK", "LEARNER", "OPTIONS", "SAFETY", "TRAIN", "WORLD", "Range", "check_bytes",
            "check_curriculum", "check_evaluation", "check_output_dir", "check_range",
-           "check_run", "check_safety", "check_threads", "check_value", "cpu_count",
+           "check_run", "check_safety", "check_threads", "check_value", "cpu_count", "cpu_note",
            "NUM_ENVS", "eval_bytes", "memory_limit", "never_updates", "world_bytes"]
 
 
@@ -336,11 +336,18 @@ def check_threads(threads: int | None, option: str = "--threads") -> str | None:
     if threads is None:
         return None
     check_value(option, threads, OPTIONS["--threads"])
+    return cpu_note(threads, option, "threads")
+
+
+def cpu_note(count: int | None, option: str, what: str) -> str | None:
+    """The note when ``count`` (threads, or Ray's trials) asks for more CPUs than this process
+    may use, else None: a warning, not an error (the results are the same, only slower, and a
+    container may show fewer CPUs than it gets)."""
     cpus = cpu_count()
-    if threads > cpus:
-        return (f"{option} {threads} is more than the {cpus} CPU(s) this process may use; the "
-                "threads will take turns (results are the same, only slower)")
-    return None
+    if count is None or count <= cpus:
+        return None
+    return (f"{option} {count} is more than the {cpus} CPU(s) this process may use; the {what} "
+            "will take turns (results are the same, only slower)")
 
 _FALLBACK_MEMORY = 1 << 40
 _WORLD_BYTES = 4096

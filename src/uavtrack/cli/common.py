@@ -66,12 +66,11 @@ _seed_count = _int_in(Range(1, MAX_SEEDS, integer=True, why="one agent each"),
 def _note_cpus(cpus: int | None, option: str = "--cpus") -> None:
     """A note (not an error) when ``cpus`` asks Ray for more CPUs than this machine has: Ray
     then runs more trials at once than there are cores, each slower, with the same results."""
-    from uavtrack.limits import cpu_count
+    from uavtrack.limits import cpu_note
 
-    if cpus is not None and cpus > cpu_count():
-        print(f"note: {option} {cpus} is more than the {cpu_count()} CPU(s) this process may "
-              "use; the trials will take turns (results are the same, only slower)",
-              file=sys.stderr)
+    note = cpu_note(cpus, option, "trials")
+    if note is not None:
+        print(f"note: {note}", file=sys.stderr)
 
 
 def _seed_list(text: str) -> list[int]:
