@@ -243,7 +243,12 @@ WORLD: dict[str, Range] = {
 """Every numeric WorldConfig field; [world.randomize] bounds obey the same ranges (each bound
 is checked as the field's value)."""
 
-_LR = _pos(1.0, why="Adam moves each weight by about lr a step; above 1 it diverges")
+# Adam moves each weight by about lr a step: rates above ~1 diverge within a few updates, a
+# run that training stops with one "training stopped" line (exit 1, its last good checkpoint
+# kept), so such a rate stays a valid request (a sweep may probe one); above 1e12 it can only
+# be a typo.
+LR_MAX = 1e12
+_LR = _pos(LR_MAX, why="a larger learning rate can only be a typo")
 _NOISE = _nonneg(NOISE_MAX, why="actions lie in [-1, 1]")
 _COUNT = Range(1, MAX_COUNT, integer=True)
 LEARNER: dict[str, Range] = {
