@@ -767,7 +767,7 @@ def test_every_command_line_ends_in_one_error_path(scenario: dict[str, Any],
             _writable(tmp)
         event(f"{scenario['command']}: exit {rc}")  # --hypothesis-show-statistics counts them
         check_one_error_path(rc, out, err, argv)
-        check_nothing_lost(rc, err, argv, before)
+        check_nothing_lost(rc, err, argv, before, scenario["fault"])
         check_no_silent_conflict(rc, argv, tmp)
 
 
@@ -781,9 +781,11 @@ REFUSALS = ("--force refused", "not the same run", "disagree")
 
 
 def check_nothing_lost(rc: int | str | None, err: str, argv: list[str],
-                       before: dict[str, bytes]) -> None:
-    """A command refused for --force, a run's identity or a conflict changed no file."""
-    if rc == 2 and any(r in err for r in REFUSALS):
+                       before: dict[str, bytes], fault: str = "none") -> None:
+    """A command refused for --force, a run's identity or a conflict changed no file; and a
+    new run refused for bad input (no fault injected) did not clear its --out first."""
+    new_run = argv[:1] in (["train"], ["curriculum"]) and "--resume" not in argv
+    if rc == 2 and (any(r in err for r in REFUSALS) or (new_run and fault == "none")):
         after = {k: Path(k).read_bytes() for k in before if Path(k).is_file()}
         assert after == before, f"argv={argv}\nstderr={err!r}: files changed or removed"
 

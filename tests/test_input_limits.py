@@ -374,3 +374,22 @@ def test_a_vector_env_of_too_many_worlds_is_refused() -> None:
     with pytest.raises(ConfigError, match=r"^UAVTrackingVectorEnv: num_envs = 1000000000000 "
                                           r"worlds needs about"):
         UAVTrackingVectorEnv(10**12, "cv")
+
+
+@pytest.mark.parametrize(("extra", "learner", "message"), [
+    (["--algo", "sac"], "", "holds a mn-ddpg policy; a sac run cannot start from it"),
+    ([], "hidden = [8, 8]\n", "hidden"),
+])
+def test_an_init_that_does_not_fit_costs_force_nothing(finished: Path, tmp_path: Path,
+                                                       extra: list[str], learner: str,
+                                                       message: str) -> None:
+    """--init is read and checked before --force clears --out: a refused start keeps the run
+    it would have replaced."""
+    out = shutil.copytree(finished, tmp_path / "run")
+    before = _tree(out)
+    (tmp_path / "tiny.toml").write_text(TINY_RUN_TOML.replace("[learner]\n",
+                                                              "[learner]\n" + learner))
+    _refused(["train", "--task", "cv", "--episodes", "1", "--config", str(tmp_path / "tiny.toml"),
+              "--init", str(finished), "--out", str(out), "--force", "--no-progress", *extra],
+             message)
+    assert _tree(out) == before

@@ -221,6 +221,7 @@ def _new_run(args: argparse.Namespace) -> int:
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
     from uavtrack.train.trainer import train
+    from uavtrack.train.transfer import check_init
 
     overrides = _read_overrides(args.config)
     where = _source(args.config)
@@ -253,12 +254,15 @@ def _new_run(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / f"{args.task}-{args.algo}{'-3d' if args.flight3d else ''}"
     init_path = (None if args.init is None or str(args.init).startswith("pretrained:")
                  else args.init)
-    _check_out(out, args.force, {"--init": init_path, "--config": args.config})
+    # What the run starts from, read and checked before --out is touched: a damaged or
+    # unfitting --init must not cost --force the run it would replace.
     _check_transfer(args.transfer, args.init, args.algo)
     init = None
     if args.init is not None:
         init = ckpt.load_checkpoint(resolve_policy_path(args.init))
+        check_init(init, learner, len(settings.seeds), world)
     carry = _carry_source(args.init, args.keep or [], args.algo)
+    _check_out(out, args.force, {"--init": init_path, "--config": args.config})
     extra = _run_record(args, flight, safety)
     idle = None if args.keep else never_updates(world, learner, settings)
     if idle is not None:  # said (once every check passed), not silently a run that learns nothing

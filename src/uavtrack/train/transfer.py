@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from uavtrack.agents.actor_critic import ActorCritic
+from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.ppo import PPOLearner
 from uavtrack.agents.state import OPTIM_PARTS
 from uavtrack.config import WorldConfig
@@ -32,9 +33,38 @@ KEEPABLE = ("optimizer", "replay", "noise_schedule")
 def load_init(learner: ActorCritic | PPOLearner, init: ckpt.Checkpoint, parts: Sequence[str],
               world: WorldConfig) -> None:
     """Start ``learner`` from a saved policy: agent k from agent k, or all from a single one."""
+    config = learner.configs[0]
+    check_init(init, config, learner.num_agents, world)
+    meta = init.meta
+    tensors = init.tensors
+    missing = sorted({n.split(".")[0] for n in learner.state_dict(parts)}
+                     - {n.split(".")[0] for n in tensors})
+    if missing:
+        raise CheckpointError(
+            f"{init.path} lacks {missing}: start from a training run's directory, or take "
+            "the actor alone under a fresh critic (train --transfer actor; a stage's transfer "
+            "= [\"actor\"]): a shipped policy holds the actor only")
+    n = int(meta.get("num_agents", 1))
+    if n != learner.num_agents:  # n == 1 (check_init)
+        tensors = {name: t.expand(learner.num_agents, *t.shape[1:]).contiguous()
+                   for name, t in tensors.items()}
+    learner.load_state_dict(tensors, parts)
+    # A target network not carried over starts as its online network, as at initialisation.
+    for one in getattr(learner, "groups", [learner]):  # a GroupedLearner's groups
+        for net in ("actor", "critic"):
+            target = getattr(one, f"{net}_target", None)
+            if net in parts and f"{net}_target" not in parts and target is not None:
+                target.flat.copy_(getattr(one, net).flat)
+
+
+def check_init(init: ckpt.Checkpoint, config: LearnerConfig, num_agents: int,
+               world: WorldConfig) -> None:
+    """CheckpointError unless a run of ``num_agents`` agents of ``config`` in ``world`` can
+    start from ``init``: the same family of learner, networks that fit, as many agents or one.
+    ``load_init`` checks this too; a command checks it before it touches its run directory."""
     meta = init.meta
     theirs = list(dict.fromkeys(str(a) for a in meta.get("algos") or []))  # each name once
-    ours = learner.configs[0].algo
+    ours = config.algo
     if ("ppo" in theirs) != (ours == "ppo"):
         # PPO's networks (a value function of obs only, a log-std, observation statistics)
         # are not the off-policy learners' (critics of obs and action, targets).
@@ -48,32 +78,14 @@ def load_init(learner: ActorCritic | PPOLearner, init: ckpt.Checkpoint, parts: S
                               "SAC")
     ckpt.check_compatible(meta, {"obs_dim": world.obs_dim, "act_dim": 2,
                                  "observation": world.observation,
-                                 "hidden": list(learner.configs[0].hidden),
-                                 "twin_critics": bool(learner.configs[0].twin_critics)},
+                                 "hidden": list(config.hidden),
+                                 "twin_critics": bool(config.twin_critics)},
                           checkpoint=str(init.path))
-    tensors = init.tensors
-    missing = sorted({n.split(".")[0] for n in learner.state_dict(parts)}
-                     - {n.split(".")[0] for n in tensors})
-    if missing:
-        raise CheckpointError(
-            f"{init.path} lacks {missing}: start from a training run's directory, or take "
-            "the actor alone under a fresh critic (train --transfer actor; a stage's transfer "
-            "= [\"actor\"]): a shipped policy holds the actor only")
     n = int(meta.get("num_agents", 1))
-    if n != learner.num_agents:
-        if n != 1:
-            raise CheckpointError(
-                f"checkpoint {init.path} holds {n} agents but this run trains "
-                f"{learner.num_agents}: use as many seeds, or a single-agent checkpoint")
-        tensors = {name: t.expand(learner.num_agents, *t.shape[1:]).contiguous()
-                   for name, t in tensors.items()}
-    learner.load_state_dict(tensors, parts)
-    # A target network not carried over starts as its online network, as at initialisation.
-    for one in getattr(learner, "groups", [learner]):  # a GroupedLearner's groups
-        for net in ("actor", "critic"):
-            target = getattr(one, f"{net}_target", None)
-            if net in parts and f"{net}_target" not in parts and target is not None:
-                target.flat.copy_(getattr(one, net).flat)
+    if n not in (1, num_agents):
+        raise CheckpointError(
+            f"checkpoint {init.path} holds {n} agents but this run trains {num_agents}: use "
+            "as many seeds, or a single-agent checkpoint")
 
 
 def carry_over(learner: ActorCritic, previous: ckpt.Checkpoint, keep: Sequence[str]) -> int:
