@@ -217,6 +217,7 @@ def _resume(args: argparse.Namespace) -> int:
 
 def _new_run(args: argparse.Namespace) -> int:
     """``train`` without --resume: options and --config -> world, learner, settings -> train."""
+    from uavtrack import rundir
     from uavtrack.limits import check_run, check_safety, never_updates
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
@@ -254,6 +255,9 @@ def _new_run(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / f"{args.task}-{args.algo}{'-3d' if args.flight3d else ''}"
     init_path = (None if args.init is None or str(args.init).startswith("pretrained:")
                  else args.init)
+    sources = {"--init": init_path, "--config": args.config}
+    if args.force:  # a source inside --out is refused first, as _check_out would
+        rundir.check_sources(out, sources)
     # What the run starts from, read and checked before --out is touched: a damaged or
     # unfitting --init must not cost --force the run it would replace.
     _check_transfer(args.transfer, args.init, args.algo)
@@ -262,7 +266,7 @@ def _new_run(args: argparse.Namespace) -> int:
         init = ckpt.load_checkpoint(resolve_policy_path(args.init))
         check_init(init, learner, len(settings.seeds), world)
     carry = _carry_source(args.init, args.keep or [], args.algo)
-    _check_out(out, args.force, {"--init": init_path, "--config": args.config})
+    _check_out(out, args.force, sources)
     extra = _run_record(args, flight, safety)
     idle = None if args.keep else never_updates(world, learner, settings)
     if idle is not None:  # said (once every check passed), not silently a run that learns nothing
