@@ -264,8 +264,9 @@ def _new_run(args: argparse.Namespace) -> int:
     init = None
     if args.init is not None:
         init = ckpt.load_checkpoint(resolve_policy_path(args.init))
-        check_init(init, learner, len(settings.seeds), world)
     carry = _carry_source(args.init, args.keep or [], args.algo)
+    if init is not None:  # what train's load_init would refuse, after the --keep checks
+        check_init(init, learner, len(settings.seeds), world)
     _check_out(out, args.force, sources)
     extra = _run_record(args, flight, safety)
     idle = None if args.keep else never_updates(world, learner, settings)
