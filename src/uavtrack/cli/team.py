@@ -98,17 +98,25 @@ def train(args: argparse.Namespace, world: WorldConfig, overrides: dict[str, dic
     refuse_unsupported(args)
     table = dict(overrides.get("train", {}))
     for key in ("episodes", "seeds"):
-        if getattr(args, key) is not None:
-            table[key] = getattr(args, key)
-    table.pop("progress", None)
-    known = {"episodes", "seeds", "worlds", "eval_every", "eval_episodes"}
-    unknown = sorted(set(table) - known)
+        given = getattr(args, key)
+        if given is not None and key in table and list(np.atleast_1d(table[key])) != list(
+                np.atleast_1d(given)):
+            raise UsageError(f"--{key} {given} and [train] {key} = {table[key]} in {where} "
+                             "disagree: give it once")
+        if given is not None:
+            table[key] = given
+    unknown = sorted(set(table) - {"episodes", "seeds", "progress"})
     if unknown:
         raise ConfigError(f"{where}: [train] {unknown[0]} is not a team training setting; "
-                          f"team runs take {sorted(known)}")
+                          f"team runs take [train] episodes, seeds and a [team] table")
+    table.pop("progress", None)
+    table.update(overrides.get("team", {}))
     if "seeds" in table:
         table["seeds"] = tuple(table["seeds"])
     learner = dict(overrides.get("learner", {}))
+    if args.algo is not None and learner.get("algo", args.algo) != args.algo:
+        raise UsageError(f"--algo {args.algo} and [learner] algo = {learner['algo']!r} in "
+                         f"{where} disagree: give it once")
     if args.algo is not None:
         learner["algo"] = args.algo
     settings = TeamTrainSettings(**table, learner=learner)

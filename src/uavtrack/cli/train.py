@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -22,13 +23,15 @@ from uavtrack.cli.common import (
     _check_out,
     _config_file,
     _existing_path,
+    _interval,
     _policy_source,
-    _positive_int,
     _read_overrides,
     _refuse_with_resume,
     _same_value,
     _seed_list,
     _source,
+    _threads,
+    _train_episodes,
     field_default,
 )
 from uavtrack.config import TASKS
@@ -93,7 +96,7 @@ def add_arguments(sub: Subparsers) -> None:
                         f"(default: {_TASK})")
     p.add_argument("--algo", choices=ALGO_CHOICES, default=None,
                    help=f"learner (default: {field_default(LearnerConfig, 'algo')})")
-    p.add_argument("--episodes", type=_positive_int, default=None,
+    p.add_argument("--episodes", type=_train_episodes, default=None,
                    help="training episodes per agent (default: [train] episodes of --config, "
                         f"else {_default('episodes')})")
     p.add_argument("--seeds", type=_seed_list, default=None,
@@ -126,10 +129,10 @@ def add_arguments(sub: Subparsers) -> None:
                         "are taken from the run's config.json)")
     p.add_argument("--force", action="store_true",
                    help="write into --out even if it holds another run (its files are replaced)")
-    p.add_argument("--eval-interval", type=_positive_int, default=None,
+    p.add_argument("--eval-interval", type=_interval, default=None,
                    help=f"environment steps between evaluations (default: "
                         f"{_default('eval_interval')})")
-    p.add_argument("--checkpoint-interval", type=_positive_int, default=None,
+    p.add_argument("--checkpoint-interval", type=_interval, default=None,
                    help=f"environment steps between resumable checkpoints (default: "
                         f"{_default('checkpoint_interval')})")
     p.add_argument("--keep-best", action="store_true", default=None,
@@ -155,7 +158,7 @@ def add_arguments(sub: Subparsers) -> None:
                         "environment), and evaluations fly through it too (default: off)")
     p.add_argument("--device", default=None,
                    help=f"torch device, e.g. cpu or cuda (default: {_default('device')})")
-    p.add_argument("--threads", type=_positive_int, default=None,
+    p.add_argument("--threads", type=_threads, default=None,
                    help=THREADS_HELP)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -214,21 +217,27 @@ def _resume(args: argparse.Namespace) -> int:
 
 def _new_run(args: argparse.Namespace) -> int:
     """``train`` without --resume: options and --config -> world, learner, settings -> train."""
-    from uavtrack.limits import check_run
+    from uavtrack import rundir
+    from uavtrack.limits import check_run, check_safety, never_updates
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
     from uavtrack.train.trainer import train
+    from uavtrack.train.transfer import check_init
 
     overrides = _read_overrides(args.config)
     where = _source(args.config)
+    world_table = overrides.get("world", {})
+    if args.task == "multi" or "num_uavs" in world_table or "num_targets" in world_table:
+        from uavtrack.cli import team
+
+        args.task = args.task or _TASK
+        world = checked_world(args.task, world_table, where)
+        if world.is_team:
+            return team.train(args, world, overrides, where)
     _check_conflicts(args, overrides, where)  # one value per setting, or an error
     args.task = args.task or _TASK
     safety = _train_safety(args, overrides, where)
     world = checked_world(args.task, overrides.get("world", {}), where)
-    if world.is_team:
-        from uavtrack.cli import team
-
-        return team.train(args, world, overrides, where)
     given = {} if args.algo is None else {"algo": args.algo}  # else LearnerConfig's default
     learner = make_config(LearnerConfig, {**given, **overrides.get("learner", {})}, where)
     args.algo = learner.algo  # the one it trains, also when [learner] algo names it
@@ -242,6 +251,10 @@ def _new_run(args: argparse.Namespace) -> int:
                            where)
     _check_device(settings.device, where)
     check_run(world, [learner], settings, where)  # sizes that cannot fit in memory
+    if safety is not None:
+        from uavtrack.safety import safety_config
+
+        check_safety(world, safety_config(safety), f"[safety] of {where}")
     if settings.tensorboard:
         from uavtrack.train.tensorboard import require_tensorboard
 
@@ -250,13 +263,23 @@ def _new_run(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / f"{args.task}-{args.algo}{'-3d' if args.flight3d else ''}"
     init_path = (None if args.init is None or str(args.init).startswith("pretrained:")
                  else args.init)
-    _check_out(out, args.force, {"--init": init_path, "--config": args.config})
+    sources = {"--init": init_path, "--config": args.config}
+    if args.force:  # a source inside --out is refused first, as _check_out would
+        rundir.check_sources(out, sources)
+    # What the run starts from, read and checked before --out is touched: a damaged or
+    # unfitting --init must not cost --force the run it would replace.
     _check_transfer(args.transfer, args.init, args.algo)
     init = None
     if args.init is not None:
         init = ckpt.load_checkpoint(resolve_policy_path(args.init))
     carry = _carry_source(args.init, args.keep or [], args.algo)
+    if init is not None:  # what train's load_init would refuse, after the --keep checks
+        check_init(init, learner, len(settings.seeds), world)
+    _check_out(out, args.force, sources)
     extra = _run_record(args, flight, safety)
+    idle = None if args.keep else never_updates(world, learner, settings)
+    if idle is not None:  # said (once every check passed), not silently a run that learns nothing
+        print(f"note: {where}: {idle}", file=sys.stderr)
     print(f"training {len(settings.seeds)} x {args.algo} on '{args.task}'"
           f"{' in 3D' if args.flight3d else ''} for {settings.episodes} episodes -> {out}")
     result = train(out, world, learner, settings, init=init, init_parts=args.transfer,
