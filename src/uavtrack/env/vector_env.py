@@ -52,30 +52,16 @@ class UAVTrackingVectorEnv(VectorEnv):
     ) -> None:
         """``make_world(config, n)`` builds the n worlds (default :class:`TrackingWorld`; the
         3D ones: env/flight3d.py)."""
-        if not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise ConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
         if max_episode_steps is not None:
             overrides.setdefault("max_steps", max_episode_steps)
-        if config is None:
-            config = world_config(task, **overrides)
-        elif overrides:
-            config = config.replace(**overrides)
-        try:
-            self.autoreset_mode = AutoresetMode(autoreset_mode)
-        except ValueError:
-            raise ConfigError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
-                              f"got {autoreset_mode!r}") from None
-        if self.autoreset_mode == AutoresetMode.DISABLED:
-            raise ConfigError("autoreset_mode 'Disabled' is not supported; use NextStep/SameStep")
+        config = vector_config(num_envs, task, config, overrides)
+        self.autoreset_mode = checked_autoreset(autoreset_mode)
         if render_mode is not None and render_mode != "rgb_array":
             raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.config = config
         self.render_mode = render_mode
-        n = int(num_envs) if isinstance(num_envs, np.integer) else num_envs
-        check_value("UAVTrackingVectorEnv num_envs", n, NUM_ENVS)
-        check_bytes(eval_bytes(config, n), f"num_envs = {n} worlds", "UAVTrackingVectorEnv")
-        self.num_envs = int(n)
+        self.num_envs = checked_num_envs(num_envs, config, "UAVTrackingVectorEnv")
         self.world = (make_world or TrackingWorld)(config, self.num_envs)
         high = self.world.obs_high
         self.single_observation_space = spaces.Box(-high, high, dtype=np.float32)
@@ -187,6 +173,38 @@ class UAVTrackingVectorEnv(VectorEnv):
                        self.world.readings[i], self.config.eligible_distance)
             frames.append(figure_to_rgb(fig))
         return tuple(frames)
+
+
+def vector_config(num_envs: Any, task: str | None, config: WorldConfig | None,
+                  overrides: dict[str, Any]) -> WorldConfig:
+    """The worlds' config of a vector env: ``config`` or ``task``'s, ``overrides`` on top
+    (``num_envs`` checked for its type first: the common mistake of a swapped argument)."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+        raise ConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
+    if config is None:
+        return world_config(task, **overrides)
+    return config.replace(**overrides) if overrides else config
+
+
+def checked_autoreset(mode: str | AutoresetMode) -> AutoresetMode:
+    """NextStep or SameStep (the vector envs do not run without autoreset)."""
+    try:
+        autoreset = AutoresetMode(mode)
+    except ValueError:
+        raise ConfigError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
+                          f"got {mode!r}") from None
+    if autoreset == AutoresetMode.DISABLED:
+        raise ConfigError("autoreset_mode 'Disabled' is not supported; use NextStep/SameStep")
+    return autoreset
+
+
+def checked_num_envs(num_envs: int | np.integer, config: WorldConfig, owner: str) -> int:
+    """``num_envs`` in its range and its worlds' rows in memory (a team world's rows are its
+    UAVs)."""
+    n = int(num_envs)
+    check_value(f"{owner} num_envs", n, NUM_ENVS)
+    check_bytes(eval_bytes(config, n * config.num_uavs), f"num_envs = {n} worlds", owner)
+    return n
 
 
 def final_next_obs(next_obs: np.ndarray, info: dict[str, Any], done: np.ndarray) -> np.ndarray:

@@ -22,10 +22,10 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 
-from uavtrack.config import WorldConfig, world_config
+from uavtrack.config import WorldConfig
 from uavtrack.env.team_world import TeamWorld
 from uavtrack.env.tracking_env import check_action
-from uavtrack.errors import ConfigError
+from uavtrack.env.vector_env import checked_autoreset, checked_num_envs, vector_config
 
 
 class TeamVectorEnv:
@@ -39,22 +39,10 @@ class TeamVectorEnv:
         autoreset_mode: str | AutoresetMode = AutoresetMode.SAME_STEP,
         **overrides: Any,
     ) -> None:
-        if not isinstance(num_envs, int | np.integer) or isinstance(num_envs, bool) or (
-                num_envs < 1):
-            raise ConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if config is None:
-            config = world_config(task, **overrides)
-        elif overrides:
-            config = config.replace(**overrides)
-        try:
-            self.autoreset_mode = AutoresetMode(autoreset_mode)
-        except ValueError:
-            raise ConfigError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
-                              f"got {autoreset_mode!r}") from None
-        if self.autoreset_mode == AutoresetMode.DISABLED:
-            raise ConfigError("autoreset_mode 'Disabled' is not supported; use NextStep/SameStep")
+        config = vector_config(num_envs, task, config, overrides)
+        self.autoreset_mode = checked_autoreset(autoreset_mode)
         self.config = config
-        self.num_envs = int(num_envs)
+        self.num_envs = checked_num_envs(num_envs, config, "TeamVectorEnv")
         self.num_uavs = config.num_uavs
         self.world = TeamWorld(config, self.num_envs)
         high = self.world.obs_high
