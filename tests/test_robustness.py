@@ -66,7 +66,7 @@ def test_e5_flies_every_policy_on_every_condition(tmp_path, monkeypatch):
 
 def test_reproduce_e5_is_a_cli_choice(capsys):
     with pytest.raises(SystemExit) as exit_:
-        main(["reproduce", "e9"])
+        main(["reproduce", "e10"])
     assert exit_.value.code == 2 and "'e5'" in capsys.readouterr().err
 
 
