@@ -58,8 +58,10 @@ def test_world_config_accepts_only_valid_values(changes: dict) -> None:
     assert 0 <= cfg.obstacle_radius_min <= cfg.obstacle_radius_max
     assert len(cfg.sensor_angles_deg) >= 1 and len(cfg.reward_weights) == 4
     assert cfg.eligible_distance < cfg.detection_range
-    assert cfg.obs_dim == 5 + len(cfg.sensor_angles_deg) + (2 if cfg.observation == "relative"
-                                                            else 0)
+    extra = {"paper": 0, "relative": 2, "estimated": 3, "estimated-imu": 5}[cfg.observation]
+    teammates = min(cfg.team_neighbours, cfg.num_uavs - 1)
+    assert cfg.obs_dim == (5 + len(cfg.sensor_angles_deg) + extra + 2 * cfg.observed_commands
+                           + 5 * teammates)
 
 
 @settings(max_examples=300, deadline=None)
