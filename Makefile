@@ -40,7 +40,7 @@ curriculum: $(STAMP)
 test: $(STAMP) $(FLIGHT_STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy src
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 	$(FLIGHT_VENV)/bin/python -m pytest -q -m flight tests/test_flight3d.py
 
 # Only the 3D tests (marker flight), in the flight venv; the main venv's pytest skips them.

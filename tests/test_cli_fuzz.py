@@ -137,6 +137,11 @@ WORLD_VALUES: dict[str, list[Any]] = {
     "miss_probability": [0.0, 0.5, 1.0, -0.1],
     "brake_max": [0.0, 1.5, -1.0, math.nan],
     "collision_margin": [0.0, 0.8, -0.5, math.inf],
+    # teams: M UAVs x N targets (the single world is 1 x 1)
+    "num_uavs": [2, 3, 1, 0, 17, 1.5],
+    "num_targets": [2, 1, 0, 17],
+    "assignment": ["hungarian", "fixed", "banana"],
+    "team_neighbours": [1, 3, 0, -1],
     "randomize": [{}, {"wind_speed": [0.0, 5.0]}, {"wind_speed": [5.0, 0.0]},
                   {"max_steps": [1, 2]}, {"bogus": 1}, {"wind_speed": "x"},
                   {"gnss_noise": [0.0, 1e12]}, {"beam_dropout": [0.0, 2.0]}, "oops", 3],
@@ -172,6 +177,12 @@ TRAIN_VALUES: dict[str, list[Any]] = {
     "labels": [["a"], [], "x", [1]],
     "tensorboard": [False, "x"],
     "bogus_train_key": [1],
+}
+TEAM_VALUES: dict[str, list[Any]] = {  # the [team] table of a --task multi run
+    "worlds": [1, 2, 0, -1, 10**12, "x"],
+    "eval_every": [1, 0, 10**12],
+    "eval_episodes": [1, 0, -1, 10**12],
+    "bogus_team_key": [1],
 }
 STAGE_VALUES: dict[str, list[Any]] = {
     "name": ["a", "b", "", "x/y", "..", 3, "checkpoints"],
@@ -315,7 +326,8 @@ def train_configs(draw: st.DrawFn) -> str:
         "learner": draw(_table(LEARNER_VALUES, TINY["learner"])),
         "train": draw(_table(TRAIN_VALUES, TINY["train"])),
     }
-    for name, values in (("safety", SAFETY_VALUES), ("fallback", FALLBACK_VALUES)):
+    for name, values in (("safety", SAFETY_VALUES), ("fallback", FALLBACK_VALUES),
+                         ("team", TEAM_VALUES)):
         if draw(st.integers(0, 3)) == 0:
             data[name] = draw(_table(values, {}))
     if kind == "unknown_table":
@@ -402,7 +414,8 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
                 "--episodes", draw(_mostly(COUNT_TEXTS, 2)),
                 *_maybe(draw, "--seeds", _mostly(SEED_LISTS, 2)),
                 *_maybe(draw, "--device", _mostly(DEVICES, 2)),
-                *_maybe(draw, "--task", _mostly(["cv", "maneuver", "obstacles", "x"], 3), 3),
+                *_maybe(draw, "--task", _mostly(["cv", "maneuver", "obstacles", "multi", "x"], 4),
+                        3),
                 *_maybe(draw, "--algo", _mostly(["ddpg", "mn-ddpg", "td3", "x"], 3), 3),
                 *_maybe(draw, "--eval-interval", _mostly(["40", "1", *COUNT_TEXTS[2:]], 2), 3),
                 *_maybe(draw, "--checkpoint-interval",
@@ -428,7 +441,8 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
                 "--episodes", draw(_mostly(["1", "2", *COUNT_TEXTS[2:]], 2)),
                 *_maybe(draw, "--first-seed", _mostly(SEED_TEXTS, 2)),
                 *draw(_pick([[], [], [], ["--shield"], ["--fallback"]])),
-                *_maybe(draw, "--task", _mostly(["cv", "maneuver", "obstacles", "x"], 3), 3),
+                *_maybe(draw, "--task", _mostly(["cv", "maneuver", "obstacles", "multi", "x"], 4),
+                        3),
                 *_maybe(draw, "--config", _pick(["{config}", "{missing}", "{file}"])),
                 *draw(_pick([[], [], [], ["--grid"], ["--grid", "--flight3d"]])),
                 *draw(_pick([[], ["--json"]]))]
@@ -492,6 +506,10 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
 
 def _clean(draw: st.DrawFn, command: str, argv: list[str]) -> list[str]:
     """A valid command line for ``command`` (a fault may still be injected)."""
+    if command == "train" and draw(st.integers(0, 3)) == 0:  # a team of 2 UAVs x 2 targets
+        return ["train", "--no-progress", "--out", "{out}", "--config", "{tiny_team}",
+                "--task", "multi", "--episodes", "1",
+                *draw(_pick([[], ["--seeds", "0,1"], ["--init", "{run}", "--seeds", "0,1"]]))]
     if command == "train":
         return ["train", "--no-progress", "--out", "{out}", "--config", "{tiny}", "--episodes",
                 "1", *_maybe(draw, "--algo", _pick(["ddpg", "mn-ddpg", "td3"])),
@@ -502,7 +520,8 @@ def _clean(draw: st.DrawFn, command: str, argv: list[str]) -> list[str]:
         return ["curriculum", "--no-progress", "--out", "{out}", "--config", "{curriculum}"]
     if command == "evaluate":
         return ["evaluate", draw(_pick(["{run}", "pursuit", "{finished_curriculum}"])),
-                "--episodes", "1", *draw(_pick([[], ["--json"], ["--first-seed", "0"]]))]
+                "--episodes", "1", *draw(_pick([[], ["--json"], ["--first-seed", "0"],
+                                                ["--task", "multi"]]))]
     if command == "demo":
         return ["demo", "--out", "{out}", "--episodes", "1"]
     return argv
@@ -523,6 +542,9 @@ def finished(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     base = tmp_path_factory.mktemp("fuzz-base")
     tiny = base / "tiny.toml"
     tiny.write_text(_toml(TINY))
+    tiny_team = base / "tiny-team.toml"  # a team run takes [train] episodes/seeds and [team]
+    tiny_team.write_text(_toml({"world": TINY["world"], "learner": TINY["learner"],
+                                "team": {"worlds": 1, "eval_every": 1, "eval_episodes": 1}}))
     rc, _, err = _quiet_main(["train", "--episodes", "1", "--seeds", "0,1", "--config",
                               str(tiny), "--out", str(base / "run"), "--no-progress"])
     assert rc == 0, err
@@ -531,7 +553,8 @@ def finished(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     rc, _, err = _quiet_main(["curriculum", "--config", str(cur), "--out", str(base / "cur"),
                               "--no-progress"])
     assert rc == 0, err
-    yield {"run": base / "run", "curriculum": base / "cur", "tiny": tiny, "curriculum_toml": cur}
+    yield {"run": base / "run", "curriculum": base / "cur", "tiny": tiny,
+           "tiny_team": tiny_team, "curriculum_toml": cur}
     torch.set_num_threads(threads)
     torch.backends.mkldnn.enabled = mkldnn
     torch.set_flush_denormal(False)
@@ -681,6 +704,7 @@ def _prepare(s: dict[str, Any], tmp: Path, finished: dict[str, Path]) -> list[st
     if s["config"] is not None:
         config.write_bytes(s["config"].encode("utf-8", "surrogateescape"))
     names = {"{out}": str(out), "{config}": str(config), "{tiny}": str(finished["tiny"]),
+             "{tiny_team}": str(finished["tiny_team"]),
              "{run}": str(finished["run"]), "{damaged}": str(damaged),
              "{missing}": str(tmp / "no" / "such"), "{file}": str(tmp / "file.txt"),
              "{tmp}": str(tmp), "{curriculum}": str(finished["curriculum_toml"]),

@@ -246,6 +246,12 @@ def test_a_team_run_starts_from_the_single_policy_and_saves_a_policy_evaluate_re
     assert len(report["per_agent"]["team_tracking_ratio"]) == 2
     rows = (tmp_path / "team" / "eval.csv").read_text().splitlines()
     assert rows[0].startswith("seed,episodes,team_tracking_ratio")
+    before = {f.name: f.read_bytes() for f in (tmp_path / "team").iterdir() if f.is_file()}
+    code, _, err = _main(["train", "--resume", str(tmp_path / "team")], capsys)
+    assert code == 2 and "is a team run: team runs do not resume" in err
+    assert len(err.strip().splitlines()) == 1
+    assert before == {f.name: f.read_bytes() for f in (tmp_path / "team").iterdir()
+                      if f.is_file()}
 
 
 def test_evaluate_flies_pursuit_and_a_single_policy_in_a_team(capsys):
@@ -272,6 +278,16 @@ def test_what_teams_do_not_have_is_a_one_line_error(argv, message, capsys, tmp_p
     code, _, err = _main(argv, capsys)
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "X").exists()
+
+
+def test_a_team_table_for_a_single_uav_run_is_a_one_line_error(capsys, tmp_path):
+    config = tmp_path / "team.toml"
+    config.write_text("[team]\nworlds = 2\n")
+    code, _, err = _main(["train", "--task", "cv", "--config", str(config), "--out",
+                          str(tmp_path / "run")], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert f"{config}: [team] sets a team run; this world has one UAV" in err
+    assert not (tmp_path / "run").exists()
 
 
 def test_e9_trains_evaluates_and_reports_a_shape(tmp_path):

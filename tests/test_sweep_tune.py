@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import random
 import socket
 import subprocess
 import sys
@@ -152,10 +153,10 @@ def _server(payload: bytes | None) -> tuple[socket.socket, int]:
 
 @pytest.mark.parametrize("payload", [
     None,  # silent
-    os.urandom(64),  # garbage
+    random.Random(0).randbytes(64),  # garbage (seeded: the same test ids in every process)
     b"\x00\x00\x07\x04\x00\x00\x00\x00\x01garbage",  # type 4 but not a SETTINGS frame
     b"HTTP/1.1 400 Bad Request\r\n\r\n",
-])
+], ids=["silent", "garbage", "not-settings", "http1"])
 def test_the_address_probe_refuses_a_server_that_is_not_ray_within_seconds(
         payload: bytes | None) -> None:
     from uavtrack.sweep.driver import probe_address

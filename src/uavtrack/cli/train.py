@@ -234,6 +234,9 @@ def _new_run(args: argparse.Namespace) -> int:
         world = checked_world(args.task, world_table, where)
         if world.is_team:
             return team.train(args, world, overrides, where)
+    if "team" in overrides:
+        raise ConfigError(f"{where}: [team] sets a team run; this world has one UAV and one "
+                          "target (--task multi, or [world] num_uavs / num_targets > 1)")
     _check_conflicts(args, overrides, where)  # one value per setting, or an error
     args.task = args.task or _TASK
     safety = _train_safety(args, overrides, where)
@@ -384,6 +387,9 @@ def _run_config(run_dir: Path) -> dict[str, Any]:
     config = read_json(path, ConfigError)
     if not isinstance(config, dict):
         raise ConfigError(f"{path}: not a run config (a JSON object)")
+    if "team_train" in config:
+        raise UsageError(f"{run_dir} is a team run: team runs do not resume (train it again "
+                         "with --force)")
     missing = [k for k in _RUN_CONFIG_KEYS if k not in config]
     if missing:
         raise ConfigError(f"{path}: not a run config: it lacks {missing}")
