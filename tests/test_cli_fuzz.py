@@ -823,11 +823,14 @@ def check_no_silent_conflict(rc: int | str | None, argv: list[str], tmp: Path) -
     if not path.is_file():
         return
     config = json.loads(path.read_text())
+    team = config.get("team_train")  # a team run: one learner shared by the UAVs
     if "--algo" in argv:
         algo = argv[argv.index("--algo") + 1]
-        assert all(c["algo"] == algo for c in config["learners"]), f"argv={argv}"
+        learners = [config["learner"]] if team else config["learners"]
+        assert all(c["algo"] == algo for c in learners), f"argv={argv}"
     if "--episodes" in argv:
-        assert config["train"]["episodes"] == int(argv[argv.index("--episodes") + 1]), argv
+        settings = team if team else config["train"]
+        assert settings["episodes"] == int(argv[argv.index("--episodes") + 1]), argv
 
 
 # -------------------------------------------------------- the cases, one by one
