@@ -325,6 +325,20 @@ def test_an_option_and_the_config_disagreeing_is_an_error(tmp_path: Path, option
     assert "disagree" in err and not out.exists() and text == ""
 
 
+@pytest.mark.parametrize("command", ["train", "evaluate"])
+def test_a_world_value_and_its_randomisation_is_an_error(tmp_path: Path, command: str) -> None:
+    config = tmp_path / "c.toml"
+    config.write_text("[world]\nwind_speed = 3.0\n[world.randomize]\nwind_speed = [0.0, 5.0]\n")
+    out = tmp_path / "out"
+    argv = (["train", "--task", "cv", "--out", str(out), "--no-progress"] if command == "train"
+            else ["evaluate", "pursuit", "--episodes", "1"])
+    rc, text, err = _main([*argv, "--config", str(config)])
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert (f"{config}: [world] wind_speed = 3.0 and [world.randomize] wind_speed = [0.0, 5.0]"
+            " both set wind_speed") in err
+    assert not out.exists() and text == ""
+
+
 def test_the_config_alone_names_the_learner(tmp_path: Path) -> None:
     config = tmp_path / "c.toml"
     config.write_text(TINY.replace("[learner]\n", '[learner]\nalgo = "td3"\n'))

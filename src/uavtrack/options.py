@@ -61,6 +61,20 @@ def make_config(cls: type, data: dict[str, Any], where: str) -> Any:
         raise ConfigError(f"{where}: {e}") from None
 
 
+def check_value_and_randomisation(world: Any, where: str) -> None:
+    """A ``[world]`` table may not give a field both a value and a ``[world.randomize]``
+    entry: the randomisation draws that field every episode, so the value would never be flown
+    (a conflict named in one line, not resolved silently)."""
+    if not isinstance(world, dict) or not isinstance(world.get("randomize"), dict):
+        return
+    both = sorted(set(world) & set(world["randomize"]))
+    if both:
+        name = both[0]
+        raise ConfigError(f"{where}: [world] {name} = {world[name]!r} and [world.randomize] "
+                          f"{name} = {world['randomize'][name]!r} both set {name}: the "
+                          "randomisation draws it every episode; give one of them")
+
+
 def checked_world(task: str | None, overrides: dict[str, Any], where: str) -> WorldConfig:
     """``world_config(task, **overrides)``; its ConfigError names ``where`` too."""
     from uavtrack.config import world_config

@@ -19,7 +19,13 @@ from uavtrack.agents.config import ALGOS
 from uavtrack.config import CONDITIONS
 from uavtrack.errors import ConfigError, UsageError
 from uavtrack.limits import MAX_COUNT, OPTIONS, TRAIN, Range
-from uavtrack.options import DEFAULT_THREADS, MAX_SEEDS, checked_world, parse_seeds
+from uavtrack.options import (
+    DEFAULT_THREADS,
+    MAX_SEEDS,
+    check_value_and_randomisation,
+    checked_world,
+    parse_seeds,
+)
 
 if TYPE_CHECKING:
     from uavtrack.config import WorldConfig
@@ -170,6 +176,7 @@ def _read_overrides(path: Path | None) -> dict[str, dict[str, Any]]:
     for key, value in data.items():
         if not isinstance(value, dict):
             raise ConfigError(f"{path}: [{key}] must be a table")
+    check_value_and_randomisation(data.get("world"), str(path))
     _check_keys(data, path)
     return data
 
