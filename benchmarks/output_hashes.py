@@ -32,6 +32,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -154,7 +155,8 @@ def _digest_dir(root: Path) -> str:
 
 
 def _digest_text(text: str, tmp: Path) -> str:
-    lines = [line for line in text.replace(str(tmp), "<tmp>").splitlines()
+    text = re.sub(r'[^\s"]*/src/uavtrack/', "<src>/uavtrack/", text.replace(str(tmp), "<tmp>"))
+    lines = [line for line in text.splitlines()
              if " s CPU" not in line and "seconds" not in line and "took" not in line]
     return hashlib.sha256("\n".join(lines).encode()).hexdigest()
 

@@ -18,7 +18,7 @@ PACKAGE = "uavtrack"
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("base", ("errors", "tables", "stats", "progress", "storage", "io")),
     ("config", ("config", "limits")),
-    ("safety filter", ("safety",)),
+    ("safety filter", ("safety", "multi.separation")),
     ("world core", ("env", "estimation")),
     ("envs", ("env.tracking_env", "env.vector_env", "env.flight3d", "env.shield", "rollout",
               "evaluation", "options", "multi", "multi.parallel_env", "multi.vector_env",

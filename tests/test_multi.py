@@ -21,6 +21,7 @@ from uavtrack.evaluation import evaluate, validation_seeds
 from uavtrack.multi import TeamVectorEnv, parallel_env
 from uavtrack.multi.evaluation import evaluate_team
 from uavtrack.multi.guidance import TeamPursuit
+from uavtrack.multi.separation import SeparationConfig, SeparationFilter, TeamFilter
 
 FIELDISH = {"distance_noise": 2.0, "bearing_noise": 0.05, "wind_speed": 3.0,
             "gust_intensity": 1.0, "gnss_noise": 1.0, "miss_probability": 0.2,
@@ -268,7 +269,8 @@ def test_evaluate_flies_pursuit_and_a_single_policy_in_a_team(capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["evaluate", "pursuit", "--task", "multi", "--shield"], "--shield is not available"),
+    (["train", "--task", "multi", "--shield", "--out", "X"], "--shield is not available"),
+    (["evaluate", "pursuit", "--separation"], "--separation keeps the UAVs of a team apart"),
     (["evaluate", "pursuit", "--task", "multi", "--grid"], "--grid is not available"),
     (["train", "--task", "multi", "--algo", "sac", "--out", "X"], "algo must be one of"),
     (["train", "--task", "multi", "--keep-best", "--out", "X"], "--keep-best is not"),
@@ -278,6 +280,86 @@ def test_what_teams_do_not_have_is_a_one_line_error(argv, message, capsys, tmp_p
     code, _, err = _main(argv, capsys)
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "X").exists()
+
+
+# ----------------------------------------------------------------- the separation filter
+def _one_mate(cfg, speed: float, at: tuple[float, float], rel_v: tuple[float, float]
+              ) -> np.ndarray:
+    """An observation of a team UAV flying at ``speed`` with one teammate at body-frame
+    offset ``at`` [m] and relative velocity ``rel_v`` [m/s]."""
+    obs = np.zeros((1, cfg.obs_dim))
+    obs[0, 2] = (speed - cfg.v_mid) / cfg.v_half
+    block = cfg.obs_dim - 5 * cfg.neighbours
+    obs[0, block:block + 5] = [1.0, at[0] / cfg.sensor_range, at[1] / cfg.sensor_range,
+                               rel_v[0] / cfg.v_max, rel_v[1] / cfg.v_max]
+    return obs
+
+
+def test_the_separation_filter_predicts_the_gap_by_hand():
+    cfg = world_config("multi")
+    filt = SeparationFilter(cfg, SeparationConfig(horizon=1.0))
+    # A teammate 40 m ahead, standing still in the world (relative velocity -20 m/s): flying
+    # straight at 20 m/s the gap after 1 s is 40 - 20 = 20 m; a teammate 40 m abeam moving
+    # with the UAV keeps 40 m.
+    ahead = _one_mate(cfg, 20.0, (40.0, 0.0), (-20.0, 0.0))
+    abeam = _one_mate(cfg, 20.0, (0.0, 40.0), (0.0, 0.0))
+    straight = np.zeros((1, 1, 2))
+    assert filt.clearance(ahead, straight)[0, 0] == pytest.approx(20.0, abs=1e-9)
+    assert filt.clearance(abeam, straight)[0, 0] == pytest.approx(40.0, abs=1e-9)
+    # Braking at a_max (speed 20 - a_max t) closes less: 40 - (20 t - a_max t^2 / 2) summed
+    # per step as the world integrates it (speed first, then the move).
+    brake = np.array([[[-1.0, 0.0]]])
+    t = cfg.dt * np.arange(1, 11)
+    expected = 40.0 - np.sum((20.0 - cfg.a_max * t) * cfg.dt)
+    assert filt.clearance(ahead, brake)[0, 0] == pytest.approx(expected, abs=1e-9)
+
+
+def test_the_separation_filter_keeps_a_clear_command_and_turns_away_from_a_head_on_one():
+    cfg = world_config("multi")
+    filt = SeparationFilter(cfg)
+    proposal = np.array([[0.3, -0.2]])
+    far = _one_mate(cfg, 25.0, (0.0, 45.0), (0.0, 0.0))  # abeam, same velocity
+    assert np.array_equal(filt(far, proposal), proposal) and not filt.active[0]
+    head_on = _one_mate(cfg, 25.0, (35.0, 5.0), (-30.0, 0.0))  # closing at 30 m/s
+    sent = filt(head_on, proposal)
+    assert filt.active[0] and filt.change[0] > 0
+    need = cfg.separation + filt.config.margin
+    assert filt.clearance(head_on, proposal[:, None])[0, 0] < need
+    assert filt.clearance(head_on, sent[:, None])[0, 0] >= need
+
+
+def test_the_separation_filter_removes_the_collisions_of_a_single_policy_flying_a_team():
+    # Measured on validation seeds 2,000,000-2,000,099 (5 agents): UAV-UAV collisions 0.306
+    # without the filter, 0.000 through it; tracking 0.693 -> 0.827.
+    from uavtrack.cli.team import team_policy
+    from uavtrack.policy import load_policy
+
+    cfg = world_config("multi")
+    policy = load_policy("pretrained:final")
+    team = team_policy(policy, cfg)
+    seeds = validation_seeds(20)
+    alone = evaluate_team(team, cfg, policy.num_agents, seeds)
+    filt = TeamFilter(cfg, SeparationFilter(cfg))
+    through = evaluate_team(team, cfg, policy.num_agents, seeds, command_filter=filt)
+    assert alone.metrics["uav_collided"].mean() >= 0.15
+    assert through.metrics["uav_collided"].mean() <= 0.02
+    assert through.metrics["team_tracking_ratio"].mean() > \
+        alone.metrics["team_tracking_ratio"].mean()
+    assert 0 < through.metrics["shield_interventions"].mean() < 0.2
+
+
+def test_bad_separation_settings_name_the_field():
+    with pytest.raises(ConfigError, match="SeparationConfig.turns must be an odd integer"):
+        SeparationConfig(turns=4)
+    with pytest.raises(ConfigError, match="SeparationConfig.horizon must be in"):
+        SeparationConfig(horizon=math.inf)
+
+
+def test_evaluate_separation_and_shield_report_the_interventions(capsys):
+    code, out, _ = _main(["evaluate", "pursuit", "--task", "multi", "--episodes", "2",
+                          "--separation", "--shield", "--json"], capsys)
+    report = json.loads(out)
+    assert code == 0 and 0 < report["per_agent"]["shield_interventions"][0] < 1
 
 
 def test_a_team_table_for_a_single_uav_run_is_a_one_line_error(capsys, tmp_path):

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 from uavtrack.cli.common import (
     FALLBACK_HELP,
+    SEPARATION_HELP,
     SHIPPED_CONDITIONS,
     _config_file,
     _evaluation_subject,
@@ -18,6 +19,7 @@ from uavtrack.cli.common import (
     _positive_int,
     _seed,
     _shield,
+    refuse_separation,
 )
 from uavtrack.config import TASKS
 from uavtrack.errors import UsageError
@@ -53,6 +55,7 @@ def add_arguments(sub: Subparsers) -> None:
                    help="fly through the safety filter (parameters: the [safety] table of "
                         "--config) and mark where it changed the command")
     p.add_argument("--fallback", action="store_true", help=FALLBACK_HELP)
+    p.add_argument("--separation", action="store_true", help=SEPARATION_HELP)
     p.add_argument("--every", type=_positive_int, default=2,
                    help="a frame every EVERY steps, and the last step (default: %(default)s)")
     p.add_argument("--fps", type=_fps, default=15,
@@ -72,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
         from uavtrack.cli import team
 
         return team.animate(args, policy, cfg, k, source, algos)
+    refuse_separation(args)
     shield = _shield(args, cfg, policy)
     path = animate_episode(_fallback(args, cfg, policy), cfg, args.seed, args.out,
                            agent=args.agent, every=args.every, fps=args.fps, num_agents=k,

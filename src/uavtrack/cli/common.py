@@ -149,6 +149,9 @@ FALLBACK_HELP = ("hand the command to pursuit guidance while the target estimate
                  "(uavtrack.fallback, docs/model.md §11; parameters: the [fallback] table of "
                  "--config, whose enabled = true also switches it on); adds fallback_share to "
                  "the metrics")
+SEPARATION_HELP = ("teams: fly every UAV's command through the separation filter, which keeps it "
+                   "clear of its observed teammates (uavtrack.multi.separation); with --shield "
+                   "also the safety filter on its own beams; adds shield_interventions")
 
 THREADS_HELP = (f"torch CPU threads (default: {DEFAULT_THREADS}; 2 helps only many seeds on an "
                 "idle machine)")
@@ -287,6 +290,13 @@ def _shield(args: argparse.Namespace, cfg: WorldConfig, policy: Any = None
         return None
     check_safety(cfg, safety, f"[safety] of {_source(args.config)}")  # before its table
     return SafetyFilter.for_world(cfg, safety)
+
+
+def refuse_separation(args: argparse.Namespace) -> None:
+    """``--separation`` keeps teammates apart: a single-UAV world has none."""
+    if getattr(args, "separation", False):
+        raise UsageError("--separation keeps the UAVs of a team apart: it needs a team world "
+                         "(--task multi, or [world] num_uavs > 1)")
 
 
 def _fallback(args: argparse.Namespace, cfg: WorldConfig, policy: Policy) -> Policy:

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 from uavtrack.cli.common import (
     FALLBACK_HELP,
+    SEPARATION_HELP,
     SHIPPED_CONDITIONS,
     _config_file,
     _episodes,
@@ -19,6 +20,7 @@ from uavtrack.cli.common import (
     _policy_source,
     _seed,
     _shield,
+    refuse_separation,
 )
 from uavtrack.config import TASKS
 from uavtrack.errors import UsageError
@@ -68,6 +70,7 @@ def add_arguments(sub: Subparsers) -> None:
                         "table of --config, whose enabled = true also switches it on); adds "
                         "shield_interventions and shield_change to the metrics")
     p.add_argument("--fallback", action="store_true", help=FALLBACK_HELP)
+    p.add_argument("--separation", action="store_true", help=SEPARATION_HELP)
     p.add_argument("--grid", action="store_true",
                    help="fly E5's robustness grid instead of one world: wind, gusts, GNSS, "
                         "sensor noise, missed detections, beams, actuator lag, clutter, agile "
@@ -95,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
         from uavtrack.cli import team
 
         return team.evaluate(args, learned, cfg, k, source, algos)
+    refuse_separation(args)
     shield = _shield(args, cfg, learned)
     policy = _fallback(args, cfg, learned)
     stage = curriculum_final_stage(args.checkpoint)  # None unless a curriculum directory

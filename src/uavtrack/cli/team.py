@@ -21,9 +21,9 @@ TEAM_UNSUPPORTED = ("grid", "flight3d", "shield", "fallback", "resume", "transfe
 line rather than ignored."""
 
 
-def refuse_unsupported(args: argparse.Namespace) -> None:
+def refuse_unsupported(args: argparse.Namespace, allowed: tuple[str, ...] = ()) -> None:
     for name in TEAM_UNSUPPORTED:
-        if getattr(args, name, None) not in (None, False):
+        if name not in allowed and getattr(args, name, None) not in (None, False):
             raise UsageError(f"--{name.replace('_', '-')} is not available for teams "
                              "(num_uavs or num_targets > 1)")
 
@@ -45,6 +45,24 @@ def team_policy(policy: Any, cfg: WorldConfig) -> Any:
     return policy
 
 
+def command_filter(args: argparse.Namespace, policy: Any, cfg: WorldConfig) -> Any:
+    """The filters ``--separation`` and ``--shield`` put between the team and its UAVs (the
+    safety filter on each UAV's own observation, its [safety] table as for one UAV), or
+    None."""
+    import dataclasses
+
+    from uavtrack.cli.common import _shield
+    from uavtrack.multi.separation import SeparationFilter, TeamFilter
+
+    refuse_unsupported(args, allowed=("shield",))
+    single = dataclasses.replace(cfg, num_uavs=1, num_targets=1)  # one UAV's observation
+    shield = _shield(args, single, policy)
+    separation = SeparationFilter(cfg) if args.separation else None
+    if shield is None and separation is None:
+        return None
+    return TeamFilter(cfg, separation, shield)
+
+
 def evaluate(args: argparse.Namespace, policy: Any, cfg: WorldConfig, k: int, source: str,
              algos: list[str]) -> int:
     """``uavtrack evaluate`` of a team world: the team metrics over the test seeds."""
@@ -52,11 +70,12 @@ def evaluate(args: argparse.Namespace, policy: Any, cfg: WorldConfig, k: int, so
     from uavtrack.multi.evaluation import TEAM_METRICS, evaluate_team
     from uavtrack.report import format_table, metrics_table
 
-    refuse_unsupported(args)
+    filters = command_filter(args, policy, cfg)
     seeds = test_seeds(args.episodes, args.first_seed)
-    result = evaluate_team(team_policy(policy, cfg), cfg, k, seeds)
+    result = evaluate_team(team_policy(policy, cfg), cfg, k, seeds, command_filter=filters)
     per_agent = result.agent_means()
-    rows = metrics_table(per_agent, TEAM_METRICS)
+    shown = TEAM_METRICS if filters is None else (*TEAM_METRICS, "shield_interventions")
+    rows = metrics_table(per_agent, shown)
     per_target = result.target_tracking.mean(axis=1)  # (K, N)
     if args.json:
         print(json.dumps({"policy": source, "task_config": cfg.to_dict(),
@@ -80,9 +99,10 @@ def animate(args: argparse.Namespace, policy: Any, cfg: WorldConfig, k: int, sou
     """``uavtrack animate`` of a team world."""
     from uavtrack.multi.animate import animate_team
 
-    refuse_unsupported(args)
+    filters = command_filter(args, policy, cfg)
     path = animate_team(team_policy(policy, cfg), cfg, args.seed, args.out, agent=args.agent,
-                        num_agents=k, every=args.every, fps=args.fps, label=algos[args.agent])
+                        num_agents=k, every=args.every, fps=args.fps, label=algos[args.agent],
+                        command_filter=filters)
     print(f"wrote {path}: agent {args.agent} of {source} on every UAV, episode seed "
           f"{args.seed}")
     return 0

@@ -11,19 +11,22 @@ from uavtrack.config import WorldConfig
 from uavtrack.env.render import draw_team, figure_to_rgb, new_figure
 from uavtrack.errors import UsageError
 from uavtrack.multi.evaluation import TeamPolicy, evaluate_team
+from uavtrack.multi.separation import TeamFilter
 
 
 def animate_team(policy: TeamPolicy, cfg: WorldConfig, seed: int, path: str | Path,
                  agent: int = 0, num_agents: int = 1, every: int = 2, fps: int = 15,
-                 label: str = "") -> Path:
+                 label: str = "", command_filter: TeamFilter | None = None) -> Path:
     """Fly team test episode ``seed`` with agent ``agent``'s actor on every UAV and write it
-    to ``path``: a frame every ``every`` steps and the last."""
+    to ``path``: a frame every ``every`` steps and the last; ``command_filter``: the filters
+    between the team and its UAVs (multi/separation.py)."""
     path = Path(path)
     suffix = check_output(path)
     if fps < 1:
         raise UsageError(f"fps must be a positive integer, got {fps}")
     frame_steps(0, every)
-    result = evaluate_team(policy, cfg, num_agents, [seed], record=True)
+    result = evaluate_team(policy, cfg, num_agents, [seed], record=True,
+                           command_filter=command_filter)
     assert result.trajectories is not None
     traj = {k: v[agent, 0] for k, v in result.trajectories.items()}
     steps = int(traj["length"])

@@ -15,6 +15,7 @@ from gymnasium.utils import seeding
 
 from uavtrack.config import WorldConfig
 from uavtrack.env.team_world import TeamWorld
+from uavtrack.multi.separation import TeamFilter
 
 TEAM_METRICS = ("team_tracking_ratio", "min_target_tracking", "success", "collided",
                 "uav_collided", "lost", "near_misses", "return", "length")
@@ -43,8 +44,12 @@ class TeamEvalResult:
 
 
 def evaluate_team(policy: TeamPolicy, cfg: WorldConfig, num_agents: int, seeds: list[int],
-                  record: bool = False) -> TeamEvalResult:
-    """Fly every agent's team on every test seed for one episode."""
+                  record: bool = False, command_filter: TeamFilter | None = None
+                  ) -> TeamEvalResult:
+    """Fly every agent's team on every test seed for one episode. With ``command_filter``
+    (multi/separation.py: teammates, obstacles or both), every command goes through it first
+    and the metrics add ``shield_interventions``: the share of UAV-steps in play where it
+    changed the command."""
     k, e, m, nt = num_agents, len(seeds), cfg.num_uavs, cfg.num_targets
     n = k * e
     world = TeamWorld(cfg, n)
@@ -62,12 +67,18 @@ def evaluate_team(policy: TeamPolicy, cfg: WorldConfig, num_agents: int, seeds: 
     success = np.zeros(n, dtype=bool)
     if record:
         uav, targets, out = [world.uav.copy()], [world.world_targets.copy()], [world.out.copy()]
+    filtered = np.zeros(n)
+    if command_filter is not None:
+        command_filter.reset()
     obs = world.observation()
     for _ in range(cfg.max_steps):
         action = np.asarray(policy(obs.reshape(k, e * m, -1)), dtype=np.float64).reshape(-1, 2)
+        rows = in_play & np.repeat(alive, m)
+        if command_filter is not None:
+            action = command_filter(obs, action)
+            filtered += (rows & command_filter.active).reshape(n, m).sum(axis=1)
         reward, _, terminated, truncated = world.step(action)
         info = world.info()
-        rows = in_play & np.repeat(alive, m)
         returns += np.where(rows, reward, 0.0)
         cost = info["cost"]
         near += (rows & (cost > 0) & (cost < 1)).reshape(n, m).sum(axis=1)
@@ -104,6 +115,8 @@ def evaluate_team(policy: TeamPolicy, cfg: WorldConfig, num_agents: int, seeds: 
         "return": returns.reshape(n, m).mean(axis=1),
         "length": length,
     }
+    if command_filter is not None:
+        metrics["shield_interventions"] = filtered / np.maximum(uav_steps, 1.0)
     traj = None
     if record:
         def per_world(rows: list[np.ndarray], width: int) -> np.ndarray:
