@@ -11,7 +11,8 @@ import pytest
 from uavtrack.agents.guidance import PursuitGuidance, estimated_target_speed
 from uavtrack.cli import main
 from uavtrack.config import world_config
-from uavtrack.env.world import HEADING, SPEED, TrackingWorld
+from uavtrack.env.dynamics import HEADING, SPEED
+from uavtrack.env.world import TrackingWorld
 from uavtrack.errors import ConfigError
 from uavtrack.evaluation import evaluate, validation_seeds
 from uavtrack.fallback import (

@@ -359,7 +359,8 @@ def test_evaluation_in_3d_equals_the_env_and_does_not_depend_on_batching(capsys,
 
     from uavtrack.agents.guidance import PursuitGuidance
     from uavtrack.cli import main
-    from uavtrack.env.flight3d import Flight3DEnv, evaluate_flight
+    from uavtrack.env.flight3d import Flight3DEnv
+    from uavtrack.flight_evaluation import evaluate_flight
 
     cfg = world_config("obstacles", max_steps=40)
     policy = PursuitGuidance(cfg)
@@ -435,8 +436,8 @@ def test_training_in_3d_from_a_2d_run_resumes_deterministically(tmp_path):
 @needs_flight
 def test_e7_flies_every_policy_in_3d(tmp_path):
     from uavtrack.cli import main
-    from uavtrack.env.flight3d import evaluate_flight
     from uavtrack.evaluation import test_seeds
+    from uavtrack.flight_evaluation import evaluate_flight
     from uavtrack.io import read_json
     from uavtrack.policy import load_policy
 

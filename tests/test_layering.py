@@ -17,12 +17,12 @@ PACKAGE = "uavtrack"
 
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("base", ("errors", "tables", "stats", "progress", "storage", "io")),
-    ("config", ("config", "limits")),
+    ("config", ("config", "config_rules", "observation_layout", "limits")),
     ("safety filter", ("safety",)),
     ("world core", ("env", "estimation")),
     ("envs", ("env.tracking_env", "env.vector_env", "env.flight3d", "env.shield", "rollout",
-              "evaluation", "options", "multi", "multi.parallel_env", "multi.vector_env",
-              "multi.evaluation")),
+              "evaluation", "flight_evaluation", "options", "multi", "multi.parallel_env",
+              "multi.vector_env", "multi.evaluation")),
     ("learners", ("agents", "fallback", "multi.guidance")),
     ("training", ("train", "rundir", "multi.train")),
     ("policies", ("saved_policy", "onboard", "policy", "policy_source", "pretrained")),
@@ -165,3 +165,22 @@ def test_the_graph_reads_every_kind_of_import(tmp_path, source, expected):
     path = tmp_path / "m.py"
     path.write_text(source)
     assert _imports("uavtrack.train.m", path) == expected
+
+
+def _reach(module: str) -> set[str]:
+    """Every module ``module`` imports, directly or through others."""
+    seen: set[str] = set()
+    todo = [module]
+    while todo:
+        for target in GRAPH[todo.pop()] - seen:
+            seen.add(target)
+            todo.append(target)
+    return seen
+
+
+def test_the_env_package_never_imports_the_evaluation():
+    """The worlds and envs are what evaluation flies: it flies them, never the other way (the
+    3D evaluation is uavtrack.flight_evaluation)."""
+    env = [m for m in MODULES if m == f"{PACKAGE}.env" or m.startswith(f"{PACKAGE}.env.")]
+    reaching = [m for m in sorted(env) if f"{PACKAGE}.evaluation" in _reach(m)]
+    assert not reaching, f"modules of the env package that import uavtrack.evaluation: {reaching}"

@@ -157,7 +157,7 @@ def test_collision_margin_widens_every_obstacle_by_it():
     world = env.unwrapped.world
     x, y, heading = world.uav[0, :3]
     world.obstacles[0, 0] = [x + 10.5 * math.cos(heading), y + 10.5 * math.sin(heading), 10.0]
-    readings, hit = world._range_and_collision(slice(None))
+    readings, hit = world.range_and_collision(slice(None))
     assert hit[0]  # 0.5 m from the edge: inside the 0.8 m margin
     assert readings[0, FRONT] == pytest.approx(0.5, abs=1e-9)  # beams: from the centre
 

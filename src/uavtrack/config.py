@@ -10,14 +10,26 @@ tuned values the measurement behind the change. Change them through keyword argu
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
+from uavtrack.config_rules import (  # noqa: F401  (the choices re-exported)
+    ASSIGNMENTS,
+    ESTIMATORS,
+    RULES,
+    TARGET_MOTIONS,
+)
 from uavtrack.errors import ConfigError
-from uavtrack.limits import REWARD_MAX, WORLD, check_ranges
+from uavtrack.limits import WORLD, check_ranges
+from uavtrack.observation_layout import (  # noqa: F401  (re-exported)
+    NEIGHBOUR_VALUES,
+    OBSERVATION_MODES,
+    ObservationLayout,
+    observation_layout,
+)
 
 TASKS: dict[str, dict[str, Any]] = {
     # docs/model.md §2: the task decomposition of the paper [P].
@@ -27,12 +39,6 @@ TASKS: dict[str, dict[str, Any]] = {
     # docs/model.md §12: the final task flown by a team (uavtrack.multi).
     "multi": {"target_motion": "random", "num_obstacles": 3, "num_uavs": 2, "num_targets": 2},
 }
-TARGET_MOTIONS = ("cv", "ct", "random")
-OBSERVATION_MODES = {"paper": 12, "relative": 14, "estimated": 15, "estimated-imu": 17}
-ESTIMATORS = ("none", "imm")
-ASSIGNMENTS = ("hungarian", "fixed")
-NEIGHBOUR_VALUES = 5
-"""Per observed teammate: presence, relative position (2) and relative velocity (2)."""
 # Fields that [world.randomize] may draw per episode (all are used only at reset or through
 # per-world values set there).
 RANDOMIZABLE = ("wind_speed", "gust_intensity", "gnss_noise", "gnss_bias", "distance_noise",
@@ -246,13 +252,14 @@ class WorldConfig:
         _validate(self)
 
     # Derived quantities used by the physics, kept here so they have one definition.
+    @functools.cached_property
+    def observation_layout(self) -> ObservationLayout:
+        """The observation's fields, offsets, scaling and bounds (uavtrack.observation_layout)."""
+        return observation_layout(self)
+
     @property
     def obs_dim(self) -> int:
-        # [x, y, v, phi_rel, D] + one reading per beam (+ 2 relative-velocity values, + 1
-        # estimate uncertainty, + 2 IMU values) + 2 per observed command.
-        extra = OBSERVATION_MODES[self.observation] - OBSERVATION_MODES["paper"]
-        return (5 + len(self.sensor_angles_deg) + extra + 2 * self.observed_commands
-                + NEIGHBOUR_VALUES * self.neighbours)
+        return self.observation_layout.size
 
     @property
     def is_team(self) -> bool:
@@ -326,87 +333,6 @@ def _type_problem(type_name: str, value: Any) -> str | None:
     return None
 
 
-MAX_PATH_STEPS = 1_000_000
-"""Most steps of the target's path that obstacle placement computes (obstacle_along_max /
-(target_speed * dt); 300 by default): a slower target would need gigabytes for it."""
-# Checks between fields, in order: (field named in the error, is_bad(config), why). ``why`` is
-# formatted with the config as ``c``, e.g. "must be below v_max={c.v_max}".
-_RULES: tuple[tuple[str, Callable[[WorldConfig], bool], str], ...] = (
-    ("v_min", lambda c: c.v_min >= c.v_max, "must be below v_max={c.v_max}"),
-    ("uav_speed0", lambda c: not c.v_min <= c.uav_speed0 <= c.v_max,
-     "must lie in [v_min, v_max] = [{c.v_min}, {c.v_max}]"),
-    ("segment_max", lambda c: c.segment_max < c.segment_min,
-     "must be >= segment_min={c.segment_min}"),
-    ("segment_min", lambda c: round(c.segment_min / c.dt) < 1,
-     "must last at least one step dt={c.dt}"),
-    ("obstacle_radius_max", lambda c: c.obstacle_radius_max < c.obstacle_radius_min,
-     "must be >= obstacle_radius_min={c.obstacle_radius_min}"),
-    ("obstacle_along_max", lambda c: c.obstacle_along_max < c.obstacle_along_min,
-     "must be >= obstacle_along_min={c.obstacle_along_min}"),
-    ("sensor_angles_deg", lambda c: len(c.sensor_angles_deg) < 1, "must hold at least 1 sensor"),
-    ("sensor_angles_deg",
-     lambda c: any(not math.isfinite(a) or abs(a) > 180 for a in c.sensor_angles_deg),
-     "must hold finite angles in [-180, 180]"),
-    ("target_distance_max", lambda c: c.target_distance_max < c.target_distance_min,
-     "must be >= target_distance_min={c.target_distance_min}"),
-    ("eligible_distance", lambda c: c.eligible_distance >= c.detection_range,
-     "must be below detection_range={c.detection_range}"),
-    ("target_distance_max", lambda c: c.target_distance_max > c.detection_range,
-     "must not exceed detection_range={c.detection_range}"),
-    ("reward_weights",
-     lambda c: len(c.reward_weights) != 4 or any(not math.isfinite(w) for w in c.reward_weights),
-     "must be 4 finite numbers"),
-    ("reward_weights", lambda c: any(abs(w) > REWARD_MAX for w in c.reward_weights),
-     f"must be at most {REWARD_MAX:g} in magnitude (rewards must stay inside float32)"),
-    # At v_min against the wind the ground speed must stay positive: every commanded speed
-    # then makes headway, and the UAV can always close on a target that stands still.
-    ("wind_speed", lambda c: c.wind_speed > 0 and c.wind_speed >= c.v_min,
-     "must be below v_min={c.v_min} so that the UAV makes headway against it"),
-    ("target_motion", lambda c: c.target_motion not in TARGET_MOTIONS,
-     f"must be one of {TARGET_MOTIONS}"),
-    ("observation", lambda c: c.observation not in OBSERVATION_MODES,
-     f"must be one of {tuple(OBSERVATION_MODES)}"),
-    ("observed_commands", lambda c: c.observed_commands > c.max_steps,
-     "must not exceed the episode, max_steps = {c.max_steps}"),
-    ("estimator", lambda c: c.estimator not in ESTIMATORS, f"must be one of {ESTIMATORS}"),
-    ("miss_burst", lambda c: c.miss_probability / (1.0 - c.miss_probability) > c.miss_burst,
-     "must be >= miss_probability / (1 - miss_probability) = "
-     "{c.miss_probability}/(1 - {c.miss_probability}) for a Gilbert-Elliott chain"),
-    ("actuator_delay", lambda c: round(c.actuator_delay / c.dt) > c.max_steps,
-     "must not exceed the episode, max_steps * dt = {c.max_steps} * {c.dt} s"),
-    ("target_speed_max", lambda c: c.target_speed_max < c.target_speed_min,
-     "must be >= target_speed_min={c.target_speed_min}"),
-    ("target_speed", lambda c: c.target_accel_max > 0
-     and not c.target_speed_min <= c.target_speed <= c.target_speed_max,
-     "must lie in [target_speed_min, target_speed_max] = [{c.target_speed_min}, "
-     "{c.target_speed_max}] when target_accel_max > 0"),
-    ("separation", lambda c: c.separation >= c.sensor_range,
-     "must be below sensor_range={c.sensor_range} (the beams must see a teammate first)"),
-    ("assignment", lambda c: c.assignment not in ASSIGNMENTS, f"must be one of {ASSIGNMENTS}"),
-    ("max_steps", lambda c: _world_too_big(c, "max_steps"),
-     "is too long: one world's per-step rows would not fit in this machine's memory"),
-    ("num_obstacles", lambda c: _world_too_big(c, "num_obstacles"),
-     "is too many: one world's obstacles would not fit in this machine's memory"),
-    ("target_speed", lambda c: c.num_obstacles > 0 and c.upper("target_accel_max") == 0
-     and c.obstacle_along_max > MAX_PATH_STEPS * c.target_speed * c.dt,
-     "is too slow to place obstacles: driving obstacle_along_max={c.obstacle_along_max} m "
-     f"takes more than {MAX_PATH_STEPS} steps of dt={{c.dt}} s"),
-    # an agile target's path is laid out at its lowest speed (env/world.py, _path_of)
-    ("target_speed_min", lambda c: c.num_obstacles > 0 and c.upper("target_accel_max") > 0
-     and c.obstacle_along_max > MAX_PATH_STEPS * c.target_speed_min * c.dt,
-     "is too slow to place obstacles behind an agile target: driving obstacle_along_max="
-     f"{{c.obstacle_along_max}} m takes more than {MAX_PATH_STEPS} steps of dt={{c.dt}} s"),
-)
-
-
-def _world_too_big(c: WorldConfig, name: str) -> bool:
-    """One world's rows for field ``name`` (max_steps: per-step schedules and noise;
-    num_obstacles: its obstacles) need more than the machine's memory."""
-    from uavtrack.limits import memory_limit, world_bytes
-
-    return world_bytes(c)[name] > memory_limit()
-
-
 def _validate(c: WorldConfig) -> None:
     """Raise ConfigError naming the first invalid field: types, ranges (uavtrack.limits.WORLD),
     then the rules between fields."""
@@ -417,7 +343,7 @@ def _validate(c: WorldConfig) -> None:
     check_ranges("WorldConfig", c, WORLD)
     if not isinstance(c.randomize, dict):  # before the rules, which read its ranges
         raise ConfigError(f"WorldConfig.randomize must be a table, got {c.randomize!r}")
-    for name, is_bad, why in _RULES:
+    for name, is_bad, why in RULES:
         if is_bad(c):
             _fail(c, name, why.format(c=c))
     _validate_randomize(c)

@@ -138,8 +138,8 @@ class GuidanceFallback:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         action = np.asarray(self.policy(obs), dtype=np.float64)
         obs = np.asarray(obs, dtype=np.float64)
-        beams = len(self.cfg.sensor_angles)
-        clear = (obs[..., 5:5 + beams] >= self.clear_fraction).all(axis=-1)
+        ranges = self.cfg.observation_layout["ranges"].slice
+        clear = (obs[..., ranges] >= self.clear_fraction).all(axis=-1)
         self.fallback_active = clear & (estimated_target_speed(obs, self.cfg) > self.handover_speed)
         if not self.fallback_active.any():
             return action

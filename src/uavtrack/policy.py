@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes
+from uavtrack.config import WorldConfig
 from uavtrack.errors import UsageError
 from uavtrack.io import atomic_write_bytes, atomic_write_json
 from uavtrack.onboard import (
@@ -267,9 +268,9 @@ def _card(policy: LoadedPolicy, agent: int) -> dict[str, Any]:
         # the last k commands sent, newest first, after the mode's values (2k values)
         **({"observed_commands": world["observed_commands"]}
            if world.get("observed_commands") else {}),
-        "observation_scaling": {k: world.get(k) for k in (
-            "position_scale", "v_min", "v_max", "detection_range", "sensor_range",
-            "sensor_angles_deg")},
+        # the fields the scaling of the core values reads (uavtrack.observation_layout)
+        "observation_scaling": {k: world.get(k) for k in
+                                WorldConfig().observation_layout.scaling_fields()},
         "action_scaling": {"a_max": world.get("a_max"), "omega_max": world.get("omega_max")},
         # the task and test world of the policy: `uavtrack evaluate CARD` flies them
         **({"task": task} if (task := _recorded_task(policy)) else {}),

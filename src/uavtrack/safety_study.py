@@ -148,7 +148,8 @@ def fly_3d(out: Path, episodes: int, shield: SafetyConfig | None = None) -> Iter
     """``pretrained:flight`` zero-shot in the 3D fixed-wing, without and with the filter told
     :data:`AIRFRAME_3D` (needs the flight extra; nothing when it is missing)."""
     try:
-        from uavtrack.env.flight3d import evaluate_flight, require_flight
+        from uavtrack.env.flight3d import require_flight
+        from uavtrack.flight_evaluation import evaluate_flight
 
         require_flight()
     except (ImportError, UavtrackError):  # the flight extra is optional here

@@ -96,7 +96,6 @@ def policy_world(policy: SavedPolicy, task: str | None = None,
     """The world ``uavtrack evaluate`` flies ``policy`` in: its training world as its tests fly
     it (:func:`tested_world_fields`) in ``task`` (default: its own), ``overrides`` on top;
     ``where`` names them in a ConfigError. UsageError when its observation does not fit."""
-    from uavtrack.config import NEIGHBOUR_VALUES
     from uavtrack.options import checked_world
 
     fields = tested_world_fields(policy)
@@ -106,7 +105,7 @@ def policy_world(policy: SavedPolicy, task: str | None = None,
     cfg = checked_world(task, {**fields, **(overrides or {})},
                         where or f"world of {policy.path}")
     obs_dim = policy.meta.get("obs_dim")
-    own = cfg.obs_dim - NEIGHBOUR_VALUES * cfg.neighbours  # a single-UAV policy in a team
+    own = cfg.observation_layout.own_size  # a single-UAV policy in a team
     if obs_dim is not None and obs_dim not in (cfg.obs_dim, own):
         raise UsageError(f"{policy.path} has obs_dim {policy.meta['obs_dim']} but task "
                          f"'{task}' with this config has {cfg.obs_dim}")

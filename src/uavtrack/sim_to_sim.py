@@ -55,7 +55,8 @@ OU noise, a third of the actor's learning rate (docs/results/e7/fine_tune_low_no
 def e7(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
     """Train what is missing (the 2D curriculum, the 3D runs), fly every policy in 3D, write
     the table, the figure and the JSON."""
-    from uavtrack.env.flight3d import FlightConfig, evaluate_flight, require_flight
+    from uavtrack.env.flight3d import FlightConfig, require_flight
+    from uavtrack.flight_evaluation import evaluate_flight
 
     require_flight("E7")
     t0 = time.perf_counter()

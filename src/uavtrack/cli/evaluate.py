@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
         return _evaluate_grid(args, learned, cfg, k, source, groups, seeds,
                               None if shield is None else shield.config)
     if args.flight3d:  # the same test seeds, flown by the fixed-wing through its autopilot
-        from uavtrack.env.flight3d import evaluate_flight
+        from uavtrack.flight_evaluation import evaluate_flight
 
         result = evaluate_flight(policy, cfg, k, seeds, shield=shield)
     else:

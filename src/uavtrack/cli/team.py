@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from uavtrack.cli.common import _check_out
-from uavtrack.config import NEIGHBOUR_VALUES, WorldConfig
+from uavtrack.config import WorldConfig
 from uavtrack.errors import UsageError
 
 TEAM_UNSUPPORTED = ("grid", "flight3d", "shield", "fallback", "resume", "transfer", "keep",
@@ -36,7 +36,7 @@ def team_policy(policy: Any, cfg: WorldConfig) -> Any:
 
     if isinstance(policy, PursuitGuidance):
         return TeamPursuit(cfg)
-    own = cfg.obs_dim - NEIGHBOUR_VALUES * cfg.neighbours
+    own = cfg.observation_layout.own_size
     if int(policy.meta.get("obs_dim", cfg.obs_dim)) == own and own != cfg.obs_dim:
         def single(obs: np.ndarray) -> np.ndarray:
             return np.asarray(policy(obs[..., :own]))

@@ -2,10 +2,11 @@
 
 Everything that is not flight comes from the 2D world (:class:`TrackingWorld`): the target's
 motion, the episode's draws and their seeds, obstacle placement, reward, observation and info.
-:class:`FlightWorld` replaces only the two places where the UAV meets the world
-(``TrackingWorld._fly`` and ``_range_and_collision``): PyFlyt's fixed-wing, flown by
-:class:`~uavtrack.env.autopilot.Autopilot`, instead of the point kinematics, and pybullet ray
-casts and contacts against vertical cylinders instead of the 2D geometry. It needs the
+:class:`FlightWorld` implements the hooks :class:`TrackingWorld` declares where the UAV meets
+the world (``fly``, ``range_and_collision``, ``airframe_response``): PyFlyt's fixed-wing, flown
+by :class:`~uavtrack.env.autopilot.Autopilot`, instead of the point kinematics, and pybullet ray
+casts and contacts against vertical cylinders instead of the 2D geometry; with
+``altitude_observation``, its ``observation_extras`` append two values. It needs the
 ``flight`` extra (``pip install 'uavtrack[flight]'``); docs/model.md §9 has the model.
 """
 
@@ -18,23 +19,20 @@ import math
 import os
 import sys
 from collections.abc import Iterator
-from dataclasses import dataclass
 from itertools import repeat
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from uavtrack.config import TASKS, WorldConfig
-from uavtrack.env.autopilot import Autopilot, AutopilotGains
+from uavtrack.env.autopilot import Autopilot
 from uavtrack.env.dynamics import HEADING, SPEED, X, Y, wrap_angle
+from uavtrack.env.flight_config import FlightConfig
 from uavtrack.env.render import draw_world, figure_to_rgb, show_human
 from uavtrack.env.tracking_env import UAVTrackingEnv
 from uavtrack.env.world import TrackingWorld
-from uavtrack.errors import ConfigError, UsageError
-from uavtrack.evaluation import EvalResult, Policy
-
-if TYPE_CHECKING:
-    from uavtrack.safety import SafetyFilter
+from uavtrack.errors import UsageError
+from uavtrack.observation_layout import ObservationField
 
 FLIGHT_HINT = ("needs the flight extra: pip install 'uavtrack[flight]' (PyFlyt 0.29 pins "
                "numpy < 2: install it in a virtual environment of its own, as `make "
@@ -83,55 +81,6 @@ RAY_GROUP = 4
 """pybullet collision-filter bit of the obstacles: the range sensors' rays see only them."""
 
 
-@dataclass(frozen=True)
-class FlightConfig:
-    """What the 3D world adds to a :class:`WorldConfig`."""
-
-    altitude: float = 50.0
-    """Altitude the autopilot holds [m]; the UAV starts there, level, at ``uav_speed0``."""
-    obstacle_height: float = 200.0
-    """Height of the cylinders [m]: above any altitude flown, so they are the 2D discs."""
-    control_hz: int = 120
-    """Flight-controller rate (PyFlyt's default; physics runs at 240 Hz)."""
-    altitude_observation: bool = False
-    """Append the altitude error / altitude_scale and the vertical speed / vz_scale (both
-    clipped to +-1) to the observation; off: the 2D world's observation, so a 2D policy flies
-    unchanged."""
-    altitude_scale: float = 10.0
-    vz_scale: float = 5.0
-    speed_lead: float = 5.0
-    """The speed reference stays at most this far above the airspeed [m/s] (full throttle
-    from 4 m/s of error on) ..."""
-    speed_lag: float = 2.0
-    """... and at most this far below it: the airframe slows by its drag alone (1.2-1.7
-    m/s^2), so a reference free to fall would run away from it."""
-    airbrake_cda: float = 0.0
-    """Drag area C_d A [m^2] of an airbrake fitted to the fixed-wing (PyFlyt's has none), fully
-    open; 0: none. 0.03 (a 16 cm square plate, C_d 1.2) brakes the 2.35 kg airframe at about
-    5 m/s^2 at 25 m/s, the 2D model's a_max."""
-    gains: AutopilotGains = dataclasses.field(default_factory=AutopilotGains)
-
-    def substeps(self, dt: float) -> int:
-        """Control steps per world step; dt must be a whole number of them."""
-        k = round(dt * self.control_hz)
-        if k < 1 or abs(k - dt * self.control_hz) > 1e-9:
-            raise ConfigError(f"FlightConfig.control_hz={self.control_hz} must fit a whole "
-                              f"number of control steps in dt={dt}")
-        return k
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any], where: str = "flight3d") -> FlightConfig:
-        """The config ``dataclasses.asdict`` wrote (a run's config.json); ConfigError naming
-        an unknown key."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        gain_names = {f.name for f in dataclasses.fields(AutopilotGains)}
-        gains = data.get("gains", {})
-        bad = sorted(set(data) - names) + sorted(f"gains.{k}" for k in set(gains) - gain_names)
-        if bad:
-            raise ConfigError(f"{where}: unknown key(s) {bad}")
-        return cls(**{**data, "gains": AutopilotGains(**gains)})
-
-
 class FlightWorld(TrackingWorld):
     """N tracking worlds whose UAVs fly in pybullet, one simulation (Aviary) each.
 
@@ -144,7 +93,7 @@ class FlightWorld(TrackingWorld):
     def __init__(self, cfg: WorldConfig, num_worlds: int, flight: FlightConfig | None = None
                  ) -> None:
         require_flight()
-        self.flight = flight or FlightConfig()  # before super(): the observation bound uses it
+        self.flight = flight or FlightConfig()  # before super(): observation_extras reads it
         self.substeps = self.flight.substeps(cfg.dt)
         # brake_max and collision_margin stand in for this airframe's drag braking and wing span
         # in 2D; here the airframe brakes and touches as it does, so a policy trained with them
@@ -226,7 +175,7 @@ class FlightWorld(TrackingWorld):
         self.contact[i] = self.crashed[i] = False
 
     # ------------------------------------------------------------------- step
-    def _fly(self, accel: np.ndarray, yaw_rate: np.ndarray, wind: np.ndarray) -> np.ndarray:
+    def fly(self, accel: np.ndarray, yaw_rate: np.ndarray, wind: np.ndarray) -> np.ndarray:
         """Each live world: the speed reference integrates ``accel`` (as the 2D model's speed);
         then ``substeps`` control steps of the autopilot, each one PyFlyt step (2 physics
         steps at 240 Hz), in ``wind``; contacts with a cylinder or the ground are recorded."""
@@ -258,7 +207,8 @@ class FlightWorld(TrackingWorld):
                                 wrap_angle(uav[i, HEADING] - self.uav[i, HEADING]) / cfg.dt)
         return uav
 
-    def _imu(self) -> np.ndarray:
+    def airframe_response(self) -> np.ndarray:
+        """The change of airspeed and heading over the last step (an IMU-aided filter's)."""
         return self.response
 
     def _airframe(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
@@ -277,7 +227,7 @@ class FlightWorld(TrackingWorld):
             air = body_velocity - _body_to_world(euler).T @ self.air_wind[i]
         return rates, euler, air, climb, float(position[2])
 
-    def _range_and_collision(self, idx: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
+    def range_and_collision(self, idx: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
         """Horizontal ray casts at the beam angles from the airframe's centre, seeing only the
         cylinders (not the airframe's wings, nor the ground); a beam that hits none reads L_s;
         every beam reads 0 in contact with one, as inside a 2D disc. Collided: touched a
@@ -304,19 +254,21 @@ class FlightWorld(TrackingWorld):
         return readings, self.contact[rows] | self.crashed[rows]
 
     # ------------------------------------------------------ observation, info
-    def observation(self) -> np.ndarray:
-        obs = super().observation()  # its last two columns are ours when they are on
-        if self.flight.altitude_observation:
-            f = self.flight
-            obs[:, -2] = np.clip((self.altitude - f.altitude) / f.altitude_scale, -1.0, 1.0)
-            obs[:, -1] = np.clip(self.vertical_speed / f.vz_scale, -1.0, 1.0)
-        return obs
+    def observation_extras(self) -> tuple[ObservationField, ...]:
+        """``altitude_observation``: the altitude error and the vertical speed, clipped."""
+        if not self.flight.altitude_observation:
+            return ()
+        return (ObservationField("altitude_error", "altitude minus the held altitude",
+                                 "/ altitude_scale, clipped to +-1", (1.0,)),
+                ObservationField("vertical_speed", "vertical speed",
+                                 "/ vz_scale, clipped to +-1", (1.0,)))
 
-    def _observation_bound(self) -> np.ndarray:
-        high = super()._observation_bound()
+    def observe_extras(self, obs: np.ndarray) -> None:
         if self.flight.altitude_observation:
-            high = np.concatenate([high, np.ones(2, dtype=np.float32)])
-        return high
+            f, layout = self.flight, self.layout
+            error = (self.altitude - f.altitude) / f.altitude_scale
+            obs[:, layout["altitude_error"].offset] = error
+            obs[:, layout["vertical_speed"].offset] = self.vertical_speed / f.vz_scale
 
     def info(self) -> dict[str, np.ndarray]:
         """The 2D world's info, plus ``altitude`` [m], ``vertical_speed`` [m/s], ``attitude``
@@ -340,34 +292,6 @@ class FlightWorld(TrackingWorld):
             if av is not None:
                 av.disconnect()
         self.aviaries = [None] * self.n
-
-
-def evaluate_flight(policy: Policy, cfg: WorldConfig, num_agents: int, seeds: list[int],
-                    flight: FlightConfig | None = None, batch: int = 16,
-                    shield: SafetyFilter | None = None) -> EvalResult:
-    """:func:`uavtrack.evaluation.evaluate` in the 3D world: the same test seeds give the same
-    targets and obstacles as in 2D. The episodes run ``batch`` at a time (each simulation
-    holds about 30 MB), in simulations reused from one batch to the next; ``shield``: the
-    safety filter the commands to the autopilot go through."""
-    from uavtrack.evaluation import evaluate
-
-    per = max(1, batch // num_agents)
-    worlds: dict[int, FlightWorld] = {}
-
-    def make_world(config: WorldConfig, n: int) -> TrackingWorld:
-        if n not in worlds:
-            worlds[n] = FlightWorld(config, n, flight)
-        return worlds[n]
-
-    try:
-        parts = [evaluate(policy, cfg, num_agents, seeds[i:i + per], make_world=make_world,
-                          shield=shield)
-                 for i in range(0, len(seeds), per)]
-    finally:
-        for world in worlds.values():
-            world.close()
-    return EvalResult({m: np.concatenate([part.metrics[m] for part in parts], axis=1)
-                       for m in parts[0].metrics})
 
 
 @functools.cache
@@ -438,7 +362,7 @@ _DOC = r"""The tracking task of the 2D world flown by PyFlyt's fixed-wing in pyb
     holds the altitude.
 
     ## Observation space
-    The 2D world's (`observation` mode, 12 values for "paper"), the speed being the forward
+    The 2D world's (`observation` mode, {obs_dim} values for "paper"), the speed being the forward
     airspeed and the heading the yaw ("estimated-imu": its last two values the airframe's
     change of airspeed and heading over the step); `altitude_observation=True` appends the
     altitude error / {f.altitude_scale:g} m and the vertical speed / {f.vz_scale:g} m/s, each
@@ -464,7 +388,7 @@ _DOC = r"""The tracking task of the 2D world flown by PyFlyt's fixed-wing in pyb
 
 def _doc() -> str:
     f = FlightConfig()
-    return _DOC.format(f=f, bank=math.degrees(f.gains.bank_max),
+    return _DOC.format(f=f, bank=math.degrees(f.gains.bank_max), obs_dim=WorldConfig().obs_dim,
                        n_obstacles=TASKS["obstacles"]["num_obstacles"])
 
 

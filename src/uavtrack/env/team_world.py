@@ -37,6 +37,7 @@ from uavtrack.env.dynamics import (
 )
 from uavtrack.env.sensors import collided, place_obstacles, range_readings
 from uavtrack.env.world import TrackingWorld, drive_targets, path_of
+from uavtrack.observation_layout import NEIGHBOUR_VALUES
 
 TEAM_ARRAYS = ("world_targets", "target_seg_end", "target_turn_rates", "target_accel_rates",
                "assigned", "picture", "out", "uav_collided", "target_lost", "target_tracked")
@@ -163,8 +164,8 @@ class TeamWorld(TrackingWorld):
             self._reassign()
         return reward, terms, terminated, truncated
 
-    def _fly(self, accel: np.ndarray, yaw_rate: np.ndarray, wind: np.ndarray) -> np.ndarray:
-        new = super()._fly(accel, yaw_rate, wind)
+    def fly(self, accel: np.ndarray, yaw_rate: np.ndarray, wind: np.ndarray) -> np.ndarray:
+        new = super().fly(accel, yaw_rate, wind)
         if self.out.any():  # a UAV that is out stays where it came down
             new[self.out] = self.uav[self.out]
         return new
@@ -180,7 +181,7 @@ class TeamWorld(TrackingWorld):
         """(W * M,) the row of ``world_targets`` each UAV follows."""
         return (np.arange(self.num_worlds)[:, None] * self.k + self.assigned).ravel()
 
-    def _range_and_collision(self, idx: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
+    def range_and_collision(self, idx: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
         """Beams that see the obstacles and the teammates; a collision with either."""
         cfg = self.cfg
         rows = self._rows[idx]
@@ -265,7 +266,7 @@ class TeamWorld(TrackingWorld):
             self._sense(rows, new_episode=True)
 
     # ------------------------------------------------------------ observation
-    def _observe_team(self, out: np.ndarray) -> None:
+    def observe_teammates(self, out: np.ndarray) -> None:
         """Per UAV, its k nearest teammates in play: presence, relative position / L_s (the
         beams' range: beyond it clipped to +-1) and relative velocity / v_max in its body
         frame (absent: zeros); positions as observed."""
@@ -285,7 +286,7 @@ class TeamWorld(TrackingWorld):
                    else np.zeros((self.n, 1), dtype=np.int64))
         pick = self._rows[:, None], nearest
         rel, present = rel[pick], np.isfinite(gap[pick])  # (n, k, 4), (n, k)
-        block = out.reshape(self.n, kn, 5)
+        block = out.reshape(self.n, kn, NEIGHBOUR_VALUES)
         c, s_ = cos_h[:, None], sin_h[:, None]
         block[..., 0] = present
         block[..., 1] = (c * rel[..., 0] + s_ * rel[..., 1]) / cfg.sensor_range
@@ -293,12 +294,6 @@ class TeamWorld(TrackingWorld):
         block[..., 3] = (c * rel[..., 2] + s_ * rel[..., 3]) / cfg.v_max
         block[..., 4] = (-s_ * rel[..., 2] + c * rel[..., 3]) / cfg.v_max
         block[~present] = 0.0
-
-    def _observation_bound(self) -> np.ndarray:
-        own = super()._observation_bound()
-        team = np.tile(np.array([1.0, 1.0, 1.0, 2.0, 2.0], dtype=np.float32),
-                       self.cfg.neighbours)
-        return np.concatenate([own, team])
 
     # ------------------------------------------------------------------- info
     def info(self) -> dict[str, np.ndarray]:

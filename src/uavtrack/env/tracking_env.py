@@ -45,11 +45,7 @@ _DOC = r"""UAV tracking of a (maneuvering) ground target with obstacle avoidance
 
     | idx | observation | scaling (field) |
     |-----|-------------|-----------------|
-    | 0, 1 | UAV x, y | / {c.position_scale:g} m (position_scale) |
-    | 2 | UAV speed v | (v - {c.v_mid:g}) / {c.v_half:g} (v_min, v_max) |
-    | 3 | phi_rel: bearing to target minus heading | / pi |
-    | 4 | D: distance to the target | / L_T = {c.detection_range:g} m (detection_range) |
-    | 5-{last_beam} | range readings ({beams} deg) | / L_s = {c.sensor_range:g} m (sensor_range)|
+{observation_rows}
 
     Observation ``"relative"`` appends the target's velocity relative to the UAV in the UAV's
     body frame (forward, left), / v_max: `Box({obs_dim_relative},)`.
@@ -105,10 +101,11 @@ _DOC = r"""UAV tracking of a (maneuvering) ground target with obstacle avoidance
 
 def _doc() -> str:
     c = WorldConfig()
-    beams = c.sensor_angles_deg
+    rows = "\n".join(f"    | {f.indices()} | {f.meaning} | {f.scaling.format(c=c)} |"
+                     for f in c.observation_layout.fields)
     return _DOC.format(
-        c=c, w=c.reward_weights, n_beams=len(beams), last_beam=4 + len(beams),
-        beams=f"{beams[0]:g}..{beams[-1]:g}", obs_dim=c.obs_dim,
+        c=c, w=c.reward_weights, n_beams=len(c.sensor_angles_deg), observation_rows=rows,
+        obs_dim=c.obs_dim,
         obs_dim_relative=c.replace(observation="relative").obs_dim,
         obs_dim_estimated=c.replace(observation="estimated").obs_dim,
         obs_dim_imu=c.replace(observation="estimated-imu").obs_dim,

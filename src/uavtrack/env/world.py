@@ -18,11 +18,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from uavtrack.config import NEIGHBOUR_VALUES, WorldConfig, randomize_bounds
+from uavtrack.config import WorldConfig, randomize_bounds
 from uavtrack.env import disturbances as dist
 from uavtrack.env.dynamics import (
     HEADING,
-    SPEED,
     accelerating_target_path,
     accelerating_target_step,
     sample_accelerations,
@@ -34,12 +33,14 @@ from uavtrack.env.dynamics import (
     uav_step,
     wrap_angle,
 )
+from uavtrack.env.observation import observe
 from uavtrack.env.reward import reward_terms, total_reward
 from uavtrack.env.sensors import collided, place_obstacles, range_readings, step_cost
 from uavtrack.errors import ConfigError
 
 if TYPE_CHECKING:
     from uavtrack.estimation import IMMTracker
+    from uavtrack.observation_layout import ObservationField
 
 # The arrays that hold a world's state (checkpoints save them; everything else is derived).
 STATE_ARRAYS = ("uav", "target", "obstacles", "wind", "seg_end", "turn_rates", "obs_noise",
@@ -112,8 +113,9 @@ class TrackingWorld:
         self.target_accels = np.zeros((n, segments if self.agile else 0))
         self.measured = np.zeros((n, 2))  # [D, phi_rel] as last measured (held through misses)
         self.tracker = _make_tracker(cfg, n) if cfg.uses_estimator else None
-        self.obs_high = self._observation_bound()
-        self._obs_low = -self.obs_high
+        self.layout = cfg.observation_layout.extended(*self.observation_extras())
+        self.obs_high = self.layout.high()
+        self.obs_low = -self.obs_high
         self._drawn = np.zeros(n, dtype=bool)  # each world's episode drawn (or restored)
 
     # ------------------------------------------------------------------ reset
@@ -244,7 +246,7 @@ class TrackingWorld:
         if self.gusty:
             self.gust = self.gust_phi * self.gust + self.gust_drive[self._rows, k]
             wind = wind + self.gust
-        self.uav = self._fly(response_accel, response_yaw, wind)
+        self.uav = self.fly(response_accel, response_yaw, wind)
         self._advance_targets()
         if self.gnss_on:
             self.gnss_bias = self.gnss_phi * self.gnss_bias + self.gnss_drive[self._rows, k, :2]
@@ -274,30 +276,44 @@ class TrackingWorld:
         dx, dy = target[:, 0] - uav[:, 0], target[:, 1] - uav[:, 1]
         self.distance[idx] = np.hypot(dx, dy)
         self.phi_rel[idx] = wrap_angle(np.arctan2(dy, dx) - uav[:, HEADING])
-        self.readings[idx], self.collided[idx] = self._range_and_collision(idx)
+        self.readings[idx], self.collided[idx] = self.range_and_collision(idx)
         self.lost[idx] = self.distance[idx] > self.cfg.detection_range
         rows = self._rows[idx]
         self._measure(rows)
         if self.tracker is not None:
             self._estimate(rows, new_episode)
 
-    def _imu(self) -> np.ndarray:
-        """(N, 2): the acceleration and yaw rate the airframe responds with, as an IMU measures
-        them; the point airframe responds with its (lagged) commands."""
-        return self.actuator
-
-    # The two places where the UAV meets its airframe and the obstacles; the 3D world
-    # (env/flight3d.py) replaces them with a flight simulator and its ray casts.
-    def _fly(self, accel: np.ndarray, yaw_rate: np.ndarray, wind: np.ndarray) -> np.ndarray:
+    # ------------------------------------------------------------------ hooks
+    # What a kind of world declares: the 2D point airframe and its geometry here; the team
+    # world (env/team_world.py) adds teammates, the 3D world (env/flight3d.py) a flight
+    # simulator, its ray casts and observation values of its own.
+    def fly(self, accel: np.ndarray, yaw_rate: np.ndarray, wind: np.ndarray) -> np.ndarray:
         """The UAV states (N, 4) after one step flying ``accel`` and ``yaw_rate`` in ``wind``."""
         return uav_step(self.uav, accel, yaw_rate, wind, self.cfg)
 
-    def _range_and_collision(self, idx: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
+    def range_and_collision(self, idx: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
         """Range readings (K, B) and collision flags (K,) of the worlds ``idx``, now."""
         uav = self.uav[idx]
         return (range_readings(uav[:, :2], uav[:, HEADING], self.obstacles[idx], self.angles,
                                self.cfg.sensor_range),
                 collided(uav[:, :2], self.obstacles[idx], self.cfg.collision_margin))
+
+    def airframe_response(self) -> np.ndarray:
+        """(N, 2): the acceleration and yaw rate the airframe responds with, as an IMU measures
+        them; the point airframe responds with its (lagged) commands."""
+        return self.actuator
+
+    def observation_extras(self) -> tuple[ObservationField, ...]:
+        """Fields this kind of world appends to the config's observation layout (none)."""
+        return ()
+
+    def observe_extras(self, obs: np.ndarray) -> None:
+        """Write the :meth:`observation_extras` fields of ``obs`` (N, obs_dim), float64."""
+
+    def observe_teammates(self, out: np.ndarray) -> None:
+        """Fill ``out`` (N, 5 k) with what each UAV observes of its k nearest teammates (team
+        worlds only)."""
+        raise NotImplementedError("a single-UAV world has no teammates")
 
     def _measure(self, rows: np.ndarray) -> None:
         """The UAV's measurements in ``rows``: target range and bearing (noisy, held through
@@ -345,79 +361,9 @@ class TrackingWorld:
 
     # ------------------------------------------------------------ observation
     def observation(self) -> np.ndarray:
-        """(N, obs_dim) float32 observation of model §3.1, clipped to the observation space."""
-        cfg = self.cfg
-        distance, phi_rel = self.measured[:, 0], self.measured[:, 1]
-        if cfg.estimated_observation:
-            distance, phi_rel, rel_velocity, sigma = self._estimated_geometry()
-        n_beams = self.readings.shape[1]
-        obs = np.empty((self.n, self.obs_high.shape[0]))  # float64 first, then one cast
-        np.divide(self.position, cfg.position_scale, out=obs[:, :2])
-        obs[:, 2] = (self.uav[:, SPEED] - cfg.v_mid) / cfg.v_half
-        obs[:, 3] = phi_rel / np.pi
-        obs[:, 4] = distance / cfg.detection_range
-        np.divide(self.observed_readings, cfg.sensor_range, out=obs[:, 5 : 5 + n_beams])
-        if cfg.observation == "relative":
-            # Target velocity minus UAV velocity, in the UAV's body frame, over v_max.
-            h = self.uav[:, HEADING]
-            rvx = (self.target[:, SPEED] * np.cos(self.target[:, HEADING])
-                   - self.uav[:, SPEED] * np.cos(h))
-            rvy = (self.target[:, SPEED] * np.sin(self.target[:, HEADING])
-                   - self.uav[:, SPEED] * np.sin(h))
-            obs[:, 5 + n_beams] = (np.cos(h) * rvx + np.sin(h) * rvy) / cfg.v_max
-            obs[:, 6 + n_beams] = (-np.sin(h) * rvx + np.cos(h) * rvy) / cfg.v_max
-        elif cfg.estimated_observation:
-            obs[:, 5 + n_beams : 7 + n_beams] = rel_velocity / cfg.v_max
-            obs[:, 7 + n_beams] = sigma / (sigma + cfg.eligible_distance)
-        if cfg.observation == "estimated-imu":  # without lag, the response is the last command
-            imu = self._imu()
-            obs[:, 8 + n_beams] = imu[:, 0] / cfg.a_max
-            obs[:, 9 + n_beams] = imu[:, 1] / cfg.omega_max
-        own = cfg.obs_dim - NEIGHBOUR_VALUES * cfg.neighbours  # the team block comes last
-        if cfg.observed_commands:
-            obs[:, own - 2 * cfg.observed_commands : own] = self.past_actions.reshape(self.n, -1)
-        if own < cfg.obs_dim:
-            self._observe_team(obs[:, own:])
-        obs = obs.astype(np.float32)
-        np.maximum(obs, self._obs_low, out=obs)  # np.clip, without its Python wrapper
-        return np.minimum(obs, self.obs_high, out=obs)
-
-    def _observe_team(self, out: np.ndarray) -> None:
-        """Fill ``out`` (N, 5 k) with what each UAV observes of its k nearest teammates (team
-        worlds only)."""
-        raise NotImplementedError("a single-UAV world has no teammates")
-
-    def _estimated_geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """From the estimate: distance and bearing seen from the observed UAV position, the
-        target's velocity relative to the UAV in the body frame, and the position std [m]."""
-        assert self.tracker is not None
-        est, cov = self.tracker.x, self.tracker.P
-        h, v = self.uav[:, HEADING], self.uav[:, SPEED]
-        dx, dy = est[:, 0] - self.position[:, 0], est[:, 1] - self.position[:, 1]
-        rvx, rvy = est[:, 2] - v * np.cos(h), est[:, 3] - v * np.sin(h)
-        rel = _columns(np.cos(h) * rvx + np.sin(h) * rvy, -np.sin(h) * rvx + np.cos(h) * rvy)
-        sigma = np.sqrt(np.maximum(cov[:, 0, 0] + cov[:, 1, 1], 0.0))
-        return np.hypot(dx, dy), wrap_angle(np.arctan2(dy, dx) - h), rel, sigma
-
-    def _observation_bound(self) -> np.ndarray:
-        cfg = self.cfg
-        wind = cfg.upper("wind_speed") + 4 * cfg.upper("gust_intensity")
-        reach = (cfg.v_max + wind) * cfg.dt * cfg.max_steps / cfg.position_scale
-        reach += 6 * (cfg.upper("gnss_noise") + cfg.upper("gnss_bias")) / cfg.position_scale
-        target_speed = cfg.target_speed_max if self.agile else cfg.target_speed
-        step_d = (cfg.v_max + target_speed + wind) * cfg.dt
-        max_d = (cfg.detection_range + step_d) / cfg.detection_range
-        if cfg.upper("distance_noise") > 0:
-            max_d += 6 * cfg.upper("distance_noise") / cfg.detection_range
-        if cfg.estimated_observation:
-            max_d = max(max_d, 2.0)  # an estimate coasting through misses may stray further
-        high = [reach, reach, 1.0, 1.0, max_d] + [1.0] * len(self.angles)
-        if cfg.observation == "relative":
-            high += [(cfg.v_max + target_speed) / cfg.v_max] * 2
-        elif cfg.estimated_observation:
-            high += [2.0, 2.0, 1.0] + [1.0, 1.0] * (cfg.observation == "estimated-imu")
-        high += [1.0, 1.0] * cfg.observed_commands
-        return np.array(high, dtype=np.float32)
+        """(N, obs_dim) float32 observation of model §3.1, clipped to the observation space
+        (its layout: ``self.layout``)."""
+        return observe(self)
 
     # ------------------------------------------------------------------- info
     def info(self) -> dict[str, np.ndarray]:

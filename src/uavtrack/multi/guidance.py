@@ -23,7 +23,8 @@ class TeamPursuit(PursuitGuidance):
         k = cfg.neighbours
         if k == 0:
             return closeness, angles
-        block = obs[..., cfg.obs_dim - NEIGHBOUR_VALUES * k:].reshape(*obs.shape[:-1], k, 5)
+        block = obs[..., cfg.observation_layout["teammates"].slice].reshape(
+            *obs.shape[:-1], k, NEIGHBOUR_VALUES)
         present = block[..., 0] > 0.5
         dx, dy = block[..., 1] * cfg.sensor_range, block[..., 2] * cfg.sensor_range
         bearing = np.arctan2(dy, dx)

@@ -31,7 +31,7 @@ from uavtrack.agents.actor_critic import ActorCritic
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.learners import make_learner
 from uavtrack.agents.noise import Noise, make_noise
-from uavtrack.config import NEIGHBOUR_VALUES, WorldConfig
+from uavtrack.config import WorldConfig
 from uavtrack.errors import ConfigError
 from uavtrack.evaluation import validation_seeds
 from uavtrack.io import atomic_write_json, atomic_write_text
@@ -216,7 +216,7 @@ class _TeamTrainer:
 def _take_actor(learner: ActorCritic, init: LoadedPolicy, cfg: WorldConfig) -> None:
     """Seed k's actor (and its target) from the single-UAV policy's agent k mod its count:
     the teammate block's input weights start at zero."""
-    own = cfg.obs_dim - NEIGHBOUR_VALUES * cfg.neighbours
+    own = cfg.observation_layout.own_size
     theirs = int(init.meta["obs_dim"])
     if theirs not in (own, cfg.obs_dim):
         raise ConfigError(f"{init.path} observes {theirs} values; this team's UAVs observe "

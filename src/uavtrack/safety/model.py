@@ -63,7 +63,8 @@ class Airframe:
                    else cfg.a_max, lag=float(lag), delay_steps=round(delay / cfg.dt),
                    sensor_angles_deg=tuple(cfg.sensor_angles_deg),
                    sensor_range=cfg.sensor_range, range_tolerance=float(tolerance),
-                   obs_dim=cfg.obs_dim, position_scale=cfg.position_scale)
+                   obs_dim=cfg.obs_dim, position_scale=cfg.position_scale,
+                   beams_at=cfg.observation_layout["ranges"].offset)
 
     @property
     def alpha(self) -> float:

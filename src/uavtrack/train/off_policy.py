@@ -188,7 +188,7 @@ class Trainer:
         shield = None if self.safety is None else SafetyFilter.for_world(world, self.safety)
         if self.flight is None:
             return evaluate(self.learner.policy_numpy, world, self.k, seeds, shield=shield)
-        from uavtrack.env.flight3d import evaluate_flight
+        from uavtrack.flight_evaluation import evaluate_flight
 
         return evaluate_flight(self.learner.policy_numpy, world, self.k, seeds, self.flight,
                                shield=shield)
