@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uavtrack.config import NEIGHBOUR_VALUES, WorldConfig
+from uavtrack.config import WorldConfig
 from uavtrack.errors import ConfigError
 from uavtrack.safety import SafetyFilter
 
@@ -79,9 +79,9 @@ class SeparationFilter:
         teammate over the horizon under each command [m] (inf with none observed)."""
         cfg, t = self.cfg, self.times
         k = cfg.neighbours
-        block = obs[:, cfg.obs_dim - NEIGHBOUR_VALUES * k:].reshape(len(obs), k, 5)
+        block = obs[:, cfg.observation_layout["teammates"].slice].reshape(len(obs), k, 5)
         present = block[..., 0] > 0.5
-        speed = obs[:, 2] * cfg.v_half + cfg.v_mid  # the observation's speed (world.py)
+        speed = obs[:, cfg.observation_layout["speed"].offset] * cfg.v_half + cfg.v_mid
         mate_at = block[..., 1:3] * cfg.sensor_range  # (N, k, 2) in the UAV's body frame
         mate_v = block[..., 3:5] * cfg.v_max  # relative velocity, body frame
         mate_v[..., 0] += speed[:, None]  # the teammate's own velocity, body frame
@@ -128,7 +128,7 @@ class TeamFilter:
         if separation is None and shield is None:
             raise ValueError("TeamFilter needs a separation filter, a safety filter or both")
         self.separation, self.shield = separation, shield
-        self.own = cfg.obs_dim - NEIGHBOUR_VALUES * cfg.neighbours
+        self.own = cfg.observation_layout.own_size
         self._worlds = -1  # the safety filter's state is per UAV: reset on a new batch
         self.active: np.ndarray = np.zeros(0, dtype=bool)
 
