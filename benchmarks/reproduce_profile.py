@@ -24,7 +24,7 @@ import torch
 
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.evaluation import evaluate, test_seeds, validation_seeds
-from uavtrack.experiments import scaled_curriculum
+from uavtrack.experiments.runs import scaled_curriculum
 from uavtrack.train.curriculum import stage_settings
 from uavtrack.train.trainer import Trainer
 

@@ -12,7 +12,7 @@ import torch
 
 from uavtrack.agents import PARTS, ActorCritic, LearnerConfig
 from uavtrack.config import world_config
-from uavtrack.experiments import curriculum_report
+from uavtrack.experiments.report import curriculum_report
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.curriculum import (
     PRESETS,

@@ -14,8 +14,8 @@ from uavtrack.errors import UsageError
 
 @pytest.fixture(scope="module")
 def e6_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    from uavtrack.experiments.e6_curricula import SWEEPS, _plan
     from uavtrack.rundir import release
-    from uavtrack.sweep.e6 import SWEEPS, _plan
     from uavtrack.sweep.trial import run_group
 
     out = tmp_path_factory.mktemp("e6")
@@ -31,7 +31,7 @@ def e6_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 
 
 def test_shipped_e6_sweeps_cover_the_grid_with_ten_seeds() -> None:
-    from uavtrack.sweep.e6 import SWEEPS, sweep_data
+    from uavtrack.experiments.e6_curricula import SWEEPS, sweep_data
     from uavtrack.sweep.spec import parse_sweep
 
     plans = {n: parse_sweep(sweep_data(n, None, 1.0), n) for n in SWEEPS}
@@ -59,9 +59,9 @@ def test_branching_curriculum_counts_each_final_stage_own_chain() -> None:
 
 
 def test_e6_cells_tables_and_figure(e6_runs: tuple[Path, dict]) -> None:
-    from uavtrack.experiments import _agent_rows
+    from uavtrack.experiments.common import agent_rows
+    from uavtrack.experiments.e6_curricula import collect, comparisons, heatmap, write_tables
     from uavtrack.io import read_csv
-    from uavtrack.sweep.e6 import collect, comparisons, heatmap, write_tables
     from uavtrack.sweep.results import write_results
     from uavtrack.sweep.trial import read_record
 
@@ -80,7 +80,7 @@ def test_e6_cells_tables_and_figure(e6_runs: tuple[Path, dict]) -> None:
     assert branch.world == {"target_omega_max": 1.0, "num_obstacles": 6, "target_speed": 20.0}
     # A packed cell's seeds are its own agents' rows of the shared run.
     mn = by[conditions[0], methods[1]]
-    rows = [r for r in _agent_rows(Path(mn.runs[0])) if r["label"] == "c004"]
+    rows = [r for r in agent_rows(Path(mn.runs[0])) if r["label"] == "c004"]
     assert mn.metrics["tracking_ratio"].tolist() == [r["tracking_ratio"] for r in rows]
     comps = comparisons(cells)
     assert len(comps) == 2 * len(conditions)
@@ -106,8 +106,8 @@ def test_e6_cells_tables_and_figure(e6_runs: tuple[Path, dict]) -> None:
 
 
 def test_e6_refuses_a_directory_started_with_other_seeds(e6_runs: tuple[Path, dict]) -> None:
+    from uavtrack.experiments.e6_curricula import _plan
     from uavtrack.rundir import release
-    from uavtrack.sweep.e6 import _plan
 
     out, _ = e6_runs
     plan, resumed = _plan("e6-fast-scratch", out / "e6-fast-scratch", 1, 0.02)

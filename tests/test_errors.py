@@ -195,12 +195,10 @@ def test_plot_of_damaged_run_files(capsys, tmp_path):
 
 @pytest.mark.parametrize("scale", ["0", "-1", "11", "nan", "inf"])
 def test_scale_out_of_range(scale, capsys, monkeypatch):
-    import uavtrack.experiments
-
     def never(*args, **kwargs):
         raise AssertionError("no experiment may start")
 
-    monkeypatch.setattr(uavtrack.experiments, "run_experiments", never)
+    monkeypatch.setattr(reproduce, "reproduce", never)
     monkeypatch.setattr(reproduce, "set_threads", lambda threads: None)
     assert cli.main(["reproduce", "e2", "--scale", scale]) == 2
     assert "--scale must be in (0, 10]" in _one_line(capsys, "reproduce")

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from uavtrack.cli import main
-from uavtrack.experiments import e4
+from uavtrack.experiments.paper import e4
 
 
 def _rows(path: Path) -> dict[str, dict[str, str]]:

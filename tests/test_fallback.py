@@ -156,7 +156,7 @@ def test_cli_fallback(tmp_path, capsys):
 def test_e8s_fallback_rows_are_what_evaluate_fallback_flies(tmp_path, capsys):
     from pathlib import Path
 
-    from uavtrack.safety_study import PAST_RANGE, fly, subjects
+    from uavtrack.experiments.e8_safety import PAST_RANGE, fly, subjects
 
     subject = next(s for s in subjects() if s.label == "pretrained:field + fallback")
     grid = {"target 28 m/s": PAST_RANGE["target 28 m/s"]}

@@ -26,9 +26,8 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("learners", ("agents", "fallback", "multi.guidance")),
     ("training", ("train", "rundir", "multi.train")),
     ("policies", ("saved_policy", "onboard", "policy", "policy_source", "pretrained")),
-    ("studies", ("plots", "animate", "report", "demo", "curriculum_report", "experiment_runs",
-                 "experiments", "robustness", "sim_to_sim", "safety_study", "sweep",
-                 "integrations", "multi.animate", "multi.e9")),
+    ("studies", ("plots", "animate", "report", "demo", "experiments", "curriculum_report",
+                 "experiment_runs", "robustness", "sweep", "integrations", "multi.animate")),
     ("cli", ("cli",)),
 ]
 """Lowest first; a module belongs to the layer of the longest name that is it or a package

@@ -291,7 +291,7 @@ def test_a_team_table_for_a_single_uav_run_is_a_one_line_error(capsys, tmp_path)
 
 
 def test_e9_trains_evaluates_and_reports_a_shape(tmp_path):
-    from uavtrack.multi.e9 import e9
+    from uavtrack.experiments.e9_teams import e9
 
     written = e9(tmp_path, num_seeds=1, scale=0.01, progress=False, shapes=((2, 1),), gif=False)
     record = json.loads((tmp_path / "results.json").read_text())

@@ -366,7 +366,7 @@ def test_transfer_between_ppo_runs_and_refusals(run, tmp_path):
     with pytest.raises(CurriculumError, match="keep"):
         parse_curriculum({"stage": [stages[0], {**stages[1], "keep": ["replay"]}]})
     # E4's curriculum of another learner (reproduce e4 --transfer-algos ppo) carries PPO's parts.
-    from uavtrack.experiments import scaled_curriculum
+    from uavtrack.experiments.runs import scaled_curriculum
 
     e4 = scaled_curriculum(1, 0.01, "ppo")
     assert [s.transfer for s in e4.stages] == [(), PPO_PARTS, PPO_PARTS]

@@ -83,7 +83,7 @@ sys.exit(main([*sys.argv[2:], *extra]))
 
 
 def test_evaluate_grid_shows_its_conditions_on_a_terminal_only():
-    from uavtrack.robustness import condition_grid
+    from uavtrack.experiments.e5_robustness import condition_grid
 
     done = f"{len(condition_grid())}/{len(condition_grid())}"
     argv = ("evaluate", "pursuit", "--grid", "--episodes", "1", "--json")

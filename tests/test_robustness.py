@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from conftest import TINY_RUN_TOML
 
-from uavtrack import robustness
 from uavtrack.cli import main
 from uavtrack.config import conditions
+from uavtrack.experiments import e5_robustness as robustness
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

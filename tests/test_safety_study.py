@@ -1,4 +1,5 @@
-"""E8 (uavtrack.safety_study): evaluations with and without the filter, resumable, summarised."""
+"""E8 (uavtrack.experiments.e8_safety): evaluations with and without the filter, resumable,
+summarised."""
 
 from __future__ import annotations
 
@@ -11,14 +12,14 @@ from uavtrack import evaluation
 from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.cli import main
 from uavtrack.config import world_config
+from uavtrack.experiments.e8_safety import PAST_RANGE, e8_grid, fly, slug, subjects, summarise
 from uavtrack.safety import SafetyConfig, SafetyFilter
-from uavtrack.safety_study import PAST_RANGE, e8_grid, fly, slug, subjects, summarise
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_the_grid_is_e5s_plus_the_rows_past_the_training_ranges():
-    from uavtrack.robustness import condition_grid
+    from uavtrack.experiments.e5_robustness import condition_grid
 
     grid = e8_grid()
     assert list(grid) == [*condition_grid(), *PAST_RANGE]

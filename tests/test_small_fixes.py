@@ -278,7 +278,7 @@ def test_every_mark_of_the_world_picture_has_a_legend_entry():
 
 
 def test_the_quick_report_says_it_is_not_what_the_targets_measure():
-    from uavtrack.curriculum_report import _targets_note
+    from uavtrack.experiments.report import _targets_note
     from uavtrack.train.curriculum import load_curriculum, preset_path
 
     note = _targets_note(load_curriculum(preset_path("quick")))

@@ -470,7 +470,7 @@ def test_reproduce_ray_groups_train_exactly_the_experiments_runs(tmp_path: Path)
     """Each group of `reproduce --ray` builds the run the experiment would train itself, in
     the directory where the experiment looks for it."""
     from uavtrack.config import world_config
-    from uavtrack.experiments import trainings
+    from uavtrack.experiments.runs import trainings
     from uavtrack.sweep.reproduce import groups
     from uavtrack.sweep.spec import build_curriculum, build_run
     from uavtrack.sweep.trial import run_dir

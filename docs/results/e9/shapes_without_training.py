@@ -10,7 +10,7 @@ import numpy as np
 
 from uavtrack.config import NEIGHBOUR_VALUES, world_config
 from uavtrack.evaluation import test_seeds
-from uavtrack.multi.e9 import SHAPES, SHOWN
+from uavtrack.experiments.e9_teams import SHAPES, SHOWN
 from uavtrack.multi.evaluation import evaluate_team
 from uavtrack.multi.guidance import TeamPursuit
 from uavtrack.policy import load_policy

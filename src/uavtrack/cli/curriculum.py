@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         except (TypeError, ValueError) as e:  # e.g. a TOML date, or nan: JSON holds neither
             raise CurriculumError(f"{source}: {e}") from None
     run_curriculum(curriculum, out, progress=not args.no_progress)
-    from uavtrack.experiments import curriculum_report
+    from uavtrack.experiments.report import curriculum_report
 
     report = curriculum_report(curriculum, out)
     print(f"wrote {report}")

@@ -159,8 +159,7 @@ def _evaluate_grid(args: argparse.Namespace, policy: Policy, cfg: WorldConfig, k
                    shield: SafetyConfig | None) -> int:
     """``evaluate --grid``: one row per E5 condition (on top of ``cfg``) and learner."""
     from uavtrack.agents.guidance import PursuitGuidance
-    from uavtrack.progress import progress_bar
-    from uavtrack.robustness import (
+    from uavtrack.experiments.e5_robustness import (
         FALLBACK_METRICS,
         METRICS,
         SHIELD_METRICS,
@@ -168,6 +167,7 @@ def _evaluate_grid(args: argparse.Namespace, policy: Policy, cfg: WorldConfig, k
         fly_grid,
         grid_row,
     )
+    from uavtrack.progress import progress_bar
 
     grid = condition_grid()
     rows: dict[str, dict[str, Any]] = {a: {} for a in groups}

@@ -1,6 +1,6 @@
 """``uavtrack reproduce --ray``: E1-E4's training runs side by side on the sweep engine.
 
-The experiments' runs (uavtrack.experiments.trainings: the curricula, the runs from scratch)
+The experiments' runs (uavtrack.experiments.runs.trainings: the curricula, the runs from scratch)
 are independent of each other; here each becomes one Ray trial in the directory where the
 experiments look for it, so the experiments that follow find them finished and only evaluate
 and draw. Each run trains exactly as it would in sequence (same seeds, same settings, one
@@ -22,7 +22,7 @@ from uavtrack.sweep.trial import read_record
 from uavtrack.train.curriculum import Curriculum
 
 if TYPE_CHECKING:
-    from uavtrack.experiments import ScratchRun
+    from uavtrack.experiments.runs import ScratchRun
 
 
 def curriculum_data(curriculum: Curriculum) -> dict[str, Any]:
@@ -36,7 +36,7 @@ def groups(which: str, out: Path, num_seeds: int, scale: float,
            transfer_algos: Sequence[str], scratch_algos: Sequence[str] = ()
            ) -> list[dict[str, Any]]:
     """The experiments' training runs as sweep groups (uavtrack.sweep.spec.Group dicts)."""
-    from uavtrack.experiments import trainings
+    from uavtrack.experiments.runs import trainings
 
     result = []
     for directory, run in trainings(which, out, num_seeds, scale, transfer_algos,

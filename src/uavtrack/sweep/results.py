@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from uavtrack.errors import UavtrackError
-from uavtrack.experiments import _agent_rows, _eval_curve
+from uavtrack.experiments.common import agent_rows, eval_curve
 from uavtrack.io import AtomicCsvWriter, atomic_write_text
 from uavtrack.plots import save_figure
 from uavtrack.stats import first_sustained_episode, summarize
@@ -145,12 +145,12 @@ def _sampled_rows(plan: SweepPlan, out: Path, records: dict[str, dict[str, Any]]
 
 def _statistics(plan: SweepPlan, directory: Path, label: str | None,
                 pretrain: int) -> dict[str, Any]:
-    agents = [r for r in _agent_rows(directory) if label is None or r.get("label") == label]
+    agents = [r for r in agent_rows(directory) if label is None or r.get("label") == label]
     row: dict[str, Any] = {"seeds": len(agents)}
     for m in plan.metrics:
         s = summarize([float(r[m]) for r in agents])
         row.update({f"{m}_{k}": s[k] for k in STATS})
-    episodes, returns = _eval_curve(directory / "eval.csv", label)
+    episodes, returns = eval_curve(directory / "eval.csv", label)
     firsts = [first_sustained_episode(r, plan.threshold, episodes=e)
               for e, r in zip(episodes, returns, strict=True)]
     reached = [f for f in firsts if f is not None]

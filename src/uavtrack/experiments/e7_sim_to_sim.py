@@ -29,12 +29,12 @@ from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import WorldConfig, world_config
 from uavtrack.evaluation import Policy, test_seeds
-from uavtrack.experiment_runs import ensure_curriculum
+from uavtrack.experiments.common import across_agents, ci_csv, ci_summary, format_ci
+from uavtrack.experiments.e5_robustness import scaled_preset
+from uavtrack.experiments.runs import ensure_curriculum
 from uavtrack.io import atomic_write_json, atomic_write_text, read_json
 from uavtrack.plots import save_figure
 from uavtrack.policy import load_policy
-from uavtrack.robustness import _summary as _ci_summary
-from uavtrack.robustness import scaled_preset
 from uavtrack.train.curriculum import run_curriculum, stage_done
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.trainer import train
@@ -90,12 +90,13 @@ def e7(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
     results: dict[str, dict[str, dict[str, float]]] = {}
     for label, (make, k, flown) in policies.items():
         metrics = evaluate_flight(make(flown), flown, k, seeds, flight).metrics
-        results[label] = _summaries(metrics, k)
+        results[label] = {m: ci_summary(across_agents(metrics[m]), count=True) for m in METRICS}
         if progress:
             print(f"[e7] {label}: {_line(results[label])}")
     for label, (run, *_) in runs.items():  # their final evaluation: the same test seeds in 3D
         rows = read_json(run / "final_eval.json")["agents"]
-        results[label] = {m: _summary(np.array([float(r[m]) for r in rows])) for m in METRICS}
+        results[label] = {m: ci_summary(np.array([float(r[m]) for r in rows]), count=True)
+                          for m in METRICS}
         if progress:
             print(f"[e7] {label}: {_line(results[label])}")
     wall = {"training_s": round(t_train, 1),
@@ -142,15 +143,6 @@ def _loaded(run: Path) -> tuple[Callable[[WorldConfig], Policy], int]:
     return (lambda _cfg: policy), policy.num_agents
 
 
-def _summaries(metrics: dict[str, np.ndarray], k: int) -> dict[str, dict[str, float]]:
-    """Across seeds (one value per agent); pursuit has one agent: across episodes."""
-    return {m: _summary(metrics[m].mean(axis=1) if k > 1 else metrics[m][0]) for m in METRICS}
-
-
-def _summary(values: np.ndarray) -> dict[str, float]:
-    return {**_ci_summary(values), "n": int(values.size)}
-
-
 def _line(r: dict[str, dict[str, float]]) -> str:
     return ", ".join(f"{m} {r[m]['mean']:.3f}" for m in METRICS[:3])
 
@@ -160,11 +152,9 @@ def _tables(out: Path, results: dict[str, dict[str, dict[str, float]]], tests: i
     csv = ["policy," + ",".join(f"{m},{m}_ci_low,{m}_ci_high" for m in METRICS)]
     md = ["| policy | n | " + " | ".join(METRICS) + " |", "|---|---|" + "---|" * len(METRICS)]
     for label, r in results.items():
-        csv.append(f'"{label}",' + ",".join(
-            f"{r[m]['mean']:.4f},{r[m]['ci_low']:.4f},{r[m]['ci_high']:.4f}" for m in METRICS))
-        md.append(f"| {label} | {r['success']['n']} | " + " | ".join(
-            f"{r[m]['mean']:.3f} [{r[m]['ci_low']:.3f}, {r[m]['ci_high']:.3f}]"
-            for m in METRICS) + " |")
+        csv.append(f'"{label}",' + ",".join(ci_csv(r[m], ".4f") for m in METRICS))
+        md.append(f"| {label} | {r['success']['n']} | "
+                  + " | ".join(format_ci(r[m]) for m in METRICS) + " |")
     text = ("# E7: sim-to-sim transfer\n\nThe final task flown in the 3D simulator (PyFlyt "
             f"fixed-wing through the autopilot), {tests} test episodes per seed; mean [95% "
             "bootstrap CI] across seeds (n agents; pursuit: across the episodes). Fine-tuned "

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from uavtrack.errors import UsageError
-from uavtrack.experiments import _agent_rows, _eval_curve
+from uavtrack.experiments.common import agent_rows, ci_csv, ci_summary, eval_curve, format_ci
 from uavtrack.io import atomic_write_json, atomic_write_text, read_json, read_toml
 from uavtrack.plots import save_figure
 from uavtrack.stats import bootstrap_diff_ci, first_sustained_episode, summarize
@@ -163,9 +163,9 @@ def _cell(plan: SweepPlan, run: Path, label: str | None, pretraining: int) -> Ce
     algo = config["learners"][labels.index(label) if label is not None else 0]["algo"]
     method = f"{ALGO_NAMES.get(algo, algo)} " + (
         "+ curriculum" if plan.kind == "curriculum" else "from scratch")
-    agents = [r for r in _agent_rows(run) if label is None or r.get("label") == label]
+    agents = [r for r in agent_rows(run) if label is None or r.get("label") == label]
     metrics = {m: np.array([float(a[m]) for a in agents]) for m in METRICS}
-    episodes, returns = _eval_curve(run / "eval.csv", label)
+    episodes, returns = eval_curve(run / "eval.csv", label)
     firsts = [first_sustained_episode(r, plan.threshold, episodes=e)
               for e, r in zip(episodes, returns, strict=True)]
     return Cell(method, condition_name(world), world, metrics, firsts, pretraining,
@@ -227,10 +227,6 @@ def comparisons(cells: list[Cell]) -> list[dict[str, Any]]:
 
 
 # ------------------------------------------------------------------------ tables, figure
-def _ci(s: dict[str, Any], key: str = "mean") -> str:
-    return f"{s[key]:.3f} [{s['ci_low']:.3f}, {s['ci_high']:.3f}]"
-
-
 def _episodes(c: Cell) -> str:
     reached = f"{len(c.reached())}/{len(c.episodes_to_threshold)}"
     if not c.reached():
@@ -254,14 +250,14 @@ def write_tables(out: Path, cells: list[Cell], comps: list[dict[str, Any]]) -> l
         f"{m}_mean,{m}_ci_low,{m}_ci_high" for m in METRICS)
         + ",seeds_reached,episodes_to_threshold,episodes_to_threshold_incl_pretraining"]
     for c in cells:
-        s = {m: summarize(v) for m, v in c.metrics.items()}
+        s = {m: ci_summary(v) for m, v in c.metrics.items()}
         md.append("| " + " | ".join([c.condition, c.method, str(len(c.metrics["return"]))]
-                                    + [_ci(s[m]) for m in METRICS[:-1]]
+                                    + [format_ci(s[m]) for m in METRICS[:-1]]
                                     + [f"{s['return']['mean']:.1f}", _episodes(c)]) + " |")
-        csv.append(f'"{c.condition}","{c.method}",{len(c.metrics["return"])},' + ",".join(
-            f"{s[m]['mean']:.6g},{s[m]['ci_low']:.6g},{s[m]['ci_high']:.6g}" for m in METRICS)
-            + f",{len(c.reached())},{_csv_num(c.median_episodes(False))},"
-              f"{_csv_num(c.median_episodes(True))}")
+        csv.append(f'"{c.condition}","{c.method}",{len(c.metrics["return"])},'
+                   + ",".join(ci_csv(s[m], ".6g") for m in METRICS)
+                   + f",{len(c.reached())},{_csv_num(c.median_episodes(False))},"
+                     f"{_csv_num(c.median_episodes(True))}")
     md += ["", "## The paper's claims, cell by cell", "",
            "Difference of the means (first minus second) with its 95% bootstrap CI (seeds "
            "resampled on each side); a CI that excludes 0 is a difference these seeds resolve.",
@@ -271,16 +267,13 @@ def write_tables(out: Path, cells: list[Cell], comps: list[dict[str, Any]]) -> l
         d = r["differences"]
         e = r["episodes"]
         md.append(f"| {r['condition']} | {r['claim']} | "
-                  + " | ".join(_signed(d[m]) for m in ("tracking_ratio", "collided", "success"))
+                  + " | ".join(format_ci(d[m], "+.3f", "diff")
+                               for m in ("tracking_ratio", "collided", "success"))
                   + f" | {_num(e['first'])} [{_num(e['first_incl_pretraining'])}] vs "
                     f"{_num(e['second'])} (seeds reaching: {e['reached'][0]} vs "
                     f"{e['reached'][1]}) |")
     return [atomic_write_text(out / "table.md", "\n".join(md) + "\n"),
             atomic_write_text(out / "table.csv", "\n".join(csv) + "\n")]
-
-
-def _signed(d: dict[str, float]) -> str:
-    return f"{d['diff']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]"
 
 
 def _num(x: float | None) -> str:

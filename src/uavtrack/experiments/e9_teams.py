@@ -20,6 +20,7 @@ import numpy as np
 
 from uavtrack.config import NEIGHBOUR_VALUES, WorldConfig, world_config
 from uavtrack.evaluation import test_seeds, validation_seeds
+from uavtrack.experiments.common import ci_summary, format_ci
 from uavtrack.io import atomic_write_json, atomic_write_text, read_csv
 from uavtrack.multi.evaluation import evaluate_team
 from uavtrack.multi.guidance import TeamPursuit
@@ -75,7 +76,7 @@ def e9(out: Path, num_seeds: int = 5, scale: float = 1.0, progress: bool = True,
         table = {}
         for label, (policy, k) in subjects.items():
             result = evaluate_team(policy, cfg, k, tests)
-            table[label] = {name: _summary(v) for name, v in result.agent_means().items()}
+            table[label] = {name: ci_summary(v) for name, v in result.agent_means().items()}
         rows[shape] = {"subjects": table, "baseline_validation_tracking": baseline_val,
                        "episodes_to_baseline": {kind: _first_reaching(curve, baseline_val)
                                                 for kind, curve in curves.items()}}
@@ -98,13 +99,6 @@ def _own_part(policy: Any, cfg: WorldConfig) -> Any:
         return np.asarray(policy(obs[..., :width] if width == own else obs))
 
     return act
-
-
-def _summary(values: np.ndarray) -> dict[str, float]:
-    from uavtrack.stats import summarize
-
-    s = summarize(values)
-    return {"mean": float(s["mean"]), "ci_low": float(s["ci_low"]), "ci_high": float(s["ci_high"])}
 
 
 def _curve(path: Path) -> list[tuple[int, float]]:
@@ -147,9 +141,7 @@ def _markdown(record: dict[str, Any]) -> str:
                   "| policy | " + " | ".join(SHOWN) + " |",
                   "|---|" + "---|" * len(SHOWN)]
         for label, metrics in row["subjects"].items():
-            cells = [f"{metrics[m]['mean']:.3f} [{metrics[m]['ci_low']:.3f}, "
-                     f"{metrics[m]['ci_high']:.3f}]" for m in SHOWN]
-            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+            lines.append(f"| {label} | " + " | ".join(format_ci(metrics[m]) for m in SHOWN) + " |")
         reach = row["episodes_to_baseline"]
         lines += ["", f"Team episodes until the validation team tracking reaches the baseline's "
                       f"({row['baseline_validation_tracking']:.3f}; transfer's pre-training "

@@ -1,5 +1,4 @@
-"""The paper's experiments (docs/model.md §6) and the registry of every experiment (E5:
-robustness.py, E7: sim_to_sim.py); their training runs: experiment_runs.py.
+"""The paper's experiments E1-E4 (docs/model.md §6); their training runs: :mod:`.runs`.
 
 | id | paper      | what                                                                  |
 |----|------------|-----------------------------------------------------------------------|
@@ -18,71 +17,41 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from uavtrack import robustness
-from uavtrack.curriculum_report import _agent_rows, _per_label, curriculum_report
 from uavtrack.evaluation import evaluate, test_seeds
-from uavtrack.experiment_runs import (
+from uavtrack.experiments.common import (
+    agent_rows,
+    ci_summary,
+    eval_curve,
+    format_ci,
+    per_label,
+    summary_table,
+)
+from uavtrack.experiments.runs import (
     E2_EPISODES,
     E2_TEST_EPISODES,
     E4_EPISODES,
     FINAL_TEST_EPISODES,
-    PAPER_EXPERIMENTS,
-    ScratchRun,
     e4_scratch_runs,
     ensure_curriculum,
-    scaled_curriculum,
     scratch_pair,
     train_scratch,
-    trainings,
 )
-from uavtrack.io import atomic_write_text, read_csv
+from uavtrack.io import atomic_write_text
 from uavtrack.plots import plot_curves
 from uavtrack.policy import load_policy
-from uavtrack.report import (
-    bad_csv_row,
-    csv_columns,
-    curves_by_label,
-    episode_figure,
-)
-from uavtrack.stats import first_sustained_episode, summarize
+from uavtrack.report import curves_by_label, episode_figure
+from uavtrack.stats import first_sustained_episode
 
-__all__ = ["E4_THRESHOLD", "EXPERIMENTS", "PAPER_EXPERIMENTS", "ScratchRun", "curriculum_report",
-           "e1", "e2", "e3", "e4", "e4_scratch_runs", "e7", "run_experiments",
-           "scaled_curriculum", "train_scratch", "trainings"]
+__all__ = ["E4_THRESHOLD", "e1", "e2", "e3", "e4"]
 
 # Evaluation return that counts as "solved" for E4's episodes-to-threshold column [R]: on the
 # final task N2 scores about 140 before fine-tuning, the classical pursuit guidance about 280,
 # and the fine-tuned policies level off near 290 (single evaluations dip when an episode ends
 # in a collision), so 200 lies clearly between the start and the plateau.
 E4_THRESHOLD = 200.0
-
-
-def _summary_table(groups: dict[str, dict[str, np.ndarray]], metrics: Sequence[str],
-                   extra: dict[str, dict[str, str]] | None = None) -> tuple[str, str]:
-    """Markdown and CSV tables: one row per group, mean [95% CI] per metric."""
-    extra = extra or {}
-    extra_cols = sorted({c for v in extra.values() for c in v})
-    head = ["learner", "seeds"] + list(metrics) + extra_cols
-    md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    csv = [",".join(["learner", "seeds"] + [f"{m}_{s}" for m in metrics
-                                           for s in ("mean", "ci_low", "ci_high")] + extra_cols)]
-    for label, per_agent in groups.items():
-        cells, csv_cells = [label, str(len(per_agent["return"]))], [label,
-                                                                    str(len(per_agent["return"]))]
-        for m in metrics:
-            s = summarize(per_agent[m])
-            cells.append(f"{s['mean']:.3f} [{s['ci_low']:.3f}, {s['ci_high']:.3f}]")
-            csv_cells += [f"{s['mean']:.6g}", f"{s['ci_low']:.6g}", f"{s['ci_high']:.6g}"]
-        for c in extra_cols:
-            cells.append(extra.get(label, {}).get(c, ""))
-            csv_cells.append(extra.get(label, {}).get(c, ""))
-        md.append("| " + " | ".join(cells) + " |")
-        csv.append(",".join(csv_cells))
-    return "\n".join(md), "\n".join(csv) + "\n"
 
 
 # --------------------------------------------------------------------------------- E1-E4
@@ -106,10 +75,10 @@ def e2(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
     curves = curves_by_label(run_dir / "metrics.csv", "return")
     fig = plot_curves(curves, out / "fig9_training_return.png",
                       title=f"E2: sub-task 1 (CV target), {num_seeds} seeds each")
-    groups = _per_label(_agent_rows(run_dir))
+    groups = per_label(agent_rows(run_dir))
     converged = {label: {"converged training return (last 10%)": _tail_mean(c)}
                  for label, c in curves.items()}
-    md, csv = _summary_table(groups, ("return", "success", "tracking_ratio", "lost"), converged)
+    md, csv = summary_table(groups, ("return", "success", "tracking_ratio", "lost"), converged)
     atomic_write_text(out / "table.csv", csv)
     table = atomic_write_text(out / "table.md", (
         f"# E2: DDPG vs MN-DDPG on sub-task 1\n\n{E2_TEST_EPISODES} deterministic test episodes "
@@ -120,8 +89,7 @@ def e2(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
 def _tail_mean(curve: np.ndarray) -> str:
     n = max(1, curve.shape[1] // 10)
     per_seed = curve[:, -n:].mean(axis=1)
-    s = summarize(per_seed)
-    return f"{s['mean']:.1f} [{s['ci_low']:.1f}, {s['ci_high']:.1f}]"
+    return format_ci(ci_summary(per_seed), ".1f")
 
 
 def e3(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
@@ -142,7 +110,7 @@ def e3(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
         path, _ = episode_figure(policy, cfg, policy.num_agents, out / f"fig11_{label}.png",
                                  title=f"E3: {label} on sub-task 2", seed=seeds[worst])
         written.append(path)
-    md, csv = _summary_table(groups, ("return", "success", "tracking_ratio", "lost"))
+    md, csv = summary_table(groups, ("return", "success", "tracking_ratio", "lost"))
     atomic_write_text(out / "table.csv", csv)
     written.append(atomic_write_text(out / "table.md", (
         f"# E3: N1 on sub-task 2 without fine-tuning\n\n{FINAL_TEST_EPISODES} test episodes of "
@@ -167,18 +135,18 @@ def e4(out: Path, num_seeds: int, scale: float, progress: bool,
         pretrain[f"{algo} + transfer"] = sum(s.episodes for s in curriculum.stages[:-1])
     out.mkdir(parents=True, exist_ok=True)
     curves = curves_by_label(scratch / "metrics.csv", "return")
-    groups = _per_label(_agent_rows(scratch))
-    evals = {label: _eval_curve(scratch / "eval.csv", label) for label in curves}
+    groups = per_label(agent_rows(scratch))
+    evals = {label: eval_curve(scratch / "eval.csv", label) for label in curves}
     for run_dir in scratch_runs.values():  # one learner each, labelled with its name
         for label, curve in curves_by_label(run_dir / "metrics.csv", "return").items():
             curves[label] = curve
-            evals[label] = _eval_curve(run_dir / "eval.csv", label)
-        groups.update(_per_label(_agent_rows(run_dir)))
+            evals[label] = eval_curve(run_dir / "eval.csv", label)
+        groups.update(per_label(agent_rows(run_dir)))
     offsets = {label: 0 for label in curves}
     for label, run_dir in transfer_runs.items():
         curves[label] = next(iter(curves_by_label(run_dir / "metrics.csv", "return").values()))
-        groups[label] = next(iter(_per_label(_agent_rows(run_dir)).values()))
-        evals[label] = _eval_curve(run_dir / "eval.csv", None)
+        groups[label] = next(iter(per_label(agent_rows(run_dir)).values()))
+        evals[label] = eval_curve(run_dir / "eval.csv", None)
         offsets[label] = pretrain[label]
     fig = plot_curves(curves, out / "fig12_training_return.png",
                       title=f"E4: final task, {episodes} episodes ({num_seeds} seeds each; "
@@ -194,7 +162,7 @@ def e4(out: Path, num_seeds: int, scale: float, progress: bool,
                 if reached else f"never (0/{len(firsts)})"),
             "pre-training episodes": str(offsets[label]),
         }
-    md, csv = _summary_table(groups, ("success", "tracking_ratio", "collided", "return"), extra)
+    md, csv = summary_table(groups, ("success", "tracking_ratio", "collided", "return"), extra)
     chosen = ("each seed's best snapshot on the validation episodes, as the curriculum's final "
               "stage keeps it" if keep_best else "the last weights")
     atomic_write_text(out / "table.csv", csv)
@@ -205,54 +173,3 @@ def e4(out: Path, num_seeds: int, scale: float, progress: bool,
         f"episodes) stays >= {E4_THRESHOLD:g} to the end, counting the pre-training episodes of "
         f"the transfer runs.\n\n{md}\n"))
     return [fig, table]
-
-
-def _eval_curve(path: Path, label: str | None) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Per agent: (episode index at each evaluation, evaluation return)."""
-    header, rows = read_csv(path)
-    col = csv_columns(path, header, ("agent", "algo", "episode", "eval_return"))
-    agents: dict[int, list[tuple[float, float]]] = {}
-    for line, row in enumerate(rows, start=2):
-        try:
-            if label is None or row[col["algo"]] == label:
-                agents.setdefault(int(row[col["agent"]]), []).append(
-                    (float(row[col["episode"]]), float(row[col["eval_return"]])))
-        except (IndexError, ValueError):
-            raise bad_csv_row(path, line, row) from None
-    episodes = [np.array([e for e, _ in v]) for v in agents.values()]
-    returns = [np.array([r for _, r in v]) for v in agents.values()]
-    return episodes, returns
-
-
-def e7(out: Path, num_seeds: int, scale: float, progress: bool) -> list[Path]:
-    """E7, sim-to-sim transfer (uavtrack.sim_to_sim; needs the flight extra)."""
-    from uavtrack.sim_to_sim import e7 as run
-
-    return run(out, num_seeds, scale, progress)
-
-
-EXPERIMENTS = {"e1": e1, "e2": e2, "e3": e3, "e4": e4, "e5": robustness.e5, "e7": e7}
-
-
-def run_experiments(which: str, out: str | Path, num_seeds: int = 5, scale: float = 1.0,
-                    progress: bool = True,
-                    transfer_algos: Sequence[str] = ("mn-ddpg", "td3"),
-                    scratch_algos: Sequence[str] = ()) -> list[Path]:
-    """Run E1-E5 (``which`` = "e1" ... "e5", or "all": E1-E4) into ``out``; returns the files
-    written.
-
-    ``transfer_algos``: the learners E4 runs through the whole curriculum; ``scratch_algos``:
-    those it trains from scratch besides DDPG and MN-DDPG (e.g. SAC, PPO), which E5 flies over
-    its grid too.
-    """
-    out = Path(out)
-    names = PAPER_EXPERIMENTS if which == "all" else [which]
-    written: list[Path] = []
-    for name in names:
-        extra: dict[str, Any] = ({"transfer_algos": tuple(transfer_algos)} if name == "e4"
-                                 else {})
-        if name in ("e4", "e5"):
-            extra["scratch_algos"] = tuple(scratch_algos)
-        written += EXPERIMENTS[name](out / name, num_seeds, scale, progress, **extra)
-    return written
-

@@ -3,9 +3,9 @@ safety filter (docs/model.md §10) over E5's grid and conditions past the traini
 
 Policies: the shipped ``pretrained:final`` and ``pretrained:field``, ``pretrained:field``
 behind the guidance fallback (:mod:`uavtrack.fallback`), pursuit guidance on the raw measurement
-and on the target estimate. Conditions:
-E5's grid (:func:`uavtrack.robustness.condition_grid`) plus :data:`PAST_RANGE`, which lie past
-the robust policy's training ranges. Every policy flies the same test episodes (seeds
+and on the target estimate. Conditions: E5's grid
+(:func:`uavtrack.experiments.e5_robustness.condition_grid`) plus :data:`PAST_RANGE`, which lie
+past the robust policy's training ranges. Every policy flies the same test episodes (seeds
 1,000,000+): ``episodes`` per agent (pursuit, one agent: five times as many), once without and
 once through a fresh filter of ``shield``'s parameters. In 3D, when the flight extra is
 installed, ``pretrained:flight`` flies zero-shot with and without the filter, told the
@@ -32,11 +32,17 @@ from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import TASKS, WorldConfig, world_config
 from uavtrack.errors import UavtrackError
 from uavtrack.evaluation import METRICS, EvalResult, Policy, evaluate, test_seeds
+from uavtrack.experiments.common import ci_csv, format_ci
+from uavtrack.experiments.e5_robustness import (
+    FALLBACK_METRICS,
+    SHIELD_METRICS,
+    condition_grid,
+    constant_policy,
+)
 from uavtrack.fallback import FallbackConfig, GuidanceFallback
 from uavtrack.io import atomic_write_json, atomic_write_text, read_json
 from uavtrack.policy import load_policy, tested_world_fields
 from uavtrack.report import metrics_table
-from uavtrack.robustness import FALLBACK_METRICS, SHIELD_METRICS, condition_grid, constant_policy
 from uavtrack.safety import SafetyConfig, SafetyFilter
 
 EPISODES = 200
@@ -198,17 +204,13 @@ def write_tables(out: Path, results: Results) -> list[Path]:
           "guidance share |", "|---|---|---|---|---|---|---|---|"]
 
     def cell(row: dict[str, dict[str, float]], m: str) -> str:
-        if m not in row:
-            return ""
-        r = row[m]
-        return f"{r['mean']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}]"
+        return format_ci(row[m]) if m in row else ""
 
     for label, per in results.items():
         for name, tags in per.items():
             for tag, row in tags.items():
                 csv.append(f'"{label}","{name}",{tag},' + ",".join(
-                    ",".join(f"{row[m][k]:.4f}" for k in ("mean", "ci_low", "ci_high"))
-                    if m in row else ",," for m in metrics))
+                    ci_csv(row[m], ".4f") if m in row else ",," for m in metrics))
                 md.append(f"| {label} | {name} | {tag} | " + " | ".join(
                     cell(row, m) for m in ("success", "tracking_ratio", "collided",
                                            "shield_interventions", "fallback_share")) + " |")
