@@ -183,8 +183,9 @@ def test_losses_and_gradients_equal_sb3s():
     for name, key in (("policy_loss", "policy_gradient_loss"), ("value_loss", "value_loss"),
                       ("entropy_loss", "entropy_loss"), ("approx_kl", "approx_kl"),
                       ("clip_fraction", "clip_fraction"), ("loss", "loss")):
-        assert ours[name][0] == pytest.approx(logged[f"train/{key}"], rel=1e-5, abs=1e-7), name
-    assert 0 < ours["clip_fraction"][0] < 1  # the clipped branch was really taken
+        expected = pytest.approx(logged[f"train/{key}"], rel=1e-5, abs=1e-7)
+        assert getattr(ours, name)[0] == expected, name
+    assert 0 < ours.clip_fraction[0] < 1  # the clipped branch was really taken
     assert learner.optim.grad is not None
     torch.testing.assert_close(learner.optim.grad[0], _sb3_grads(model.policy), rtol=1e-5,
                                atol=1e-7)

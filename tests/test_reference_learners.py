@@ -211,7 +211,7 @@ def _run_ppo(fused: PPOLearner, refs: list[PPO], iterations: int, seed: int = 0
         return (3.0 * rng.normal(size=(k * W, OBS)) + 1.0).astype(np.float32)
 
     obs = new_obs()
-    fused.observe(obs, active)
+    fused.record_obs_statistics(obs, active)
     for i, ref in enumerate(refs):
         ref.observe(obs[part[i]])
     err = {"actions": 0.0, "losses": 0.0, "advantages": 0.0}
@@ -226,7 +226,7 @@ def _run_ppo(fused: PPOLearner, refs: list[PPO], iterations: int, seed: int = 0
                     err["actions"] = max(err["actions"], _err(getattr(acting, name)[part[i]],
                                                               getattr(mine, name)))
             obs = new_obs()
-            fused.observe(obs, active)
+            fused.record_obs_statistics(obs, active)
             for i, ref in enumerate(refs):
                 ref.observe(obs[part[i]])
             roll.obs[t], roll.actions[t], roll.values[t] = acting.obs, acting.sample, acting.value
@@ -235,7 +235,7 @@ def _run_ppo(fused: PPOLearner, refs: list[PPO], iterations: int, seed: int = 0
             roll.dones[t] = rng.random(k * W) < 0.1
         adv, ret = fused.advantages(roll, fused.normalized(obs))
         losses = fused.update(roll, adv, ret, active)
-        clipped |= losses["clip_fraction"] > 0
+        clipped |= losses.clip_fraction > 0
         for i, ref in enumerate(refs):
             p = part[i]
             ref_adv, ref_ret = ref.advantages(roll.rewards[:, p], roll.values[:, p],
@@ -244,9 +244,9 @@ def _run_ppo(fused: PPOLearner, refs: list[PPO], iterations: int, seed: int = 0
                                     _err(ret[:, p], ref_ret))
             mine = ref.update(roll.obs[:, p], roll.actions[:, p], roll.log_probs[:, p],
                               roll.values[:, p], adv[:, p], ret[:, p])
-            assert mine.keys() == losses.keys()
+            assert mine.keys() == losses._asdict().keys()
             for name, value in mine.items():
-                err["losses"] = max(err["losses"], _err(losses[name][i], value))
+                err["losses"] = max(err["losses"], _err(getattr(losses, name)[i], value))
     return {"weights": _ppo_weights(fused, refs), **err}, clipped
 
 

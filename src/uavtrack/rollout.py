@@ -25,9 +25,8 @@ from uavtrack.env.world import TrackingWorld
 from uavtrack.errors import TrainingError
 
 if TYPE_CHECKING:
-    from uavtrack.agents.actor_critic import Losses
-    from uavtrack.agents.learners import Learner
-    from uavtrack.agents.sac import SACLosses
+    from uavtrack.agents.losses import OffPolicyLosses
+    from uavtrack.agents.protocols import OffPolicyLearner
     from uavtrack.safety import SafetyFilter
 
 METRICS = ("return", "success", "tracking_ratio", "mean_distance", "collided", "lost",
@@ -88,10 +87,10 @@ class LearningStep(NamedTuple):
     outcome: StepOutcome
     obs: np.ndarray
     """(K, obs_dim): what to act on next (a new episode's first observation where one ended)."""
-    losses: Losses | SACLosses
+    losses: OffPolicyLosses
 
 
-def learning_step(learner: Learner, env: UAVTrackingVectorEnv, obs: np.ndarray,
+def learning_step(learner: OffPolicyLearner, env: UAVTrackingVectorEnv, obs: np.ndarray,
                   active: np.ndarray, env_step: int,
                   shield: SafetyFilter | None = None) -> LearningStep:
     """Act with exploration, step the worlds, store each active agent's transition, and give it

@@ -14,6 +14,7 @@ if TYPE_CHECKING:
     from uavtrack.agents.actor_critic import ActorCritic, Losses, td_target
     from uavtrack.agents.config import ALGO_DEFAULTS, ALGOS, LearnerConfig
     from uavtrack.agents.learners import Learner, make_learner
+    from uavtrack.agents.losses import OffPolicyLosses, OnPolicyLosses
     from uavtrack.agents.networks import EnsembleMLP, actor_sizes, critic_sizes
     from uavtrack.agents.noise import (
         NOISE_KINDS,
@@ -27,6 +28,7 @@ if TYPE_CHECKING:
     )
     from uavtrack.agents.optim import BatchedAdam
     from uavtrack.agents.ppo import PPO_PARTS, PPOLearner
+    from uavtrack.agents.protocols import OffPolicyLearner, OnPolicyLearner
     from uavtrack.agents.replay import ReplayBatch, ReplayBuffer
     from uavtrack.agents.sac import SAC, SACLosses
     from uavtrack.agents.state import (
@@ -49,6 +51,8 @@ _LAZY = {
     "LearnerConfig": "uavtrack.agents.config",
     "Learner": "uavtrack.agents.learners",
     "make_learner": "uavtrack.agents.learners",
+    "OffPolicyLosses": "uavtrack.agents.losses",
+    "OnPolicyLosses": "uavtrack.agents.losses",
     "EnsembleMLP": "uavtrack.agents.networks",
     "actor_sizes": "uavtrack.agents.networks",
     "critic_sizes": "uavtrack.agents.networks",
@@ -63,6 +67,8 @@ _LAZY = {
     "BatchedAdam": "uavtrack.agents.optim",
     "PPOLearner": "uavtrack.agents.ppo",
     "PPO_PARTS": "uavtrack.agents.ppo",
+    "OffPolicyLearner": "uavtrack.agents.protocols",
+    "OnPolicyLearner": "uavtrack.agents.protocols",
     "ReplayBatch": "uavtrack.agents.replay",
     "ReplayBuffer": "uavtrack.agents.replay",
     "SAC": "uavtrack.agents.sac",
@@ -96,6 +102,10 @@ __all__ = [
     "MixedNoise",
     "NoNoise",
     "Noise",
+    "OffPolicyLearner",
+    "OffPolicyLosses",
+    "OnPolicyLearner",
+    "OnPolicyLosses",
     "OrnsteinUhlenbeckNoise",
     "PPOLearner",
     "ReplayBatch",

@@ -25,6 +25,7 @@ from torch import Tensor
 
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.learners import Learner, make_learner
+from uavtrack.agents.losses import OffPolicyLosses
 from uavtrack.agents.networks import check_shapes
 from uavtrack.agents.state import (
     COUNTERS,
@@ -146,13 +147,22 @@ class GroupedLearner:
         for g, *args in zip(self.groups, *pieces, strict=True):
             g.observe(*args)
 
-    def update(self, active: np.ndarray | None = None) -> Any:
-        """Each group's update in turn; their Losses / SACLosses joined in agent order."""
+    def update(self, active: np.ndarray | None = None) -> OffPolicyLosses:
+        """Each group's update in turn; their losses joined in agent order."""
         losses = [g.update(m) for g, m in zip(self.groups, self.split(active), strict=True)]
-        return type(losses[0])(*(np.concatenate(f) for f in zip(*losses, strict=True)))
+        def joined(name: str) -> np.ndarray | None:
+            parts = [getattr(x, name) for x in losses]
+            return None if parts[0] is None else np.concatenate(parts)
+
+        return OffPolicyLosses(np.concatenate([x.critic_loss for x in losses]),
+                               np.concatenate([x.actor_loss for x in losses]),
+                               joined("ent_coef_loss"), joined("ent_coef"))
 
     def ready(self) -> np.ndarray:
         return self._join("ready")
+
+    def exploration_scale(self) -> np.ndarray:
+        return self._join("exploration_scale")
 
     def actor_step_due(self) -> np.ndarray:
         return self._join("actor_step_due")

@@ -340,3 +340,15 @@ def make_noise(
     if kind == "gaussian":
         return gaussian
     return MixedNoise(ou, gaussian)
+
+
+def noise_scale(noise: Noise) -> np.ndarray:
+    """Each agent's exploration scale (K,): its Gaussian standard deviation where it has one,
+    else its OU sigma; 0 without noise."""
+    k = noise.num_agents
+    gaussian = noise.gaussian if isinstance(noise, MixedNoise) else noise
+    ou = noise.ou if isinstance(noise, MixedNoise) else noise
+    std = (np.sqrt(gaussian.variance()) if isinstance(gaussian, GaussianDecayNoise)
+           else np.zeros(k))
+    sigma = ou.sigma[:, 0] if isinstance(ou, OrnsteinUhlenbeckNoise) else np.zeros(k)
+    return np.where(std > 0, std, sigma)

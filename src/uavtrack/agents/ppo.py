@@ -41,6 +41,7 @@ import torch
 from torch import Tensor
 
 from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.losses import OnPolicyLosses
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes, check_shapes, num_params
 from uavtrack.agents.obs_normalization import OBS_CLIP, RunningMeanStd
 from uavtrack.agents.optim import BatchedAdam
@@ -294,6 +295,10 @@ class PPOLearner:
         self.gae_lambda = _stack(cfgs, "gae_lambda")
 
     # --- networks -----------------------------------------------------------------------
+    def exploration_scale(self) -> np.ndarray:
+        """Each agent's exploration scale (K,): its mean policy std."""
+        return self.log_std().exp().mean(1).cpu().numpy()
+
     def log_std(self) -> Tensor:
         """(K, act_dim), a view of the parameters."""
         return self.flat[:, self._log_std]
@@ -331,15 +336,18 @@ class PPOLearner:
         x = self._prepare(obs.reshape(self.num_agents, -1, self.obs_dim))
         return x.reshape(-1, self.obs_dim).cpu().numpy()
 
-    def observe(self, obs: np.ndarray, active: np.ndarray) -> None:
+    def record_obs_statistics(self, obs: np.ndarray, active: np.ndarray) -> None:
         """Fold the observations (N, obs_dim) the env returned into the active agents'
         statistics (as VecNormalize does with every observation it returns)."""
         if self.normalize_obs:
             self.obs_rms.update(obs.reshape(self.num_agents, self.n_worlds, self.obs_dim),
                                 active)
 
+    observe = record_obs_statistics  # its old name (an off-policy ``observe`` stores a step)
+
     def act(self, obs: np.ndarray) -> Acting:
-        """Sample actions for ``obs`` (N, obs_dim), normalised with the current statistics."""
+        """Exploring actions for ``obs`` (N, obs_dim), normalised with the current statistics,
+        and what the rollout keeps of them (an off-policy ``act`` gives the actions alone)."""
         k, w = self.num_agents, self.n_worlds
         x = self._prepare(obs.reshape(k, w, self.obs_dim))
         mean, value = self.actor(x), self.critic(x)
@@ -365,7 +373,7 @@ class PPOLearner:
                    self.gamma[per_world], self.gae_lambda[per_world])
 
     def update(self, rollout: Rollout, advantages: np.ndarray, returns: np.ndarray,
-               active: np.ndarray) -> dict[str, np.ndarray]:
+               active: np.ndarray) -> OnPolicyLosses:
         """n_epochs passes over the rollout in shuffled minibatches, one Adam step each, for
         the active agents; returns the mean of each loss term per agent (K,)."""
         k, n = self.num_agents, self.n_steps * self.n_worlds
@@ -391,7 +399,8 @@ class PPOLearner:
                 for name, v in losses._asdict().items():
                     sums[name] = sums.get(name, 0) + v
                 steps += 1
-        return {name: (v / steps).cpu().numpy().astype(np.float64) for name, v in sums.items()}
+        return OnPolicyLosses(**{name: (v / steps).cpu().numpy().astype(np.float64)
+                                 for name, v in sums.items()})
 
     def _step(self, obs: Tensor, actions: Tensor, old_log_prob: Tensor, old_values: Tensor,
               advantages: Tensor, returns: Tensor, active: np.ndarray) -> PPOLoss:

@@ -20,13 +20,16 @@ FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
 
 
 class ReplayBatch(NamedTuple):
-    """One sampled batch of K agents x B transitions: float32 tensor views of one block, laid out
-    for the learner's fused passes (SB3's ``ReplayBufferSamples`` with the agent dimension).
+    """One sampled batch of K agents x B transitions: float32 tensor views of the storage of a
+    :class:`BatchScratch`, laid out for the learner's fused passes (SB3's
+    ``ReplayBufferSamples`` with the agent dimension).
 
     ``critic_input`` (2K, B, obs_dim + act_dim) holds (s, a) in rows [:K] and (s', a') in rows
-    [K:]; the other tensors of that shape family are views of it. Two views are slots the learner
-    fills: ``next_action`` (a' = the target actor's action, zero when sampled) and ``action``,
-    which the actor step overwrites with mu(s) once the critic step is done with the batch.
+    [K:]; the other tensors of that shape family are views of it. Two views are slots that the
+    owner of the scratch may fill: ``next_action`` (a' = the target actor's action, zero when
+    sampled) and ``action``, which a learner's actor step overwrites with mu(s) once its critic
+    step is done with the batch. A learner samples into a scratch of its own, so no batch that
+    someone else holds is written.
     """
 
     critic_input: torch.Tensor
@@ -49,6 +52,31 @@ class ReplayBatch(NamedTuple):
     """(K, B, 1): 1.0 where the episode ended by termination (not by the time limit)."""
     discount: torch.Tensor
     """(K, B, 1): gamma_k (1 - terminated), the factor of Q(s', a') in the TD target."""
+
+
+class BatchScratch:
+    """The storage one sampler reuses from batch to batch (:meth:`ReplayBuffer.new_scratch`):
+    the gathered rows, the critic-input pairs (host numpy), their copies on a GPU, and the
+    :class:`ReplayBatch` views of them."""
+
+    def __init__(self, num_agents: int, batch_size: int, obs_dim: int, act_dim: int,
+                 width: int, slices: dict[str, slice], device: torch.device) -> None:
+        k, o = num_agents, obs_dim
+        self.rows = np.empty((k * batch_size, width), dtype=np.float32)
+        self.pairs = np.empty((2, k * batch_size, o + act_dim), dtype=np.float32)
+        x_host = torch.from_numpy(self.pairs).view(2 * k, batch_size, -1)
+        rest_host = torch.from_numpy(self.rows).view(k, batch_size, width)
+        x, rest = x_host, rest_host
+        self.device_copy: tuple[torch.Tensor, ...] = ()
+        if device.type != "cpu":
+            x, rest = x_host.to(device), rest_host.to(device)
+            self.device_copy = (x, x_host, rest, rest_host)
+        self.batch = ReplayBatch(
+            critic_input=x, states=x[..., :o], obs_action=x[:k], obs=x[:k, :, :o],
+            action=x[:k, :, o:], next_obs=x[k:, :, :o], next_action=x[k:, :, o:],
+            reward=rest[..., slices["reward"]], terminated=rest[..., slices["terminated"]],
+            discount=rest[..., slices["discount"]],
+        )
 
 
 class ReplayBuffer:
@@ -86,9 +114,6 @@ class ReplayBuffer:
         self.size = np.zeros(num_agents, dtype=np.int64)  # filled entries per agent
         self._agents = np.arange(num_agents)
         self._rows = self._agents[:, None] * capacity  # row offsets in the flat view
-        # sample()'s output buffers and their tensor views, reused from call to call.
-        self._cached: tuple[int, np.ndarray, np.ndarray, ReplayBatch] | None = None
-        self._device_copy: tuple[torch.Tensor, ...] = ()
 
     # Field views, (K, capacity, dim), of the one `data` array.
     @property
@@ -177,49 +202,34 @@ class ReplayBuffer:
                 idx[k] = rngs[k].integers(0, self.size[k], size=batch_size)
         return idx
 
+    def new_scratch(self, batch_size: int) -> BatchScratch:
+        """Storage to sample batches of ``batch_size`` into (its owner reuses it each step)."""
+        return BatchScratch(self.num_agents, batch_size, self.obs_dim, self.act_dim,
+                            self.data.shape[2], self.slices, self.device)
+
     def sample(
         self,
         batch_size: int,
         rngs: Sequence[np.random.Generator],
         mask: np.ndarray | None = None,
+        into: BatchScratch | None = None,
     ) -> ReplayBatch:
-        """A batch on the buffer's device (see :class:`ReplayBatch`). The tensors are reused: the
-        next call overwrites them."""
+        """A batch on the buffer's device (see :class:`ReplayBatch`), written into ``into`` (a
+        scratch of :meth:`new_scratch`, whose batch the next call overwrites) or, by default,
+        into new storage."""
         idx = self.sample_indices(batch_size, rngs, mask)
-        rows, pairs, batch = self._batch(batch_size)
+        out = self.new_scratch(batch_size) if into is None else into
+        rows, pairs = out.rows, out.pairs
         flat = self.data.reshape(-1, self.data.shape[2])
         np.take(flat, (idx + self._rows).ravel(), axis=0, out=rows)
         oa = self.obs_dim + self.act_dim
         pairs[0] = rows[:, :oa]  # obs then action: the first two fields
         pairs[1, :, : self.obs_dim] = rows[:, self.slices["next_obs"]]
         pairs[1, :, self.obs_dim :] = 0.0
-        if self.device.type != "cpu":
-            self._device_copy[0].copy_(self._device_copy[1], non_blocking=True)
-            self._device_copy[2].copy_(self._device_copy[3], non_blocking=True)
-        return batch
-
-    def _batch(self, batch_size: int) -> tuple[np.ndarray, np.ndarray, ReplayBatch]:
-        """(gathered rows, critic-input pairs, named tensor views) for ``batch_size``, made once."""
-        if self._cached is not None and self._cached[0] == batch_size:
-            return self._cached[1:]
-        k, o, d = self.num_agents, self.obs_dim, self.data.shape[2]
-        rows = np.empty((k * batch_size, d), dtype=np.float32)
-        pairs = np.empty((2, k * batch_size, o + self.act_dim), dtype=np.float32)
-        x_host = torch.from_numpy(pairs).view(2 * k, batch_size, -1)
-        rest_host = torch.from_numpy(rows).view(k, batch_size, d)
-        x, rest = x_host, rest_host
-        if self.device.type != "cpu":
-            x, rest = x_host.to(self.device), rest_host.to(self.device)
-            self._device_copy = (x, x_host, rest, rest_host)
-        cols = self.slices
-        batch = ReplayBatch(
-            critic_input=x, states=x[..., :o], obs_action=x[:k], obs=x[:k, :, :o],
-            action=x[:k, :, o:], next_obs=x[k:, :, :o], next_action=x[k:, :, o:],
-            reward=rest[..., cols["reward"]], terminated=rest[..., cols["terminated"]],
-            discount=rest[..., cols["discount"]],
-        )
-        self._cached = (batch_size, rows, pairs, batch)
-        return rows, pairs, batch
+        if out.device_copy:
+            out.device_copy[0].copy_(out.device_copy[1], non_blocking=True)
+            out.device_copy[2].copy_(out.device_copy[3], non_blocking=True)
+        return out.batch
 
     # --- checkpointing ------------------------------------------------------------------
     def state_dict(self) -> dict[str, np.ndarray]:

@@ -52,15 +52,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from uavtrack.agents import state as saved
-from uavtrack.agents.actor_critic import BatchedLearner, _build_noise, _float32
+from uavtrack.agents.batched import BatchedLearner, build_noise, float32_array
 from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.losses import OffPolicyLosses
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes, critic_sizes, num_params
 from uavtrack.agents.optim import BatchedAdam
 from uavtrack.errors import ConfigError
@@ -72,17 +72,9 @@ TANH_EPS = 1e-6
 HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
-class SACLosses(NamedTuple):
-    """Per-agent quantities of one ``update``, float64 (K,), NaN where the agent took no step."""
-
-    critic_loss: np.ndarray
-    """1/2 sum over the twin critics of the batch-mean squared TD error, as SB3."""
-    actor_loss: np.ndarray
-    """mean_B (alpha log pi(a~|s) - min_j Q_j(s, a~))."""
-    ent_coef_loss: np.ndarray
-    """-mean_B log_alpha (log pi(a~|s) + target_entropy); NaN where alpha is fixed."""
-    ent_coef: np.ndarray
-    """alpha used in this step."""
+SACLosses = OffPolicyLosses
+"""The name of this learner's losses before both off-policy learners shared one type (its
+``ent_coef_loss`` and ``ent_coef`` are set)."""
 
 
 def squash(out: Tensor, eps: Tensor) -> tuple[Tensor, Tensor]:
@@ -141,7 +133,7 @@ class SAC(BatchedLearner):
         self.actor.use_grad_buffer(self.actor_optim.grad[:, :pa])
         self.critic.use_grad_buffer(self.critic_optim.grad)
         self._alpha_grad = self.actor_optim.grad[:, pa:]
-        self.noise = _build_noise(self.configs, act_dim, [s[2][0] for s in streams])
+        self.noise = build_noise(self.configs, act_dim, [s[2][0] for s in streams])
         self.sampling_rngs = [s[2][2] for s in streams]
         self.policy_delay = np.ones(k, dtype=np.int64)  # an actor step with every critic step
 
@@ -201,8 +193,8 @@ class SAC(BatchedLearner):
         tanh(mean + std eps) of the policy; else tanh(mean)."""
         k, a_dim = self.num_agents, self.act_dim
         if not explore:
-            return self.policy_numpy(_float32(obs).reshape(k, self.obs_dim))
-        x = torch.from_numpy(_float32(obs).reshape(k, 1, self.obs_dim)).to(self.device)
+            return self.policy_numpy(float32_array(obs).reshape(k, self.obs_dim))
+        x = torch.from_numpy(float32_array(obs).reshape(k, 1, self.obs_dim)).to(self.device)
         out = self.actor(x).view(k, 2 * a_dim).cpu().numpy().astype(np.float64)
         eps = self.noise.sample(None if active is None else self._mask(active))
         std = np.exp(np.clip(out[:, a_dim:], LOG_STD_MIN, LOG_STD_MAX))
@@ -218,15 +210,15 @@ class SAC(BatchedLearner):
         if self._eps is not self._eps_cpu:
             self._eps.copy_(self._eps_cpu)
 
-    def update(self, active: np.ndarray | None = None) -> SACLosses:
+    def update(self, active: np.ndarray | None = None) -> OffPolicyLosses:
         """One gradient step for every active agent that is ``ready()`` (SB3's SAC.train)."""
         k, n, a_dim = self.num_agents, self.batch_size, self.act_dim
         nan = np.full(k, np.nan)
         learn = self._mask(active) & self.ready()
         if not learn.any():
-            return SACLosses(nan, nan.copy(), nan.copy(), nan.copy())
+            return OffPolicyLosses(nan, nan.copy(), nan.copy(), nan.copy())
         self.n_updates += learn
-        b = self.buffer.sample(n, self.replay_rngs, learn)
+        b = self.buffer.sample(n, self.replay_rngs, learn, into=self.batch_scratch)
         self._draw_eps(learn)
         eps = self._eps
 
@@ -289,7 +281,7 @@ class SAC(BatchedLearner):
         return self._losses(learn, diff, q_pi, neg_logp[:k], alpha, log_alpha)
 
     def _losses(self, learn: np.ndarray, diff: Tensor, q_pi: Tensor, neg_logp: Tensor,
-                alpha: Tensor, log_alpha: np.ndarray) -> SACLosses:
+                alpha: Tensor, log_alpha: np.ndarray) -> OffPolicyLosses:
         """The reported losses, in float64 numpy (cheaper than more tensor ops)."""
         k, n, f64 = self.num_agents, self.batch_size, np.float64
         out = np.empty((4, k))
@@ -303,7 +295,7 @@ class SAC(BatchedLearner):
         out[2] = log_alpha.reshape(k) * (nlp - self._target_np)
         out[:, ~learn] = np.nan
         out[2, ~self.learn_ent_coef] = np.nan
-        return SACLosses(*out)
+        return OffPolicyLosses(*out)
 
     # --- saved state (the names: the module docstring) ----------------------------------
     def load_state_dict(self, state: dict[str, Tensor],

@@ -28,7 +28,7 @@ from torch import Tensor
 from uavtrack.agents.networks import check_shapes
 
 if TYPE_CHECKING:
-    from uavtrack.agents.actor_critic import BatchedLearner
+    from uavtrack.agents.batched import BatchedLearner
     from uavtrack.agents.optim import BatchedAdam
 
 PARTS = ("actor", "critic", "actor_target", "critic_target")

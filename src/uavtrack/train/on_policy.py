@@ -72,7 +72,7 @@ class PPOTrainer(Trainer):
 
     def start(self) -> None:
         super().start()
-        self.learner.observe(self.obs, self.active)
+        self.learner.record_obs_statistics(self.obs, self.active)
 
     # --------------------------------------------------------------------------- the loop
     def _advance(self, bar: Any, t0: float) -> None:
@@ -93,7 +93,7 @@ class PPOTrainer(Trainer):
             if self.shield is not None and out.done.any():
                 self.shield.reset(np.flatnonzero(out.done))
             reward = out.reward.astype(np.float32)
-            learner.observe(self.obs, self.active)  # statistics first, as VecNormalize
+            learner.record_obs_statistics(self.obs, self.active)  # first, as VecNormalize
             if out.truncated.any():  # bootstrap through the time limit (SB3's trick)
                 final = learner.values(learner.normalized(out.next_obs))
                 cut = out.truncated
@@ -110,18 +110,17 @@ class PPOTrainer(Trainer):
                 return
         advantages, returns = learner.advantages(buf, learner.normalized(self.obs))
         losses = learner.update(buf, advantages, returns, self.active)
-        for name, values in losses.items():
+        for name, values in losses._asdict().items():
             bad = np.flatnonzero(self.active & ~np.isfinite(values))
             if bad.size:
                 raise TrainingError(f"non-finite {name} at env step {self.step} for agents "
                                     f"{bad.tolist()}; {self._kept()}")
-            if self.tb is not None:  # the iteration's mean, per agent that learned
-                for i in np.flatnonzero(self.active):
-                    self.tb.writers[i].add_scalar(f"loss/{name}", float(values[i]), self.step)
+        if self.tb is not None:  # the iteration's mean, per agent that learned
+            self.tb.update_losses(self.step, losses, self.active)
 
     def _exploration(self) -> np.ndarray:
         """Each agent's exploration scale (K,): its mean policy std (TensorBoard noise_scale)."""
-        return self.learner.log_std().exp().mean(1).cpu().numpy()
+        return self.learner.exploration_scale()
 
     def _record_worlds(self, finished: np.ndarray, bar: Any) -> None:
         """metrics.csv rows of the episodes that ended in the worlds of ``finished`` (N,),

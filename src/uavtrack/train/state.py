@@ -32,8 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from uavtrack.agents.actor_critic import ActorCritic
-from uavtrack.agents.ppo import PPOLearner
+from uavtrack.agents.protocols import LearnerProtocol
 from uavtrack.agents.state import PARTS, LearnerState
 from uavtrack.train import checkpoint as ckpt
 
@@ -171,7 +170,7 @@ POLICY_META = ("obs_dim", "act_dim", "observation", "hidden", "twin_critics", "n
                "seeds", "algos", "config", "identity")
 
 
-def policy_meta(learner: ActorCritic | PPOLearner, config: dict[str, Any]) -> dict[str, Any]:
+def policy_meta(learner: LearnerProtocol, config: dict[str, Any]) -> dict[str, Any]:
     """What a loader needs to rebuild and check the networks, and the run's identity
     (train/identity.py: what a resume or a curriculum checks the run against)."""
     from uavtrack.train.identity import identity
@@ -190,7 +189,7 @@ def policy_meta(learner: ActorCritic | PPOLearner, config: dict[str, Any]) -> di
     }
 
 
-def save_policy(path: str | Path, learner: ActorCritic | PPOLearner, config: dict[str, Any],
+def save_policy(path: str | Path, learner: LearnerProtocol, config: dict[str, Any],
                 parts: Sequence[str] = PARTS) -> Path:
     """The networks (``parts``: actor, critic and targets; PPO's: actor, value, log-std and
     observation statistics) of every agent, as safetensors + JSON (no pickle)."""

@@ -46,9 +46,8 @@ from typing import Any
 
 import numpy as np
 
-from uavtrack.agents.actor_critic import Losses
-from uavtrack.agents.noise import GaussianDecayNoise, MixedNoise, Noise, OrnsteinUhlenbeckNoise
-from uavtrack.agents.sac import SACLosses
+from uavtrack.agents.losses import OffPolicyLosses, OnPolicyLosses
+from uavtrack.agents.noise import noise_scale as noise_scale  # its old import path
 from uavtrack.errors import ConfigError
 from uavtrack.rollout import METRICS
 from uavtrack.storage.manifest import record_written
@@ -93,18 +92,6 @@ def _after_earlier_files(directory: Path) -> None:
     now = time.time()
     if stamps and max(stamps) >= int(now):
         time.sleep(max(stamps) + 1 - now)
-
-
-def noise_scale(noise: Noise) -> np.ndarray:
-    """Each agent's exploration scale (K,): its Gaussian standard deviation where it has one,
-    else its OU sigma; 0 without noise."""
-    k = noise.num_agents
-    gaussian = noise.gaussian if isinstance(noise, MixedNoise) else noise
-    ou = noise.ou if isinstance(noise, MixedNoise) else noise
-    std = (np.sqrt(gaussian.variance()) if isinstance(gaussian, GaussianDecayNoise)
-           else np.zeros(k))
-    sigma = ou.sigma[:, 0] if isinstance(ou, OrnsteinUhlenbeckNoise) else np.zeros(k)
-    return np.where(std > 0, std, sigma)
 
 
 def agent_hparams(config: Mapping[str, Any], agent: int) -> dict[str, Any]:
@@ -204,7 +191,7 @@ class TensorBoardLog:
             for summary in hparams(agent_hparams(config, i), metrics):
                 writer.add_summary(summary, step)
 
-    def losses(self, step: int, losses: Losses | SACLosses) -> None:
+    def losses(self, step: int, losses: OffPolicyLosses) -> None:
         """Add one gradient step's losses (NaN where none was computed); every
         :data:`LOSS_INTERVAL` env steps, log their means."""
         for name, values in (("critic", losses.critic_loss), ("actor", losses.actor_loss)):
@@ -213,6 +200,13 @@ class TensorBoardLog:
             self._loss_count[name] += ok
         if step % LOSS_INTERVAL == 0:
             self.flush_losses(step)
+
+    def update_losses(self, step: int, losses: OnPolicyLosses, learned: np.ndarray) -> None:
+        """Log one PPO update's losses (each term's mean over its minibatch steps) of the
+        agents that ``learned`` (K,)."""
+        for name, values in losses._asdict().items():
+            for i in np.flatnonzero(learned):
+                self.writers[i].add_scalar(f"loss/{name}", float(values[i]), step)
 
     def flush_losses(self, step: int) -> None:
         """Log the mean losses since the last point (agents that took no step: nothing)."""

@@ -18,9 +18,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from uavtrack.agents.actor_critic import ActorCritic
 from uavtrack.agents.config import LearnerConfig
-from uavtrack.agents.ppo import PPOLearner
+from uavtrack.agents.protocols import LearnerProtocol, OffPolicyLearner
 from uavtrack.agents.state import OPTIM_PARTS
 from uavtrack.config import WorldConfig
 from uavtrack.errors import CheckpointError
@@ -30,7 +29,7 @@ from uavtrack.train.state import TrainingState
 KEEPABLE = ("optimizer", "replay", "noise_schedule")
 
 
-def load_init(learner: ActorCritic | PPOLearner, init: ckpt.Checkpoint, parts: Sequence[str],
+def load_init(learner: LearnerProtocol, init: ckpt.Checkpoint, parts: Sequence[str],
               world: WorldConfig) -> None:
     """Start ``learner`` from a saved policy: agent k from agent k, or all from a single one."""
     config = learner.configs[0]
@@ -88,7 +87,7 @@ def check_init(init: ckpt.Checkpoint, config: LearnerConfig, num_agents: int,
             "as many seeds, or a single-agent checkpoint")
 
 
-def carry_over(learner: ActorCritic, previous: ckpt.Checkpoint, keep: Sequence[str]) -> int:
+def carry_over(learner: OffPolicyLearner, previous: ckpt.Checkpoint, keep: Sequence[str]) -> int:
     """Load what ``keep`` names from a previous run's training checkpoint into ``learner``;
     returns the Gaussian schedule offset the new run starts from (0 unless
     ``noise_schedule``)."""
