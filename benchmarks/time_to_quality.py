@@ -146,8 +146,8 @@ def run_ours(algo: str, seeds: Sequence[int], budget: float, check: float, out: 
     import shutil
 
     from uavtrack.agents.config import LearnerConfig
-    from uavtrack.train.off_policy import _progress
     from uavtrack.train.on_policy import PPOTrainer
+    from uavtrack.train.run import _progress
     from uavtrack.train.settings import TrainSettings
     from uavtrack.train.trainer import trainer_class
 

@@ -154,6 +154,32 @@ def test_no_import_cycles():
     assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
 
 
+SHARED_PARTS: dict[str, tuple[str, ...]] = {
+    # The parts both training loops are composed of: none knows a loop.
+    "train.run": ("train.off_policy", "train.on_policy", "train.trainer"),
+    "train.recorder": ("train.run", "train.off_policy", "train.on_policy", "train.trainer",
+                       "train.keep_best", "train.checkpointing"),
+    "train.keep_best": ("train.run", "train.off_policy", "train.on_policy", "train.trainer"),
+    "train.checkpointing": ("train.run", "train.off_policy", "train.on_policy",
+                            "train.trainer", "train.recorder", "train.keep_best"),
+    # PPO's loop is composed of the run's parts, not built on the off-policy loop.
+    "train.on_policy": ("train.off_policy",),
+    # What the trainers call on a learner is declared apart from the learners that have it.
+    "agents.protocols": ("agents.actor_critic", "agents.sac", "agents.grouped",
+                         "agents.learners", "agents.batched"),
+    "agents.losses": ("agents.actor_critic", "agents.sac", "agents.ppo", "agents.protocols"),
+}
+"""Within a layer: module -> the modules it must not import."""
+
+
+@pytest.mark.parametrize("module", sorted(SHARED_PARTS))
+def test_the_parts_of_a_run_and_the_learner_protocols_stay_apart(module):
+    name = f"{PACKAGE}.{module}"
+    assert name in GRAPH, f"{name} is no module: update SHARED_PARTS"
+    banned = {f"{PACKAGE}.{m}" for m in SHARED_PARTS[module]}
+    assert not GRAPH[name] & banned, f"{name} imports {sorted(GRAPH[name] & banned)}"
+
+
 @pytest.mark.parametrize("source, expected", [
     ("from uavtrack.train.trainer import train\n", {"uavtrack.train.trainer"}),
     ("def f():\n    from uavtrack import rundir\n", {"uavtrack.rundir"}),

@@ -19,7 +19,7 @@ import termios  # noqa: E402
 # The trainers' bar, driven for 5 episodes; prints whether tqdm turned it off.
 DRIVE = """
 import sys
-from uavtrack.train.off_policy import _progress
+from uavtrack.train.run import _progress
 bar = _progress(5, 0, sys.argv[1] == "on")
 for _ in range(5):
     bar.update(1)

@@ -49,7 +49,7 @@ __all__ = ["LOCK", "MANIFEST", "MARKER", "acquire", "check_fresh_start", "check_
 _TMP = re.compile(r"\.(?P<name>.+)\.[A-Za-z0-9_]{8}\.tmp")
 """atomic_write_bytes' temporary files (``.NAME.XXXXXXXX.tmp``), left only by a hard kill."""
 _CKPT = re.compile(r"checkpoints/ckpt-\d+(\.json|\.safetensors|\.state\.safetensors)")
-"""The names of a run's resumable checkpoints (train/off_policy.py)."""
+"""The names of a run's resumable checkpoints (train/checkpointing.py)."""
 _SUBDIRS = ("checkpoints", "tensorboard")
 """The folders of a run that hold its files (not runs of their own)."""
 

@@ -2,8 +2,13 @@
 
 - ``settings.py``: :class:`TrainSettings`, how long a run trains and which policy it delivers;
 - ``trainer.py``: :func:`train`, a run from start or resumed, with the loop it needs;
-- ``off_policy.py``: :class:`Trainer`, a run's worlds, learner, metrics, evaluation and
-  checkpoints, and the off-policy loop (``rollout.learning_step`` per iteration);
+- ``run.py``: :class:`TrainingRun`, a run's worlds and learner composed with the parts both
+  loops share, and the driver of a loop between evaluations and checkpoints;
+- ``recorder.py``: metrics.csv, eval.csv, validation.csv and the TensorBoard log of a run;
+- ``keep_best.py``: ``keep_best``'s snapshots, a callback of every evaluation;
+- ``checkpointing.py``: saving, pruning and naming a run's resumable checkpoints;
+- ``off_policy.py``: :class:`Trainer`, the off-policy loop (``rollout.learning_step`` per
+  iteration);
 - ``on_policy.py``: PPO's loop in the same run directory;
 - ``identity.py``: a run's identity; ``run_layout.py``: the names in its directory that others
   read;

@@ -152,11 +152,7 @@ def _parse_stage(raw: Any, i: int, earlier: list[Stage], shared: dict[str, Any],
     if not isinstance(raw, dict):
         fail("must be a table")
     _no_unknown(raw, _STAGE_KEYS, "", fail)
-    name = raw.get("name", f"stage{i + 1}")
-    if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
-        fail(f"name must be letters, digits, '-' or '_', got {name!r}")
-    if any(s.name == name for s in earlier):
-        fail(f"duplicate stage name {name!r}")
+    name = _stage_name(raw, i, earlier, fail)
     task = raw.get("task")
     if not isinstance(task, str) or task not in TASKS:
         fail(f"task must be one of {sorted(TASKS)}, got {task!r}")
@@ -182,15 +178,32 @@ def _parse_stage(raw: Any, i: int, earlier: list[Stage], shared: dict[str, Any],
                   {**shared["learner"], **_table(raw, "learner", fail)},
                   {**shared["world"], **_table(raw, "world", fail)}, keep_best,
                   {**shared["safety"], **_table(raw, "safety", fail)})
-    try:  # validate the learner and world settings now, not hours into the run
+    _check_stage(stage, earlier, fail)
+    return stage
+
+
+def _stage_name(raw: dict[str, Any], i: int, earlier: list[Stage],
+                fail: Callable[[str], NoReturn]) -> str:
+    """The stage's name (default ``stage<i + 1>``), unique among the stages before it."""
+    name = raw.get("name", f"stage{i + 1}")
+    if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
+        fail(f"name must be letters, digits, '-' or '_', got {name!r}")
+    if any(s.name == name for s in earlier):
+        fail(f"duplicate stage name {name!r}")
+    return name
+
+
+def _check_stage(stage: Stage, earlier: list[Stage], fail: Callable[[str], NoReturn]) -> None:
+    """The stage's learner, world and safety settings now, not hours into the run, and the
+    fit of the stage it starts from."""
+    try:
         stage.learner_config()
         check_placement(stage.world_config())  # its obstacles can be placed
         stage.safety_config()
     except (TypeError, ValueError) as e:
         fail(str(e))
-    if init_from is not None:
-        _check_fits(stage, next(s for s in earlier if s.name == init_from), fail)
-    return stage
+    if stage.init_from is not None:
+        _check_fits(stage, next(s for s in earlier if s.name == stage.init_from), fail)
 
 
 def _check_fits(stage: Stage, source: Stage, fail: Callable[[str], NoReturn]) -> None:

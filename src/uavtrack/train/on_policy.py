@@ -2,8 +2,8 @@
 
 The run directory is the off-policy trainer's (train/trainer.py: config.json, metrics.csv with
 one row per finished episode and the same columns, eval.csv, validation.csv with ``keep_best``,
-resumable checkpoints, policy.json/.safetensors, final_eval.json); :class:`PPOTrainer` is a
-:class:`~uavtrack.train.trainer.Trainer` with another loop. What differs:
+resumable checkpoints, policy.json/.safetensors, final_eval.json); :class:`PPOTrainer` is the run of
+train/run.py (its recorder, keep_best and checkpoints) with another loop. What differs:
 
 - the K agents' worlds are one :class:`UAVTrackingVectorEnv` of K * W worlds (agent k owns
   worlds ``k W .. (k + 1) W - 1``); world w of agent k starts from the seed
@@ -27,12 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from uavtrack.agents.ppo import PPO_OPTIM_PARTS, PPO_PARTS, PPOLearner, Rollout
-from uavtrack.agents.state import LearnerState
+from uavtrack.agents.losses import OnPolicyLosses
+from uavtrack.agents.ppo import PPO_OPTIM_PARTS, PPO_PARTS, Acting, PPOLearner, Rollout
+from uavtrack.agents.protocols import OnPolicyLearner
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
 from uavtrack.errors import ConfigError, TrainingError
-from uavtrack.rollout import step_env
-from uavtrack.train.off_policy import Trainer
+from uavtrack.rollout import StepOutcome, step_env
+from uavtrack.train.run import TrainingRun
 
 
 def world_seeds(seed: int, worlds: int) -> list[int]:
@@ -41,14 +42,14 @@ def world_seeds(seed: int, worlds: int) -> list[int]:
             for w in range(worlds)]
 
 
-class PPOTrainer(Trainer):
+class PPOTrainer(TrainingRun):
     """The PPO loop in the off-policy trainer's run directory; see the module docstring."""
 
     parts = PPO_PARTS
     optim_parts = PPO_OPTIM_PARTS
-    learner: PPOLearner
+    learner: OnPolicyLearner
 
-    def _build(self) -> tuple[UAVTrackingVectorEnv, PPOLearner]:
+    def _build(self) -> tuple[UAVTrackingVectorEnv, OnPolicyLearner]:
         if self.flight is not None:
             raise ConfigError("PPO does not train in 3D: its many worlds per agent would each "
                               "be a flight simulation; use ddpg, mn-ddpg, td3 or sac")
@@ -64,12 +65,6 @@ class PPOTrainer(Trainer):
         w = self.learner.n_worlds
         return [s for seed in self.settings.seeds for s in world_seeds(seed, w)]
 
-    def _learner_state(self) -> LearnerState:
-        return self.learner.learner_state()
-
-    def _load_learner_state(self, state: LearnerState) -> None:
-        self.learner.load_learner_state(state)
-
     def start(self) -> None:
         super().start()
         self.learner.record_obs_statistics(self.obs, self.active)
@@ -77,50 +72,66 @@ class PPOTrainer(Trainer):
     # --------------------------------------------------------------------------- the loop
     def _advance(self, bar: Any, t0: float) -> None:
         """One rollout in every world, then the update of the agents still active (the
-        loop itself: Trainer.run)."""
-        learner, buf = self.learner, self.rollout
-        w = learner.n_worlds
+        driver: TrainingRun.evaluations)."""
+        learner = self.learner
         for t in range(learner.n_steps):
-            acting = learner.act(self.obs)
-            if not np.all(np.isfinite(acting.action)):
-                bad = np.unique(np.flatnonzero(~np.isfinite(acting.action).all(axis=1)) // w)
-                raise TrainingError(f"non-finite action at env step {self.step + w} for agents "
-                                    f"{bad.tolist()}")
-            # Through the safety filter, PPO keeps its own sample and its probability: the
-            # filter is part of the environment it acts in (docs/model.md §10).
-            sent = acting.action if self.shield is None else self.shield(self.obs, acting.action)
-            self.obs, out = step_env(self.env, sent)
-            if self.shield is not None and out.done.any():
-                self.shield.reset(np.flatnonzero(out.done))
-            reward = out.reward.astype(np.float32)
-            learner.record_obs_statistics(self.obs, self.active)  # first, as VecNormalize
-            if out.truncated.any():  # bootstrap through the time limit (SB3's trick)
-                final = learner.values(learner.normalized(out.next_obs))
-                cut = out.truncated
-                reward[cut] += self._gamma[cut] * final[cut]
-            buf.obs[t], buf.actions[t], buf.values[t] = acting.obs, acting.sample, acting.value
-            buf.log_probs[t], buf.rewards[t], buf.dones[t] = acting.log_prob, reward, out.done
-            self.step += w
-            self.wall = time.perf_counter() - t0
-            live = np.repeat(self.active, w)
-            self.stats.add(out, sent, live)
-            if (out.done & live).any():
-                self._record_worlds(out.done & live, bar)
+            self._rollout_step(t, bar, t0)
             if not self.active.any():
                 return
-        advantages, returns = learner.advantages(buf, learner.normalized(self.obs))
-        losses = learner.update(buf, advantages, returns, self.active)
+        advantages, returns = learner.advantages(self.rollout, learner.normalized(self.obs))
+        losses = learner.update(self.rollout, advantages, returns, self.active)
+        self._check_losses(losses)
+        self.recorder.update_losses(self.step, losses, self.active)
+
+    def _rollout_step(self, t: int, bar: Any, t0: float) -> None:
+        """Step ``t`` of the rollout: act, step every world, store the step in the rollout."""
+        acting = self._act()
+        # Through the safety filter, PPO keeps its own sample and its probability: the
+        # filter is part of the environment it acts in (docs/model.md §10).
+        sent = acting.action if self.shield is None else self.shield(self.obs, acting.action)
+        self.obs, out = step_env(self.env, sent)
+        if self.shield is not None and out.done.any():
+            self.shield.reset(np.flatnonzero(out.done))
+        self.learner.record_obs_statistics(self.obs, self.active)  # first, as VecNormalize
+        reward = self._reward(out)
+        buf = self.rollout
+        buf.obs[t], buf.actions[t], buf.values[t] = acting.obs, acting.sample, acting.value
+        buf.log_probs[t], buf.rewards[t], buf.dones[t] = acting.log_prob, reward, out.done
+        w = self.learner.n_worlds
+        self.step += w
+        self.wall = time.perf_counter() - t0
+        live = np.repeat(self.active, w)
+        self.stats.add(out, sent, live)
+        if (out.done & live).any():
+            self._record_worlds(out.done & live, bar)
+
+    def _act(self) -> Acting:
+        """The learner's actions on the current observations (TrainingError if not finite)."""
+        acting = self.learner.act(self.obs)
+        if not np.all(np.isfinite(acting.action)):
+            w = self.learner.n_worlds
+            bad = np.unique(np.flatnonzero(~np.isfinite(acting.action).all(axis=1)) // w)
+            raise TrainingError(f"non-finite action at env step {self.step + w} for agents "
+                                f"{bad.tolist()}")
+        return acting
+
+    def _reward(self, out: StepOutcome) -> np.ndarray:
+        """The step's rewards (N,), bootstrapped through the time limit (SB3's trick)."""
+        reward = out.reward.astype(np.float32)
+        if out.truncated.any():
+            learner = self.learner
+            final = learner.values(learner.normalized(out.next_obs))
+            cut = out.truncated
+            reward[cut] += self._gamma[cut] * final[cut]
+        return reward
+
+    def _check_losses(self, losses: OnPolicyLosses) -> None:
+        """Stop on the first non-finite loss of an agent that learned."""
         for name, values in losses._asdict().items():
             bad = np.flatnonzero(self.active & ~np.isfinite(values))
             if bad.size:
                 raise TrainingError(f"non-finite {name} at env step {self.step} for agents "
                                     f"{bad.tolist()}; {self._kept()}")
-        if self.tb is not None:  # the iteration's mean, per agent that learned
-            self.tb.update_losses(self.step, losses, self.active)
-
-    def _exploration(self) -> np.ndarray:
-        """Each agent's exploration scale (K,): its mean policy std (TensorBoard noise_scale)."""
-        return self.learner.exploration_scale()
 
     def _record_worlds(self, finished: np.ndarray, bar: Any) -> None:
         """metrics.csv rows of the episodes that ended in the worlds of ``finished`` (N,),
@@ -131,12 +142,14 @@ class PPOTrainer(Trainer):
         for i in np.flatnonzero(finished):
             agent = int(i) // w
             if self.episodes[agent] < budget:
-                self._append_episode(agent, int(i), metrics)
+                self.recorder.episode(agent, int(i), int(self.episodes[agent]), self.step,
+                                      self.wall, metrics)
                 self.episodes[agent] += 1
                 counted += 1
-                if self.tb is not None:  # TensorBoardLog indexes its arrays by agent
+                if self.recorder.tb is not None:  # TensorBoardLog indexes its arrays by agent
                     row = {name: np.full(self.k, v[i]) for name, v in metrics.items()}
-                    self.tb.episode(self.step, [agent], row, self._exploration())
+                    self.recorder.episodes_ended(self.step, [agent], row,
+                                                 self.learner.exploration_scale())
         self.stats.clear(finished)
         self.active &= self.episodes < budget
-        self._report_progress(bar, counted)
+        self.recorder.progress(bar, counted, self.step, self.wall)

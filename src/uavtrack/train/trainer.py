@@ -1,6 +1,7 @@
 """Training K agents side by side on K worlds: :func:`train`, the entry point of a run, which
 picks its loop (:func:`trainer_class`): the off-policy :class:`~uavtrack.train.off_policy.Trainer`
-or PPO's on-policy one (on_policy.py); both write the same run directory.
+or PPO's on-policy one (on_policy.py), both a :class:`~uavtrack.train.run.TrainingRun` that
+writes the same run directory.
 
 Run directory::
 
@@ -24,25 +25,27 @@ from __future__ import annotations
 
 from collections.abc import Generator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from uavtrack import rundir
 from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.protocols import OffPolicyLearner
 from uavtrack.config import WorldConfig
 from uavtrack.errors import CheckpointError, ConfigError
 from uavtrack.train import checkpoint as ckpt
-from uavtrack.train.off_policy import Trainer, TrainResult, resolved_config
+from uavtrack.train.off_policy import Trainer
 from uavtrack.train.on_policy import PPOTrainer
+from uavtrack.train.run import TrainingRun, TrainResult, resolved_config
 from uavtrack.train.run_layout import EPISODE_COLUMNS, EVAL_COLUMNS, VALIDATION_COLUMNS
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.state import TrainingState
 from uavtrack.train.transfer import carry_over
 
 __all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "VALIDATION_COLUMNS", "TrainResult", "Trainer",
-           "resolved_config", "train", "train_steps", "trainer_class"]
+           "TrainingRun", "resolved_config", "train", "train_steps", "trainer_class"]
 
 
-def trainer_class(learners: LearnerConfig | Sequence[LearnerConfig]) -> type[Trainer]:
+def trainer_class(learners: LearnerConfig | Sequence[LearnerConfig]) -> type[TrainingRun]:
     """The loop that trains these learners: PPO's on-policy one (train/on_policy.py) or the
     off-policy one (train/off_policy.py); the two kinds cannot share a run."""
     algos = [c.algo for c in ([learners] if isinstance(learners, LearnerConfig) else learners)]
@@ -99,7 +102,7 @@ def train_steps(
     carry: ckpt.Checkpoint | None = None,
     keep: Sequence[str] = (),
     resume_from: ckpt.Checkpoint | None = None,
-) -> Generator[Trainer, None, TrainResult]:
+) -> Generator[TrainingRun, None, TrainResult]:
     """:func:`train`, pausing after each periodic evaluation (it yields the trainer, whose
     files are flushed then); its return value is :func:`train`'s. Closing it stops the run
     there, its lock released and its worlds closed."""
@@ -114,7 +117,9 @@ def train_steps(
             trainer.restore(TrainingState.load(latest), latest.path)
         else:
             if carry is not None and keep:
-                trainer.noise_offset = carry_over(trainer.learner, carry, keep)
+                # what is carried (replay, the noise schedule) is an off-policy learner's
+                learner = cast(OffPolicyLearner, trainer.learner)
+                trainer.noise_offset = carry_over(learner, carry, keep)
             trainer.start()
         try:
             for _ in trainer.evaluations():
