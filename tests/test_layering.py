@@ -17,7 +17,7 @@ PACKAGE = "uavtrack"
 
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("base", ("errors", "tables", "stats", "progress", "storage", "io")),
-    ("config", ("config", "limits")),
+    ("config", ("config", "limits", "ranges")),
     ("safety filter", ("safety",)),
     ("world core", ("env", "estimation")),
     ("envs", ("env.tracking_env", "env.vector_env", "env.flight3d", "env.shield", "rollout",
