@@ -114,8 +114,9 @@ class OneWorldPath:
         for the scalars and for the proposal's check (:meth:`_clear_floats`), NumPy for the
         search among the other candidates (:meth:`_nearest_one`). It must stay the twin of
         :meth:`_step`, :meth:`_estimate_wind`, :meth:`_nearest_clear`, :meth:`_clearance` and
-        :meth:`_send`: tests/test_safety_fast_path.py flies both side by side and compares
-        every step. (``math.cos`` stands for ``np.cos`` only where they agree: ``_cos``.)
+        :meth:`_send` (here with :meth:`_remember_one` and :meth:`_guard_one`):
+        tests/test_safety_fast_path.py flies both side by side and compares every step.
+        (``math.cos`` stands for ``np.cos`` only where they agree: ``_cos``.)
 
         What it leaves out changes no bit of either: the remembered slots the beams saw
         nothing in (the batched path adds inf to their distances), the centres of those
@@ -127,7 +128,7 @@ class OneWorldPath:
         if one is None:
             one = self._one = self._load_one()
         a, c = self.airframe, self.config
-        dt, alpha = a.dt, self._alpha
+        dt = a.dt
         o = obs.tolist()
         p0, p1 = action.tolist()
         p0, p1 = min(max(p0, -1.0), 1.0), min(max(p1, -1.0), 1.0)  # np.clip (NaN stays)
@@ -151,8 +152,22 @@ class OneWorldPath:
             one.y += 0.0
         if c.wind_window > 0:
             self._wind_one(one, o[0] * a.position_scale, o[1] * a.position_scale)
-        # This step's returns: their centres now where a beam saw something, else later.
-        slot = one.steps % c.memory
+        self._remember_one(one, o, h)
+        clearance, chosen = self.cap - c.assumed_radius, (p0, p1)
+        if one.points:
+            clearance, chosen = self._guard_one(one, one.points, speed, cos_h, sin_h, chosen)
+        d0, d1 = chosen[0] - asked[0], chosen[1] - asked[1]
+        change = 0.0 if d0 == 0.0 and d1 == 0.0 else float(np.hypot(d0, d1))
+        one.active, one.change, one.clearance, one.written = change > 0.0, change, clearance, False
+        self._send_one(one, chosen)
+        return np.array(chosen)
+
+    def _remember_one(self, one: _One, o: list[float], h: float) -> None:
+        """This step's returns into the one world's memory slot: their centres now where a
+        beam saw something, else later (:class:`_Synced`); the seen centres
+        (``one.points``) gathered again when they changed."""
+        a = self.airframe
+        slot = one.steps % self.config.memory
         beams = o[a.beams_at:a.beams_at + len(self.angles)]
         below, sensor_range = self._hit_below, a.sensor_range
         flags = [r * sensor_range < below for r in beams]
@@ -169,35 +184,37 @@ class OneWorldPath:
             live = [p for p in one.hits if p is not None]
             one.points = (np.concatenate(live) if live else np.zeros((0, 2))).tolist()
 
-        clearance, chosen = self.cap - c.assumed_radius, (p0, p1)
-        if one.points:
-            # The seen centres in the body frame, and the wind there.
-            x0, y0, minus_sin = one.x, one.y, -sin_h
-            bx, by = [], []
-            for px, py in one.points:
-                rx, ry = px - x0, py - y0
-                bx.append(cos_h * rx + sin_h * ry)
-                by.append(minus_sin * rx + cos_h * ry)
-            wx = cos_h * one.wind_x + sin_h * one.wind_y
-            wy = minus_sin * one.wind_x + cos_h * one.wind_y
-            start = self._queue_rollout(one, speed, wx, wy, bx, by)
-            acc, rate, v, x, y, psi, before = start
-            # The proposal: the last step of its rollout, in floats.
-            acc = acc + alpha * (max(p0 * a.a_max, -a.brake) - acc)
-            rate = rate + alpha * (p1 * a.omega_max - rate)
-            v = min(max(v + acc * dt, a.v_min), a.v_max)
-            psi = psi + rate * dt
-            cos_p, sin_p = _cos(psi), _sin(psi)
-            path = (x + (v * cos_p + wx) * dt, y + (v * sin_p + wy) * dt, cos_p, sin_p, v, rate)
-            clearance = self._clear_floats(one, bx, by, path, wx, wy, before)
-            if clearance < c.margin:
-                chosen = self._nearest_one(one, chosen, clearance,
-                                           (np.array(bx), np.array(by), wx, wy), start)
-        d0, d1 = chosen[0] - asked[0], chosen[1] - asked[1]
-        change = 0.0 if d0 == 0.0 and d1 == 0.0 else float(np.hypot(d0, d1))
-        one.active, one.change, one.clearance, one.written = change > 0.0, change, clearance, False
-        self._send_one(one, chosen)
-        return np.array(chosen)
+    def _guard_one(self, one: _One, points: list[list[float]], speed: float, cos_h: float,
+                   sin_h: float, proposal: tuple[float, float]
+                   ) -> tuple[float, tuple[float, float]]:
+        """The clearance of the (governed, clipped) ``proposal`` among the seen centres
+        ``points`` (``one.points``), and the command sent: the proposal where it clears the
+        margin, else the nearest clear candidate (:meth:`_nearest_one`)."""
+        a = self.airframe
+        dt, alpha, (p0, p1) = a.dt, self._alpha, proposal
+        # The seen centres in the body frame, and the wind there.
+        x0, y0, minus_sin = one.x, one.y, -sin_h
+        bx, by = [], []
+        for px, py in points:
+            rx, ry = px - x0, py - y0
+            bx.append(cos_h * rx + sin_h * ry)
+            by.append(minus_sin * rx + cos_h * ry)
+        wx = cos_h * one.wind_x + sin_h * one.wind_y
+        wy = minus_sin * one.wind_x + cos_h * one.wind_y
+        start = self._queue_rollout(one, speed, wx, wy, bx, by)
+        acc, rate, v, x, y, psi, before = start
+        # The proposal: the last step of its rollout, in floats.
+        acc = acc + alpha * (max(p0 * a.a_max, -a.brake) - acc)
+        rate = rate + alpha * (p1 * a.omega_max - rate)
+        v = min(max(v + acc * dt, a.v_min), a.v_max)
+        psi = psi + rate * dt
+        cos_p, sin_p = _cos(psi), _sin(psi)
+        path = (x + (v * cos_p + wx) * dt, y + (v * sin_p + wy) * dt, cos_p, sin_p, v, rate)
+        clearance = self._clear_floats(one, bx, by, path, wx, wy, before)
+        if clearance < self.config.margin:
+            return clearance, self._nearest_one(one, proposal, clearance,
+                                                (np.array(bx), np.array(by), wx, wy), start)
+        return clearance, proposal
 
     def _centres(self, x: float, y: float, heading: float, beams: list[float]) -> np.ndarray:
         """(B, 2): the disc centres behind the readings ``beams`` seen from pose (x, y,
