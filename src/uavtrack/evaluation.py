@@ -86,13 +86,9 @@ def evaluate(
     world.reset_worlds(np.arange(n), [seeding.np_random(seeds[i % e])[0] for i in range(n)])
     stats = EpisodeStats(n, cfg)
     alive = np.ones(n, dtype=bool)
-    if record:
-        uav, target, distance = [world.uav.copy()], [world.target.copy()], [world.distance.copy()]
-        active = [np.zeros(n, dtype=bool)]
+    recorder = _Recorder(world, n) if record else None
     obs = world.observation()
-    if shield is not None:
-        shield.reset(n=n)
-        acted, changed = np.zeros(n), np.zeros(n)
+    tally = None if shield is None else _ShieldTally(shield, n)
     monitored = hasattr(policy, "fallback_active")
     handed = np.zeros(n)
     for _ in range(cfg.max_steps):
@@ -101,19 +97,13 @@ def evaluate(
             on_step()
         if monitored:
             handed += alive & policy.fallback_active.reshape(n)  # type: ignore[attr-defined]
-        if shield is not None:
-            action = shield(obs, action)
-            acted += alive & shield.active
-            changed += np.where(alive, shield.change, 0.0)
-            if record:
-                active.append(alive & shield.active)
+        if tally is not None:
+            action = tally.filter(obs, action, alive)
         # Finished worlds keep stepping (cheap, vectorized) but their results are masked out.
         out = step_world(world, action)
         stats.add(out, action, alive)
-        if record:
-            uav.append(np.where(alive[:, None], world.uav, uav[-1]))
-            target.append(np.where(alive[:, None], world.target, target[-1]))
-            distance.append(np.where(alive, out.distance, distance[-1]))
+        if recorder is not None:
+            recorder.add(world, out.distance, alive, shield)
         alive &= ~out.done
         if not alive.any():
             break
@@ -121,19 +111,57 @@ def evaluate(
     metrics = {name: v.reshape(k, e) for name, v in stats.metrics().items()}
     if monitored:
         metrics["fallback_share"] = (handed / np.maximum(stats.sums["length"], 1.0)).reshape(k, e)
-    if shield is not None:
+    if tally is not None:
+        metrics.update(tally.metrics(stats, k, e))
+    traj = None if recorder is None else recorder.arrays(world, stats, k, e, shield is not None)
+    return EvalResult(metrics, traj)
+
+
+class _ShieldTally:
+    """Where and by how much a safety filter changed the commands of the worlds in play."""
+
+    def __init__(self, shield: SafetyFilter, n: int) -> None:
+        shield.reset(n=n)
+        self.shield = shield
+        self.acted, self.changed = np.zeros(n), np.zeros(n)
+
+    def filter(self, obs: np.ndarray, action: np.ndarray, alive: np.ndarray) -> np.ndarray:
+        action = self.shield(obs, action)
+        self.acted += alive & self.shield.active
+        self.changed += np.where(alive, self.shield.change, 0.0)
+        return action
+
+    def metrics(self, stats: EpisodeStats, k: int, e: int) -> dict[str, np.ndarray]:
         steps = np.maximum(stats.sums["length"], 1.0)
-        metrics["shield_interventions"] = (acted / steps).reshape(k, e)
-        metrics["shield_change"] = (changed / steps).reshape(k, e)
-    traj = None
-    if record:
+        return {"shield_interventions": (self.acted / steps).reshape(k, e),
+                "shield_change": (self.changed / steps).reshape(k, e)}
+
+
+class _Recorder:
+    """An evaluation's trajectories (``record``): a finished world repeats its last state."""
+
+    def __init__(self, world: TrackingWorld, n: int) -> None:
+        self.uav, self.target = [world.uav.copy()], [world.target.copy()]
+        self.distance = [world.distance.copy()]
+        self.active = [np.zeros(n, dtype=bool)]
+
+    def add(self, world: TrackingWorld, distance: np.ndarray, alive: np.ndarray,
+            shield: SafetyFilter | None) -> None:
+        if shield is not None:
+            self.active.append(alive & shield.active)
+        self.uav.append(np.where(alive[:, None], world.uav, self.uav[-1]))
+        self.target.append(np.where(alive[:, None], world.target, self.target[-1]))
+        self.distance.append(np.where(alive, distance, self.distance[-1]))
+
+    def arrays(self, world: TrackingWorld, stats: EpisodeStats, k: int, e: int,
+               shielded: bool) -> dict[str, np.ndarray]:
         traj = {
-            "uav": np.stack(uav, axis=1).reshape(k, e, -1, 4),
-            "target": np.stack(target, axis=1).reshape(k, e, -1, 4),
-            "distance": np.stack(distance, axis=1).reshape(k, e, -1),
+            "uav": np.stack(self.uav, axis=1).reshape(k, e, -1, 4),
+            "target": np.stack(self.target, axis=1).reshape(k, e, -1, 4),
+            "distance": np.stack(self.distance, axis=1).reshape(k, e, -1),
             "obstacles": world.obstacles.reshape(k, e, -1, 3),
             "length": stats.sums["length"].astype(np.int64).reshape(k, e),
         }
-        if shield is not None:
-            traj["shield_active"] = np.stack(active, axis=1).reshape(k, e, -1)
-    return EvalResult(metrics, traj)
+        if shielded:
+            traj["shield_active"] = np.stack(self.active, axis=1).reshape(k, e, -1)
+        return traj

@@ -78,31 +78,39 @@ def to_jsonable(obj: Any, _where: str = "") -> Any:
             raise ValueError(f"non-finite float {obj!r} at {where} cannot be written as JSON")
         return float(obj)
     if isinstance(obj, np.ndarray):
-        if obj.dtype.kind == "f" and not np.isfinite(obj).all():
-            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(obj))[0])
-            index = "".join(f"[{i}]" for i in bad)
-            raise ValueError(
-                f"non-finite float {obj[bad]!r} at {_where}{index} cannot be written as JSON"
-            )
-        if obj.dtype.kind in "biuf":
-            return obj.tolist()
-        return to_jsonable(obj.tolist(), _where)
+        return _array_jsonable(obj, _where)
     if isinstance(obj, np.generic):
         return to_jsonable(obj.item(), _where)
     if isinstance(obj, os.PathLike):
         return os.fspath(obj)
     if isinstance(obj, Mapping):
-        out: dict[str, Any] = {}
-        for key, value in obj.items():
-            if isinstance(key, np.integer | int) and not isinstance(key, bool):
-                key = str(int(key))
-            if not isinstance(key, str):
-                raise TypeError(f"JSON object key {key!r} at {where} is not a string")
-            out[key] = to_jsonable(value, f"{_where}.{key}" if _where else key)
-        return out
+        return _mapping_jsonable(obj, _where)
     if isinstance(obj, list | tuple):
         return [to_jsonable(v, f"{_where}[{i}]") for i, v in enumerate(obj)]
     raise TypeError(f"value of type {type(obj).__name__} at {where} cannot be written as JSON")
+
+
+def _array_jsonable(obj: np.ndarray, _where: str) -> Any:
+    if obj.dtype.kind == "f" and not np.isfinite(obj).all():
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(obj))[0])
+        index = "".join(f"[{i}]" for i in bad)
+        raise ValueError(
+            f"non-finite float {obj[bad]!r} at {_where}{index} cannot be written as JSON"
+        )
+    if obj.dtype.kind in "biuf":
+        return obj.tolist()
+    return to_jsonable(obj.tolist(), _where)
+
+
+def _mapping_jsonable(obj: Mapping[Any, Any], _where: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in obj.items():
+        if isinstance(key, np.integer | int) and not isinstance(key, bool):
+            key = str(int(key))
+        if not isinstance(key, str):
+            raise TypeError(f"JSON object key {key!r} at {_where or '<root>'} is not a string")
+        out[key] = to_jsonable(value, f"{_where}.{key}" if _where else key)
+    return out
 
 
 def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> Path:

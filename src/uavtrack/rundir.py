@@ -135,14 +135,13 @@ class _Legacy:
         path = self.d / rel
         parts = rel.split("/")
         if self.curriculum is not None and len(parts) == 1:
-            if rel == "curriculum.json":
-                return True
-            if rel == "report.md":
-                return self.report
-            if rel in self.figures:
-                return _is_png(path) if rel.endswith(".png") else _is_gif(path)
-        if self.config is None:
-            return False
+            known = self._curriculum_file(rel, path)
+            if known is not None:
+                return known
+        return self.config is not None and self._run_file(rel, parts, path)
+
+    def _run_file(self, rel: str, parts: list[str], path: Path) -> bool:
+        """Whether a file of a run directory (``rel``, split into ``parts``) is the run's."""
         if rel == "config.json":
             return True
         if rel in ("metrics.csv", "eval.csv", "validation.csv"):
@@ -156,14 +155,29 @@ class _Legacy:
                                     and rel.endswith(".json")):
             return self._checkpoint(path)
         if rel.endswith(".safetensors"):
-            stem = rel.removesuffix(".safetensors").removesuffix(".state")
-            if self.ok(stem + ".json"):  # its manifest names it, or nothing does
-                return rel in self._weights or self._damaged(self.d / f"{stem}.json")
-            return self._damaged(self.d / f"{stem}.json") and _CKPT.fullmatch(rel) is not None
+            return self._weights_file(rel)
         if parts[0] == "tensorboard" and len(parts) == 3:
             return (parts[1] in self._agent_runs()
                     and parts[2].startswith("events.out.tfevents."))
         return False
+
+    def _curriculum_file(self, rel: str, path: Path) -> bool | None:
+        """Whether a file at the top of a curriculum directory is the curriculum's; None for
+        one it does not write (a run's, if any)."""
+        if rel == "curriculum.json":
+            return True
+        if rel == "report.md":
+            return self.report
+        if rel in self.figures:
+            return _is_png(path) if rel.endswith(".png") else _is_gif(path)
+        return None
+
+    def _weights_file(self, rel: str) -> bool:
+        """A safetensors file a checkpoint manifest of the run names (or a damaged one's)."""
+        stem = rel.removesuffix(".safetensors").removesuffix(".state")
+        if self.ok(stem + ".json"):  # its manifest names it, or nothing does
+            return rel in self._weights or self._damaged(self.d / f"{stem}.json")
+        return self._damaged(self.d / f"{stem}.json") and _CKPT.fullmatch(rel) is not None
 
     def _damaged(self, manifest: Path) -> bool:
         """A checkpoint of the run's own name whose manifest is missing or not JSON: what an

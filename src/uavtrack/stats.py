@@ -155,22 +155,25 @@ def first_sustained_episode(
         raise ValueError(f"episodes has {len(episodes)} entries, curve has {array.size}")
     if window is not None and window < 1:
         raise ValueError(f"window must be at least 1, got {window}")
-    above = array >= threshold
-
-    position: int | None = None
-    if window is None:
-        below = np.flatnonzero(~above)
-        if below.size == 0:
-            position = 0 if array.size else None
-        elif below[-1] < array.size - 1:
-            position = int(below[-1]) + 1
-    else:
-        run = 0
-        for i, ok in enumerate(above):
-            run = run + 1 if ok else 0
-            if run == window:
-                position = i - window + 1
-                break
+    position = _sustained_from(array >= threshold, window)
     if position is None:
         return None
     return int(episodes[position]) if episodes is not None else position
+
+
+def _sustained_from(above: np.ndarray, window: int | None) -> int | None:
+    """The first position of ``above`` (a boolean curve) true to its end (``window=None``)
+    or for ``window`` consecutive points, or None."""
+    if window is None:
+        below = np.flatnonzero(~above)
+        if below.size == 0:
+            return 0 if above.size else None
+        if below[-1] < above.size - 1:
+            return int(below[-1]) + 1
+        return None
+    run = 0
+    for i, ok in enumerate(above):
+        run = run + 1 if ok else 0
+        if run == window:
+            return i - window + 1
+    return None

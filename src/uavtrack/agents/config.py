@@ -126,36 +126,8 @@ class LearnerConfig:
         for name, value in ALGO_DEFAULTS[self.algo].items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
-        hidden = self.hidden
-        if isinstance(hidden, list):
-            hidden = tuple(hidden)
-            object.__setattr__(self, "hidden", hidden)
-        if (
-            not isinstance(hidden, tuple)
-            or not hidden
-            or not all(_is_int(h) and h >= 1 for h in hidden)
-        ):
-            _fail("hidden", "a non-empty tuple of positive ints", hidden)
-        if len(hidden) > HIDDEN_LAYERS or any(h > (HIDDEN_WIDTH.high or 0) for h in hidden):
-            _fail("hidden", f"at most {HIDDEN_LAYERS} layers of at most "
-                  f"{HIDDEN_WIDTH.high:g} units", hidden)
-        _check(self, "actor_lr")
-        _check(self, "critic_lr")
-        _check(self, "gamma")
-        _check(self, "tau")
-        _check(self, "batch_size")
-        _check(self, "buffer_size")
-        _check(self, "learning_starts")
-        _check(self, "critic_warmup")
-        if self.algo != "ppo" and self.batch_size > self.buffer_size:
-            # A batch is drawn from the replay buffer, which never holds more than its size.
-            _fail("batch_size", f"at most buffer_size = {self.buffer_size} (a batch is drawn "
-                  "from the replay buffer, which holds no more)", self.batch_size)
-        if self.critic_warmup and self.algo in ("sac", "ppo"):
-            _fail("critic_warmup", f"0 for algo {self.algo!r} (it holds the actor of ddpg, "
-                  "mn-ddpg and td3)", self.critic_warmup)
-        if not isinstance(self.start_when_full, bool):
-            _fail("start_when_full", "a bool", self.start_when_full)
+        _check_hidden(self)
+        _check_updates(self)
         if self.noise not in NOISE_KINDS:
             _fail("noise", f"one of {NOISE_KINDS}", self.noise)
         _check(self, "ou_beta")
@@ -172,6 +144,39 @@ class LearnerConfig:
             _fail("thin_matmul", f"one of {THIN_MATMULS}", self.thin_matmul)
         _check_ppo(self)
         _check_sac(self)
+
+
+def _check_hidden(cfg: LearnerConfig) -> None:
+    """``hidden``: a list becomes the tuple; at most HIDDEN_LAYERS layers of HIDDEN_WIDTH."""
+    hidden = cfg.hidden
+    if isinstance(hidden, list):
+        hidden = tuple(hidden)
+        object.__setattr__(cfg, "hidden", hidden)
+    if (
+        not isinstance(hidden, tuple)
+        or not hidden
+        or not all(_is_int(h) and h >= 1 for h in hidden)
+    ):
+        _fail("hidden", "a non-empty tuple of positive ints", hidden)
+    if len(hidden) > HIDDEN_LAYERS or any(h > (HIDDEN_WIDTH.high or 0) for h in hidden):
+        _fail("hidden", f"at most {HIDDEN_LAYERS} layers of at most "
+              f"{HIDDEN_WIDTH.high:g} units", hidden)
+
+
+def _check_updates(cfg: LearnerConfig) -> None:
+    """The learning rates, discount and the replay's sizes and start."""
+    for name in ("actor_lr", "critic_lr", "gamma", "tau", "batch_size", "buffer_size",
+                 "learning_starts", "critic_warmup"):
+        _check(cfg, name)
+    if cfg.algo != "ppo" and cfg.batch_size > cfg.buffer_size:
+        # A batch is drawn from the replay buffer, which never holds more than its size.
+        _fail("batch_size", f"at most buffer_size = {cfg.buffer_size} (a batch is drawn "
+              "from the replay buffer, which holds no more)", cfg.batch_size)
+    if cfg.critic_warmup and cfg.algo in ("sac", "ppo"):
+        _fail("critic_warmup", f"0 for algo {cfg.algo!r} (it holds the actor of ddpg, "
+              "mn-ddpg and td3)", cfg.critic_warmup)
+    if not isinstance(cfg.start_when_full, bool):
+        _fail("start_when_full", "a bool", cfg.start_when_full)
 
 
 def _check_ppo(cfg: LearnerConfig) -> None:

@@ -85,6 +85,36 @@ class TeamWorld(TrackingWorld):
         rows = i * m + np.arange(m)
         targets = i * k + np.arange(k)
         self._drawn[rows] = True
+        self._draw_starts(cfg, rows, targets, rng)
+        for t in targets:
+            self.target_seg_end[t], self.target_turn_rates[t] = sample_turn_schedule(rng, cfg)
+            if self.agile:
+                self.target_accel_rates[t] = sample_accelerations(
+                    rng, cfg, self.target_turn_rates.shape[1])
+        if cfg.num_obstacles > 0:
+            paths = [path_of(self.world_targets[t], self.target_seg_end[t],
+                             self.target_turn_rates[t],
+                             self.target_accel_rates[t] if self.agile else None, cfg)
+                     for t in targets]
+            self.obstacles[rows] = place_obstacles(rng, cfg, self.uav[rows, :2], paths)
+        self._draw_wind_and_noise(cfg, rows, rng)
+        for row in rows:
+            self._draw_disturbances(int(row), rng, cfg)
+        self.steps[rows] = 0
+        self.collided[rows] = self.lost[rows] = False
+        self.out[rows] = self.uav_collided[rows] = False
+        # The mission briefing: where the targets start is known to the team.
+        self.picture[i] = self.world_targets[targets, :2]
+        self.assigned[i] = self._best_assignment(np.array([i]), self.uav[rows, :2])[0]
+        self.target[rows] = self.world_targets[i * k + self.assigned[i]]
+        if sense:
+            self._sense(rows, new_episode=True)
+            self._team_flags()
+
+    def _draw_starts(self, cfg: WorldConfig, rows: np.ndarray, targets: np.ndarray,
+                     rng: np.random.Generator) -> None:
+        """The team's heading and formation, then each target's start around it."""
+        m = self.m
         spread = cfg.uav_heading_spread_deg
         lead = np.deg2rad(rng.uniform(-spread, spread))  # the team's heading: in formation
         offsets = (np.arange(m) - (m - 1) / 2) * START_SPACING * cfg.separation
@@ -99,17 +129,11 @@ class TeamWorld(TrackingWorld):
                 rng.uniform(-cfg.target_heading_spread_deg, cfg.target_heading_spread_deg)))
             self.world_targets[t] = (dist_ * np.cos(bearing), dist_ * np.sin(bearing),
                                      t_heading, cfg.target_speed)
-        for t in targets:
-            self.target_seg_end[t], self.target_turn_rates[t] = sample_turn_schedule(rng, cfg)
-            if self.agile:
-                self.target_accel_rates[t] = sample_accelerations(
-                    rng, cfg, self.target_turn_rates.shape[1])
-        if cfg.num_obstacles > 0:
-            paths = [path_of(self.world_targets[t], self.target_seg_end[t],
-                             self.target_turn_rates[t],
-                             self.target_accel_rates[t] if self.agile else None, cfg)
-                     for t in targets]
-            self.obstacles[rows] = place_obstacles(rng, cfg, self.uav[rows, :2], paths)
+
+    def _draw_wind_and_noise(self, cfg: WorldConfig, rows: np.ndarray,
+                             rng: np.random.Generator) -> None:
+        """The world's wind, then each UAV's observation noise rows (zeroed where a
+        randomized episode has none)."""
         if cfg.wind_speed > 0:
             w_dir = rng.uniform(-np.pi, np.pi)
             self.wind[rows] = cfg.wind_speed * np.array([np.cos(w_dir), np.sin(w_dir)])
@@ -121,18 +145,6 @@ class TeamWorld(TrackingWorld):
                     cfg.distance_noise, cfg.bearing_noise)
             elif self.cfg.randomize:
                 self.obs_noise[row] = 0.0
-        for row in rows:
-            self._draw_disturbances(int(row), rng, cfg)
-        self.steps[rows] = 0
-        self.collided[rows] = self.lost[rows] = False
-        self.out[rows] = self.uav_collided[rows] = False
-        # The mission briefing: where the targets start is known to the team.
-        self.picture[i] = self.world_targets[targets, :2]
-        self.assigned[i] = self._best_assignment(np.array([i]), self.uav[rows, :2])[0]
-        self.target[rows] = self.world_targets[i * k + self.assigned[i]]
-        if sense:
-            self._sense(rows, new_episode=True)
-            self._team_flags()
 
     def reset_worlds(self, worlds: np.ndarray, rngs: list[np.random.Generator]) -> None:
         """:meth:`reset_world` for each team world in ``worlds`` (with ``rngs[i]``), sensing
