@@ -41,6 +41,7 @@ from uavtrack.train.settings import TrainSettings
 
 if TYPE_CHECKING:
     from uavtrack.cli.common import Subparsers
+    from uavtrack.config import WorldConfig
     from uavtrack.train.checkpoint import Checkpoint
 
 _RUN_CONFIG_KEYS = ("world", "learners", "train")
@@ -215,10 +216,39 @@ def _resume(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_settings(args: argparse.Namespace, overrides: dict[str, Any],
+                    where: str) -> TrainSettings:
+    """A setting comes from its option or from the --config [train] table (never both with
+    different values: _check_conflicts), else its TrainSettings default."""
+    train_over = dict(overrides.get("train", {}))
+    for key in _TRAIN_OPTIONS:
+        if getattr(args, key) is not None:
+            train_over[key] = getattr(args, key)
+    return make_config(TrainSettings, {**train_over, "progress": not args.no_progress}, where)
+
+
+def _check_before_out(world: WorldConfig, learner: LearnerConfig, settings: TrainSettings,
+                      safety: dict[str, Any] | None, where: str) -> None:
+    """The device, the sizes that cannot fit in memory, the safety filter's table and
+    TensorBoard, checked before the run directory is made."""
+    from uavtrack.limits import check_run, check_safety
+
+    _check_device(settings.device, where)
+    check_run(world, [learner], settings, where)
+    if safety is not None:
+        from uavtrack.safety import safety_config
+
+        check_safety(world, safety_config(safety), f"[safety] of {where}")
+    if settings.tensorboard:
+        from uavtrack.train.tensorboard import require_tensorboard
+
+        require_tensorboard()
+
+
 def _new_run(args: argparse.Namespace) -> int:
     """``train`` without --resume: options and --config -> world, learner, settings -> train."""
     from uavtrack import rundir
-    from uavtrack.limits import check_run, check_safety, never_updates
+    from uavtrack.limits import never_updates
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
     from uavtrack.train.trainer import train
@@ -244,24 +274,8 @@ def _new_run(args: argparse.Namespace) -> int:
     given = {} if args.algo is None else {"algo": args.algo}  # else LearnerConfig's default
     learner = make_config(LearnerConfig, {**given, **overrides.get("learner", {})}, where)
     args.algo = learner.algo  # the one it trains, also when [learner] algo names it
-    # A setting comes from its option or from the --config [train] table (never both with
-    # different values: _check_conflicts), else its TrainSettings default.
-    train_over = dict(overrides.get("train", {}))
-    for key in _TRAIN_OPTIONS:
-        if getattr(args, key) is not None:
-            train_over[key] = getattr(args, key)
-    settings = make_config(TrainSettings, {**train_over, "progress": not args.no_progress},
-                           where)
-    _check_device(settings.device, where)
-    check_run(world, [learner], settings, where)  # sizes that cannot fit in memory
-    if safety is not None:
-        from uavtrack.safety import safety_config
-
-        check_safety(world, safety_config(safety), f"[safety] of {where}")
-    if settings.tensorboard:
-        from uavtrack.train.tensorboard import require_tensorboard
-
-        require_tensorboard()  # before the run directory is made
+    settings = _train_settings(args, overrides, where)
+    _check_before_out(world, learner, settings, safety, where)
     flight = _flight(args)  # before the run directory is made
     out = args.out or Path("runs") / f"{args.task}-{args.algo}{'-3d' if args.flight3d else ''}"
     init_path = (None if args.init is None or str(args.init).startswith("pretrained:")

@@ -61,36 +61,9 @@ class TrainSettings:
     agent (train/tensorboard.py; needs the tensorboard package). Results are the same."""
 
     def __post_init__(self) -> None:
-        seeds = self.seeds
-        if isinstance(seeds, str | bytes) or not hasattr(seeds, "__iter__") or not all(
-                isinstance(s, int) and not isinstance(s, bool) for s in seeds):
-            raise ConfigError(f"TrainSettings.seeds must be a list of integers, got {seeds!r}")
-        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
-        if not isinstance(self.labels, tuple | list) or not all(
-                isinstance(x, str) for x in self.labels):
-            raise ConfigError(f"TrainSettings.labels must be a list of names, got {self.labels!r}")
-        object.__setattr__(self, "labels", tuple(self.labels))
-        if not isinstance(self.device, str):
-            raise ConfigError(f"TrainSettings.device must be a string, got {self.device!r}")
-        for name in ("progress", "keep_best", "tensorboard"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"TrainSettings.{name} must be true or false, got "
-                                 f"{getattr(self, name)!r}")
-        for name in ("episodes", "eval_interval", "eval_episodes", "final_eval_episodes",
-                     "validation_episodes", "checkpoint_interval", "keep_checkpoints"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigError(f"TrainSettings.{name} must be a positive integer, got {value!r}")
-            check_range("TrainSettings", name, value, TRAIN[name])  # the upper bound
-        if not self.seeds:
-            raise ConfigError("TrainSettings.seeds must hold at least one seed")
-        if len(set(self.seeds)) != len(self.seeds):
-            raise ConfigError(f"TrainSettings.seeds must be distinct, got {list(self.seeds)}")
-        if any(s < 0 for s in self.seeds):
-            raise ConfigError(f"TrainSettings.seeds must be non-negative integers, got "
-                              f"{list(self.seeds)}")
-        for seed in self.seeds:
-            check_range("TrainSettings", "seeds", seed, SEED)
+        _take_seeds_and_labels(self)
+        _check_flags_and_counts(self)
+        _check_seeds(self.seeds)
         c = self.max_validation_collisions
         if TRAIN["max_validation_collisions"].problem(c) is not None:
             raise ConfigError(f"TrainSettings.max_validation_collisions must be a fraction in "
@@ -105,6 +78,47 @@ class TrainSettings:
         episodes (collided or lost)."""
         ok = means["collided"] <= self.max_validation_collisions
         return np.where(ok, means["tracking_ratio"], -1.0 - means["collided"] - means["lost"])
+
+
+def _take_seeds_and_labels(settings: TrainSettings) -> None:
+    """``seeds`` and ``labels`` as tuples, once they are lists of integers and of names."""
+    seeds = settings.seeds
+    if isinstance(seeds, str | bytes) or not hasattr(seeds, "__iter__") or not all(
+            isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+        raise ConfigError(f"TrainSettings.seeds must be a list of integers, got {seeds!r}")
+    object.__setattr__(settings, "seeds", tuple(int(s) for s in seeds))
+    if not isinstance(settings.labels, tuple | list) or not all(
+            isinstance(x, str) for x in settings.labels):
+        raise ConfigError(f"TrainSettings.labels must be a list of names, got "
+                          f"{settings.labels!r}")
+    object.__setattr__(settings, "labels", tuple(settings.labels))
+
+
+def _check_flags_and_counts(settings: TrainSettings) -> None:
+    if not isinstance(settings.device, str):
+        raise ConfigError(f"TrainSettings.device must be a string, got {settings.device!r}")
+    for name in ("progress", "keep_best", "tensorboard"):
+        if not isinstance(getattr(settings, name), bool):
+            raise ConfigError(f"TrainSettings.{name} must be true or false, got "
+                              f"{getattr(settings, name)!r}")
+    for name in ("episodes", "eval_interval", "eval_episodes", "final_eval_episodes",
+                 "validation_episodes", "checkpoint_interval", "keep_checkpoints"):
+        value = getattr(settings, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"TrainSettings.{name} must be a positive integer, got {value!r}")
+        check_range("TrainSettings", name, value, TRAIN[name])  # the upper bound
+
+
+def _check_seeds(seeds: tuple[int, ...]) -> None:
+    if not seeds:
+        raise ConfigError("TrainSettings.seeds must hold at least one seed")
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"TrainSettings.seeds must be distinct, got {list(seeds)}")
+    if any(s < 0 for s in seeds):
+        raise ConfigError(f"TrainSettings.seeds must be non-negative integers, got "
+                          f"{list(seeds)}")
+    for seed in seeds:
+        check_range("TrainSettings", "seeds", seed, SEED)
 
 
 def check_device(device: str) -> None:
