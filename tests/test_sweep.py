@@ -296,7 +296,7 @@ def _wait(what: str, ready, proc: subprocess.Popen, limit: float = 240.0) -> Non
 
 
 def test_sigkilled_driver_resumes_without_redoing_finished_trials(tmp_path: Path) -> None:
-    from uavtrack.sweep.driver import SESSION, _pids_with_files_in
+    from uavtrack.sweep.ray_session import SESSION, pids_with_files_in
 
     path = _write(tmp_path, '[sweep]\nseeds = [0, 1]\nmetrics = ["return"]\n' + BASE
                   + '[space]\n"train.episodes" = [3, 200]\n')  # long enough to outlive the kill
@@ -326,7 +326,7 @@ def test_sigkilled_driver_resumes_without_redoing_finished_trials(tmp_path: Path
     assert sorted(episodes) == sorted(list(range(200)) * 2)  # every episode once per seed
     assert {r["status"] for r in _rows(out / "results.csv")} == {"done"}
     # What the killed driver's Ray left running was ended, and nothing of it is left.
-    assert _pids_with_files_in(session["temp_dir"]) == []
+    assert pids_with_files_in(session["temp_dir"]) == []
     assert not Path(session["temp_dir"]).exists()
 
 
@@ -385,7 +385,7 @@ def cluster():
     two separate `ray start` processes with their own temp dirs; only they are stopped."""
     import shutil
 
-    from uavtrack.sweep.driver import _pids_with_files_in
+    from uavtrack.sweep.ray_session import pids_with_files_in
 
     temp = tempfile.mkdtemp(prefix="ut-ray-", dir="/tmp")  # short: Unix socket paths
     dirs = {"head": f"{temp}/h", "worker": f"{temp}/w"}
@@ -402,7 +402,7 @@ def cluster():
         for name in ("worker", "head"):
             if name in nodes:
                 _stop(nodes[name])
-        leftover = {name: _pids_with_files_in(d) for name, d in dirs.items()}
+        leftover = {name: pids_with_files_in(d) for name, d in dirs.items()}
         shutil.rmtree(temp, ignore_errors=True)
     assert leftover == {"head": [], "worker": []}, "processes outlived their node"
 
@@ -429,7 +429,7 @@ def test_a_lost_worker_node_costs_only_its_running_trial_which_is_retried(
         cluster, tmp_path: Path) -> None:
     """Runs last: it ends the cluster's worker node, as a machine that dies would (SIGKILL of
     every process of that node: its raylet, its agents, the trial's worker)."""
-    from uavtrack.sweep.driver import _pids_with_files_in
+    from uavtrack.sweep.ray_session import pids_with_files_in
 
     address, nodes, dirs = cluster
     path = _write(tmp_path, '[sweep]\nseeds = [0]\nmetrics = ["return"]\n' + BASE
@@ -450,7 +450,7 @@ def test_a_lost_worker_node_costs_only_its_running_trial_which_is_retried(
 
     _wait("a checkpoint of a trial on the worker node", lambda: on_worker() is not None, proc)
     lost = on_worker()
-    for pid in _pids_with_files_in(dirs["worker"]):
+    for pid in pids_with_files_in(dirs["worker"]):
         os.kill(pid, signal.SIGKILL)
     _stop(nodes["worker"])  # `ray start --block` of that node, which sees its node gone
     stdout, stderr = proc.communicate(timeout=400)

@@ -255,10 +255,10 @@ def _suggestions(path: Path, count: int) -> list[dict]:
     from ray import tune
 
     from uavtrack.sweep import load_sweep
-    from uavtrack.sweep.driver import _adaptive_setup
+    from uavtrack.sweep.tune_search import adaptive_setup
 
     plan = load_sweep(path)
-    _, space, kwargs = _adaptive_setup(plan, tune, [], path.parent, 1)
+    _, space, kwargs = adaptive_setup(plan, tune, [], path.parent, 1)
     searcher = kwargs["search_alg"]
     searcher.set_search_properties(kwargs["metric"], kwargs["mode"], space)
     return [searcher.suggest(f"t{i}")["params"] for i in range(count)]

@@ -4,7 +4,7 @@
 configurations into seed-batched groups, runs one Ray Tune trial per group
 (uavtrack.sweep.driver, each trial an ordinary run directory: uavtrack.sweep.trial), and writes
 the results table and figures (uavtrack.sweep.results). Ray is an optional extra
-(``pip install 'uavtrack[sweep]'``); only the driver imports it.
+(``pip install 'uavtrack[sweep]'``); only the driver and its Tune modules import it.
 """
 
 from uavtrack.sweep.spec import SweepError, SweepPlan, load_sweep, parse_sweep

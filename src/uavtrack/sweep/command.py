@@ -98,8 +98,10 @@ def settle_done(plan: SweepPlan, out: Path, records: dict[str, dict[str, Any]],
 
 def run_command(args: argparse.Namespace, log: Any = print) -> int:
     from uavtrack import rundir
-    from uavtrack.sweep.driver import import_ray, probe_address, require_searcher, run_sweep
+    from uavtrack.sweep.driver import run_sweep
+    from uavtrack.sweep.ray_session import import_ray, probe_address
     from uavtrack.sweep.results import write_results
+    from uavtrack.sweep.tune_search import require_searcher
 
     if args.cpus is not None and args.address is not None:
         raise UsageError("--cpus sizes a local Ray; a cluster (--address) has its own")

@@ -1,7 +1,7 @@
 """One sweep trial: train one packed group into its run directory, resuming where it stopped.
 
-This is what a Ray worker runs (uavtrack.sweep.driver wraps it); it needs no Ray itself, so the
-same function trains a group in the driver's process too. A group's run directory is an
+This is what a Ray worker runs (uavtrack.sweep.tune_trainable wraps it); it needs no Ray itself,
+so the same function trains a group in the driver's process too. A group's run directory is an
 ordinary run (or curriculum) directory: ``uavtrack evaluate``, ``plot`` and ``train --resume``
 (``curriculum --resume``) work on it. What the sweep adds lives beside it: ``trials/NAME.json``,
 the trial's record (status, every attempt with its node, the checkpoint it resumed from, the
