@@ -210,6 +210,39 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+def report(lat: dict[str, np.ndarray]) -> int:
+    """The table, the fast path's speed-up and each target's PASS/FAIL; 1 if one failed."""
+    base_med, base_p99 = np.median(lat[BASELINE]), np.percentile(lat[BASELINE], 99)
+    print("| backend | median us | p99 us | median / baseline | p99 / baseline |")
+    print("|---|---:|---:|---:|---:|")
+    ok = True
+    results = {}
+    for name, t in lat.items():
+        med, p99 = float(np.median(t)), float(np.percentile(t, 99))
+        results[name] = p99
+        tag = " (baseline)" if name == BASELINE else ""
+        print(f"| {name}{tag} | {med:.2f} | {p99:.2f} | {med / base_med:.3f} | "
+              f"{p99 / base_p99:.3f} |")
+    if SHIELDED in lat:
+        fast, slow = lat[SHIELDED], lat[SHIELDED_BATCHED]
+        print(f"{SHIELDED}: fast path over batched N=1: median "
+              f"{np.median(slow) / np.median(fast):.1f}x, p99 "
+              f"{np.percentile(slow, 99) / np.percentile(fast, 99):.1f}x faster; p90 "
+              f"{np.percentile(fast, 90):.2f} us vs {np.percentile(slow, 90):.2f} us")
+    targets = {name: TARGET_P99_US for name in TARGETS}
+    if SHIELDED in results:
+        targets[SHIELDED] = SHIELDED_P99_US
+    for name, target in targets.items():
+        passed = results[name] <= target
+        ok &= passed
+        print(f"{'PASS' if passed else 'FAIL'}: {name} p99 {results[name]:.2f} us "
+              f"(target <= {target:g} us)")
+    if not ok and os.getloadavg()[0] > 1.0:
+        print("NOTE: other processes keep the machine busy (load > 1): a p99 measures their "
+              "interruptions too; rerun on an otherwise idle machine")
+    return 0 if ok else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parse(argv)
     torch.set_num_threads(1)
@@ -241,35 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     if shares is not None:
         print(f"safety filter on the recorded flight: seen points to check in {shares[0]:.1%} "
               f"of the steps, a search for another command in {shares[1]:.1%}")
-    base_med, base_p99 = np.median(lat[BASELINE]), np.percentile(lat[BASELINE], 99)
-    print("| backend | median us | p99 us | median / baseline | p99 / baseline |")
-    print("|---|---:|---:|---:|---:|")
-    ok = True
-    results = {}
-    for name, t in lat.items():
-        med, p99 = float(np.median(t)), float(np.percentile(t, 99))
-        results[name] = p99
-        tag = " (baseline)" if name == BASELINE else ""
-        print(f"| {name}{tag} | {med:.2f} | {p99:.2f} | {med / base_med:.3f} | "
-              f"{p99 / base_p99:.3f} |")
-    if SHIELDED in lat:
-        fast, slow = lat[SHIELDED], lat[SHIELDED_BATCHED]
-        print(f"{SHIELDED}: fast path over batched N=1: median "
-              f"{np.median(slow) / np.median(fast):.1f}x, p99 "
-              f"{np.percentile(slow, 99) / np.percentile(fast, 99):.1f}x faster; p90 "
-              f"{np.percentile(fast, 90):.2f} us vs {np.percentile(slow, 90):.2f} us")
-    targets = {name: TARGET_P99_US for name in TARGETS}
-    if SHIELDED in results:
-        targets[SHIELDED] = SHIELDED_P99_US
-    for name, target in targets.items():
-        passed = results[name] <= target
-        ok &= passed
-        print(f"{'PASS' if passed else 'FAIL'}: {name} p99 {results[name]:.2f} us "
-              f"(target <= {target:g} us)")
-    if not ok and os.getloadavg()[0] > 1.0:
-        print("NOTE: other processes keep the machine busy (load > 1): a p99 measures their "
-              "interruptions too; rerun on an otherwise idle machine")
-    return 0 if ok else 1
+    return report(lat)
 
 
 if __name__ == "__main__":

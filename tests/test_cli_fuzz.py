@@ -391,6 +391,149 @@ def _maybe(draw: st.DrawFn, option: str, values: st.SearchStrategy[str],
     return [option, draw(values)] if draw(st.integers(0, p_true)) else []
 
 
+def _demo_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
+    return ["demo", "--out", "{out}", *_maybe(draw, "--task", _mostly(["cv", "obstacles",
+                                                                       "banana"], 2)),
+            "--episodes", draw(_mostly(["1", "2", *COUNT_TEXTS[2:]], 2)),
+            *_maybe(draw, "--seed", _mostly(SEED_TEXTS, 2))]
+
+
+def _train_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
+    s["config"] = draw(train_configs())
+    argv = ["train", "--no-progress", "--out", "{out}",
+            *(["--config", "{config}"] if draw(st.integers(0, 5)) else []),
+            "--episodes", draw(_mostly(COUNT_TEXTS, 2)),
+            *_maybe(draw, "--seeds", _mostly(SEED_LISTS, 2)),
+            *_maybe(draw, "--device", _mostly(DEVICES, 2)),
+            *_maybe(draw, "--task", _mostly(["cv", "maneuver", "obstacles", "multi", "x"], 4),
+                    3),
+            *_maybe(draw, "--algo", _mostly(["ddpg", "mn-ddpg", "td3", "x"], 3), 3),
+            *_maybe(draw, "--eval-interval", _mostly(["40", "1", *COUNT_TEXTS[2:]], 2), 3),
+            *_maybe(draw, "--checkpoint-interval",
+                    _mostly(["5", "1000000000000", "0", "x"], 2), 3),
+            *_maybe(draw, "--init", _mostly(["{run}", "{damaged}", "{missing}", "{file}"],
+                                            2), 3),
+            *_maybe(draw, "--threads", _mostly(["1", "0", "-1", "1e12", "1000000000000",
+                                                "4097", "64", *EDGE_TEXTS]), 4),
+            *draw(_pick([[], [], ["--force"], ["--keep-best"], ["--keep", "replay"],
+                         ["--keep", "replay,x"], ["--transfer", "actor"],
+                         ["--transfer", "actor,log_std"], ["--transfer", "x"]]))]
+    if "{config}" not in argv:  # the default episode budget would be long
+        argv = [a for a in argv if a != "--config"]
+        argv += ["--config", "{tiny}"]
+    return argv
+
+
+def _resume_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
+    return ["train", "--no-progress", "--resume", "{damaged}",
+            *draw(_pick([[], [], [], ["--episodes", "5"], ["--tensorboard"],
+                         ["--device", "banana"], ["--threads", "0"]]))]
+
+
+def _evaluate_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
+    s["config"] = draw(train_configs())
+    argv = ["evaluate", draw(_pick(["{damaged}", "{damaged}", "pursuit", "{missing}",
+                                    "{file}", "pretrained:nope"])),
+            "--episodes", draw(_mostly(["1", "2", *COUNT_TEXTS[2:]], 2)),
+            *_maybe(draw, "--first-seed", _mostly(SEED_TEXTS, 2)),
+            *draw(_pick([[], [], [], ["--shield"], ["--fallback"]])),
+            *_maybe(draw, "--task", _mostly(["cv", "maneuver", "obstacles", "multi", "x"], 4),
+                    3),
+            *_maybe(draw, "--config", _pick(["{config}", "{missing}", "{file}"])),
+            *draw(_pick([[], [], [], ["--grid"], ["--grid", "--flight3d"]])),
+            *draw(_pick([[], ["--json"]]))]
+    return argv
+
+
+def _plot_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
+    return ["plot", draw(_pick(["{damaged}", "{damaged}", "{missing}", "{file}"])),
+            *_maybe(draw, "--window", _pick(["1", "20", *COUNT_TEXTS[2:]]))]
+
+
+def _curriculum_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
+    s["config"] = draw(curriculum_configs())
+    argv = ["curriculum", "--no-progress", "--out", "{out}",
+            "--config", draw(_pick(["{config}", "{config}", "{config}", "{missing}",
+                                    "{file}"])),
+            *_maybe(draw, "--seeds", _pick(SEED_LISTS), 3),
+            *draw(_pick([[], [], ["--force"], ["--threads", "0"],
+                         ["--threads", "1000000000000"], ["--tensorboard"]]))]
+    return argv
+
+
+def _curriculum_resume_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
+    s["source"] = "curriculum"
+    argv = ["curriculum", "--no-progress", "--resume", "{damaged}",
+            *draw(_pick([[], [], ["--seeds", "3"], ["--force"], ["--preset", "quick"]]))]
+    return argv
+
+
+def _reproduce_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
+    """Always something wrong: a right one trains for hours."""
+    return ["reproduce", draw(_pick(["e1", "e5", "all", "e9"])),
+            "--scale", draw(_pick(["0", "-1", "nan", "inf", "11", "1e12", "x", *EDGE_TEXTS])),
+            *_maybe(draw, "--seeds", _pick(["0", "-1", "1e12", "x", "1000000000000",
+                                            *EDGE_TEXTS])),
+            *_maybe(draw, "--threads", _pick(["0", "4097", "64", *EDGE_TEXTS])),
+            *_maybe(draw, "--cpus", _pick(["0", "64", *EDGE_TEXTS])),
+            *_maybe(draw, "--transfer-algos", _pick(["", "banana", "td3,x", ","])),
+            *_maybe(draw, "--scratch-algos", _pick(["", "ddpg", "sac,sac", "sac,x"])),
+            "--out", "{out}", "--no-progress"]
+
+
+def _sweep_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
+    """A closed --address: every valid sweep stops before Ray."""
+    s["config"] = draw(sweep_configs())
+    target = draw(_pick([["{config}"], ["{config}"], ["{missing}"], ["{file}"], ["quick"],
+                         ["--resume", "{damaged}"], []]))
+    argv = ["sweep", *target, *([] if "--resume" in target else ["--out", "{out}"]),
+            "--address", draw(_pick(["127.0.0.1:1", "127.0.0.1:1", "nohostport",
+                                     "127.0.0.1:0", "[::1]:1", "x:99999"]))]
+    return argv
+
+
+def _export_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
+    return ["export", draw(_pick(["{damaged}", "{damaged}", "{missing}", "{file}",
+                                  "pretrained:nope"])),
+            "--out", draw(_pick(["{out}/actor", "{file}/actor", "actor", "{out}"])),
+            *_maybe(draw, "--agent", _pick(["0", "1", "-1", "1000000000000", "x"])),
+            *_maybe(draw, "--format", _pick(["safetensors", "onnx", "x"]))]
+
+
+def _animate_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
+    argv = ["animate", draw(_pick(["{damaged}", "pursuit", "{missing}"])),
+            "--out", draw(_pick(["{tmp}/e.gif", "{tmp}/e.txt", "{file}/e.gif",
+                                 "{tmp}/e.mp4"])),
+            "--every", draw(_pick(["5", "0", "-1", "1000000000000", *EDGE_TEXTS])),
+            *_maybe(draw, "--seed", _pick(SEED_TEXTS)),
+            *_maybe(draw, "--agent", _pick(["0", "3", "-1"])),
+            *_maybe(draw, "--fps", _pick(["5", "0", "1e12", "101", *EDGE_TEXTS])),
+            *_maybe(draw, "--config", _pick(["{config}"]))]
+    s["config"] = draw(train_configs())
+    return argv
+
+
+def _other_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
+    return draw(_pick([["bogus"], [], ["--version"], ["train", "--bogus"],
+                       ["evaluate"], ["demo", "--help"]]))
+
+
+ARGV_OF: dict[str, Any] = {
+    "demo": _demo_argv,
+    "train": _train_argv,
+    "resume": _resume_argv,
+    "evaluate": _evaluate_argv,
+    "plot": _plot_argv,
+    "curriculum": _curriculum_argv,
+    "curriculum_resume": _curriculum_resume_argv,
+    "reproduce": _reproduce_argv,
+    "sweep": _sweep_argv,
+    "export": _export_argv,
+    "animate": _animate_argv,
+}
+"""The command line of each kind of scenario (one function each, its draws in order)."""
+
+
 @st.composite
 def scenarios(draw: st.DrawFn) -> dict[str, Any]:
     """One command line, the files it needs, and a fault to inject."""
@@ -402,101 +545,7 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
                          "source": draw(_pick(["run", "run", "curriculum", "stage"])),
                          "config": None, "argv": []}
     argv: list[str]
-    if command == "demo":
-        argv = ["demo", "--out", "{out}", *_maybe(draw, "--task", _mostly(["cv", "obstacles",
-                                                                           "banana"], 2)),
-                "--episodes", draw(_mostly(["1", "2", *COUNT_TEXTS[2:]], 2)),
-                *_maybe(draw, "--seed", _mostly(SEED_TEXTS, 2))]
-    elif command == "train":
-        s["config"] = draw(train_configs())
-        argv = ["train", "--no-progress", "--out", "{out}",
-                *(["--config", "{config}"] if draw(st.integers(0, 5)) else []),
-                "--episodes", draw(_mostly(COUNT_TEXTS, 2)),
-                *_maybe(draw, "--seeds", _mostly(SEED_LISTS, 2)),
-                *_maybe(draw, "--device", _mostly(DEVICES, 2)),
-                *_maybe(draw, "--task", _mostly(["cv", "maneuver", "obstacles", "multi", "x"], 4),
-                        3),
-                *_maybe(draw, "--algo", _mostly(["ddpg", "mn-ddpg", "td3", "x"], 3), 3),
-                *_maybe(draw, "--eval-interval", _mostly(["40", "1", *COUNT_TEXTS[2:]], 2), 3),
-                *_maybe(draw, "--checkpoint-interval",
-                        _mostly(["5", "1000000000000", "0", "x"], 2), 3),
-                *_maybe(draw, "--init", _mostly(["{run}", "{damaged}", "{missing}", "{file}"],
-                                                2), 3),
-                *_maybe(draw, "--threads", _mostly(["1", "0", "-1", "1e12", "1000000000000",
-                                                    "4097", "64", *EDGE_TEXTS]), 4),
-                *draw(_pick([[], [], ["--force"], ["--keep-best"], ["--keep", "replay"],
-                             ["--keep", "replay,x"], ["--transfer", "actor"],
-                             ["--transfer", "actor,log_std"], ["--transfer", "x"]]))]
-        if "{config}" not in argv:  # the default episode budget would be long
-            argv = [a for a in argv if a != "--config"]
-            argv += ["--config", "{tiny}"]
-    elif command == "resume":
-        argv = ["train", "--no-progress", "--resume", "{damaged}",
-                *draw(_pick([[], [], [], ["--episodes", "5"], ["--tensorboard"],
-                             ["--device", "banana"], ["--threads", "0"]]))]
-    elif command == "evaluate":
-        s["config"] = draw(train_configs())
-        argv = ["evaluate", draw(_pick(["{damaged}", "{damaged}", "pursuit", "{missing}",
-                                        "{file}", "pretrained:nope"])),
-                "--episodes", draw(_mostly(["1", "2", *COUNT_TEXTS[2:]], 2)),
-                *_maybe(draw, "--first-seed", _mostly(SEED_TEXTS, 2)),
-                *draw(_pick([[], [], [], ["--shield"], ["--fallback"]])),
-                *_maybe(draw, "--task", _mostly(["cv", "maneuver", "obstacles", "multi", "x"], 4),
-                        3),
-                *_maybe(draw, "--config", _pick(["{config}", "{missing}", "{file}"])),
-                *draw(_pick([[], [], [], ["--grid"], ["--grid", "--flight3d"]])),
-                *draw(_pick([[], ["--json"]]))]
-    elif command == "plot":
-        argv = ["plot", draw(_pick(["{damaged}", "{damaged}", "{missing}", "{file}"])),
-                *_maybe(draw, "--window", _pick(["1", "20", *COUNT_TEXTS[2:]]))]
-    elif command == "curriculum":
-        s["config"] = draw(curriculum_configs())
-        argv = ["curriculum", "--no-progress", "--out", "{out}",
-                "--config", draw(_pick(["{config}", "{config}", "{config}", "{missing}",
-                                        "{file}"])),
-                *_maybe(draw, "--seeds", _pick(SEED_LISTS), 3),
-                *draw(_pick([[], [], ["--force"], ["--threads", "0"],
-                             ["--threads", "1000000000000"], ["--tensorboard"]]))]
-    elif command == "curriculum_resume":
-        s["source"] = "curriculum"
-        argv = ["curriculum", "--no-progress", "--resume", "{damaged}",
-                *draw(_pick([[], [], ["--seeds", "3"], ["--force"], ["--preset", "quick"]]))]
-    elif command == "reproduce":  # always something wrong: a right one trains for hours
-        argv = ["reproduce", draw(_pick(["e1", "e5", "all", "e9"])),
-                "--scale", draw(_pick(["0", "-1", "nan", "inf", "11", "1e12", "x", *EDGE_TEXTS])),
-                *_maybe(draw, "--seeds", _pick(["0", "-1", "1e12", "x", "1000000000000",
-                                                *EDGE_TEXTS])),
-                *_maybe(draw, "--threads", _pick(["0", "4097", "64", *EDGE_TEXTS])),
-                *_maybe(draw, "--cpus", _pick(["0", "64", *EDGE_TEXTS])),
-                *_maybe(draw, "--transfer-algos", _pick(["", "banana", "td3,x", ","])),
-                *_maybe(draw, "--scratch-algos", _pick(["", "ddpg", "sac,sac", "sac,x"])),
-                "--out", "{out}", "--no-progress"]
-    elif command == "sweep":  # a closed --address: every valid sweep stops before Ray
-        s["config"] = draw(sweep_configs())
-        target = draw(_pick([["{config}"], ["{config}"], ["{missing}"], ["{file}"], ["quick"],
-                             ["--resume", "{damaged}"], []]))
-        argv = ["sweep", *target, *([] if "--resume" in target else ["--out", "{out}"]),
-                "--address", draw(_pick(["127.0.0.1:1", "127.0.0.1:1", "nohostport",
-                                         "127.0.0.1:0", "[::1]:1", "x:99999"]))]
-    elif command == "export":
-        argv = ["export", draw(_pick(["{damaged}", "{damaged}", "{missing}", "{file}",
-                                      "pretrained:nope"])),
-                "--out", draw(_pick(["{out}/actor", "{file}/actor", "actor", "{out}"])),
-                *_maybe(draw, "--agent", _pick(["0", "1", "-1", "1000000000000", "x"])),
-                *_maybe(draw, "--format", _pick(["safetensors", "onnx", "x"]))]
-    elif command == "animate":
-        argv = ["animate", draw(_pick(["{damaged}", "pursuit", "{missing}"])),
-                "--out", draw(_pick(["{tmp}/e.gif", "{tmp}/e.txt", "{file}/e.gif",
-                                     "{tmp}/e.mp4"])),
-                "--every", draw(_pick(["5", "0", "-1", "1000000000000", *EDGE_TEXTS])),
-                *_maybe(draw, "--seed", _pick(SEED_TEXTS)),
-                *_maybe(draw, "--agent", _pick(["0", "3", "-1"])),
-                *_maybe(draw, "--fps", _pick(["5", "0", "1e12", "101", *EDGE_TEXTS])),
-                *_maybe(draw, "--config", _pick(["{config}"]))]
-        s["config"] = draw(train_configs())
-    else:
-        argv = draw(_pick([["bogus"], [], ["--version"], ["train", "--bogus"],
-                           ["evaluate"], ["demo", "--help"]]))
+    argv = ARGV_OF.get(command, _other_argv)(draw, s)
     if draw(st.integers(0, 4)) == 0:  # a valid command line now and then: the paths that work
         argv = _clean(draw, command, argv)
         s["out"] = "new"

@@ -43,6 +43,38 @@ class TeamEvalResult:
         return {k: v.mean(axis=1) for k, v in self.metrics.items()}
 
 
+class _TeamFlights:
+    """The recorded flights of :func:`evaluate_team`: every step's rows of its worlds, a
+    finished world's repeated from its last step."""
+
+    def __init__(self, world: TeamWorld) -> None:
+        self.world = world
+        self.uav = [world.uav.copy()]
+        self.targets = [world.world_targets.copy()]
+        self.out = [world.out.copy()]
+
+    def add(self, alive: np.ndarray) -> None:
+        w, m, nt = self.world, self.world.m, self.world.cfg.num_targets
+        self.uav.append(np.where(np.repeat(alive, m)[:, None], w.uav, self.uav[-1]))
+        self.targets.append(np.where(np.repeat(alive, nt)[:, None], w.world_targets,
+                                     self.targets[-1]))
+        self.out.append(np.where(np.repeat(alive, m), w.out, self.out[-1]))
+
+    def arrays(self, k: int, e: int, length: np.ndarray) -> dict[str, np.ndarray]:
+        n, m, nt = k * e, self.world.m, self.world.cfg.num_targets
+
+        def per_world(rows: list[np.ndarray], width: int) -> np.ndarray:
+            """(T+1, n * width, ...) steps of rows -> (K, E, T+1, width, ...)."""
+            steps = np.stack(rows)
+            steps = steps.reshape(len(rows), n, width, *steps.shape[2:]).swapaxes(0, 1)
+            return steps.reshape(k, e, *steps.shape[1:])
+
+        return {"uav": per_world(self.uav, m), "targets": per_world(self.targets, nt),
+                "out": per_world(self.out, m),
+                "obstacles": self.world.obstacles[::m].reshape(k, e, -1, 3),
+                "length": length.astype(np.int64).reshape(k, e)}
+
+
 def evaluate_team(policy: TeamPolicy, cfg: WorldConfig, num_agents: int, seeds: list[int],
                   record: bool = False, command_filter: TeamFilter | None = None
                   ) -> TeamEvalResult:
@@ -56,18 +88,11 @@ def evaluate_team(policy: TeamPolicy, cfg: WorldConfig, num_agents: int, seeds: 
     world.reset_worlds(np.arange(n), [seeding.np_random(seeds[i % e])[0] for i in range(n)])
     alive = np.ones(n, dtype=bool)  # the world's episode goes on
     in_play = np.ones(n * m, dtype=bool)
-    length = np.zeros(n)
+    length, uav_steps, near, filtered = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
     tracked = np.zeros((n, nt))
     returns = np.zeros(n * m)
-    near = np.zeros(n)
-    uav_steps = np.zeros(n)
-    hit_obstacle = np.zeros(n, dtype=bool)
-    hit_uav = np.zeros(n, dtype=bool)
-    lost = np.zeros(n, dtype=bool)
-    success = np.zeros(n, dtype=bool)
-    if record:
-        uav, targets, out = [world.uav.copy()], [world.world_targets.copy()], [world.out.copy()]
-    filtered = np.zeros(n)
+    hit_obstacle, hit_uav, lost, success = (np.zeros(n, dtype=bool) for _ in range(4))
+    flights = _TeamFlights(world) if record else None
     if command_filter is not None:
         command_filter.reset()
     obs = world.observation()
@@ -85,25 +110,19 @@ def evaluate_team(policy: TeamPolicy, cfg: WorldConfig, num_agents: int, seeds: 
         uav_steps += rows.reshape(n, m).sum(axis=1)
         length += alive
         tracked += alive[:, None] & world.target_tracked
-        uav_hit = (rows & info["uav_collided"]).reshape(n, m).any(axis=1)
-        hit_uav |= uav_hit
+        hit_uav |= (rows & info["uav_collided"]).reshape(n, m).any(axis=1)
         hit_obstacle |= (rows & info["collided"] & ~info["uav_collided"]).reshape(n, m).any(1)
         lost |= alive & world.target_lost.any(axis=1)
         done = (terminated | truncated).reshape(n, m).all(axis=1)
         success |= alive & done & ~lost & ~hit_uav & ~hit_obstacle
         in_play &= ~terminated
-        if record:
-            keep = np.repeat(alive, m)[:, None]
-            uav.append(np.where(keep, world.uav, uav[-1]))
-            targets.append(np.where(np.repeat(alive, nt)[:, None], world.world_targets,
-                                    targets[-1]))
-            out.append(np.where(np.repeat(alive, m), world.out, out[-1]))
+        if flights is not None:
+            flights.add(alive)
         alive &= ~done
         if not alive.any():
             break
         obs = world.observation()
-    steps = np.maximum(length, 1.0)
-    per_target = tracked / steps[:, None]
+    per_target = tracked / np.maximum(length, 1.0)[:, None]
     metrics = {
         "team_tracking_ratio": per_target.mean(axis=1),
         "min_target_tracking": per_target.min(axis=1),
@@ -117,17 +136,6 @@ def evaluate_team(policy: TeamPolicy, cfg: WorldConfig, num_agents: int, seeds: 
     }
     if command_filter is not None:
         metrics["shield_interventions"] = filtered / np.maximum(uav_steps, 1.0)
-    traj = None
-    if record:
-        def per_world(rows: list[np.ndarray], width: int) -> np.ndarray:
-            """(T+1, n * width, ...) steps of rows -> (K, E, T+1, width, ...)."""
-            steps = np.stack(rows)
-            steps = steps.reshape(len(rows), n, width, *steps.shape[2:]).swapaxes(0, 1)
-            return steps.reshape(k, e, *steps.shape[1:])
-
-        traj = {"uav": per_world(uav, m), "targets": per_world(targets, nt),
-                "out": per_world(out, m),
-                "obstacles": world.obstacles[::m].reshape(k, e, -1, 3),
-                "length": length.astype(np.int64).reshape(k, e)}
     return TeamEvalResult({name: v.reshape(k, e) for name, v in metrics.items()},
-                          per_target.reshape(k, e, nt), traj)
+                          per_target.reshape(k, e, nt),
+                          None if flights is None else flights.arrays(k, e, length))
