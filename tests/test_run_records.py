@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -352,6 +353,32 @@ def test_the_config_alone_names_the_learner(tmp_path: Path) -> None:
     assert "training 1 x td3 on 'cv'" in text
     assert json.loads((tmp_path / "o2" / "config.json").read_text())["learners"][0]["algo"] \
         == "td3"
+
+
+def test_a_stage_that_starts_from_another_but_takes_nothing_is_an_error(tmp_path: Path) -> None:
+    config = tmp_path / "c.toml"
+    config.write_text('seeds = [0]\n[[stage]]\nname = "a"\ntask = "cv"\nepisodes = 1\n'
+                      '[[stage]]\nname = "b"\ntask = "cv"\nepisodes = 1\ninit_from = "a"\n'
+                      'transfer = []\n')
+    rc, _, err = _main(["curriculum", "--config", str(config), "--out", str(tmp_path / "c"),
+                        "--no-progress"])
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert "stage 2 (b): init_from 'a' with transfer = [] and no keep takes nothing" in err
+    assert not (tmp_path / "c").exists()
+
+
+def test_a_swept_setting_set_in_the_base_too_is_an_error(tmp_path: Path) -> None:
+    from uavtrack.sweep.spec import SweepError, load_sweep
+
+    path = tmp_path / "s.toml"
+    for base, message in (
+            ('[base.learner]\ncritic_lr = 1e-3\n', "learner.critic_lr is set in [base.learner] "
+             "(critic_lr = 0.001) and swept in [space]"),
+            ('algo = "td3"\n', "algo is set in [base] (algo = 'td3') and swept in [space]")):
+        path.write_text('[sweep]\nseeds = [0]\n[base]\ntask = "cv"\n' + base + '[space]\n'
+                        '"learner.critic_lr" = [1e-3, 2e-3]\nalgo = ["ddpg", "td3"]\n')
+        with pytest.raises(SweepError, match=re.escape(message)):
+            load_sweep(path)
 
 
 def test_curriculum_conflicts_and_notes(made: dict[str, Path], tmp_path: Path) -> None:

@@ -152,6 +152,7 @@ def parse_sweep(data: dict[str, Any], where: str = "sweep",
     seeds = sweep_options.seeds(opts.get("seeds", [0]), fail)
     metrics = sweep_options.metrics(opts, fail)
     dims = space.dimensions(_table(data, "space", fail), kind, fail)
+    _swept_once(_table(data, "base", fail), dims, fail)
     search = sweep_options.search(opts, fail)
     # A searcher samples [space] itself, trial by trial: each sample is validated when its
     # trial starts (a bad one is a failed trial); here only the base is built.
@@ -173,6 +174,19 @@ def parse_sweep(data: dict[str, Any], where: str = "sweep",
         configs = configs if adaptive.search == "grid" else ()  # PBT's first population
     return SweepPlan(source, where, kind, dims, configs, groups, seeds, metrics, trial.cpus,
                      trial.failures, trial.threshold, trial.name, pretrain, adaptive)
+
+
+def _swept_once(base: dict[str, Any], dims: Sequence[Dimension],
+                fail: Callable[[str], NoReturn]) -> None:
+    """A swept setting may not also be set inline in [base] (one value per setting; the
+    base's --config file is a default that [space] overrides, as the guide says)."""
+    for dim in dims:
+        table, _, field = dim.path.rpartition(".")
+        inline = base if not table else base.get(table)
+        if isinstance(inline, dict) and field in inline:
+            where = "[base]" if not table else f"[base.{table}]"
+            fail(f"{dim.path} is set in {where} ({field} = {inline[field]!r}) and swept in "
+                 "[space]: set it in one of them")
 
 
 def _source(data: dict[str, Any], base_dir: Path | None,

@@ -203,6 +203,9 @@ def _check_stage(stage: Stage, earlier: list[Stage], fail: Callable[[str], NoRet
     except (TypeError, ValueError) as e:
         fail(str(e))
     if stage.init_from is not None:
+        if not stage.transfer and not stage.keep:
+            fail(f"init_from {stage.init_from!r} with transfer = [] and no keep takes nothing "
+                 "from it: name what to transfer, or leave out init_from")
         _check_fits(stage, next(s for s in earlier if s.name == stage.init_from), fail)
 
 
