@@ -379,7 +379,8 @@ def test_e9_trains_evaluates_and_reports_a_shape(tmp_path):
     record = json.loads((tmp_path / "results.json").read_text())
     subjects = record["shapes"]["2x1"]["subjects"]
     assert set(subjects) == {"assignment + pursuit", "pretrained:final zero-shot",
-                             "learned, transferred", "learned, scratch"}
+                             "pretrained:final zero-shot + separation", "learned, transferred",
+                             "learned, transferred + separation", "learned, scratch"}
     assert record["test_episodes"] == 2 and record["team_episodes"] == 3
     assert len(written) == 2
     assert "## 2 UAVs x 1 targets" in (tmp_path / "results.md").read_text()

@@ -3,7 +3,8 @@
 For each team shape (2 x 1, 2 x 2, 3 x 2, 4 x 4 UAVs x targets, on the final task's obstacles)
 the learned team policies, transferred from the single-UAV ``pretrained:final`` and from
 scratch, against the assignment + pursuit baseline and the single-UAV policy flown zero-shot
-on every UAV, on the same test episodes (seeds 1,000,000+); K seeds x E test episodes with
+on every UAV (the zero-shot and the transferred policies also through the separation filter),
+on the same test episodes (seeds 1,000,000+); K seeds x E test episodes with
 bootstrap CIs across seeds; the learning curves (validation, seeds 2,000,000+) say after how
 many team episodes each reaches the baseline's validation team tracking; a GIF of a 2 x 2
 episode; the CPU and wall time of everything.
@@ -24,6 +25,7 @@ from uavtrack.experiments.common import ci_summary, format_ci
 from uavtrack.io import atomic_write_json, atomic_write_text, read_csv
 from uavtrack.multi.evaluation import evaluate_team
 from uavtrack.multi.guidance import TeamPursuit
+from uavtrack.multi.separation import SeparationFilter, TeamFilter
 from uavtrack.multi.train import TeamTrainSettings, train_team
 
 SHAPES = ((2, 1), (2, 2), (3, 2), (4, 4))
@@ -34,6 +36,8 @@ TEST_EPISODES = 200
 VALIDATION_EPISODES = 50
 """Validation episodes of each check of a run's progress (times --scale, at least 4)."""
 LEARNER = {"algo": "td3", "critic_warmup": 2000}
+SEPARATED = ("pretrained:final zero-shot", "learned, transferred")
+"""Subjects also flown through the separation filter (multi/separation.py)."""
 SHOWN = ("team_tracking_ratio", "min_target_tracking", "collided", "uav_collided", "lost",
          "success")
 
@@ -75,8 +79,11 @@ def e9(out: Path, num_seeds: int = 5, scale: float = 1.0, progress: bool = True,
                              .metrics["team_tracking_ratio"].mean())
         table = {}
         for label, (policy, k) in subjects.items():
-            result = evaluate_team(policy, cfg, k, tests)
-            table[label] = {name: ci_summary(v) for name, v in result.agent_means().items()}
+            for filtered in ((False, True) if label in SEPARATED else (False,)):
+                result = evaluate_team(policy, cfg, k, tests, command_filter=TeamFilter(
+                    cfg, SeparationFilter(cfg)) if filtered else None)
+                table[label + (" + separation" if filtered else "")] = {
+                    name: ci_summary(v) for name, v in result.agent_means().items()}
         rows[shape] = {"subjects": table, "baseline_validation_tracking": baseline_val,
                        "episodes_to_baseline": {kind: _first_reaching(curve, baseline_val)
                                                 for kind, curve in curves.items()}}
