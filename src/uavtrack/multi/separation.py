@@ -34,7 +34,7 @@ __all__ = ["SeparationConfig", "SeparationFilter", "TeamFilter"]
 
 @dataclass(frozen=True)
 class SeparationConfig:
-    """The filter's parameters (docs/model.md §12)."""
+    """The filter's parameters (docs/model.md §12.6)."""
 
     margin: float = 5.0
     """Distance kept beyond the world's ``separation`` [m]."""
