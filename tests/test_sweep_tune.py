@@ -68,9 +68,7 @@ def _rows(path: Path) -> dict[str, dict[str, str]]:
      "set [base.train] keep_best = true"),
     ('scheduler = "asha"\npack = "shapes"', BASE, "needs pack = 'seeds'"),
     ('search = "optuna"\nsamples = 0', BASE, "[sweep] samples (the searcher's trials) must be"),
-    ('scheduler = "pbt"', BASE.replace("[base.train]", '[base.world]\nmax_steps = 30\n'
-                                       '[base.train]'),
-     "scheduler = 'pbt' mutates learner fields of numbers only"),
+    ('scheduler = "pbt"', BASE, "scheduler = 'pbt' mutates learner fields of numbers only"),
 ])
 def test_scheduler_and_search_keys_are_checked_in_one_line(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], sweep: str, base: str,
