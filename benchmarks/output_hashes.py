@@ -46,40 +46,29 @@ VOLATILE = ("time", "seconds", "date", "version", "commit", "created", "path", "
             "out", "dir", "init", "source", "config_file", "command", "sha256", "bytes")
 NUMERIC_SUFFIXES = (".safetensors", ".csv", ".json", ".npz")
 
-TINY = """\
+SMALL = """\
 [world]
 max_steps = 20
 [learner]
 batch_size = 16
 buffer_size = 200
 learning_starts = 10
+"""
+"""The tiny world and learner every run here shares."""
+TINY = SMALL + """\
 [train]
 eval_interval = 25
 eval_episodes = 2
 final_eval_episodes = 3
 checkpoint_interval = 30
 """
-TEAM = """\
-[world]
-max_steps = 20
-[learner]
-batch_size = 16
-buffer_size = 200
-learning_starts = 10
+TEAM = SMALL + """\
 [team]
 worlds = 2
 eval_every = 1
 eval_episodes = 2
 """
-CURRICULUM = """\
-seeds = [0, 1]
-eval_episodes = 2
-[world]
-max_steps = 20
-[learner]
-batch_size = 16
-buffer_size = 200
-learning_starts = 10
+CURRICULUM = "seeds = [0, 1]\neval_episodes = 2\n" + SMALL + """\
 [train]
 eval_interval = 25
 eval_episodes = 2

@@ -331,7 +331,7 @@ def test_the_separation_filter_keeps_a_clear_command_and_turns_away_from_a_head_
 def test_the_separation_filter_removes_the_collisions_of_a_single_policy_flying_a_team():
     # Measured on validation seeds 2,000,000-2,000,099 (5 agents): UAV-UAV collisions 0.306
     # without the filter, 0.000 through it; tracking 0.693 -> 0.827.
-    from uavtrack.cli.team import team_policy
+    from uavtrack.multi.guidance import team_policy
     from uavtrack.policy import load_policy
 
     cfg = world_config("multi")

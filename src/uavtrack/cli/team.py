@@ -13,6 +13,7 @@ import numpy as np
 from uavtrack.cli.common import _check_out
 from uavtrack.config import WorldConfig
 from uavtrack.errors import UsageError
+from uavtrack.multi.guidance import team_policy
 
 TEAM_UNSUPPORTED = ("grid", "flight3d", "shield", "fallback", "resume", "transfer", "keep",
                     "tensorboard", "keep_best", "eval_interval", "checkpoint_interval",
@@ -26,23 +27,6 @@ def refuse_unsupported(args: argparse.Namespace, allowed: tuple[str, ...] = ()) 
         if name not in allowed and getattr(args, name, None) not in (None, False):
             raise UsageError(f"--{name.replace('_', '-')} is not available for teams "
                              "(num_uavs or num_targets > 1)")
-
-
-def team_policy(policy: Any, cfg: WorldConfig) -> Any:
-    """What flies every UAV: the team baseline for pursuit guidance; a single-UAV policy on
-    each UAV's own observation (its teammate block left out); a team policy as it is."""
-    from uavtrack.agents.guidance import PursuitGuidance
-    from uavtrack.multi.guidance import TeamPursuit
-
-    if isinstance(policy, PursuitGuidance):
-        return TeamPursuit(cfg)
-    own = cfg.observation_layout.own_size
-    if int(policy.meta.get("obs_dim", cfg.obs_dim)) == own and own != cfg.obs_dim:
-        def single(obs: np.ndarray) -> np.ndarray:
-            return np.asarray(policy(obs[..., :own]))
-
-        return single
-    return policy
 
 
 def command_filter(args: argparse.Namespace, policy: Any, cfg: WorldConfig) -> Any:

@@ -19,12 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from uavtrack.config import NEIGHBOUR_VALUES, WorldConfig, world_config
+from uavtrack.config import world_config
 from uavtrack.evaluation import test_seeds, validation_seeds
 from uavtrack.experiments.common import ci_summary, format_ci
 from uavtrack.io import atomic_write_json, atomic_write_text, read_csv
 from uavtrack.multi.evaluation import evaluate_team
-from uavtrack.multi.guidance import TeamPursuit
+from uavtrack.multi.guidance import TeamPursuit, team_policy
 from uavtrack.multi.separation import SeparationFilter, TeamFilter
 from uavtrack.multi.train import TeamTrainSettings, train_team
 
@@ -60,7 +60,7 @@ def e9(out: Path, num_seeds: int = 5, scale: float = 1.0, progress: bool = True,
         cfg = world_config("multi", num_uavs=m, num_targets=n)
         shape = f"{m}x{n}"
         subjects: dict[str, Any] = {"assignment + pursuit": (TeamPursuit(cfg), 1),
-                                    "pretrained:final zero-shot": (_own_part(single, cfg),
+                                    "pretrained:final zero-shot": (team_policy(single, cfg),
                                                                    single.num_agents)}
         curves = {}
         for kind, init in (("transferred", single), ("scratch", None)):
@@ -97,17 +97,6 @@ def e9(out: Path, num_seeds: int = 5, scale: float = 1.0, progress: bool = True,
     return [*written, _gif(out, single)] if gif else written
 
 
-def _own_part(policy: Any, cfg: WorldConfig) -> Any:
-    """``policy`` on what it observes: a single-UAV policy on each UAV's own observation."""
-    own = cfg.obs_dim - NEIGHBOUR_VALUES * cfg.neighbours
-    width = int(policy.meta["obs_dim"])
-
-    def act(obs: np.ndarray) -> np.ndarray:
-        return np.asarray(policy(obs[..., :width] if width == own else obs))
-
-    return act
-
-
 def _curve(path: Path) -> list[tuple[int, float]]:
     """(team episodes, mean validation team tracking over seeds) of a run's eval.csv."""
     header, lines = read_csv(path)
@@ -132,7 +121,7 @@ def _gif(out: Path, single: Any) -> Path:
         policy, label = load_policy(run), "learned 2 x 2 (transferred)"
     else:
         policy, label = single, "pretrained:final zero-shot"
-    return animate_team(_own_part(policy, cfg), cfg, test_seeds(1)[0], out / "team-2x2.gif",
+    return animate_team(team_policy(policy, cfg), cfg, test_seeds(1)[0], out / "team-2x2.gif",
                         every=4, num_agents=policy.num_agents, label=label)
 
 
