@@ -47,10 +47,11 @@ class PursuitGuidance:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         cfg = self.cfg
         obs = np.asarray(obs, dtype=np.float64)
-        speed = obs[..., 2] * cfg.v_half + cfg.v_mid
-        phi_rel = obs[..., 3] * np.pi
-        distance = obs[..., 4] * cfg.detection_range
-        closeness = 1.0 - obs[..., 5:5 + len(cfg.sensor_angles)]  # 0 free .. 1 touching
+        layout = cfg.observation_layout
+        speed = own_speed(obs, cfg)
+        phi_rel = obs[..., layout["bearing"].offset] * np.pi
+        distance = obs[..., layout["distance"].offset] * cfg.detection_range
+        closeness = 1.0 - obs[..., layout["ranges"].slice]  # 0 free .. 1 touching
 
         # Pursuit: turn toward the target; close in at target speed plus a distance term.
         yaw_rate = self.heading_gain * phi_rel
@@ -89,11 +90,15 @@ def potential_field(closeness: np.ndarray, angles: np.ndarray
     return repulsion, front, push.max(axis=-1) > 0.0
 
 
+def own_speed(obs: np.ndarray, cfg: WorldConfig) -> np.ndarray:
+    """(...,) the UAV's speed [m/s] from its observation."""
+    return obs[..., cfg.observation_layout["speed"].offset] * cfg.v_half + cfg.v_mid
+
+
 def estimated_target_speed(obs: np.ndarray, cfg: WorldConfig) -> np.ndarray:
     """(...,) the target's speed from an observation that holds its velocity relative to the
-    UAV (after the beams, over v_max, body frame): the UAV's own velocity (its speed along its
-    heading) plus that relative velocity [m/s]."""
-    beams = len(cfg.sensor_angles)
-    speed = obs[..., 2] * cfg.v_half + cfg.v_mid
-    forward = obs[..., 5 + beams] * cfg.v_max + speed
-    return np.hypot(forward, obs[..., 6 + beams] * cfg.v_max)
+    UAV (over v_max, body frame): the UAV's own velocity (its speed along its heading) plus
+    that relative velocity [m/s]."""
+    at = cfg.observation_layout["relative_velocity"].offset
+    forward = obs[..., at] * cfg.v_max + own_speed(obs, cfg)
+    return np.hypot(forward, obs[..., at + 1] * cfg.v_max)
