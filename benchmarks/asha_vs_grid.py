@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     result = compare(args.grid, args.asha)
     text = markdown(result)
     sys.stdout.write(text)
-    from uavtrack.io import atomic_write_json, atomic_write_text
+    from uavtrack.storage.files import atomic_write_json, atomic_write_text
 
     if args.json is not None:
         atomic_write_json(args.json, result)

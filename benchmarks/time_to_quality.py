@@ -258,7 +258,7 @@ def _job(spec: dict[str, Any]) -> dict[str, Any]:
     else:
         rec = run_ours(algo, seeds, budget, check, Path(spec["out"]) / f"ours-{algo}")
     result = {**spec, **dataclasses.asdict(rec), "wall_s": round(time.perf_counter() - t0, 1)}
-    from uavtrack.io import atomic_write_json
+    from uavtrack.storage.files import atomic_write_json
 
     atomic_write_json(Path(spec["out"]) / "jobs" / f"{spec['name']}.json", result)
     return result
@@ -402,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarize([done[s["name"]] for s in specs])
     summary["wall_s"] = round(time.perf_counter() - t0, 1)
     summary["command"] = shlex.join(["python", "benchmarks/time_to_quality.py", *sys.argv[1:]])
-    from uavtrack.io import atomic_write_json, atomic_write_text
+    from uavtrack.storage.files import atomic_write_json, atomic_write_text
 
     summary["jobs"] = {"run": len(todo), "finished_earlier": earlier}
     atomic_write_json(args.out / "summary.json", summary)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from uavtrack import io as uio
+from uavtrack.storage import files as uio
 from uavtrack.train import checkpoint as ck
 from uavtrack.train.checkpoint import CheckpointError
 

@@ -46,7 +46,7 @@ import torch
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-import uavtrack.io as uio
+import uavtrack.storage.files as uio
 from uavtrack.cli import main
 
 EXAMPLES = int(os.environ.get("UAVTRACK_FUZZ_EXAMPLES", "150"))

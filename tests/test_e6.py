@@ -15,7 +15,7 @@ from uavtrack.errors import UsageError
 @pytest.fixture(scope="module")
 def e6_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     from uavtrack.experiments.e6_curricula import SWEEPS, _plan
-    from uavtrack.rundir import release
+    from uavtrack.storage.run_directory import release
     from uavtrack.sweep.trial import run_group
 
     out = tmp_path_factory.mktemp("e6")
@@ -61,7 +61,7 @@ def test_branching_curriculum_counts_each_final_stage_own_chain() -> None:
 def test_e6_cells_tables_and_figure(e6_runs: tuple[Path, dict]) -> None:
     from uavtrack.experiments.common import agent_rows
     from uavtrack.experiments.e6_curricula import collect, comparisons, heatmap, write_tables
-    from uavtrack.io import read_csv
+    from uavtrack.storage.files import read_csv
     from uavtrack.sweep.results import write_results
     from uavtrack.sweep.trial import read_record
 
@@ -107,7 +107,7 @@ def test_e6_cells_tables_and_figure(e6_runs: tuple[Path, dict]) -> None:
 
 def test_e6_refuses_a_directory_started_with_other_seeds(e6_runs: tuple[Path, dict]) -> None:
     from uavtrack.experiments.e6_curricula import _plan
-    from uavtrack.rundir import release
+    from uavtrack.storage.run_directory import release
 
     out, _ = e6_runs
     plan, resumed = _plan("e6-fast-scratch", out / "e6-fast-scratch", 1, 0.02)

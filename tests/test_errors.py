@@ -22,7 +22,7 @@ from uavtrack.errors import (
     UavtrackError,
     UsageError,
 )
-from uavtrack.io import read_csv, read_json, read_toml
+from uavtrack.storage.files import read_csv, read_json, read_toml
 
 ERROR_CLASSES = [getattr(errors, name) for name in errors.__all__]
 # Every project error except TrainingError (exit 1): exit 2.

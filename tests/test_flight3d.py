@@ -391,7 +391,7 @@ def test_training_in_3d_from_a_2d_run_resumes_deterministically(tmp_path):
 
     from uavtrack.agents.config import LearnerConfig
     from uavtrack.cli import main
-    from uavtrack.io import read_csv, read_json
+    from uavtrack.storage.files import read_csv, read_json
     from uavtrack.train import checkpoint as ckpt
     from uavtrack.train.settings import TrainSettings
     from uavtrack.train.trainer import train
@@ -438,8 +438,8 @@ def test_e7_flies_every_policy_in_3d(tmp_path):
     from uavtrack.cli import main
     from uavtrack.evaluation import test_seeds
     from uavtrack.flight_evaluation import evaluate_flight
-    from uavtrack.io import read_json
     from uavtrack.policy import load_policy
+    from uavtrack.storage.files import read_json
 
     assert main(["reproduce", "e7", "--seeds", "2", "--scale", "0.04", "--out", str(tmp_path),
                  "--no-progress"]) == 0

@@ -16,7 +16,7 @@ from uavtrack.agents.learners import make_learner
 from uavtrack.agents.state import ALL_PARTS, learner_state
 from uavtrack.config import world_config
 from uavtrack.errors import ConfigError
-from uavtrack.io import read_csv
+from uavtrack.storage.files import read_csv
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train import grouping
 from uavtrack.train.settings import TrainSettings

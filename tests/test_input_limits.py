@@ -246,8 +246,8 @@ def _shipped_tomls() -> list[Path]:
 def test_every_shipped_toml_still_loads(path: Path) -> None:
     from uavtrack.agents.config import LearnerConfig
     from uavtrack.cli.common import _read_overrides
-    from uavtrack.io import read_toml
     from uavtrack.options import checked_world, make_config
+    from uavtrack.storage.files import read_toml
     from uavtrack.train.curriculum import check_curriculum, parse_curriculum
     from uavtrack.train.settings import TrainSettings
 

@@ -9,7 +9,7 @@ import tempfile
 import numpy as np
 import pytest
 
-from uavtrack import io as uio
+from uavtrack.storage import files as uio
 
 
 def _entries(directory):

@@ -24,7 +24,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
               "evaluation", "flight_evaluation", "options", "multi", "multi.parallel_env",
               "multi.vector_env", "multi.evaluation")),
     ("learners", ("agents", "fallback", "multi.guidance")),
-    ("training", ("train", "rundir", "multi.train")),
+    ("training", ("train", "storage.run_directory", "rundir", "multi.train")),
     ("policies", ("saved_policy", "onboard", "policy", "policy_source", "pretrained")),
     ("studies", ("plots", "animate", "report", "demo", "experiments", "curriculum_report",
                  "experiment_runs", "robustness", "sweep", "integrations", "multi.animate")),

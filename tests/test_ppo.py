@@ -27,8 +27,8 @@ from uavtrack.agents.ppo import PPO_PARTS, PPOLearner, Rollout, RunningMeanStd, 
 from uavtrack.config import world_config
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
 from uavtrack.errors import CheckpointError, ConfigError, CurriculumError
-from uavtrack.io import read_csv
 from uavtrack.policy import export_actor, load_policy
+from uavtrack.storage.files import read_csv
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.curriculum import parse_curriculum
 from uavtrack.train.on_policy import PPOTrainer, world_seeds

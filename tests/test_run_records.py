@@ -16,7 +16,7 @@ import pytest
 from test_run_safety import CURRICULUM as SAFETY_CURRICULUM
 from test_run_safety import TRAIN, _main
 
-from uavtrack.rundir import MANIFEST, MARKER, foreign_paths
+from uavtrack.storage.run_directory import MANIFEST, MARKER, foreign_paths
 from uavtrack.train.identity import differs, identity
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

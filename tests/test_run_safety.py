@@ -21,7 +21,7 @@ from uavtrack.cli import main
 from uavtrack.config import world_config
 from uavtrack.env.sensors import place_obstacles
 from uavtrack.errors import ConfigError, ObstaclePlacementError, UsageError
-from uavtrack.rundir import foreign_paths, is_owned, run_lock
+from uavtrack.storage.run_directory import foreign_paths, is_owned, run_lock
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -165,10 +165,11 @@ def test_two_writers_started_together_one_is_refused(configs: dict[str, Path],
 def test_the_lock_is_refused_in_process_and_reentrant(tmp_path: Path) -> None:
     with run_lock(tmp_path), run_lock(tmp_path):  # the same process may nest it
         proc = subprocess.run(
-            [sys.executable, "-c", "import sys; from uavtrack.rundir import acquire; "
+            [sys.executable, "-c", "from uavtrack.storage.run_directory import acquire; "
              f"acquire({str(tmp_path)!r})"], capture_output=True, text=True, timeout=60)
         assert proc.returncode != 0 and f"locked by pid {os.getpid()}" in proc.stderr
-    proc = subprocess.run([sys.executable, "-c", "from uavtrack.rundir import acquire; "
+    proc = subprocess.run([sys.executable, "-c",
+                           "from uavtrack.storage.run_directory import acquire; "
                            f"acquire({str(tmp_path)!r})"], capture_output=True, timeout=60)
     assert proc.returncode == 0
 
@@ -318,7 +319,7 @@ def test_an_old_checkpoint_without_the_record_still_resumes(configs: dict[str, P
 
 
 def test_library_start_does_not_overwrite_a_users_files(tmp_path: Path) -> None:
-    from uavtrack.rundir import check_fresh_start
+    from uavtrack.storage.run_directory import check_fresh_start
 
     (tmp_path / "policy.json").write_text("{}")
     with pytest.raises(UsageError, match="policy.json was not written by uavtrack"):

@@ -199,7 +199,7 @@ def test_nested_space_tables_are_dotted_paths(tmp_path: Path) -> None:
 
 def test_resume_keeps_its_sweep_file_and_directory(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from uavtrack.io import read_toml
+    from uavtrack.storage.files import read_toml
     from uavtrack.sweep import load_sweep
     from uavtrack.sweep.command import create
 

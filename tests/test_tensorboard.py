@@ -17,8 +17,8 @@ from uavtrack.agents.noise import make_noise, make_rngs
 from uavtrack.cli import main
 from uavtrack.config import world_config
 from uavtrack.errors import ConfigError
-from uavtrack.io import read_csv
 from uavtrack.rollout import METRICS
+from uavtrack.storage.files import read_csv
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.tensorboard import noise_scale, run_names
 from uavtrack.train.trainer import Trainer, train

@@ -20,8 +20,8 @@ from uavtrack.evaluation import (
     validation_seeds,
 )
 from uavtrack.evaluation import test_seeds as eval_seeds
-from uavtrack.io import read_csv
 from uavtrack.policy import load_policy
+from uavtrack.storage.files import read_csv
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.trainer import EPISODE_COLUMNS, EVAL_COLUMNS, Trainer, train

@@ -29,7 +29,7 @@ from uavtrack.env.render import draw_world, new_figure
 from uavtrack.env.sensors import range_readings
 from uavtrack.errors import UsageError
 from uavtrack.evaluation import TEST_SEED_OFFSET, Policy, evaluate
-from uavtrack.io import atomic_write_bytes
+from uavtrack.storage.files import atomic_write_bytes
 
 if TYPE_CHECKING:
     from uavtrack.safety import SafetyFilter

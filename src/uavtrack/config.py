@@ -403,7 +403,7 @@ def conditions_path(name: str) -> Path:
 
 def conditions(name: str) -> dict[str, Any]:
     """The [world] fields of a shipped condition set."""
-    from uavtrack.io import read_toml
+    from uavtrack.storage.files import read_toml
 
     return dict(read_toml(conditions_path(name))["world"])
 
@@ -425,7 +425,7 @@ def load_world_config(path: str | Path, task: str | None = None) -> WorldConfig:
 
     Errors are ``ConfigError`` messages that start with the file's path.
     """
-    from uavtrack.io import read_toml
+    from uavtrack.storage.files import read_toml
 
     data = read_toml(path)
     data = data.get("world", data)

@@ -7,9 +7,9 @@ from pathlib import Path
 from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import world_config
 from uavtrack.evaluation import evaluate, test_seeds
-from uavtrack.io import atomic_write_json
 from uavtrack.limits import check_evaluation, check_output_dir
 from uavtrack.plots import plot_episode
+from uavtrack.storage.files import atomic_write_json
 
 
 def run_demo(out: str | Path, task: str = "obstacles", seed: int = 0, episodes: int = 50) -> dict:

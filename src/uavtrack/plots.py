@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 
 from uavtrack.config import WorldConfig
 from uavtrack.env.render import draw_world
-from uavtrack.io import atomic_write_bytes
+from uavtrack.storage.files import atomic_write_bytes
 
 
 def save_figure(fig: Figure, path: str | Path) -> Path:

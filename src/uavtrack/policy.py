@@ -27,7 +27,6 @@ import torch
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes
 from uavtrack.config import WorldConfig
 from uavtrack.errors import UsageError
-from uavtrack.io import atomic_write_bytes, atomic_write_json
 from uavtrack.onboard import (
     CARD_FORMAT,
     NORMALIZED_LAYOUT,
@@ -46,6 +45,7 @@ from uavtrack.saved_policy import (
     resolve_policy_path,
     tested_world_fields,
 )
+from uavtrack.storage.files import atomic_write_bytes, atomic_write_json
 from uavtrack.train import checkpoint as ckpt
 
 if TYPE_CHECKING:

@@ -12,9 +12,9 @@ import numpy as np
 from uavtrack.config import WorldConfig
 from uavtrack.errors import ConfigError, DataError, UsageError
 from uavtrack.evaluation import METRICS, EvalResult, evaluate, test_seeds
-from uavtrack.io import read_csv, read_json
 from uavtrack.plots import plot_curves, plot_episode
 from uavtrack.stats import iqm, summarize
+from uavtrack.storage.files import read_csv, read_json
 
 
 def read_run_config(run_dir: Path) -> dict[str, Any]:
@@ -82,7 +82,7 @@ def episode_figure(policy: Any, cfg: WorldConfig, num_agents: int, path: Path, t
 
 def plot_run(run_dir: str | Path, window: int = 20) -> list[Path]:
     """Learning curves, evaluation curves and a test episode of the final policy of a run."""
-    from uavtrack.rundir import recording
+    from uavtrack.storage.run_directory import recording
 
     run_dir = Path(run_dir)
     with recording(run_dir):  # the figures go into the run's manifest of written files

@@ -51,7 +51,7 @@ def resolve_policy_path(path: str | Path) -> Path:
 def curriculum_final_stage(path: str | Path) -> Path | None:
     """The last stage's directory of a curriculum run (a directory with ``curriculum.json``
     and no ``policy.json``, in the stage order of its ``resolved`` curriculum), else None."""
-    from uavtrack.io import read_json
+    from uavtrack.storage.files import read_json
 
     path = Path(path)
     record = path / "curriculum.json"

@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _run(args: argparse.Namespace) -> int:
     """The command's ``run``; the run directories it locked are released however it ends."""
-    from uavtrack.rundir import release_all
+    from uavtrack.storage.run_directory import release_all
 
     try:
         return COMMANDS[args.command](args)

@@ -169,7 +169,7 @@ def _read_overrides(path: Path | None) -> dict[str, dict[str, Any]]:
     """The tables of a --config file (none without one), each checked for unknown keys."""
     if path is None:
         return {}
-    from uavtrack.io import read_toml
+    from uavtrack.storage.files import read_toml
 
     data = read_toml(path)
     unknown = set(data) - _CONFIG_TABLES
@@ -223,8 +223,8 @@ def _check_out(out: Path, force: bool, sources: dict[str, Path | None] | None = 
     """Lock ``out`` for this command; refuse to write over another run unless --force, and
     with --force remove only what uavtrack wrote there (refused if anything else is there, or
     if one of the command's ``sources``, option -> path, lies in ``out``)."""
-    from uavtrack import rundir
     from uavtrack.limits import check_output_dir
+    from uavtrack.storage import run_directory as rundir
 
     if force:  # every source is checked before anything is touched
         rundir.check_sources(out, sources or {})

@@ -63,8 +63,8 @@ def add_arguments(sub: Subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``uavtrack curriculum``; the exit code (errors are raised, as ``main`` handles them)."""
-    from uavtrack import rundir
-    from uavtrack.io import atomic_write_json, read_toml
+    from uavtrack.storage import run_directory as rundir
+    from uavtrack.storage.files import atomic_write_json, read_toml
     from uavtrack.train.curriculum import (
         check_curriculum,
         parse_curriculum,
@@ -141,7 +141,7 @@ def _check_curriculum_conflicts(args: argparse.Namespace, data: dict[str, Any],
 
 def _saved_curriculum_source(saved: Path) -> dict[str, Any]:
     """The curriculum file's content as a run's curriculum.json recorded it."""
-    from uavtrack.io import read_json
+    from uavtrack.storage.files import read_json
 
     record = read_json(saved, CurriculumError)
     source = record.get("source") if isinstance(record, dict) else None

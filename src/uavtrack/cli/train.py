@@ -175,9 +175,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _resume(args: argparse.Namespace) -> int:
     """``train --resume RUN_DIR``: on from the last good checkpoint, or the run again."""
-    from uavtrack import rundir
     from uavtrack.config import WorldConfig
     from uavtrack.limits import check_run
+    from uavtrack.storage import run_directory as rundir
     from uavtrack.train import checkpoint as ckpt
     from uavtrack.train.trainer import train
 
@@ -247,9 +247,9 @@ def _check_before_out(world: WorldConfig, learner: LearnerConfig, settings: Trai
 
 def _new_run(args: argparse.Namespace) -> int:
     """``train`` without --resume: options and --config -> world, learner, settings -> train."""
-    from uavtrack import rundir
     from uavtrack.limits import never_updates
     from uavtrack.policy import resolve_policy_path
+    from uavtrack.storage import run_directory as rundir
     from uavtrack.train import checkpoint as ckpt
     from uavtrack.train.trainer import train
     from uavtrack.train.transfer import check_init
@@ -393,7 +393,7 @@ _RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "transfe
 
 def _run_config(run_dir: Path) -> dict[str, Any]:
     """The config.json of a run to resume; ConfigError naming it if it is damaged."""
-    from uavtrack.io import read_json
+    from uavtrack.storage.files import read_json
 
     path = run_dir / "config.json"
     if not path.is_file():
@@ -415,7 +415,7 @@ def _check_run_identity(run_dir: Path, config: dict[str, Any], latest: Checkpoin
     """``train --resume``: refuse, naming the first differing field, a config.json that no
     longer describes the run its checkpoint (else its marker) was written for; a run from
     before the identity record resumes unchecked."""
-    from uavtrack import rundir
+    from uavtrack.storage import run_directory as rundir
     from uavtrack.train.identity import check_same, identity
 
     current = identity(config)

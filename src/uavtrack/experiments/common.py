@@ -12,9 +12,9 @@ import numpy as np
 
 from uavtrack.errors import DataError
 from uavtrack.evaluation import METRICS
-from uavtrack.io import read_csv, read_json
 from uavtrack.report import bad_csv_row, csv_columns
 from uavtrack.stats import summarize
+from uavtrack.storage.files import read_csv, read_json
 
 __all__ = ["across_agents", "agent_rows", "ci_csv", "ci_summary", "eval_curve", "format_ci",
            "per_label", "summary_table"]

@@ -29,9 +29,9 @@ from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import TASKS, WorldConfig, conditions, world_config
 from uavtrack.evaluation import Policy, evaluate, test_seeds
 from uavtrack.experiments.common import across_agents, ci_csv, ci_summary, format_ci
-from uavtrack.io import atomic_write_json, atomic_write_text
 from uavtrack.plots import save_figure
 from uavtrack.safety import SafetyConfig, SafetyFilter
+from uavtrack.storage.files import atomic_write_json, atomic_write_text
 
 if TYPE_CHECKING:  # torch: E5's training only, so that `evaluate --grid` runs without it
     from uavtrack.train.curriculum import Curriculum

@@ -23,9 +23,9 @@ import numpy as np
 
 from uavtrack.errors import UsageError
 from uavtrack.experiments.common import agent_rows, ci_csv, ci_summary, eval_curve, format_ci
-from uavtrack.io import atomic_write_json, atomic_write_text, read_json, read_toml
 from uavtrack.plots import save_figure
 from uavtrack.stats import bootstrap_diff_ci, first_sustained_episode, summarize
+from uavtrack.storage.files import atomic_write_json, atomic_write_text, read_json, read_toml
 from uavtrack.sweep.command import sweep_file
 from uavtrack.sweep.plan_record import PLAN
 from uavtrack.sweep.spec import SweepPlan, parse_sweep
@@ -76,7 +76,7 @@ def sweep_data(name: str, num_seeds: int | None, scale: float) -> dict[str, Any]
 def _plan(name: str, out: Path, num_seeds: int | None, scale: float) -> tuple[SweepPlan, bool]:
     """The sweep's plan, its directory locked and created; whether it resumes an earlier start
     (refused when that start had other seeds or budgets)."""
-    from uavtrack import rundir
+    from uavtrack.storage import run_directory as rundir
     from uavtrack.sweep.command import create
 
     data = sweep_data(name, num_seeds, scale)
@@ -95,7 +95,7 @@ def _plan(name: str, out: Path, num_seeds: int | None, scale: float) -> tuple[Sw
 def e6(out: Path, num_seeds: int | None, scale: float, progress: bool,
        cpus: int | None = None, address: str | None = None) -> list[Path]:
     """Run (or resume) E6's sweeps into ``out/NAME``, then write the table, heatmap and JSON."""
-    from uavtrack import rundir
+    from uavtrack.storage import run_directory as rundir
     from uavtrack.sweep.driver import run_sweep
     from uavtrack.sweep.results import write_results
 

@@ -32,9 +32,9 @@ from uavtrack.evaluation import Policy, test_seeds
 from uavtrack.experiments.common import across_agents, ci_csv, ci_summary, format_ci
 from uavtrack.experiments.e5_robustness import scaled_preset
 from uavtrack.experiments.runs import ensure_curriculum
-from uavtrack.io import atomic_write_json, atomic_write_text, read_json
 from uavtrack.plots import save_figure
 from uavtrack.policy import load_policy
+from uavtrack.storage.files import atomic_write_json, atomic_write_text, read_json
 from uavtrack.train.curriculum import run_curriculum, stage_done
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.trainer import train

@@ -40,10 +40,10 @@ from uavtrack.experiments.e5_robustness import (
     constant_policy,
 )
 from uavtrack.fallback import FallbackConfig, GuidanceFallback
-from uavtrack.io import atomic_write_json, atomic_write_text, read_json
 from uavtrack.policy import load_policy, tested_world_fields
 from uavtrack.report import metrics_table
 from uavtrack.safety import SafetyConfig, SafetyFilter
+from uavtrack.storage.files import atomic_write_json, atomic_write_text, read_json
 
 EPISODES = 200
 """Test episodes per agent (pursuit guidance, one agent: five times as many)."""

@@ -22,11 +22,11 @@ import numpy as np
 from uavtrack.config import world_config
 from uavtrack.evaluation import test_seeds, validation_seeds
 from uavtrack.experiments.common import ci_summary, format_ci
-from uavtrack.io import atomic_write_json, atomic_write_text, read_csv
 from uavtrack.multi.evaluation import evaluate_team
 from uavtrack.multi.guidance import TeamPursuit, team_policy
 from uavtrack.multi.separation import SeparationFilter, TeamFilter
 from uavtrack.multi.train import TeamTrainSettings, train_team
+from uavtrack.storage.files import atomic_write_json, atomic_write_text, read_csv
 
 SHAPES = ((2, 1), (2, 2), (3, 2), (4, 4))
 EPISODES = 300

@@ -39,11 +39,11 @@ from uavtrack.experiments.runs import (
     scratch_pair,
     train_scratch,
 )
-from uavtrack.io import atomic_write_text
 from uavtrack.plots import plot_curves
 from uavtrack.policy import load_policy
 from uavtrack.report import curves_by_label, episode_figure
 from uavtrack.stats import first_sustained_episode
+from uavtrack.storage.files import atomic_write_text
 
 __all__ = ["E4_THRESHOLD", "e1", "e2", "e3", "e4"]
 

@@ -34,9 +34,9 @@ from uavtrack.agents.noise import Noise, make_noise
 from uavtrack.config import WorldConfig
 from uavtrack.errors import ConfigError
 from uavtrack.evaluation import validation_seeds
-from uavtrack.io import atomic_write_json, atomic_write_text
 from uavtrack.multi.evaluation import TEAM_METRICS, evaluate_team
 from uavtrack.multi.vector_env import TeamVectorEnv
+from uavtrack.storage.files import atomic_write_json, atomic_write_text
 from uavtrack.train import checkpoint as ckpt
 
 if TYPE_CHECKING:

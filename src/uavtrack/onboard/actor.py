@@ -10,7 +10,6 @@ import numpy as np
 
 from uavtrack.agents.obs_normalization import OBS_CLIP, frozen_normalizer
 from uavtrack.errors import CheckpointError, UsageError
-from uavtrack.io import read_json
 from uavtrack.onboard.card import (
     CARD_FORMAT,
     NORMALIZED_LAYOUT,
@@ -20,6 +19,7 @@ from uavtrack.onboard.card import (
     card_path_of,
 )
 from uavtrack.onboard.checkpoint import CHECKPOINT_FORMAT, is_saved_policy, read_policy_checkpoint
+from uavtrack.storage.files import read_json
 
 __all__ = ["NumpyActor", "NumpyPolicy"]
 

@@ -14,8 +14,8 @@ from uavtrack.pretrained import SOURCES, folder
 def ship(name: str, run_dir: str | Path, into: Path | None = None) -> Path:
     """Write the actors of run (or curriculum) ``run_dir``'s policy as shipped policy ``name``,
     with its provenance; returns the folder."""
-    from uavtrack.io import atomic_write_json, read_json
     from uavtrack.policy import resolve_policy_path
+    from uavtrack.storage.files import atomic_write_json, read_json
     from uavtrack.train import checkpoint as ckpt
 
     target = into if into is not None else folder(name)

@@ -48,8 +48,8 @@ def replace_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     The new file keeps the mode of the file it replaces (or gets the usual umask mode).
     Raises an ``OSError`` (same errno, message naming ``path``) when the write fails; the
     previous content of ``path`` is then untouched and no temporary file is left behind.
-    :func:`uavtrack.io.atomic_write_bytes` is this and a record in the run's manifest (the
-    manifest itself is written with this alone)."""
+    :func:`uavtrack.storage.files.atomic_write_bytes` is this and a record in the run's
+    manifest (the manifest itself is written with this alone)."""
     path = Path(path)
     directory = path.parent
     tmp_name: str | None = None

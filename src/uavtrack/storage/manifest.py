@@ -1,11 +1,12 @@
 """The manifest of the files written into a run directory, ``.uavtrack-files.json``.
 
-Every file uavtrack writes goes through :func:`uavtrack.io.atomic_write_bytes`, which calls
-:func:`record_written`; a file written into a run directory that this process writes (one it
-holds the lock of, or one inside :func:`recording`) is recorded in that directory's manifest
-with its size and sha256 (TensorBoard's event files, which grow, by name). The manifest is
-rewritten atomically, under a ``flock`` of the directory, after each file it records; a file it
-records with the content it has now is one uavtrack wrote (:func:`proven_files`)."""
+Every file uavtrack writes goes through :func:`uavtrack.storage.files.atomic_write_bytes`,
+which calls :func:`record_written`; a file written into a run directory that this process
+writes (one it holds the lock of, or one inside :func:`recording`) is recorded in that
+directory's manifest with its size and sha256 (TensorBoard's event files, which grow, by
+name). The manifest is rewritten atomically, under a ``flock`` of the directory, after each
+file it records; a file it records with the content it has now is one uavtrack wrote
+(:func:`proven_files`)."""
 
 from __future__ import annotations
 
@@ -24,7 +25,8 @@ __all__ = ["BOOKKEEPING", "MANIFEST", "MARKER", "proven_files", "read_manifest",
            "recording", "sha256_file"]
 
 MARKER = ".uavtrack-run"
-"""The file that marks a directory as uavtrack's (:mod:`uavtrack.rundir`)."""
+"""The file that marks a directory as uavtrack's
+(:mod:`uavtrack.storage.run_directory`)."""
 MANIFEST = ".uavtrack-files.json"
 BOOKKEEPING = (MARKER, LOCK, MANIFEST)
 """Files that do not make a directory "hold another run"."""

@@ -14,7 +14,7 @@ from uavtrack.sweep.spec import SweepPlan, load_sweep, parse_sweep
 
 def _resumed_plan(args: argparse.Namespace) -> tuple[SweepPlan, Path]:
     from uavtrack.errors import ConfigError
-    from uavtrack.io import read_json, read_toml
+    from uavtrack.storage.files import read_json, read_toml
 
     out = Path(args.resume)
     saved = out / PLAN
@@ -61,9 +61,9 @@ def _new_plan(args: argparse.Namespace) -> tuple[SweepPlan, Path]:
 
 def create(out: Path, plan: SweepPlan, data: dict[str, Any]) -> None:
     """Lock a new sweep directory and write its plan (``data``: the sweep file's content)."""
-    from uavtrack import rundir
-    from uavtrack.io import atomic_write_json
     from uavtrack.limits import check_output_dir
+    from uavtrack.storage import run_directory as rundir
+    from uavtrack.storage.files import atomic_write_json
 
     check_output_dir(out)
     rundir.acquire(out)  # one driver per sweep directory
@@ -97,7 +97,7 @@ def settle_done(plan: SweepPlan, out: Path, records: dict[str, dict[str, Any]],
 
 
 def run_command(args: argparse.Namespace, log: Any = print) -> int:
-    from uavtrack import rundir
+    from uavtrack.storage import run_directory as rundir
     from uavtrack.sweep.driver import run_sweep
     from uavtrack.sweep.ray_session import import_ray, probe_address
     from uavtrack.sweep.results import write_results
@@ -118,7 +118,7 @@ def run_command(args: argparse.Namespace, log: Any = print) -> int:
     if args.resume is not None:
         rundir.acquire(out)
     else:
-        from uavtrack.io import read_toml
+        from uavtrack.storage.files import read_toml
 
         create(out, plan, read_toml(args.sweep))
     packed = "seeds" if all(len(g.configs) == 1 for g in plan.groups) else "network shapes"

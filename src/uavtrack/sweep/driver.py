@@ -165,7 +165,7 @@ def _ray_running(ray: Any, storage: Path, address: str | None) -> Iterator[str |
                                                                  dir="/tmp")
     try:
         if temp_dir is not None:
-            from uavtrack.io import atomic_write_json
+            from uavtrack.storage.files import atomic_write_json
 
             storage.mkdir(parents=True, exist_ok=True)
             atomic_write_json(storage / SESSION, {"temp_dir": temp_dir,

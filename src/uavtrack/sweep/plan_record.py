@@ -13,7 +13,7 @@ PLAN = "sweep.json"
 
 def saved_plan(out: Path) -> SweepPlan:
     """The plan a sweep directory started with (its ``sweep.json``)."""
-    from uavtrack.io import read_json
+    from uavtrack.storage.files import read_json
 
     record = read_json(out / PLAN, ConfigError)
     if not isinstance(record, dict) or "source" not in record:

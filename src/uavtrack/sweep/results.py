@@ -14,9 +14,9 @@ from matplotlib.figure import Figure
 
 from uavtrack.errors import UavtrackError
 from uavtrack.experiments.common import agent_rows, eval_curve
-from uavtrack.io import AtomicCsvWriter, atomic_write_text
 from uavtrack.plots import save_figure
 from uavtrack.stats import first_sustained_episode, summarize
+from uavtrack.storage.files import AtomicCsvWriter, atomic_write_text
 from uavtrack.sweep.spec import SweepPlan
 from uavtrack.sweep.trial import run_dir
 
@@ -49,8 +49,8 @@ def row_params(plan: SweepPlan) -> tuple[str, ...]:
 def validation_history(directory: Path) -> list[tuple[int, dict[str, float]]]:
     """A run's validation checks (validation.csv): per env step, each validation metric and
     keep_best's score averaged over the run's agents, in order; [] without the file."""
-    from uavtrack.io import read_csv, read_json
     from uavtrack.rollout import METRICS
+    from uavtrack.storage.files import read_csv, read_json
     from uavtrack.train.settings import TrainSettings
 
     path = directory / "validation.csv"

@@ -131,7 +131,7 @@ class SweepPlan:
 
 def load_sweep(path: str | Path) -> SweepPlan:
     """Read, expand, validate and pack a sweep file (SweepError naming it on any problem)."""
-    from uavtrack.io import read_toml
+    from uavtrack.storage.files import read_toml
 
     path = Path(path)
     data = read_toml(path)
@@ -251,7 +251,7 @@ def sampled_group(plan: SweepPlan, name: str, params: dict[str, Any]) -> Group:
 def _resolve_run_base(base: dict[str, Any], base_dir: Path | None,
                       fail: Callable[[str], NoReturn]) -> dict[str, Any]:
     """A run base with its ``config`` file merged in (inline tables win)."""
-    from uavtrack.io import read_toml
+    from uavtrack.storage.files import read_toml
 
     _no_unknown(base, _RUN_BASE_KEYS, "[base]", fail)
     merged: dict[str, Any] = {"task": base.get("task", "cv"), "algo": base.get("algo", "mn-ddpg")}
@@ -285,7 +285,7 @@ def _relative(name: str, base_dir: Path | None) -> Path:
 def _read_curriculum(spec: Any, base_dir: Path | None,
                      fail: Callable[[str], NoReturn]) -> dict[str, Any]:
     """A curriculum base: a shipped preset's name or a file; its content."""
-    from uavtrack.io import read_toml
+    from uavtrack.storage.files import read_toml
     from uavtrack.train.curriculum import PRESETS, preset_path
 
     if isinstance(spec, dict):  # a plan's own source, already read

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from uavtrack.errors import TrainingError, UavtrackError, UsageError
-from uavtrack.io import atomic_write_json, read_json
+from uavtrack.storage.files import atomic_write_json, read_json
 
 LOCK_WAIT_S = 120.0
 """How long a trial waits for its run directory's lock: a worker of a driver that was killed
@@ -53,8 +53,8 @@ def run_group(group: dict[str, Any], out: str | Path, node: dict[str, Any] | Non
     it. A :class:`UavtrackError` of the run (a non-finite loss, a damaged checkpoint) is
     recorded as the trial's failure and returned, not raised: it would fail the same way
     again, and retries are for crashes and lost nodes, which raise."""
-    from uavtrack import rundir
     from uavtrack.options import set_threads
+    from uavtrack.storage import run_directory as rundir
 
     out = Path(out)
     directory = run_dir(out, group)
@@ -89,7 +89,7 @@ def _first_line(e: BaseException) -> str:
 
 
 def _lock(directory: Path) -> None:
-    from uavtrack import rundir
+    from uavtrack.storage import run_directory as rundir
 
     deadline = time.monotonic() + LOCK_WAIT_S
     while True:
@@ -153,7 +153,7 @@ def check_done(payload: dict[str, Any], directory: Path) -> None:
         return
     if not stage_done(directory):
         raise MissingRun(f"{directory} holds no finished run (missing or unfinished)")
-    from uavtrack.io import read_json
+    from uavtrack.storage.files import read_json
     from uavtrack.train.identity import check_same, identity
     from uavtrack.train.trainer import resolved_config
 
@@ -172,7 +172,7 @@ class MissingRun(UavtrackError):
 
 def _train_curriculum(payload: dict[str, Any], directory: Path,
                       log: Callable[[str], None] | None) -> dict[str, Any]:
-    from uavtrack import rundir
+    from uavtrack.storage import run_directory as rundir
     from uavtrack.sweep.spec import build_curriculum
     from uavtrack.train.curriculum import run_curriculum, stage_done
 
@@ -201,8 +201,8 @@ def validation_report(directory: Path, settings: Any) -> dict[str, Any]:
     (the trial's seeds), and the env steps and training episodes (all agents) so far."""
     import numpy as np
 
-    from uavtrack.io import read_csv
     from uavtrack.rollout import METRICS
+    from uavtrack.storage.files import read_csv
 
     header, rows = read_csv(directory / "validation.csv")
     col = {name: i for i, name in enumerate(header)}
@@ -255,8 +255,8 @@ class ReportingRun:
         atomic_write_json(record_path(self.out, self.group["name"]), record)
 
     def reports(self) -> Iterator[dict[str, Any]]:
-        from uavtrack import rundir
         from uavtrack.options import set_threads
+        from uavtrack.storage import run_directory as rundir
 
         name = self.group["name"]
         record = read_record(self.out, name) or {"group": name, "configs": self.group["configs"],
@@ -354,8 +354,8 @@ def adopt_run(donor: Path, checkpoint: str, group: dict[str, Any], out: Path,
     checkpoint's optimiser moments)."""
     import shutil
 
-    from uavtrack import rundir
-    from uavtrack.io import read_json
+    from uavtrack.storage import run_directory as rundir
+    from uavtrack.storage.files import read_json
     from uavtrack.train.identity import identity
     from uavtrack.train.trainer import resolved_config
 

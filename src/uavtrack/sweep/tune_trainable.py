@@ -161,7 +161,7 @@ def _load_exported(trial: Any, checkpoint: Any) -> None:
     """A sweep trial's Tune checkpoint restored: another trial's is PBT's exploit, and the
     trial continues that run with its own new values (adopted now, while Tune's copy is sure
     to exist); its own needs nothing: the trial resumes from its run's newest good one."""
-    from uavtrack.io import read_json
+    from uavtrack.storage.files import read_json
     from uavtrack.sweep.trial import adopt_run, run_dir
 
     if not isinstance(checkpoint, str | os.PathLike):
@@ -180,7 +180,7 @@ def _load_exported(trial: Any, checkpoint: Any) -> None:
 def export_checkpoint(run: Any, directory: Path) -> None:
     """The paused run's checkpoint (written now unless its cadence just did) and its metric
     files, laid out as in a run directory, into ``directory``; nothing when none is paused."""
-    from uavtrack.io import atomic_write_json
+    from uavtrack.storage.files import atomic_write_json
 
     name = run.save_checkpoint()
     if name is None:

@@ -36,7 +36,7 @@ import safetensors.torch
 import torch
 
 from uavtrack.errors import CheckpointError
-from uavtrack.io import atomic_write_bytes, atomic_write_json, to_jsonable
+from uavtrack.storage.files import atomic_write_bytes, atomic_write_json, to_jsonable
 
 __all__ = [
     "FORMAT_VERSION",

@@ -25,10 +25,10 @@ from uavtrack.agents.state import PARTS
 from uavtrack.config import TASKS, WorldConfig, world_config
 from uavtrack.env.placement_check import check_placement
 from uavtrack.errors import CheckpointError, CurriculumError
-from uavtrack.io import read_toml
 from uavtrack.limits import SEED, TRAIN, Range, check_run, check_safety
-from uavtrack.rundir import run_lock, write_marker
 from uavtrack.safety import SafetyConfig, safety_config
+from uavtrack.storage.files import read_toml
+from uavtrack.storage.run_directory import run_lock, write_marker
 from uavtrack.train.settings import TrainSettings, check_device
 from uavtrack.train.trainer import TrainResult, train
 from uavtrack.train.transfer import KEEPABLE, stage_sources
@@ -316,8 +316,8 @@ def check_stage(curriculum: Curriculum, stage: Stage, stage_dir: Path) -> None:
     """A one-line ConfigError, naming the first differing field, when the finished run in
     ``stage_dir`` is not the one this curriculum trains there (train/identity.py: its policy
     file's identity, else its marker's; a stage written before the identity is not checked)."""
-    from uavtrack.io import read_json
-    from uavtrack.rundir import MARKER, read_marker
+    from uavtrack.storage.files import read_json
+    from uavtrack.storage.run_directory import MARKER, read_marker
     from uavtrack.train.identity import check_same, identity
     from uavtrack.train.trainer import resolved_config
 

@@ -147,7 +147,7 @@ def cache_key(algo: str, hidden: Sequence[int], batch_size: int, device: str,
 
 
 def _read_cache() -> dict[str, Any]:
-    from uavtrack.io import read_json
+    from uavtrack.storage.files import read_json
 
     try:
         data = read_json(cache_path())
@@ -199,7 +199,7 @@ def group_size(algo: str, hidden: Sequence[int], batch_size: int, device: str = 
                                                                 for k, r in rates.items()},
                          "measured": time.strftime("%Y-%m-%dT%H:%M:%S")}
                 entries[key] = entry
-                from uavtrack.io import atomic_write_json
+                from uavtrack.storage.files import atomic_write_json
 
                 atomic_write_json(cache_path(), {"version": CACHE_VERSION, "entries": entries})
     except OSError:  # an unwritable cache: the answer of this process still holds
@@ -280,7 +280,7 @@ def _main(argv: list[str] | None = None) -> int:
         with _locked():
             entries = _read_cache()
             entries.pop(key, None)
-            from uavtrack.io import atomic_write_json
+            from uavtrack.storage.files import atomic_write_json
 
             atomic_write_json(cache_path(), {"version": CACHE_VERSION, "entries": entries})
     size = group_size(args.algo, hidden, args.batch_size, "cpu")

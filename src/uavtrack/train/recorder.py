@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from uavtrack.agents.losses import OffPolicyLosses, OnPolicyLosses
-from uavtrack.io import AtomicCsvWriter, check_csv_record
 from uavtrack.rollout import METRICS
+from uavtrack.storage.files import AtomicCsvWriter, check_csv_record
 from uavtrack.train.run_layout import EPISODE_COLUMNS, EVAL_COLUMNS, VALIDATION_COLUMNS
 from uavtrack.train.state import Progress
 from uavtrack.train.tensorboard import LOSS_INTERVAL, TensorBoardLog

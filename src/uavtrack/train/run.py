@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 
-from uavtrack import rundir
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.protocols import LearnerProtocol
 from uavtrack.agents.state import OPTIM_PARTS, PARTS
@@ -29,9 +28,10 @@ from uavtrack.env.vector_env import UAVTrackingVectorEnv
 from uavtrack.env.world import TrackingWorld
 from uavtrack.errors import ConfigError
 from uavtrack.evaluation import EvalResult, evaluate, test_seeds
-from uavtrack.io import atomic_write_json
 from uavtrack.rollout import METRICS, EpisodeStats
 from uavtrack.safety import SafetyConfig, SafetyFilter, safety_config
+from uavtrack.storage import run_directory as rundir
+from uavtrack.storage.files import atomic_write_json
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.checkpointing import Checkpointer
 from uavtrack.train.identity import check_same, identity

@@ -1,6 +1,7 @@
-"""The names in a run directory that more than the trainer reads (:mod:`uavtrack.rundir`, the
-plots, the sweeps): the columns of its metric files and the folder of each agent's TensorBoard
-run. What a run directory holds: docs/guide/run-directories.md."""
+"""The names in a run directory that more than the trainer reads
+(:mod:`uavtrack.storage.run_directory`, the plots, the sweeps): the columns of its metric files
+and the folder of each agent's TensorBoard run. What a run directory holds:
+docs/guide/run-directories.md."""
 
 from __future__ import annotations
 

@@ -27,11 +27,11 @@ from collections.abc import Generator, Sequence
 from pathlib import Path
 from typing import Any, cast
 
-from uavtrack import rundir
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.protocols import OffPolicyLearner
 from uavtrack.config import WorldConfig
 from uavtrack.errors import CheckpointError, ConfigError
+from uavtrack.storage import run_directory as rundir
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.off_policy import Trainer
 from uavtrack.train.on_policy import PPOTrainer
