@@ -29,7 +29,8 @@ from uavtrack.env.disturbances import first_order_lag, lag_alpha
 from uavtrack.env.dynamics import HEADING, SPEED, wrap_angle
 from uavtrack.env.flight3d import FlightWorld, require_flight
 from uavtrack.evaluation import evaluate, test_seeds
-from uavtrack.policy import load_policy, tested_world_fields
+from uavtrack.policies.load import load_policy
+from uavtrack.policies.saved import tested_world_fields
 
 DELAYS = (0, 1, 2, 3)  # steps of dead time
 LAGS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8)  # s

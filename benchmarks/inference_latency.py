@@ -59,7 +59,8 @@ from uavtrack.agents.networks import EnsembleMLP, actor_sizes  # noqa: E402
 from uavtrack.config import world_config  # noqa: E402
 from uavtrack.env.world import TrackingWorld  # noqa: E402
 from uavtrack.onboard import NumpyActor, ShieldedActor  # noqa: E402
-from uavtrack.policy import LoadedPolicy, actor_sequential, export_actor, load_policy  # noqa: E402
+from uavtrack.policies.export import actor_sequential, export_actor  # noqa: E402
+from uavtrack.policies.load import LoadedPolicy, load_policy  # noqa: E402
 from uavtrack.safety import SafetyFilter  # noqa: E402
 
 TARGET_P99_US = 15.0

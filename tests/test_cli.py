@@ -15,7 +15,7 @@ from conftest import TINY_RUN_TOML
 
 from uavtrack.cli import main
 from uavtrack.evaluation import METRICS, TEST_SEED_OFFSET
-from uavtrack.policy import NumpyActor
+from uavtrack.onboard import NumpyActor
 
 PNG = b"\x89PNG\r\n\x1a\n"
 TINY = TINY_RUN_TOML
@@ -203,7 +203,7 @@ def test_train_keep_replay_carries_the_init_runs_newest_transitions(cli_run, tmp
 def test_train_transfer_actor_starts_a_fresh_critic_under_a_shipped_actor(tiny_toml, tmp_path):
     import torch
 
-    from uavtrack.policy import resolve_policy_path
+    from uavtrack.policies.saved import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
 
     warm = tmp_path / "warm.toml"

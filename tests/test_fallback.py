@@ -111,7 +111,7 @@ def test_bad_fallback_tables_name_the_key(table, key):
 
 
 def test_evaluation_counts_the_guidance_steps_and_is_the_policy_where_none_are_taken():
-    from uavtrack.policy import load_policy
+    from uavtrack.policies.load import load_policy
 
     policy = load_policy("pretrained:field")
     base = {**world_config("obstacles").to_dict(), "observation": "estimated-imu"}
@@ -173,7 +173,8 @@ def test_e8s_fallback_rows_are_what_evaluate_fallback_flies(tmp_path, capsys):
 
 def test_an_exported_card_carries_the_fallback_and_flies_it_with_numpy(tmp_path):
     from uavtrack.onboard import NumpyActor, ShieldedActor
-    from uavtrack.policy import export_actor, load_policy
+    from uavtrack.policies.export import export_actor
+    from uavtrack.policies.load import load_policy
     from uavtrack.safety import SafetyConfig, SafetyFilter
 
     policy = load_policy("pretrained:field")

@@ -438,7 +438,7 @@ def test_e7_flies_every_policy_in_3d(tmp_path):
     from uavtrack.cli import main
     from uavtrack.evaluation import test_seeds
     from uavtrack.flight_evaluation import evaluate_flight
-    from uavtrack.policy import load_policy
+    from uavtrack.policies.load import load_policy
     from uavtrack.storage.files import read_json
 
     assert main(["reproduce", "e7", "--seeds", "2", "--scale", "0.04", "--out", str(tmp_path),

@@ -25,7 +25,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
               "multi.vector_env", "multi.evaluation")),
     ("learners", ("agents", "fallback", "multi.guidance")),
     ("training", ("train", "storage.run_directory", "rundir", "multi.train")),
-    ("policies", ("saved_policy", "onboard", "policy", "policy_source", "pretrained")),
+    ("policies", ("policies", "onboard", "policy", "policy_source", "saved_policy", "pretrained")),
     ("studies", ("plots", "animate", "report", "demo", "experiments", "curriculum_report",
                  "experiment_runs", "robustness", "sweep", "integrations", "multi.animate")),
     ("cli", ("cli",)),

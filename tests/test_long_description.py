@@ -61,7 +61,7 @@ def test_every_command_of_the_long_description_is_documented():
 
 def test_the_long_description_names_the_shipped_policies_and_commands_that_exist():
     from uavtrack.cli import build_parser
-    from uavtrack.pretrained import NAMES
+    from uavtrack.policies.pretrained import NAMES
 
     _, text = _long_description()
     for name in NAMES:

@@ -224,7 +224,7 @@ def _main(argv: list[str], capsys) -> tuple[int, str, str]:
 def test_a_team_run_starts_from_the_single_policy_and_saves_a_policy_evaluate_reads(
         tmp_path, capsys):
     from uavtrack.multi.train import TeamTrainSettings, _TeamTrainer, train_team
-    from uavtrack.policy import load_policy
+    from uavtrack.policies.load import load_policy
 
     single = load_policy("pretrained:final")
     cfg = world_config("multi")
@@ -332,7 +332,7 @@ def test_the_separation_filter_removes_the_collisions_of_a_single_policy_flying_
     # Measured on validation seeds 2,000,000-2,000,099 (5 agents): UAV-UAV collisions 0.306
     # without the filter, 0.000 through it; tracking 0.693 -> 0.827.
     from uavtrack.multi.guidance import team_policy
-    from uavtrack.policy import load_policy
+    from uavtrack.policies.load import load_policy
 
     cfg = world_config("multi")
     policy = load_policy("pretrained:final")

@@ -25,7 +25,8 @@ from uavtrack.cli import main
 from uavtrack.config import world_config
 from uavtrack.errors import CheckpointError, UavtrackError, UsageError
 from uavtrack.onboard import NumpyActor
-from uavtrack.policy import ONNX_OPSET, actor_sequential, export_actor, load_policy
+from uavtrack.policies.export import ONNX_OPSET, actor_sequential, export_actor
+from uavtrack.policies.load import load_policy
 from uavtrack.policy import NumpyActor as PolicyNumpyActor
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.trainer import train
@@ -100,7 +101,7 @@ ONBOARD_WITHOUT_TORCH = NO_TORCH + textwrap.dedent("""
     batch, _ = vec.reset(seed=1)
     vec.step(actor(batch))
     try:
-        import uavtrack.policy  # noqa: F401
+        import uavtrack.policies.load  # noqa: F401
     except ImportError:
         blocked = True
     else:

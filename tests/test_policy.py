@@ -13,7 +13,10 @@ from torch import nn
 
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.config import world_config
-from uavtrack.policy import NumpyActor, export_actor, load_policy, resolve_policy_path
+from uavtrack.onboard import NumpyActor
+from uavtrack.policies.export import export_actor
+from uavtrack.policies.load import load_policy
+from uavtrack.policies.saved import resolve_policy_path
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.trainer import train

@@ -27,7 +27,8 @@ from uavtrack.agents.ppo import PPO_PARTS, PPOLearner, Rollout, RunningMeanStd, 
 from uavtrack.config import world_config
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
 from uavtrack.errors import CheckpointError, ConfigError, CurriculumError
-from uavtrack.policy import export_actor, load_policy
+from uavtrack.policies.export import export_actor
+from uavtrack.policies.load import load_policy
 from uavtrack.storage.files import read_csv
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.curriculum import parse_curriculum

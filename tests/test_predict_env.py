@@ -15,7 +15,7 @@ from uavtrack.config import conditions
 from uavtrack.env import UAVTrackingVectorEnv
 from uavtrack.errors import UsageError
 from uavtrack.evaluation import METRICS, TEST_SEED_OFFSET
-from uavtrack.policy import LoadedPolicy, load_policy
+from uavtrack.policies.load import LoadedPolicy, load_policy
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

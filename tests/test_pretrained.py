@@ -8,13 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from uavtrack import pretrained
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.cli import main
 from uavtrack.config import world_config
 from uavtrack.errors import UsageError
-from uavtrack.policy import load_policy
-from uavtrack.pretrained import shipping
+from uavtrack.policies import pretrained, shipping
+from uavtrack.policies.load import load_policy
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.trainer import train

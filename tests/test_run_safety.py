@@ -340,8 +340,9 @@ def test_a_lock_symlink_is_refused_and_its_target_untouched(tmp_path: Path) -> N
 def test_export_never_overwrites_the_policy_or_a_foreign_file(tmp_path: Path) -> None:
     import shutil
 
-    from uavtrack.policy import export_actor, load_policy
-    from uavtrack.pretrained import folder
+    from uavtrack.policies.export import export_actor
+    from uavtrack.policies.load import load_policy
+    from uavtrack.policies.pretrained import folder
 
     run = tmp_path / "run"
     shutil.copytree(folder("final"), run)

@@ -20,7 +20,9 @@ from uavtrack.agents.sac import SAC, squash
 from uavtrack.agents.state import learner_state, load_learner_state
 from uavtrack.config import world_config
 from uavtrack.errors import CheckpointError, ConfigError, CurriculumError
-from uavtrack.policy import NumpyActor, export_actor, load_policy
+from uavtrack.onboard import NumpyActor
+from uavtrack.policies.export import export_actor
+from uavtrack.policies.load import load_policy
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.curriculum import parse_curriculum
 from uavtrack.train.settings import TrainSettings

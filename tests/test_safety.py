@@ -19,7 +19,8 @@ from uavtrack.errors import ConfigError
 from uavtrack.evaluation import evaluate
 from uavtrack.evaluation import test_seeds as seeds_of
 from uavtrack.onboard import NumpyActor, ShieldedActor
-from uavtrack.policy import export_actor, load_policy
+from uavtrack.policies.export import export_actor
+from uavtrack.policies.load import load_policy
 from uavtrack.safety import Airframe, SafetyConfig, SafetyFilter, safety_config
 
 WORLD = world_config("obstacles")

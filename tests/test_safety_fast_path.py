@@ -13,7 +13,8 @@ from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import world_config
 from uavtrack.env.world import TrackingWorld
 from uavtrack.onboard import NumpyActor, ShieldedActor
-from uavtrack.policy import export_actor, load_policy
+from uavtrack.policies.export import export_actor
+from uavtrack.policies.load import load_policy
 from uavtrack.safety import SafetyConfig, SafetyFilter
 from uavtrack.safety.model import relevant_boxes
 

@@ -27,8 +27,9 @@ from uavtrack import evaluation
 from uavtrack.cli import main
 from uavtrack.errors import CheckpointError, UsageError
 from uavtrack.onboard import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, NumpyActor, NumpyPolicy
-from uavtrack.policy import load_policy, policy_world
-from uavtrack.pretrained import NAMES
+from uavtrack.policies.load import load_policy
+from uavtrack.policies.pretrained import NAMES
+from uavtrack.policies.saved import policy_world
 from uavtrack.train import checkpoint as ckpt
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

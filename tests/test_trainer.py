@@ -20,7 +20,7 @@ from uavtrack.evaluation import (
     validation_seeds,
 )
 from uavtrack.evaluation import test_seeds as eval_seeds
-from uavtrack.policy import load_policy
+from uavtrack.policies.load import load_policy
 from uavtrack.storage.files import read_csv
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.settings import TrainSettings

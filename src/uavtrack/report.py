@@ -105,7 +105,8 @@ def _plot_run(run_dir: Path, window: int) -> list[Path]:
             run_dir / "eval_curve.png", ylabel="evaluation return", xlabel="environment step",
             title=f"deterministic evaluation: {run_dir.name}", window=1, x=steps))
     if (run_dir / "policy.json").exists():
-        from uavtrack.policy import load_policy  # torch: here only, so evaluate's tables need none
+        # torch: here only, so evaluate's tables need none
+        from uavtrack.policies.load import load_policy
 
         policy = load_policy(run_dir)
         cfg = _run_world(config, run_dir / "config.json")

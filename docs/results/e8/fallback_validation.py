@@ -17,7 +17,8 @@ from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import TASKS, conditions, world_config
 from uavtrack.evaluation import Policy, evaluate, validation_seeds
 from uavtrack.fallback import FallbackConfig, GuidanceFallback
-from uavtrack.policy import load_policy, tested_world_fields
+from uavtrack.policies.load import load_policy
+from uavtrack.policies.saved import tested_world_fields
 from uavtrack.safety import SafetyConfig, SafetyFilter
 
 FIELD = conditions("field")

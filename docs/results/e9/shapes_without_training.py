@@ -13,7 +13,7 @@ from uavtrack.evaluation import test_seeds
 from uavtrack.experiments.e9_teams import SHAPES, SHOWN
 from uavtrack.multi.evaluation import evaluate_team
 from uavtrack.multi.guidance import TeamPursuit
-from uavtrack.policy import load_policy
+from uavtrack.policies.load import load_policy
 from uavtrack.stats import summarize
 
 

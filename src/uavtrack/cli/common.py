@@ -30,7 +30,7 @@ from uavtrack.options import (
 if TYPE_CHECKING:
     from uavtrack.config import WorldConfig
     from uavtrack.evaluation import Policy
-    from uavtrack.policy_source import SavedPolicy
+    from uavtrack.policies.saved import SavedPolicy
     from uavtrack.safety import SafetyFilter
 
 SHIPPED_CONDITIONS = ", ".join(f"'{c}'" for c in CONDITIONS)
@@ -122,7 +122,7 @@ def _existing_path(text: str) -> Path:
 def _policy_source(text: str) -> Path:
     """An existing run or checkpoint path, 'pretrained:NAME' (a shipped policy), or the word
     'pursuit' (the guidance baseline)."""
-    from uavtrack import pretrained
+    from uavtrack.policies import pretrained
 
     if pretrained.is_pretrained(text):
         name = text.removeprefix(pretrained.PREFIX)
@@ -262,7 +262,7 @@ def _policy_world(policy: SavedPolicy, task: str | None, overrides: dict[str, An
                   config: Path | None) -> WorldConfig:
     """The policy's training world as its tests fly it, with ``overrides`` (--config) on top
     (the world of ``LoadedPolicy.make_env`` too)."""
-    from uavtrack.policy_source import policy_world
+    from uavtrack.policies.saved import policy_world
 
     where = f"world of {policy.path}" + (f" with {config}" if config else "")
     return policy_world(policy, task, overrides, where)
@@ -320,7 +320,7 @@ def _evaluation_subject(args: argparse.Namespace
                         ) -> tuple[Policy, WorldConfig, int, str, list[str]]:
     """What ``uavtrack evaluate`` flies: (policy, world, agents, source name, agent labels)."""
     from uavtrack.agents.guidance import PursuitGuidance
-    from uavtrack.policy_source import load_any_policy
+    from uavtrack.policies.source import load_any_policy
 
     tables = _read_overrides(args.config)
     overrides = tables.get("world", {})

@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
 
     from uavtrack.evaluation import METRICS, evaluate, test_seeds
     from uavtrack.limits import check_evaluation
-    from uavtrack.policy_source import curriculum_final_stage
+    from uavtrack.policies.saved import curriculum_final_stage
     from uavtrack.progress import progress_bar
     from uavtrack.report import format_table, metrics_table
 

@@ -55,7 +55,8 @@ def add_arguments(sub: Subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``uavtrack export``; the exit code (errors are raised, as ``main`` handles them)."""
     from uavtrack.fallback import GuidanceFallback
-    from uavtrack.policy import export_actor, load_policy
+    from uavtrack.policies.export import export_actor
+    from uavtrack.policies.load import load_policy
 
     policy = load_policy(args.checkpoint)
     if not 0 <= args.agent < policy.num_agents:

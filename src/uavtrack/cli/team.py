@@ -97,7 +97,7 @@ def train(args: argparse.Namespace, world: WorldConfig, overrides: dict[str, dic
     """``uavtrack train`` of a team world: a parameter-shared actor per seed."""
     from uavtrack.errors import ConfigError
     from uavtrack.multi.train import TeamTrainSettings, train_team
-    from uavtrack.policy import load_policy
+    from uavtrack.policies.load import load_policy
 
     refuse_unsupported(args)
     table = dict(overrides.get("train", {}))

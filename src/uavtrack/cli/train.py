@@ -248,7 +248,7 @@ def _check_before_out(world: WorldConfig, learner: LearnerConfig, settings: Trai
 def _new_run(args: argparse.Namespace) -> int:
     """``train`` without --resume: options and --config -> world, learner, settings -> train."""
     from uavtrack.limits import never_updates
-    from uavtrack.policy import resolve_policy_path
+    from uavtrack.policies.saved import resolve_policy_path
     from uavtrack.storage import run_directory as rundir
     from uavtrack.train import checkpoint as ckpt
     from uavtrack.train.trainer import train
@@ -431,7 +431,7 @@ def _check_run_identity(run_dir: Path, config: dict[str, Any], latest: Checkpoin
 def _restart_init(run_dir: Path, config: dict[str, Any]) -> Checkpoint | None:
     """The ``--init`` policy of a run to start again (None if it had none); a curriculum
     stage is refused, as its start (transfer, carried state) belongs to its curriculum."""
-    from uavtrack.policy import resolve_policy_path
+    from uavtrack.policies.saved import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
 
     if "stage" in config:
@@ -465,8 +465,8 @@ def _carry_source(init: str | Path | None, keep: Sequence[str], algo: str
                   ) -> Checkpoint | None:
     """The training checkpoint ``train --keep`` carries from: the latest good one of the
     --init run (None without --keep)."""
-    from uavtrack import pretrained
-    from uavtrack.policy import resolve_policy_path
+    from uavtrack.policies import pretrained
+    from uavtrack.policies.saved import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
 
     if not keep:

@@ -139,7 +139,7 @@ def _trained(out: Path, num_seeds: int, scale: float, progress: bool,
 
 def _policies(finals: dict[str, Path]) -> dict[str, tuple[str, Callable[[Any], Policy], int]]:
     """label -> (observation mode, cfg -> policy, agents)."""
-    from uavtrack.policy import load_policy
+    from uavtrack.policies.load import load_policy
 
     out: dict[str, tuple[str, Callable[[Any], Policy], int]] = {}
     for label, stage_dir in finals.items():

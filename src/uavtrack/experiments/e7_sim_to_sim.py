@@ -33,7 +33,7 @@ from uavtrack.experiments.common import across_agents, ci_csv, ci_summary, forma
 from uavtrack.experiments.e5_robustness import scaled_preset
 from uavtrack.experiments.runs import ensure_curriculum
 from uavtrack.plots import save_figure
-from uavtrack.policy import load_policy
+from uavtrack.policies.load import load_policy
 from uavtrack.storage.files import atomic_write_json, atomic_write_text, read_json
 from uavtrack.train.curriculum import run_curriculum, stage_done
 from uavtrack.train.settings import TrainSettings
@@ -123,7 +123,7 @@ def _train_3d(run: Path, world: WorldConfig, learner: LearnerConfig, flight: Any
               num_seeds: int, episodes: int, tests: int, eval_episodes: int,
               init: Path | None) -> None:
     """A 3D training run (trained unless finished; resumed from a checkpoint if there is one)."""
-    from uavtrack.policy import resolve_policy_path
+    from uavtrack.policies.saved import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
 
     if stage_done(run):

@@ -40,7 +40,8 @@ from uavtrack.experiments.e5_robustness import (
     constant_policy,
 )
 from uavtrack.fallback import FallbackConfig, GuidanceFallback
-from uavtrack.policy import load_policy, tested_world_fields
+from uavtrack.policies.load import load_policy
+from uavtrack.policies.saved import tested_world_fields
 from uavtrack.report import metrics_table
 from uavtrack.safety import SafetyConfig, SafetyFilter
 from uavtrack.storage.files import atomic_write_json, atomic_write_text, read_json

@@ -47,7 +47,7 @@ def e9(out: Path, num_seeds: int = 5, scale: float = 1.0, progress: bool = True,
     """Train, evaluate and report E9 into ``out``; the files written (the GIF unless
     ``gif`` is False). A finished run (its policy present) is evaluated again, not trained
     again."""
-    from uavtrack.policy import load_policy
+    from uavtrack.policies.load import load_policy
 
     started_wall, started_cpu = time.time(), time.process_time()
     out.mkdir(parents=True, exist_ok=True)
@@ -113,7 +113,7 @@ def _first_reaching(curve: list[tuple[int, float]], level: float) -> int | None:
 
 def _gif(out: Path, single: Any) -> Path:
     from uavtrack.multi.animate import animate_team
-    from uavtrack.policy import load_policy
+    from uavtrack.policies.load import load_policy
 
     cfg = world_config("multi")
     run = out / "runs" / "2x2-transferred"

@@ -40,7 +40,7 @@ from uavtrack.experiments.runs import (
     train_scratch,
 )
 from uavtrack.plots import plot_curves
-from uavtrack.policy import load_policy
+from uavtrack.policies.load import load_policy
 from uavtrack.report import curves_by_label, episode_figure
 from uavtrack.stats import first_sustained_episode
 from uavtrack.storage.files import atomic_write_text

@@ -14,7 +14,7 @@ from uavtrack.config import WorldConfig
 from uavtrack.evaluation import METRICS, evaluate, test_seeds
 from uavtrack.experiments.common import agent_rows, per_label
 from uavtrack.plots import plot_curves
-from uavtrack.policy import load_policy
+from uavtrack.policies.load import load_policy
 from uavtrack.report import curves_by_label, episode_figure, format_table, metrics_table
 from uavtrack.storage.files import atomic_write_text
 from uavtrack.train.curriculum import Curriculum, load_curriculum, preset_path, stage_settings

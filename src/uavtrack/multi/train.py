@@ -40,7 +40,7 @@ from uavtrack.storage.files import atomic_write_json, atomic_write_text
 from uavtrack.train import checkpoint as ckpt
 
 if TYPE_CHECKING:
-    from uavtrack.policy import LoadedPolicy
+    from uavtrack.policies.load import LoadedPolicy
 
 OFF_POLICY = ("ddpg", "mn-ddpg", "td3")
 

@@ -2,7 +2,7 @@
 
 This module imports neither torch nor the training code, so an onboard computer needs only
 ``numpy`` and ``safetensors`` for it (see docs/guide/onboard.md). ``uavtrack export``
-(:func:`uavtrack.policy.export_actor`) writes the two files it reads:
+(:func:`uavtrack.policies.export.export_actor`) writes the two files it reads:
 
 - ``STEM.safetensors``: the weights in ``torch.nn.Sequential`` layout, the state dict of
   ``Sequential(Linear, ReLU, Linear, ReLU, ..., Linear, Tanh)``: layer ``i`` is
@@ -29,9 +29,10 @@ Cards written before the ``layout`` key existed name their layers ``l0.weight``,
 Saved policies too: a run's ``policy`` checkpoint or a shipped one (``pretrained:NAME``) holds
 the K agents' actors stacked (``actor.l{i}.weight`` (K, in, out), ``actor.l{i}.bias``
 (K, 1, out)) and, for PPO, the observation statistics. :class:`NumpyPolicy` runs all K as
-:func:`uavtrack.policy.load_policy` does (actions within 1e-5: float32, another matmul), after
-the same manifest, size and SHA-256 checks as :func:`uavtrack.train.checkpoint.load_checkpoint`;
-``NumpyActor.load(path, agent=k)`` gives agent k alone.
+:func:`uavtrack.policies.load.load_policy` does (actions within 1e-5: float32, another
+matmul), after the same manifest, size and SHA-256 checks as
+:func:`uavtrack.train.checkpoint.load_checkpoint`; ``NumpyActor.load(path, agent=k)`` gives
+agent k alone.
 
 The package, one part per module: ``card.py`` the card's format, ``checkpoint.py`` the checks
 and reading of a saved policy's files, ``actor.py`` :class:`NumpyActor` and

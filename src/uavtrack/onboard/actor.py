@@ -156,8 +156,8 @@ class NumpyActor:
 class NumpyPolicy:
     """Every agent of a saved policy, run with NumPy only: ``NumpyPolicy.load(path)(obs)``.
 
-    The same callable as :class:`uavtrack.policy.LoadedPolicy`: obs (K, E, obs_dim) ->
-    actions (K, E, act_dim), agent k on row k; ``predict`` and ``num_agents`` as there.
+    The same callable as :class:`uavtrack.policies.load.LoadedPolicy`: obs (K, E, obs_dim)
+    -> actions (K, E, act_dim), agent k on row k; ``predict`` and ``num_agents`` as there.
     float32 throughout, as in torch; the products are NumPy's, so the actions equal torch's
     within 1e-5 (not bit for bit).
     """
@@ -232,7 +232,7 @@ class NumpyPolicy:
     def predict(self, obs: Any, deterministic: bool = True, agent: int = 0
                 ) -> tuple[np.ndarray, None]:
         """SB3-style ``(action, None)`` of agent ``agent`` for one observation (obs_dim,) or
-        a batch (n, obs_dim), as :meth:`uavtrack.policy.LoadedPolicy.predict`."""
+        a batch (n, obs_dim), as :meth:`uavtrack.policies.load.LoadedPolicy.predict`."""
         if deterministic is not True:
             raise UsageError(f"deterministic must be True, got {deterministic!r}: a saved "
                              "policy holds only its deterministic actors")

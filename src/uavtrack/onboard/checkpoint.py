@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from uavtrack.errors import CheckpointError
-from uavtrack.saved_policy import resolve_policy_path
+from uavtrack.policies.saved import resolve_policy_path
 
 __all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "is_saved_policy", "read_policy_checkpoint"]
 

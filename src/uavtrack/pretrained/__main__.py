@@ -2,6 +2,6 @@
 
 import sys
 
-from uavtrack.pretrained.shipping import main
+from uavtrack.policies.shipping import main
 
 sys.exit(main())
