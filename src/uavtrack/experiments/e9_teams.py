@@ -22,11 +22,11 @@ import numpy as np
 from uavtrack.config import world_config
 from uavtrack.evaluation import test_seeds, validation_seeds
 from uavtrack.experiments.common import ci_summary, format_ci
-from uavtrack.io import atomic_write_json, atomic_write_text, read_csv
 from uavtrack.multi.evaluation import evaluate_team
 from uavtrack.multi.guidance import TeamPursuit, team_policy
 from uavtrack.multi.separation import SeparationFilter, TeamFilter
 from uavtrack.multi.train import TeamTrainSettings, train_team
+from uavtrack.storage.files import atomic_write_json, atomic_write_text, read_csv
 
 SHAPES = ((2, 1), (2, 2), (3, 2), (4, 4))
 EPISODES = 300
@@ -47,7 +47,7 @@ def e9(out: Path, num_seeds: int = 5, scale: float = 1.0, progress: bool = True,
     """Train, evaluate and report E9 into ``out``; the files written (the GIF unless
     ``gif`` is False). A finished run (its policy present) is evaluated again, not trained
     again."""
-    from uavtrack.policy import load_policy
+    from uavtrack.policies.load import load_policy
 
     started_wall, started_cpu = time.time(), time.process_time()
     out.mkdir(parents=True, exist_ok=True)
@@ -113,7 +113,7 @@ def _first_reaching(curve: list[tuple[int, float]], level: float) -> int | None:
 
 def _gif(out: Path, single: Any) -> Path:
     from uavtrack.multi.animate import animate_team
-    from uavtrack.policy import load_policy
+    from uavtrack.policies.load import load_policy
 
     cfg = world_config("multi")
     run = out / "runs" / "2x2-transferred"
