@@ -32,6 +32,7 @@ from uavtrack.agents.config import LearnerConfig
 from uavtrack.config import world_config
 from uavtrack.train.on_policy import PPOTrainer
 from uavtrack.train.settings import TrainSettings
+from uavtrack.train.spec import RunSpec
 
 TARGET = 10.0
 ENV_ID = "uavtrack/CV-v0"
@@ -47,7 +48,7 @@ class Ours:
         self.name, self.k = "ours ppo", k
         settings = TrainSettings(episodes=10**6, seeds=tuple(range(k)), eval_interval=10**12,
                                  checkpoint_interval=10**12, progress=False)
-        self.trainer = PPOTrainer(root / f"k{k}", world_config("cv"), cfg, settings)
+        self.trainer = PPOTrainer(root / f"k{k}", RunSpec.of(world_config("cv"), cfg, settings))
         self.trainer.start()
         self.trainer._advance(_NoBar(), 0.0)  # warm-up
 

@@ -26,6 +26,7 @@ from uavtrack.agents.config import LearnerConfig
 from uavtrack.evaluation import evaluate, test_seeds, validation_seeds
 from uavtrack.experiments.runs import scaled_curriculum
 from uavtrack.train.curriculum import stage_settings
+from uavtrack.train.spec import RunSpec
 from uavtrack.train.trainer import Trainer
 
 
@@ -35,7 +36,7 @@ def unit_costs(seeds: int, iterations: int, eval_widths: dict[str, int]) -> dict
     stage = curriculum.stages[-1]
     cfg = stage.world_config()
     settings = stage_settings(curriculum, stage, progress=False)
-    trainer = Trainer(tempfile.mkdtemp(), cfg, LearnerConfig(algo=stage.algo), settings)
+    trainer = Trainer(tempfile.mkdtemp(), RunSpec.of(cfg, LearnerConfig(algo=stage.algo), settings))
     trainer.obs, _ = trainer.env.reset(seed=list(settings.seeds))
     trainer.learner.episode_start(trainer.active, trainer.episodes)
     while not trainer.learner.ready().all():  # past learning_starts: every step learns

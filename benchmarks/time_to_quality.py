@@ -149,6 +149,7 @@ def run_ours(algo: str, seeds: Sequence[int], budget: float, check: float, out: 
     from uavtrack.train.on_policy import PPOTrainer
     from uavtrack.train.run import _progress
     from uavtrack.train.settings import TrainSettings
+    from uavtrack.train.spec import RunSpec
     from uavtrack.train.trainer import trainer_class
 
     shutil.rmtree(out, ignore_errors=True)  # an interrupted job starts again
@@ -156,7 +157,7 @@ def run_ours(algo: str, seeds: Sequence[int], budget: float, check: float, out: 
     never = 10**12
     settings = TrainSettings(episodes=100_000, seeds=tuple(seeds), eval_interval=never,
                              checkpoint_interval=never, eval_episodes=1, progress=False)
-    trainer = trainer_class(cfg)(out, _world(), cfg, settings, init=init)
+    trainer = trainer_class(cfg)(out, RunSpec.of(_world(), cfg, settings), init=init)
     trainer.start()
     bar, t0 = _progress(0, 0, False), time.perf_counter()
     record = Record.empty(seeds)

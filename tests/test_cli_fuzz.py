@@ -1022,14 +1022,15 @@ def test_nan_stop_says_which_checkpoint_is_kept(tmp_path: Path) -> None:
     from uavtrack.config import world_config
     from uavtrack.errors import TrainingError
     from uavtrack.train.settings import TrainSettings
+    from uavtrack.train.spec import RunSpec
     from uavtrack.train.trainer import Trainer
 
     world = world_config("cv", max_steps=15)
     learner = LearnerConfig(batch_size=8, buffer_size=100, learning_starts=5, hidden=(8, 8))
-    trainer = Trainer(tmp_path / "run", world, learner,
-                      TrainSettings(episodes=1, eval_interval=40, eval_episodes=1,
-                                    final_eval_episodes=1, checkpoint_interval=10,
-                                    progress=False))
+    trainer = Trainer(tmp_path / "run", RunSpec.of(
+        world, learner, TrainSettings(episodes=1, eval_interval=40, eval_episodes=1,
+                                      final_eval_episodes=1, checkpoint_interval=10,
+                                      progress=False)))
     trainer.start()
     nan = Losses(critic_loss=np.array([np.nan]), actor_loss=np.array([np.nan]))
     with pytest.raises(TrainingError, match="no checkpoint exists yet"):

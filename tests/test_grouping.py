@@ -20,6 +20,7 @@ from uavtrack.io import read_csv
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train import grouping
 from uavtrack.train.settings import TrainSettings
+from uavtrack.train.spec import RunSpec
 from uavtrack.train.state import TrainingState
 from uavtrack.train.trainer import Trainer, train
 
@@ -209,13 +210,13 @@ def test_the_trainer_groups_a_large_run_by_the_measured_size(tmp_path, monkeypat
     monkeypatch.delenv(grouping.ENV_VAR, raising=False)
     monkeypatch.setattr(grouping, "group_size", lambda *a, **k: 8)
     seeds = tuple(range(12))
-    t = Trainer(tmp_path / "r", WORLD, LearnerConfig(algo="ddpg", **SMALL),
-                _settings(seeds=seeds))
+    t = Trainer(tmp_path / "r", RunSpec.of(WORLD, LearnerConfig(algo="ddpg", **SMALL),
+                                           _settings(seeds=seeds)))
     assert t.group_size == 8 and isinstance(t.learner, GroupedLearner)
     assert [b - a for a, b in t.learner.bounds] == [6, 6]
     monkeypatch.setattr(grouping, "group_size", lambda *a, **k: 32)
-    t = Trainer(tmp_path / "r", WORLD, LearnerConfig(algo="ddpg", **SMALL),
-                _settings(seeds=seeds))
+    t = Trainer(tmp_path / "r", RunSpec.of(WORLD, LearnerConfig(algo="ddpg", **SMALL),
+                                           _settings(seeds=seeds)))
     assert t.group_size is None and not isinstance(t.learner, GroupedLearner)
 
 

@@ -161,6 +161,11 @@ SHARED_PARTS: dict[str, tuple[str, ...]] = {
     "train.keep_best": ("train.run", "train.off_policy", "train.on_policy", "train.trainer"),
     "train.checkpointing": ("train.run", "train.off_policy", "train.on_policy",
                             "train.trainer", "train.recorder", "train.keep_best"),
+    # A run's specification is plain data: it knows no run, loop or entry point ...
+    "train.spec": ("train.run", "train.off_policy", "train.on_policy", "train.trainer",
+                   "train.entry", "train.curriculum"),
+    # ... and the entry point that trains one knows no caller of it.
+    "train.entry": ("train.curriculum", "train.off_policy", "train.on_policy"),
     # PPO's loop is composed of the run's parts, not built on the off-policy loop.
     "train.on_policy": ("train.off_policy",),
     # What the trainers call on a learner is declared apart from the learners that have it.

@@ -33,6 +33,7 @@ from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.curriculum import parse_curriculum
 from uavtrack.train.on_policy import PPOTrainer, world_seeds
 from uavtrack.train.settings import TrainSettings
+from uavtrack.train.spec import RunSpec
 from uavtrack.train.trainer import train, trainer_class
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -207,7 +208,7 @@ def test_truncation_is_bootstrapped_from_the_final_observation(tmp_path):
     """Replay one rollout in a twin env: rewards gain gamma V(final obs) exactly where an
     episode hit the time limit, and nothing where it terminated or went on."""
     cfg = LearnerConfig(algo="ppo", normalize_obs=False, **{**SMALL, "n_steps": 16})
-    trainer = PPOTrainer(tmp_path / "run", WORLD, cfg, settings(seeds=(5,)))
+    trainer = PPOTrainer(tmp_path / "run", RunSpec.of(WORLD, cfg, settings(seeds=(5,))))
     trainer.start()
     twin = UAVTrackingVectorEnv(4, config=WORLD, autoreset_mode="SameStep")
     twin.reset(seed=world_seeds(5, 4))
@@ -351,7 +352,7 @@ def test_exports_apply_the_normaliser(last_run, tmp_path):
 def test_transfer_between_ppo_runs_and_refusals(run, tmp_path):
     init = ckpt.load_checkpoint(run.run_dir / "policy")
     cfg = LearnerConfig(algo="ppo", **SMALL)
-    trainer = PPOTrainer(tmp_path / "t", WORLD, cfg, settings(), init=init)
+    trainer = PPOTrainer(tmp_path / "t", RunSpec.of(WORLD, cfg, settings()), init=init)
     for name in ("actor.l0.weight", "log_std", "obs_norm.var"):
         torch.testing.assert_close(trainer.learner.state_dict()[name], init.tensors[name])
     with pytest.raises(CheckpointError, match="PPO transfers only"):

@@ -24,6 +24,7 @@ from uavtrack.policy import NumpyActor, export_actor, load_policy
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.curriculum import parse_curriculum
 from uavtrack.train.settings import TrainSettings
+from uavtrack.train.spec import RunSpec
 from uavtrack.train.trainer import Trainer, train
 
 OBS, ACT = 12, 2
@@ -324,12 +325,14 @@ def test_init_from_a_sac_policy_and_refusals(tmp_path):
     run = tmp_path / "sac"
     train(run, TINY["world"], TINY["learner"], settings)
     policy = ckpt.load_checkpoint(run / "policy")
-    trainer = Trainer(tmp_path / "next", TINY["world"], TINY["learner"], settings, init=policy)
+    trainer = Trainer(tmp_path / "next", RunSpec.of(TINY["world"], TINY["learner"], settings),
+                      init=policy)
     for name, t in trainer.learner.state_dict(PARTS).items():
         assert torch.equal(t, policy.tensors[name]), name
     with pytest.raises(CheckpointError, match=r"holds a sac policy; a td3 run cannot start "
                                               r"from it: SAC transfers only to and from SAC"):
-        Trainer(tmp_path / "td3", TINY["world"], LearnerConfig(algo="td3"), settings, init=policy)
+        Trainer(tmp_path / "td3", RunSpec.of(TINY["world"], LearnerConfig(algo="td3"), settings),
+                init=policy)
 
 
 def _curriculum(first: str, second: str) -> dict:

@@ -423,6 +423,7 @@ def test_ppo_through_the_filter_stores_its_own_sample_and_the_world_gets_the_fil
         tmp_path):
     from uavtrack.agents import LearnerConfig
     from uavtrack.train.settings import TrainSettings
+    from uavtrack.train.spec import RunSpec
     from uavtrack.train.trainer import trainer_class
 
     class Fixed:  # a filter that always sends full brake and a left turn
@@ -436,8 +437,8 @@ def test_ppo_through_the_filter_stores_its_own_sample_and_the_world_gets_the_fil
     learner = LearnerConfig(algo="ppo", n_worlds=3, n_steps=8, n_epochs=1, minibatch_size=24)
     settings = TrainSettings(episodes=2, seeds=(0,), eval_interval=10_000, eval_episodes=1,
                              final_eval_episodes=1, progress=False)
-    trainer = trainer_class([learner])(tmp_path / "run", cfg, [learner], settings, None, None,
-                                       {"safety": {"enabled": True}})
+    trainer = trainer_class([learner])(tmp_path / "run", RunSpec.of(
+        cfg, [learner], settings, safety=SafetyConfig(enabled=True)))
     assert trainer.shield is not None
     trainer.shield = Fixed()
     trainer.start()

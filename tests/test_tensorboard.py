@@ -20,6 +20,7 @@ from uavtrack.errors import ConfigError
 from uavtrack.io import read_csv
 from uavtrack.rollout import METRICS
 from uavtrack.train.settings import TrainSettings
+from uavtrack.train.spec import RunSpec
 from uavtrack.train.tensorboard import noise_scale, run_names
 from uavtrack.train.trainer import Trainer, train
 
@@ -226,7 +227,7 @@ def no_tensorboard(monkeypatch):
 @pytest.mark.usefixtures("no_tensorboard")
 def test_without_tensorboard_installed_a_one_line_error(tmp_path):
     with pytest.raises(ConfigError, match="pip install tensorboard") as e:
-        Trainer(tmp_path / "r", WORLD, LEARNER, settings(tensorboard=True))
+        Trainer(tmp_path / "r", RunSpec.of(WORLD, LEARNER, settings(tensorboard=True)))
     assert "\n" not in str(e.value)
     assert not (tmp_path / "r").exists()  # nothing was started
 

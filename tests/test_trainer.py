@@ -24,6 +24,7 @@ from uavtrack.io import read_csv
 from uavtrack.policy import load_policy
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.settings import TrainSettings
+from uavtrack.train.spec import RunSpec
 from uavtrack.train.trainer import EPISODE_COLUMNS, EVAL_COLUMNS, Trainer, train
 
 SMALL = dict(batch_size=16, buffer_size=400, learning_starts=20)
@@ -183,7 +184,7 @@ def test_terminated_stored_for_loss_not_for_truncation(tmp_path):
 # ------------------------------------------------------------------------------------ init
 def test_init_starts_from_the_saved_networks(run, tmp_path):
     init = ckpt.load_checkpoint(run.run_dir / "policy")
-    trainer = Trainer(tmp_path / "t", WORLD, LEARNER, settings(), init=init)
+    trainer = Trainer(tmp_path / "t", RunSpec.of(WORLD, LEARNER, settings()), init=init)
     state = trainer.learner.state_dict(PARTS)
     for name, t in init.tensors.items():
         assert torch.equal(state[name], t), name
@@ -192,7 +193,8 @@ def test_init_starts_from_the_saved_networks(run, tmp_path):
 
     # Only the actor: the critic keeps its fresh initialisation; the targets start as their
     # online networks.
-    trainer = Trainer(tmp_path / "t", WORLD, LEARNER, settings(), init=init, init_parts=("actor",))
+    trainer = Trainer(tmp_path / "t", RunSpec.of(WORLD, LEARNER, settings()), init=init,
+                      init_parts=("actor",))
     state = trainer.learner.state_dict(PARTS)
     for layer in ("l0.weight", "l2.bias"):
         assert torch.equal(state[f"actor.{layer}"], init.tensors[f"actor.{layer}"])
@@ -204,11 +206,12 @@ def test_init_starts_from_the_saved_networks(run, tmp_path):
     # A single-agent policy starts every agent; another agent count is refused.
     single = train(tmp_path / "one", WORLD, LEARNER, settings(seeds=(9,), episodes=1))
     one = ckpt.load_checkpoint(single.run_dir / "policy")
-    state = Trainer(tmp_path / "t", WORLD, LEARNER, settings(), init=one).learner.state_dict()
+    trainer = Trainer(tmp_path / "t", RunSpec.of(WORLD, LEARNER, settings()), init=one)
+    state = trainer.learner.state_dict()
     for k in range(2):
         assert torch.equal(state["actor.l1.bias"][k], one.tensors["actor.l1.bias"][0])
     with pytest.raises(ckpt.CheckpointError, match="holds 2 agents but this run trains 3"):
-        Trainer(tmp_path / "t", WORLD, LEARNER, settings(seeds=(0, 1, 2)), init=init)
+        Trainer(tmp_path / "t", RunSpec.of(WORLD, LEARNER, settings(seeds=(0, 1, 2))), init=init)
 
 
 def test_init_with_another_observation_size_names_both(tmp_path):
@@ -216,7 +219,7 @@ def test_init_with_another_observation_size_names_both(tmp_path):
     src = train(tmp_path / "rel", relative, LEARNER, settings(seeds=(0,), episodes=1))
     init = ckpt.load_checkpoint(src.run_dir / "policy")
     with pytest.raises(ckpt.CheckpointError, match=r"obs_dim 14 but the environment has 12"):
-        Trainer(tmp_path / "t", WORLD, LEARNER, settings(seeds=(0,)), init=init)
+        Trainer(tmp_path / "t", RunSpec.of(WORLD, LEARNER, settings(seeds=(0,))), init=init)
 
 
 # ---------------------------------------------------------------------------------- guards

@@ -16,10 +16,14 @@ import socket
 import time
 from collections.abc import Callable, Generator, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from uavtrack.errors import TrainingError, UavtrackError, UsageError
 from uavtrack.io import atomic_write_json, read_json
+
+if TYPE_CHECKING:
+    from uavtrack.train.entry import FinishedCheck
+    from uavtrack.train.spec import RunSpec
 
 LOCK_WAIT_S = 120.0
 """How long a trial waits for its run directory's lock: a worker of a driver that was killed
@@ -105,65 +109,63 @@ def _lock(directory: Path) -> None:
 def _train(payload: dict[str, Any], directory: Path,
            log: Callable[[str], None] | None) -> dict[str, Any]:
     """Train (or continue) the run; what this attempt did."""
-    from uavtrack.train import checkpoint as ckpt
-    from uavtrack.train.curriculum import stage_done
+    from uavtrack.train.entry import run_or_resume
 
     if payload["kind"] == "curriculum":
         return _train_curriculum(payload, directory, log)
-    if stage_done(directory):
-        check_done(payload, directory)  # the trial's own run, not another one
+    outcome = run_or_resume(_run_spec(payload, directory), directory,
+                            check=_trial_check(directory))  # the trial's own run if finished
+    return _attempt(outcome.action, outcome.resumed_from)
+
+
+def _attempt(action: str, resumed_from: Path | None) -> dict[str, Any]:
+    """What an attempt did, as its record says it."""
+    if action == "skipped":
         return {"action": "finished earlier"}
-    from uavtrack.train.trainer import train
-
-    world, learners, settings, extra = _run_parts(payload, directory)
-    latest = ckpt.latest_good_checkpoint(directory / "checkpoints", "ckpt-*")
-    train(directory, world, learners, settings, resume_from=latest, extra_config=extra)
-    return {"action": "resumed" if latest else "trained",
-            "resumed_from": latest.path.name if latest else None}
+    return {"action": action, "resumed_from": None if resumed_from is None else resumed_from.name}
 
 
-def _run_parts(payload: dict[str, Any], directory: Path) -> tuple[Any, Any, Any, dict[str, Any]]:
-    """What a run trial trains: world, learners, settings and the rest of its config."""
+def _run_spec(payload: dict[str, Any], directory: Path) -> RunSpec:
+    """What a run trial trains: its world, learners and settings, recorded as the sweep's
+    group (with what the payload adds, e.g. the experiment of ``reproduce --ray``)."""
     from uavtrack.sweep.spec import build_run
+    from uavtrack.train.spec import RunSpec
 
     world, learners, settings = build_run(payload)
-    extra = {"task": payload["task"], "init": None, "sweep": {"group": directory.name},
-             **payload.get("extra", {})}
-    return world, learners, settings, extra
+    records = {"task": payload["task"], "init": None, "sweep": {"group": directory.name},
+               **payload.get("extra", {})}
+    return RunSpec.from_extra(world, learners, settings, records, "the sweep's payload")
+
+
+def _trial_check(directory: Path) -> FinishedCheck:
+    from uavtrack.train.entry import FinishedCheck
+
+    return FinishedCheck(f"trial {directory.name} of the sweep",
+                         f"move {directory} away and resume the sweep")
 
 
 def check_done(payload: dict[str, Any], directory: Path) -> None:
     """A one-line UavtrackError unless ``directory`` holds the trial's finished run (a
     curriculum: every finished stage its own, the final stages finished): missing or
     unfinished ("retrain"), or another run's (the first differing field; not retrained)."""
-    from uavtrack.errors import ConfigError
-    from uavtrack.train.curriculum import check_stage, stage_done
+    from uavtrack.train.curriculum import check_stage
+    from uavtrack.train.entry import check_finished, run_finished
 
     if payload["kind"] == "curriculum":
         from uavtrack.sweep.spec import build_curriculum
 
         curriculum = build_curriculum(payload)
         for stage in curriculum.stages:
-            if stage_done(directory / stage.name):
+            if run_finished(directory / stage.name):
                 check_stage(curriculum, stage, directory / stage.name)
         unfinished = [s.name for s in curriculum.final_stages()
-                      if not stage_done(directory / s.name)]
+                      if not run_finished(directory / s.name)]
         if unfinished:
             raise MissingRun(f"{directory}: stage {unfinished[0]} is missing or unfinished")
         return
-    if not stage_done(directory):
+    if not run_finished(directory):
         raise MissingRun(f"{directory} holds no finished run (missing or unfinished)")
-    from uavtrack.io import read_json
-    from uavtrack.train.identity import check_same, identity
-    from uavtrack.train.trainer import resolved_config
-
-    world, learners, settings, extra = _run_parts(payload, directory)
-    policy = read_json(directory / "policy.json", ConfigError)
-    meta = policy.get("meta") if isinstance(policy, dict) else None
-    check_same(meta.get("identity") if isinstance(meta, dict) else None,
-               identity(resolved_config(world, learners, settings, extra)),
-               str(directory / "policy.json"), f"trial {directory.name} of the sweep",
-               f"move {directory} away and resume the sweep")
+    check_finished(_run_spec(payload, directory), directory, _trial_check(directory))
 
 
 class MissingRun(UavtrackError):
@@ -174,14 +176,15 @@ def _train_curriculum(payload: dict[str, Any], directory: Path,
                       log: Callable[[str], None] | None) -> dict[str, Any]:
     from uavtrack import rundir
     from uavtrack.sweep.spec import build_curriculum
-    from uavtrack.train.curriculum import run_curriculum, stage_done
+    from uavtrack.train.curriculum import run_curriculum
+    from uavtrack.train.entry import run_finished
 
     curriculum = build_curriculum(payload)
     final = directory / curriculum.stages[-1].name
-    if stage_done(final):
+    if run_finished(final):
         return {"action": "finished earlier"}
     resumed = [p.name for p in directory.glob("*/checkpoints/ckpt-*.json")]
-    done = [s.name for s in curriculum.stages if stage_done(directory / s.name)]
+    done = [s.name for s in curriculum.stages if run_finished(directory / s.name)]
     rundir.write_marker(directory, "curriculum")
     record = directory / "curriculum.json"
     if not record.is_file():  # as `uavtrack curriculum` writes it: --resume and evaluate read it
@@ -297,7 +300,7 @@ class ReportingRun:
             record.update(status="failed", error=_first_line(e))
         attempt["wall_s"] = round(time.perf_counter() - t0, 3)
         if record["status"] == "done":
-            _, _, settings, _ = _run_parts(self.group["payload"], self.directory)
+            settings = _run_spec(self.group["payload"], self.directory).settings
             last = validation_report(self.directory, settings)
             record.update(env_steps=last["env_steps"], episodes=last["episodes"])
             final = {**last, "done": True, "status": "done", "error": ""}
@@ -308,25 +311,18 @@ class ReportingRun:
         yield final
 
     def _train(self, attempt: dict[str, Any]) -> Generator[dict[str, Any], None, None]:
-        from uavtrack.train import checkpoint as ckpt
-        from uavtrack.train.curriculum import stage_done
-        from uavtrack.train.trainer import train_steps
+        from uavtrack.train.entry import plan_run
 
-        payload, directory = self.group["payload"], self.directory
-        if stage_done(directory):
-            check_done(payload, directory)
-            attempt["action"] = "finished earlier"
-            return
-        world, learners, settings, extra = _run_parts(payload, directory)
-        latest = ckpt.latest_good_checkpoint(directory / "checkpoints", "ckpt-*")
-        attempt.update(action="resumed" if latest else "trained",
-                       resumed_from=latest.path.name if latest else None)
-        steps = train_steps(directory, world, learners, settings, resume_from=latest,
-                            extra_config=extra)
+        directory = self.directory
+        spec = _run_spec(self.group["payload"], directory)
+        plan = plan_run(spec, directory, check=_trial_check(directory))
+        attempt.update(_attempt(plan.action, None if plan.checkpoint is None
+                                else plan.checkpoint.path))
+        steps = plan.steps()
         try:
             for trainer in steps:
                 self.trainer = trainer
-                yield validation_report(directory, settings)
+                yield validation_report(directory, spec.settings)
         finally:
             self.trainer = None
             steps.close()  # a stopped trial: its lock and worlds go now, not at collection
@@ -356,12 +352,9 @@ def adopt_run(donor: Path, checkpoint: str, group: dict[str, Any], out: Path,
 
     from uavtrack import rundir
     from uavtrack.io import read_json
-    from uavtrack.train.identity import identity
-    from uavtrack.train.trainer import resolved_config
-
     directory = run_dir(out, group)
-    world, learners, settings, extra = _run_parts(group["payload"], directory)
-    config = resolved_config(world, learners, settings, extra)
+    spec = _run_spec(group["payload"], directory)
+    config = spec.config()
     stem = checkpoint.removesuffix(".json")
     sources = [donor / n for n in ("metrics.csv", "eval.csv", "validation.csv")]
     sources += sorted((donor / "checkpoints").glob(f"{stem}.*"))
@@ -377,10 +370,10 @@ def adopt_run(donor: Path, checkpoint: str, group: dict[str, Any], out: Path,
                 rundir.record_written(target, target.read_bytes())
         manifest_path = directory / "checkpoints" / f"{stem}.json"
         manifest = read_json(manifest_path)
-        manifest["meta"].update(identity=identity(config), config=config)
+        manifest["meta"].update(identity=spec.identity(), config=config)
         atomic_write_json(manifest_path, manifest)
         atomic_write_json(directory / "config.json", config)
-        rundir.write_marker(directory, "run", identity(config))
+        rundir.write_marker(directory, "run", spec.identity())
     record = read_record(out, group["name"])
     if record is not None:  # where its history came from
         record.setdefault("exploited", []).append(

@@ -21,23 +21,24 @@ from typing import Any
 import numpy as np
 
 from uavtrack import rundir
-from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.protocols import LearnerProtocol
 from uavtrack.agents.state import OPTIM_PARTS, PARTS
 from uavtrack.config import WorldConfig, conditions
+from uavtrack.env.flight_config import FlightConfig
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
 from uavtrack.env.world import TrackingWorld
 from uavtrack.errors import ConfigError
 from uavtrack.evaluation import EvalResult, evaluate, test_seeds
 from uavtrack.io import atomic_write_json
 from uavtrack.rollout import METRICS, EpisodeStats
-from uavtrack.safety import SafetyConfig, SafetyFilter, safety_config
+from uavtrack.safety import SafetyFilter
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.checkpointing import Checkpointer
 from uavtrack.train.identity import check_same, identity
 from uavtrack.train.keep_best import KeepBest
 from uavtrack.train.recorder import RunRecorder
 from uavtrack.train.settings import TrainSettings
+from uavtrack.train.spec import RunSpec
 from uavtrack.train.state import BestSnapshots, Progress, TrainingState, policy_meta, save_policy
 from uavtrack.train.tensorboard import remove_events, require_tensorboard
 from uavtrack.train.transfer import load_init
@@ -50,18 +51,6 @@ class TrainResult:
     """(K, episodes) training return of every episode."""
     final: EvalResult
     learner: LearnerProtocol
-
-
-def resolved_config(world: WorldConfig, learners: Sequence[LearnerConfig],
-                    settings: TrainSettings, extra: dict[str, Any] | None = None
-                    ) -> dict[str, Any]:
-    """Everything that determines a run, as written to ``config.json``."""
-    return {
-        "world": world.to_dict(),
-        "learners": [dataclasses.asdict(c) for c in learners],
-        "train": dataclasses.asdict(settings),
-        **(extra or {}),
-    }
 
 
 SHIELD_PREFIX = "shield."
@@ -80,25 +69,24 @@ class TrainingRun:
     def __init__(
         self,
         run_dir: str | Path,
-        world: WorldConfig,
-        learners: LearnerConfig | Sequence[LearnerConfig],
-        settings: TrainSettings,
+        spec: RunSpec,
         init: ckpt.Checkpoint | None = None,
         init_parts: Sequence[str] | None = None,
-        extra_config: dict[str, Any] | None = None,
     ) -> None:
+        world, settings = spec.world, spec.settings
         k = len(settings.seeds)
-        self.cfgs = [learners] * k if isinstance(learners, LearnerConfig) else list(learners)
+        self.cfgs = list(spec.learners)
         if len(self.cfgs) != k:
             raise ConfigError(f"got {len(self.cfgs)} learner configs for {k} seeds")
+        self.spec = spec
         self.run_dir = Path(run_dir)
         self.world_cfg = world
         self.settings = settings
         self.k = k
         self.labels = list(settings.labels) or [c.algo for c in self.cfgs]
-        self.config = resolved_config(world, self.cfgs, settings, extra_config)
-        self.flight = _flight(self.config)
-        self.safety = _safety(self.config)
+        self.config = spec.config()
+        self.flight = _flight(spec)
+        self.safety = spec.safety
         self.env, self.learner = self._build()
         self.shield = None if self.safety is None else SafetyFilter.for_world(world, self.safety)
         if init is not None:
@@ -354,26 +342,14 @@ def _validation_world(world: WorldConfig, settings: TrainSettings) -> WorldConfi
         **(conditions(chosen) if isinstance(chosen, str) else chosen))
 
 
-def _safety(config: dict[str, Any]) -> SafetyConfig | None:
-    """The run's safety filter (``safety`` in its config: SafetyConfig fields), or None."""
-    data = config.get("safety")
-    if data is None:
-        return None
-    return safety_config(data, "the run's safety table")
+def _flight(spec: RunSpec) -> FlightConfig | None:
+    """The run's 3D flight settings, or None: the 2D world; training in 3D needs the
+    simulator installed."""
+    if spec.simulator is not None:
+        from uavtrack.env.flight3d import require_flight
 
-
-def _flight(config: dict[str, Any]) -> Any:
-    """The run's 3D flight settings (``flight3d`` in its config: a FlightConfig as a dict), or
-    None: the 2D world."""
-    data = config.get("flight3d")
-    if data is None:
-        return None
-    from uavtrack.env.flight3d import FlightConfig, require_flight
-
-    require_flight("training in 3D")
-    if not isinstance(data, dict):
-        raise ConfigError(f"flight3d must be a table of FlightConfig fields, got {data!r}")
-    return FlightConfig.from_dict(data)
+        require_flight("training in 3D")
+    return spec.simulator
 
 
 def _progress(total: int, done: int, enabled: bool) -> Any:

@@ -1,7 +1,9 @@
-"""Training K agents side by side on K worlds: :func:`train`, the entry point of a run, which
-picks its loop (:func:`trainer_class`): the off-policy :class:`~uavtrack.train.off_policy.Trainer`
-or PPO's on-policy one (on_policy.py), both a :class:`~uavtrack.train.run.TrainingRun` that
-writes the same run directory.
+"""Training K agents side by side on K worlds: :func:`train_steps` trains a run (a
+:class:`~uavtrack.train.spec.RunSpec`) in the loop :func:`trainer_class` picks: the off-policy
+:class:`~uavtrack.train.off_policy.Trainer` or PPO's on-policy one (on_policy.py), both a
+:class:`~uavtrack.train.run.TrainingRun` that writes the same run directory. Callers start,
+resume or skip a run through :func:`uavtrack.train.entry.run_or_resume`; :func:`train` is the
+older signature of the same.
 
 Run directory::
 
@@ -35,9 +37,10 @@ from uavtrack.errors import CheckpointError, ConfigError
 from uavtrack.train import checkpoint as ckpt
 from uavtrack.train.off_policy import Trainer
 from uavtrack.train.on_policy import PPOTrainer
-from uavtrack.train.run import TrainingRun, TrainResult, resolved_config
+from uavtrack.train.run import TrainingRun, TrainResult
 from uavtrack.train.run_layout import EPISODE_COLUMNS, EVAL_COLUMNS, VALIDATION_COLUMNS
 from uavtrack.train.settings import TrainSettings
+from uavtrack.train.spec import RunSpec, resolved_config
 from uavtrack.train.state import TrainingState
 from uavtrack.train.transfer import carry_over
 
@@ -70,7 +73,9 @@ def train(
     keep: Sequence[str] = (),
     resume_from: ckpt.Checkpoint | None = None,
 ) -> TrainResult:
-    """Train (or, with ``resume``, continue) a run in ``run_dir``.
+    """Train (or, with ``resume``, continue) a run in ``run_dir``; prefer
+    ``run_or_resume(spec, dir)`` (train/entry.py), which takes the run as one
+    :class:`~uavtrack.train.spec.RunSpec` and decides whether to start, resume or skip it.
 
     ``init``: a policy to start from (``init_parts`` of it, default all the learner's
     networks); ``carry`` + ``keep``: what else to
@@ -80,8 +85,9 @@ def train(
     ``extra_config`` entries that change its numbers, e.g. ``task``, ``init``, ``flight3d``): the
     checkpoint's identity (train/identity.py) is checked against that description.
     """
-    steps = train_steps(run_dir, world, learners, settings, init, init_parts, resume,
-                        extra_config, carry, keep, resume_from)
+    spec = RunSpec.from_extra(world, learners, settings, extra_config)
+    steps = train_steps(run_dir, spec, init=init, init_parts=init_parts, resume=resume,
+                        carry=carry, keep=keep, resume_from=resume_from)
     while True:
         try:
             next(steps)
@@ -92,23 +98,20 @@ def train(
 
 def train_steps(
     run_dir: str | Path,
-    world: WorldConfig,
-    learners: LearnerConfig | Sequence[LearnerConfig],
-    settings: TrainSettings,
+    spec: RunSpec,
+    *,
     init: ckpt.Checkpoint | None = None,
     init_parts: Sequence[str] | None = None,
     resume: bool = False,
-    extra_config: dict[str, Any] | None = None,
     carry: ckpt.Checkpoint | None = None,
     keep: Sequence[str] = (),
     resume_from: ckpt.Checkpoint | None = None,
 ) -> Generator[TrainingRun, None, TrainResult]:
-    """:func:`train`, pausing after each periodic evaluation (it yields the trainer, whose
-    files are flushed then); its return value is :func:`train`'s. Closing it stops the run
-    there, its lock released and its worlds closed."""
+    """:func:`train` of ``spec``, pausing after each periodic evaluation (it yields the
+    trainer, whose files are flushed then); its return value is :func:`train`'s. Closing it
+    stops the run there, its lock released and its worlds closed."""
     with rundir.run_lock(run_dir):  # one writer per run directory (re-entrant in a process)
-        trainer = trainer_class(learners)(run_dir, world, learners, settings, init, init_parts,
-                                          extra_config)
+        trainer = trainer_class(spec.learners)(run_dir, spec, init, init_parts)
         if resume or resume_from is not None:
             latest = resume_from or ckpt.latest_good_checkpoint(Path(run_dir) / "checkpoints",
                                                                 "ckpt-*")
