@@ -35,9 +35,10 @@ from uavtrack.experiments.runs import ensure_curriculum
 from uavtrack.io import atomic_write_json, atomic_write_text, read_json
 from uavtrack.plots import save_figure
 from uavtrack.policy import load_policy
-from uavtrack.train.curriculum import run_curriculum, stage_done
+from uavtrack.train.curriculum import run_curriculum
+from uavtrack.train.entry import plan_run
 from uavtrack.train.settings import TrainSettings
-from uavtrack.train.trainer import train
+from uavtrack.train.spec import RunOrigin, RunSpec
 
 TEST_EPISODES = 50
 FINE_TUNE_EPISODES = 60
@@ -126,17 +127,17 @@ def _train_3d(run: Path, world: WorldConfig, learner: LearnerConfig, flight: Any
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
 
-    if stage_done(run):
-        return
     settings = TrainSettings(episodes=episodes, seeds=tuple(range(num_seeds)),
                              eval_episodes=eval_episodes, final_eval_episodes=tests,
                              progress=False)
-    latest = ckpt.latest_good_checkpoint(run / "checkpoints", "ckpt-*")
-    start = None if init is None or latest is not None else ckpt.load_checkpoint(
+    spec = RunSpec.of(world, learner, settings, simulator=flight, origin=RunOrigin(
+        task="obstacles", init=None if init is None else str(init), records_init=True))
+    plan = plan_run(spec, run)
+    if plan.action == "skipped":
+        return
+    start = None if init is None or plan.checkpoint is not None else ckpt.load_checkpoint(
         resolve_policy_path(init))
-    train(run, world, learner, settings, init=start, resume_from=latest,
-          extra_config={"task": "obstacles", "init": None if init is None else str(init),
-                        "flight3d": dataclasses.asdict(flight)})
+    plan.run(init=start)
 
 
 def _loaded(run: Path) -> tuple[Callable[[WorldConfig], Policy], int]:

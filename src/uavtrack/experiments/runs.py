@@ -18,11 +18,11 @@ from uavtrack.train.curriculum import (
     load_curriculum,
     preset_path,
     run_curriculum,
-    stage_done,
     stage_settings,
 )
+from uavtrack.train.entry import run_or_resume
 from uavtrack.train.settings import TrainSettings
-from uavtrack.train.trainer import train
+from uavtrack.train.spec import RunSpec
 
 __all__ = ["E2_EPISODES", "E2_TEST_EPISODES", "E4_EPISODES", "FINAL_TEST_EPISODES",
            "PAPER_EXPERIMENTS", "ScratchRun", "e4_scratch_runs", "ensure_curriculum",
@@ -95,11 +95,9 @@ def scratch_single(algo: str, task: str, episodes: int, num_seeds: int, final_ev
 
 def train_scratch(run_dir: Path, run: ScratchRun) -> Path:
     """Train ``run`` into ``run_dir`` unless it is finished (resumed from its checkpoint)."""
-    if stage_done(run_dir):
-        return run_dir
-    resume = any((run_dir / "checkpoints").glob("ckpt-*.json"))
-    train(run_dir, world_config(run.task), run.learners, run.settings, resume=resume,
-          extra_config={"task": run.task, **run.extra})
+    spec = RunSpec.from_extra(world_config(run.task), run.learners, run.settings,
+                              {"task": run.task, **run.extra})
+    run_or_resume(spec, run_dir)
     return run_dir
 
 
