@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -15,6 +16,7 @@ from uavtrack.env.flight_config import FlightConfig
 from uavtrack.errors import ConfigError
 from uavtrack.rundir import read_marker
 from uavtrack.safety import SafetyConfig
+from uavtrack.train.curriculum import parse_curriculum, stage_spec
 from uavtrack.train.entry import FinishedCheck, plan_run, run_or_resume
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.spec import RunOrigin, RunSpec, resolved_config
@@ -27,6 +29,36 @@ LEARNER = LearnerConfig(algo="td3", batch_size=16, buffer_size=200, learning_sta
 SETTINGS = TrainSettings(episodes=2, seeds=(0, 1), eval_interval=25, eval_episodes=2,
                          final_eval_episodes=3, checkpoint_interval=30, progress=False)
 ORIGIN = RunOrigin(task="cv", records_init=True, command=("uavtrack", "train", "--task", "cv"))
+CURRICULUM = """\
+seeds = [0, 1]
+eval_episodes = 2
+[world]
+max_steps = 20
+[learner]
+batch_size = 16
+buffer_size = 200
+learning_starts = 10
+[train]
+eval_interval = 25
+eval_episodes = 2
+checkpoint_interval = 30
+validation_episodes = 2
+[[stage]]
+name = "a"
+task = "cv"
+episodes = 3
+[[stage]]
+name = "b"
+task = "obstacles"
+episodes = 3
+init_from = "a"
+transfer = ["actor", "critic"]
+keep_best = true
+[stage.safety]
+enabled = true
+"""
+
+
 def _plain() -> RunSpec:
     return RunSpec.of(WORLD, LEARNER, SETTINGS, origin=ORIGIN)
 
@@ -41,12 +73,14 @@ def _trial() -> RunSpec:
 
 
 def _specs() -> dict[str, RunSpec]:
+    curriculum = parse_curriculum(tomllib.loads(CURRICULUM))
     return {
         "plain": _plain(),
         "3d": dataclasses.replace(_plain(), simulator=FlightConfig(altitude=60.0)),
         "shielded": dataclasses.replace(_plain(), safety=SafetyConfig(enabled=True, margin=5.0)),
         "from a policy": dataclasses.replace(_plain(), origin=dataclasses.replace(
             ORIGIN, init="runs/a", transfer=("actor",), keep=("replay",))),
+        "stage": stage_spec(curriculum, curriculum.stages[1]),
         "trial": _trial(),
     }
 
@@ -71,6 +105,7 @@ def test_the_config_is_the_one_the_extra_config_gave() -> None:
                                        transfer=("actor",), keep=("replay",)))
     expected = resolved_config(WORLD, [LEARNER] * 2, SETTINGS, extra)
     assert spec.config() == expected and list(spec.config()) == list(expected)
+    assert list(_specs()["stage"].config())[3:] == ["stage", "curriculum", "safety"]
     assert list(_specs()["trial"].config())[3:] == ["task", "init", "sweep", "experiment"]
     scratch = RunSpec.of(WORLD, LEARNER, SETTINGS, origin=RunOrigin(task="cv",
                                                                     experiment="e2"))

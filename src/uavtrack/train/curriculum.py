@@ -29,8 +29,9 @@ from uavtrack.io import read_toml
 from uavtrack.limits import SEED, TRAIN, Range, check_run, check_safety
 from uavtrack.rundir import run_lock, write_marker
 from uavtrack.safety import SafetyConfig, safety_config
+from uavtrack.train.entry import FinishedCheck, check_finished, plan_run
 from uavtrack.train.settings import TrainSettings, check_device
-from uavtrack.train.trainer import TrainResult, train
+from uavtrack.train.spec import RunOrigin, RunSpec
 from uavtrack.train.transfer import KEEPABLE, stage_sources
 
 PRESETS = ("curriculum", "quick", "field", "field-fast", "flight")
@@ -297,45 +298,25 @@ def check_curriculum(curriculum: Curriculum, where: str) -> None:
             check_safety(stage.world_config(), safety, f"{where}: stage {stage.name}")
 
 
-def stage_done(stage_dir: Path) -> bool:
-    """A stage is finished once its policy and its final evaluation are on disk."""
-    return (stage_dir / "final_eval.json").exists() and (stage_dir / "policy.json").exists()
+def stage_spec(curriculum: Curriculum, stage: Stage, progress: bool = False) -> RunSpec:
+    """The run a stage trains: its world, learner, settings and safety filter, and the stage
+    and its curriculum as its config.json records them."""
+    return RunSpec.of(stage.world_config(), stage.learner_config(),
+                      stage_settings(curriculum, stage, progress), safety=stage.safety_config(),
+                      origin=RunOrigin(stage=dataclasses.asdict(stage),
+                                       curriculum=curriculum.to_dict()))
 
 
-def stage_extra(curriculum: Curriculum, stage: Stage) -> dict[str, Any]:
-    """What a stage's config.json holds besides its world, learners and settings."""
-    extra: dict[str, Any] = {"stage": dataclasses.asdict(stage),
-                             "curriculum": curriculum.to_dict()}
-    safety = stage.safety_config()
-    if safety is not None:  # as train --shield records it
-        extra["safety"] = dataclasses.asdict(safety)
-    return extra
+def _stage_check(stage: Stage, stage_dir: Path) -> FinishedCheck:
+    return FinishedCheck(f"stage {stage.name} of the curriculum",
+                         f"move {stage_dir} away, or run the curriculum into another directory")
 
 
 def check_stage(curriculum: Curriculum, stage: Stage, stage_dir: Path) -> None:
     """A one-line ConfigError, naming the first differing field, when the finished run in
     ``stage_dir`` is not the one this curriculum trains there (train/identity.py: its policy
     file's identity, else its marker's; a stage written before the identity is not checked)."""
-    from uavtrack.io import read_json
-    from uavtrack.rundir import MARKER, read_marker
-    from uavtrack.train.identity import check_same, identity
-    from uavtrack.train.trainer import resolved_config
-
-    settings = stage_settings(curriculum, stage, progress=False)
-    expected = identity(resolved_config(
-        stage.world_config(), [stage.learner_config()] * len(settings.seeds), settings,
-        stage_extra(curriculum, stage)))
-    try:
-        policy = read_json(stage_dir / "policy.json", CurriculumError)
-    except OSError:
-        policy = None
-    meta = policy.get("meta") if isinstance(policy, dict) else None
-    stored = meta.get("identity") if isinstance(meta, dict) else None
-    where = stage_dir / "policy.json"
-    if stored is None:
-        stored, where = (read_marker(stage_dir) or {}).get("identity"), stage_dir / MARKER
-    check_same(stored, expected, str(where), f"stage {stage.name} of the curriculum",
-               f"move {stage_dir} away, or run the curriculum into another directory")
+    check_finished(stage_spec(curriculum, stage), stage_dir, _stage_check(stage, stage_dir))
 
 
 def run_curriculum(
@@ -356,8 +337,9 @@ def _run_stages(curriculum: Curriculum, out: Path, progress: bool, log: Any) -> 
     for stage in curriculum.stages:
         stage_dir = out / stage.name
         dirs[stage.name] = stage_dir
-        if stage_done(stage_dir):
-            check_stage(curriculum, stage, stage_dir)  # the stage this curriculum trains
+        spec = stage_spec(curriculum, stage, progress)
+        plan = plan_run(spec, stage_dir, check=_stage_check(stage, stage_dir))
+        if plan.action == "skipped":  # finished, and the stage this curriculum trains
             log(f"[{stage.name}] finished earlier: skipped")
             continue
         init = carry = None
@@ -366,17 +348,13 @@ def _run_stages(curriculum: Curriculum, out: Path, progress: bool, log: Any) -> 
                 init, carry = stage_sources(dirs[stage.init_from], stage.keep)
             except CheckpointError as e:
                 raise CurriculumError(f"stage {stage.name}: {e}") from None
-        resume = any((stage_dir / "checkpoints").glob("ckpt-*.json"))
-        safety = stage.safety_config()
         log(f"[{stage.name}] task {stage.task}, {stage.algo}, {stage.episodes} episodes x "
             f"{len(curriculum.seeds)} seeds" + (f", from {stage.init_from}" if init else "")
-            + (", through the safety filter" if safety else "")
-            + (" (resuming)" if resume else ""))
-        result: TrainResult = train(
-            stage_dir, stage.world_config(), stage.learner_config(),
-            stage_settings(curriculum, stage, progress), init=init,
-            init_parts=stage.transfer, resume=resume, carry=carry, keep=stage.keep,
-            extra_config=stage_extra(curriculum, stage))
+            + (", through the safety filter" if spec.safety else "")
+            + (" (resuming)" if plan.action == "resumed" else ""))
+        result = plan.run(init=init, init_parts=stage.transfer, carry=carry,
+                          keep=stage.keep).result
+        assert result is not None  # trained or resumed, not skipped
         means = result.final.agent_means()
         log(f"[{stage.name}] test return {means['return'].mean():.1f}, success "
             f"{means['success'].mean():.2f}, tracking {means['tracking_ratio'].mean():.2f}, "
