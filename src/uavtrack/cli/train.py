@@ -1,8 +1,9 @@
 """``uavtrack train``: one learner on one task, one agent per seed; or ``--resume`` a run.
 
-Options -> (world, learner, settings) -> :func:`uavtrack.train.trainer.train`. The defaults the
-options share with :class:`~uavtrack.train.settings.TrainSettings` and
-:class:`~uavtrack.agents.config.LearnerConfig` are the dataclasses' own.
+Options -> a :class:`~uavtrack.train.spec.RunSpec` ->
+:func:`uavtrack.train.entry.run_or_resume`. The defaults the options share with
+:class:`~uavtrack.train.settings.TrainSettings` and :class:`~uavtrack.agents.config.LearnerConfig`
+are the dataclasses' own.
 """
 
 from __future__ import annotations
@@ -42,9 +43,11 @@ from uavtrack.train.settings import TrainSettings
 if TYPE_CHECKING:
     from uavtrack.cli.common import Subparsers
     from uavtrack.config import WorldConfig
+    from uavtrack.env.flight_config import FlightConfig
+    from uavtrack.safety import SafetyConfig
     from uavtrack.train.checkpoint import Checkpoint
+    from uavtrack.train.spec import RunSpec
 
-_RUN_CONFIG_KEYS = ("world", "learners", "train")
 _TASK = "cv"
 """The task a new run trains on without --task: sub-task 1."""
 
@@ -176,43 +179,36 @@ def run(args: argparse.Namespace) -> int:
 def _resume(args: argparse.Namespace) -> int:
     """``train --resume RUN_DIR``: on from the last good checkpoint, or the run again."""
     from uavtrack import rundir
-    from uavtrack.config import WorldConfig
     from uavtrack.limits import check_run
-    from uavtrack.train import checkpoint as ckpt
-    from uavtrack.train.trainer import train
+    from uavtrack.train.entry import plan_run
+    from uavtrack.train.spec import RunSpec
 
     run_dir = args.resume
     config = _run_config(run_dir)
     _refuse_with_resume(args, _RESUME_FIXED)
     rundir.acquire(run_dir)  # before anything is read for the run: one writer
     where = str(run_dir / "config.json")
-    world = make_config(WorldConfig, config["world"], where)
-    if not isinstance(config["learners"], list):
-        raise ConfigError(f"{where}: 'learners' must be a list of tables")
-    learners = [make_config(LearnerConfig, c, where) for c in config["learners"]]
-    if not isinstance(config["train"], dict):
-        raise ConfigError(f"{where}: 'train' must be a table")
-    saved = {**config["train"], "progress": not args.no_progress}
-    if args.tensorboard:  # logging can be switched on for the rest of a run
-        saved["tensorboard"] = True
-    settings = make_config(TrainSettings, saved, where)
+    spec = RunSpec.from_config(config, where)
+    # logging can be switched on for the rest of a run
+    settings = dataclasses.replace(spec.settings, progress=not args.no_progress,
+                                   tensorboard=spec.settings.tensorboard or bool(args.tensorboard))
+    spec = dataclasses.replace(spec, settings=settings)
     _check_device(settings.device, where)
-    check_run(world, learners, settings, where)  # sizes that cannot fit in memory
-    extra = {k: v for k, v in config.items() if k not in _RUN_CONFIG_KEYS}
+    check_run(spec.world, spec.learners, settings, where)  # sizes that cannot fit in memory
+    plan = plan_run(spec, run_dir, mode="resume")
     # Stopped before its first checkpoint: the whole run again, as its config.json says.
-    latest = ckpt.latest_good_checkpoint(run_dir / "checkpoints", "ckpt-*")
-    init = _restart_init(run_dir, config) if latest is None else None
-    _check_run_identity(run_dir, config, latest)
-    keep = [str(k) for k in config.get("keep") or []]
+    latest = plan.checkpoint
+    init = _restart_init(run_dir, spec) if latest is None else None
+    _check_run_identity(run_dir, spec, latest)
+    origin = spec.origin
     carry = None
     if latest is None:
         print(f"{run_dir}: no usable checkpoint (stopped before the first); starting the run "
               "again from its config.json")
-        carry = _carry_source(config.get("init"), keep, learners[0].algo)
-    result = train(run_dir, world, learners, settings, init=init,
-                   init_parts=config.get("transfer"), resume_from=latest,
-                   extra_config=extra, carry=carry, keep=keep)
-    _print_final(result)
+        carry = _carry_source(origin.init, origin.keep, spec.learners[0].algo)
+    outcome = plan.run(init=init, init_parts=origin.transfer or None, carry=carry,
+                       keep=origin.keep)
+    _print_final(outcome.result)
     return 0
 
 
@@ -228,7 +224,7 @@ def _train_settings(args: argparse.Namespace, overrides: dict[str, Any],
 
 
 def _check_before_out(world: WorldConfig, learner: LearnerConfig, settings: TrainSettings,
-                      safety: dict[str, Any] | None, where: str) -> None:
+                      safety: SafetyConfig | None, where: str) -> None:
     """The device, the sizes that cannot fit in memory, the safety filter's table and
     TensorBoard, checked before the run directory is made."""
     from uavtrack.limits import check_run, check_safety
@@ -236,9 +232,7 @@ def _check_before_out(world: WorldConfig, learner: LearnerConfig, settings: Trai
     _check_device(settings.device, where)
     check_run(world, [learner], settings, where)
     if safety is not None:
-        from uavtrack.safety import safety_config
-
-        check_safety(world, safety_config(safety), f"[safety] of {where}")
+        check_safety(world, safety, f"[safety] of {where}")
     if settings.tensorboard:
         from uavtrack.train.tensorboard import require_tensorboard
 
@@ -251,7 +245,7 @@ def _new_run(args: argparse.Namespace) -> int:
     from uavtrack.limits import never_updates
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
-    from uavtrack.train.trainer import train
+    from uavtrack.train.entry import run_or_resume
     from uavtrack.train.transfer import check_init
 
     overrides = _read_overrides(args.config)
@@ -293,43 +287,39 @@ def _new_run(args: argparse.Namespace) -> int:
     if init is not None:  # what train's load_init would refuse, after the --keep checks
         check_init(init, learner, len(settings.seeds), world)
     _check_out(out, args.force, sources)
-    extra = _run_record(args, flight, safety)
+    spec = _run_spec(args, world, learner, settings, flight, safety)
     idle = None if args.keep else never_updates(world, learner, settings)
     if idle is not None:  # said (once every check passed), not silently a run that learns nothing
         print(f"note: {where}: {idle}", file=sys.stderr)
     print(f"training {len(settings.seeds)} x {args.algo} on '{args.task}'"
           f"{' in 3D' if args.flight3d else ''} for {settings.episodes} episodes -> {out}")
-    result = train(out, world, learner, settings, init=init, init_parts=args.transfer,
-                   extra_config=extra, carry=carry, keep=args.keep or ())
-    _print_final(result)
+    outcome = run_or_resume(spec, out, mode="fresh", init=init, init_parts=args.transfer,
+                            carry=carry, keep=args.keep or ())
+    _print_final(outcome.result)
     return 0
 
 
-def _flight(args: argparse.Namespace) -> dict[str, Any] | None:
-    """The 3D simulator's settings as config.json records them (--flight3d), else None."""
+def _flight(args: argparse.Namespace) -> FlightConfig | None:
+    """The 3D simulator's settings (--flight3d), else None."""
     if not args.flight3d:
         return None
     from uavtrack.env.flight3d import FlightConfig, require_flight
 
     require_flight("--flight3d")
-    return dataclasses.asdict(FlightConfig())
+    return FlightConfig()
 
 
-def _run_record(args: argparse.Namespace, flight: dict[str, Any] | None,
-                safety: dict[str, Any] | None) -> dict[str, Any]:
-    """What config.json records beside world, learners and train: where the run comes from,
-    the simulator and the safety filter."""
-    extra = {"task": args.task, "init": str(args.init) if args.init else None,
-             "command": ["uavtrack", *args.argv]}
-    if args.transfer:
-        extra["transfer"] = args.transfer
-    if args.keep:
-        extra["keep"] = args.keep
-    if flight is not None:
-        extra["flight3d"] = flight
-    if safety is not None:
-        extra["safety"] = safety
-    return extra
+def _run_spec(args: argparse.Namespace, world: WorldConfig, learner: LearnerConfig,
+              settings: TrainSettings, flight: FlightConfig | None,
+              safety: SafetyConfig | None) -> RunSpec:
+    """The run a new ``train`` trains, with where it comes from (the task, --init, the
+    command line, --transfer, --keep)."""
+    from uavtrack.train.spec import RunOrigin, RunSpec
+
+    origin = RunOrigin(task=args.task, init=str(args.init) if args.init else None,
+                       records_init=True, command=("uavtrack", *args.argv),
+                       transfer=tuple(args.transfer or ()), keep=tuple(args.keep or ()))
+    return RunSpec.of(world, learner, settings, simulator=flight, safety=safety, origin=origin)
 
 
 def _check_device(device: Any, where: str) -> None:
@@ -370,9 +360,9 @@ def _check_conflicts(args: argparse.Namespace, overrides: dict[str, dict[str, An
 
 
 def _train_safety(args: argparse.Namespace, overrides: dict[str, dict[str, Any]],
-                  where: str) -> dict[str, Any] | None:
-    """The safety filter a new run trains through (``--shield`` or ``[safety] enabled``), as
-    its config.json records it, or None."""
+                  where: str) -> SafetyConfig | None:
+    """The safety filter a new run trains through (``--shield`` or ``[safety] enabled``), or
+    None."""
     if overrides.get("fallback"):  # said, not silently ignored
         raise UsageError(f"{where}: [fallback] hands a trained policy over to guidance in "
                          "evaluate and animate; train does not use it")
@@ -381,7 +371,7 @@ def _train_safety(args: argparse.Namespace, overrides: dict[str, dict[str, Any]]
     safety = safety_config(overrides.get("safety", {}), f"[safety] of {where}")
     if not (args.shield or safety.enabled):
         return None
-    return {**dataclasses.asdict(safety), "enabled": True}
+    return dataclasses.replace(safety, enabled=True)
 
 
 _RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "transfer", "keep",
@@ -393,32 +383,26 @@ _RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "transfe
 
 def _run_config(run_dir: Path) -> dict[str, Any]:
     """The config.json of a run to resume; ConfigError naming it if it is damaged."""
-    from uavtrack.io import read_json
+    from uavtrack.train.spec import read_config
 
     path = run_dir / "config.json"
     if not path.is_file():
         raise UsageError(f"{run_dir} is not a run directory (no config.json)")
-    config = read_json(path, ConfigError)
-    if not isinstance(config, dict):
-        raise ConfigError(f"{path}: not a run config (a JSON object)")
+    config = read_config(path)
     if "team_train" in config:
         raise UsageError(f"{run_dir} is a team run: team runs do not resume (train it again "
                          "with --force)")
-    missing = [k for k in _RUN_CONFIG_KEYS if k not in config]
-    if missing:
-        raise ConfigError(f"{path}: not a run config: it lacks {missing}")
     return config
 
 
-def _check_run_identity(run_dir: Path, config: dict[str, Any], latest: Checkpoint | None
-                        ) -> None:
+def _check_run_identity(run_dir: Path, spec: RunSpec, latest: Checkpoint | None) -> None:
     """``train --resume``: refuse, naming the first differing field, a config.json that no
     longer describes the run its checkpoint (else its marker) was written for; a run from
     before the identity record resumes unchecked."""
     from uavtrack import rundir
-    from uavtrack.train.identity import check_same, identity
+    from uavtrack.train.identity import check_same
 
-    current = identity(config)
+    current = spec.identity()
     where = str(run_dir / "config.json")
     fix = "restore config.json, or start a new run in another directory"
     if latest is not None:
@@ -428,18 +412,18 @@ def _check_run_identity(run_dir: Path, config: dict[str, Any], latest: Checkpoin
                where, fix)
 
 
-def _restart_init(run_dir: Path, config: dict[str, Any]) -> Checkpoint | None:
+def _restart_init(run_dir: Path, spec: RunSpec) -> Checkpoint | None:
     """The ``--init`` policy of a run to start again (None if it had none); a curriculum
     stage is refused, as its start (transfer, carried state) belongs to its curriculum."""
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
 
-    if "stage" in config:
+    if spec.origin.stage is not None:
         raise UsageError(f"{run_dir} is a curriculum stage without a usable checkpoint; "
                          "continue its curriculum with 'uavtrack curriculum --resume'")
-    if not config.get("init"):
+    if not spec.origin.init:
         return None
-    return ckpt.load_checkpoint(resolve_policy_path(config["init"]))
+    return ckpt.load_checkpoint(resolve_policy_path(spec.origin.init))
 
 
 def _check_transfer(transfer: Sequence[str] | None, init: str | Path | None, algo: str
