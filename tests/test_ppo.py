@@ -10,7 +10,6 @@ agree to 1e-12.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -387,7 +386,7 @@ def test_bad_values_are_one_line_errors_naming_the_field():
 
 
 def test_ppo_defaults_leave_the_off_policy_configs_as_they_were():
-    ddpg = dataclasses.asdict(LearnerConfig(algo="mn-ddpg"))
+    ddpg = LearnerConfig(algo="mn-ddpg").to_dict()
     assert all(ddpg[name] is None for name in ("n_worlds", "clip_range", "normalize_obs"))
 
 

@@ -42,9 +42,11 @@ def test_defaults_are_sb3s():
     c = LearnerConfig(algo="sac")
     assert (c.lr, c.tau, c.gamma, c.ent_coef, c.learn_ent_coef, c.target_entropy) == (
         3e-4, 0.005, 0.99, 1.0, True, None)
-    assert (c.twin_critics, c.policy_delay, c.noise, c.gauss_sigma0_sq) == (True, 1, "gaussian", 1)
-    td3 = LearnerConfig(algo="td3")  # the new fields stay unset for the other learners
-    assert (td3.lr, td3.ent_coef, td3.learn_ent_coef, td3.target_entropy) == (None,) * 4
+    fixed = c.to_dict()  # what SACConfig does not hold, at the values it runs with
+    assert (c.twin_critics, c.noise) == (True, "gaussian")
+    assert (fixed["policy_delay"], fixed["gauss_sigma0_sq"], fixed["actor_lr"]) == (1, 1, 1e-4)
+    td3 = LearnerConfig(algo="td3").to_dict()  # SAC's fields stay unset for the other learners
+    assert [td3[n] for n in ("lr", "ent_coef", "learn_ent_coef", "target_entropy")] == [None] * 4
     assert SAC(OBS, ACT, c, [0]).target_entropy.item() == -2.0  # -|A|
 
 

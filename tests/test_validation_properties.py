@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.config import WorldConfig
+from uavtrack.options import config_keys
 from uavtrack.train.curriculum import CurriculumError, parse_curriculum
 from uavtrack.train.settings import TrainSettings
 
@@ -28,7 +29,7 @@ NEAR_DEFAULT = st.floats(min_value=-5.0, max_value=500.0, allow_nan=False)
 
 
 def _changes(cls: type) -> st.SearchStrategy[dict]:
-    names = [f.name for f in dataclasses.fields(cls)]
+    names = sorted(config_keys(cls))  # LearnerConfig: every family's fields
     return st.dictionaries(st.sampled_from(names), st.one_of(ANY_VALUE, NEAR_DEFAULT),
                            max_size=4)
 

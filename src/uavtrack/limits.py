@@ -20,7 +20,7 @@ import math
 import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 from uavtrack.errors import ConfigError
 from uavtrack.ranges import (
@@ -149,30 +149,48 @@ def _mlp_params(sizes: Sequence[int]) -> int:
     return sum((a + 1) * b for a, b in zip(sizes[:-1], sizes[1:], strict=False))
 
 
+@runtime_checkable
+class _Replay(Protocol):
+    """A replay learner's config (agents.config.ReplayConfig, which this layer cannot
+    import): what its memory and its first update depend on."""
+
+    batch_size: int
+    buffer_size: int
+    learning_starts: int
+    start_when_full: bool
+
+
+@runtime_checkable
+class _Rollout(Protocol):
+    """PPO's config (agents.config.PPOConfig): the size of its rollout."""
+
+    n_worlds: int
+    n_steps: int
+
+
 def _learner_bytes(world: WorldConfig, learner: LearnerConfig, agents: int) -> dict[str, float]:
     obs, act = world.obs_dim, 2
     hidden = list(learner.hidden)
     critics = 2 if learner.twin_critics else 1
     params = _mlp_params([obs, *hidden, act]) + critics * _mlp_params([obs + act, *hidden, 1])
-    row = 2 * obs + act + 3  # obs, next obs, action, reward, done, discount
-    widest = max([obs + act, *hidden])
-    if learner.algo == "ppo":  # a rollout of n_worlds x n_steps rows, and its worlds
-        worlds, steps = int(learner.n_worlds or 1), int(learner.n_steps or 1)
-        return {
-            f"hidden = {hidden}": 4.0 * 5 * agents * params,
-            f"n_worlds x n_steps = {worlds} x {steps}": 4.0 * agents * worlds * steps
-            * (obs + act + 6),
-            f"n_worlds = {worlds}": float(agents) * worlds
-            * (_WORLD_BYTES + sum(world_bytes(world).values())),
-        }
-    return {
-        # weights, targets, two Adam moments, gradients; float32
-        f"hidden = {hidden}": 4.0 * 5 * agents * params,
-        f"buffer_size = {learner.buffer_size}": 4.0 * agents * learner.buffer_size * row,
+    # weights, targets, two Adam moments, gradients; float32
+    sizes = {f"hidden = {hidden}": 4.0 * 5 * agents * params}
+    if isinstance(learner, _Rollout):  # a rollout of n_worlds x n_steps rows, and its worlds
+        worlds, steps = learner.n_worlds, learner.n_steps
+        sizes[f"n_worlds x n_steps = {worlds} x {steps}"] = (4.0 * agents * worlds * steps
+                                                             * (obs + act + 6))
+        sizes[f"n_worlds = {worlds}"] = (float(agents) * worlds
+                                         * (_WORLD_BYTES + sum(world_bytes(world).values())))
+    if isinstance(learner, _Replay):
+        row = 2 * obs + act + 3  # obs, next obs, action, reward, done, discount
+        widest = max([obs + act, *hidden])
+        sizes[f"buffer_size = {learner.buffer_size}"] = (4.0 * agents * learner.buffer_size
+                                                         * row)
         # a sampled batch and its activations through every layer, forward and backward
-        f"batch_size = {learner.batch_size}": 4.0 * 4 * agents * learner.batch_size
-        * (row + (critics + 1) * widest * (len(hidden) + 1)),
-    }
+        sizes[f"batch_size = {learner.batch_size}"] = (
+            4.0 * 4 * agents * learner.batch_size
+            * (row + (critics + 1) * widest * (len(hidden) + 1)))
+    return sizes
 
 
 def check_run(world: WorldConfig, learners: Iterable[LearnerConfig], settings: TrainSettings,
@@ -208,7 +226,7 @@ def never_updates(world: WorldConfig, learner: LearnerConfig, settings: TrainSet
     seen more than ``learning_starts`` transitions (or, ``start_when_full``, a full buffer),
     and an agent sees at most episodes x max_steps of them. A note, not an error: a run may be
     meant to only fill a buffer for a later ``--keep replay``."""
-    if learner.algo == "ppo":
+    if not isinstance(learner, _Replay):
         return None
     most = settings.episodes * world.max_steps
     if learner.start_when_full and learner.buffer_size > most:

@@ -43,6 +43,13 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+def config_keys(cls: type) -> frozenset[str]:
+    """The keys ``cls(**data)`` takes: a config dataclass's fields, or the ``KEYS`` of a config
+    class that builds one of several (LearnerConfig: the fields of every learner family)."""
+    keys = getattr(cls, "KEYS", None)
+    return frozenset(keys if keys is not None else (f.name for f in dataclasses.fields(cls)))
+
+
 def make_config(cls: type, data: dict[str, Any], where: str) -> Any:
     """``cls(**data)`` for a config dataclass; every error is a ConfigError naming ``where``.
 
@@ -51,8 +58,7 @@ def make_config(cls: type, data: dict[str, Any], where: str) -> Any:
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: the {cls.__name__} settings must be a table, got {data!r}")
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(data) - known
+    unknown = set(data) - config_keys(cls)
     if unknown:
         raise ConfigError(f"{where}: unknown keys {sorted(unknown)} for {cls.__name__}")
     try:

@@ -40,7 +40,7 @@ from torch import Tensor
 
 from uavtrack.agents import state as saved
 from uavtrack.agents.batched import BatchedLearner, build_noise, float32_array
-from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.config import OffPolicyConfig
 from uavtrack.agents.losses import OffPolicyLosses
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes, critic_sizes, num_params
 from uavtrack.agents.optim import BatchedAdam
@@ -57,10 +57,10 @@ def td_target(reward: Tensor, terminated: Tensor, next_q: Tensor, gamma: Tensor 
     return reward + gamma * (1.0 - terminated) * next_q
 
 
-class ActorCritic(BatchedLearner):
+class ActorCritic(BatchedLearner[OffPolicyConfig]):
     """K independent DDPG / MN-DDPG / TD3 agents trained in lockstep with batched tensors.
 
-    configs: one LearnerConfig for all agents or one per agent; network shapes, batch size and
+    configs: one OffPolicyConfig for all agents or one per agent; network shapes, batch size and
     buffer size must agree (twin critics change shapes: TD3 and DDPG need separate learners).
     All array arguments have a leading agent dimension K = len(seeds); ``active``/``mask``
     arguments are (K,) bool arrays, None meaning all agents.
@@ -70,7 +70,7 @@ class ActorCritic(BatchedLearner):
         self,
         obs_dim: int,
         act_dim: int,
-        configs: LearnerConfig | Sequence[LearnerConfig],
+        configs: OffPolicyConfig | Sequence[OffPolicyConfig],
         seeds: Sequence[int],
         device: str | torch.device = "cpu",
     ) -> None:
@@ -113,6 +113,7 @@ class ActorCritic(BatchedLearner):
         # Per-agent hyperparameters: numpy for masks and counters, (K, 1, 1) / (M, 1) tensors
         # where they enter tensor maths.
         self.policy_delay = per_agent("policy_delay", np.int64)
+        self.critic_warmup = per_agent("critic_warmup", np.int64)
         self.target_policy_noise = per_agent("target_policy_noise")
         self.target_noise_clip = per_agent("target_noise_clip")
         # Soft-update weights tau * [actor step] for the actor's K rows then the critic's M rows,

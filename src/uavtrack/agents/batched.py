@@ -8,14 +8,14 @@ actor_critic.py's docstring.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from uavtrack.agents import state as saved
-from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.config import OffPolicyConfig, ReplayConfig
 from uavtrack.agents.heap import retain_freed_memory
 from uavtrack.agents.noise import Noise, NoNoise, make_noise, noise_scale
 from uavtrack.agents.replay import ReplayBuffer
@@ -37,12 +37,16 @@ def seed_streams(seed: int) -> tuple[torch.Generator, torch.Generator, list[np.r
     return actor_g, critic_g, [np.random.default_rng(s) for s in ss[2:]]
 
 
-class BatchedLearner:
+C = TypeVar("C", bound=ReplayConfig)
+"""The config class of a learner's agents (OffPolicyConfig, SACConfig)."""
+
+
+class BatchedLearner(Generic[C]):
     """What every learner of K agents shares (ActorCritic here, SAC in sac.py): the checks of
     the configs and seeds, the per-agent random streams, the replay buffer, the counters, and
     the acting / storing / readiness interface the trainer drives.
 
-    configs: one LearnerConfig for all agents or one per agent; the fields in ``shared`` (network
+    configs: one config for all agents or one per agent; the fields in ``shared`` (network
     shapes, batch size, buffer size) must agree. Array arguments have a leading agent dimension
     K = len(seeds); ``active``/``mask`` arguments are (K,) bool arrays, None meaning all agents.
     """
@@ -50,12 +54,14 @@ class BatchedLearner:
     shared = ("hidden", "batch_size", "buffer_size", "twin_critics", "thin_matmul")
     policy_delay: np.ndarray
     """(K,) critic updates per actor update (set by the subclass)."""
+    critic_warmup: np.ndarray
+    """(K,) critic updates before the first actor update (set by the subclass)."""
 
     def __init__(
         self,
         obs_dim: int,
         act_dim: int,
-        configs: LearnerConfig | Sequence[LearnerConfig],
+        configs: C | Sequence[C],
         seeds: Sequence[int],
         device: str | torch.device = "cpu",
     ) -> None:
@@ -65,7 +71,7 @@ class BatchedLearner:
             raise ValueError("need at least one seed (one per agent)")
         if obs_dim < 1 or act_dim < 1:
             raise ValueError(f"obs_dim and act_dim must be >= 1, got {obs_dim}, {act_dim}")
-        cfgs = [configs] * k if isinstance(configs, LearnerConfig) else list(configs)
+        cfgs: list[C] = [configs] * k if isinstance(configs, ReplayConfig) else list(configs)
         if len(cfgs) != k:
             raise ValueError(f"got {len(cfgs)} configs for {k} seeds: pass one or one per seed")
         for name in self.shared:
@@ -93,7 +99,6 @@ class BatchedLearner:
                                   device=self.device).view(k, 1, 1)
         self.tau = self.per_agent("tau")
         self.learning_starts = self.per_agent("learning_starts", np.int64)
-        self.critic_warmup = self.per_agent("critic_warmup", np.int64)
         self.start_when_full = self.per_agent("start_when_full", bool)
         # Counters: transitions stored, critic updates, episodes started (-1: none yet).
         self.n_observed = np.zeros(k, dtype=np.int64)
@@ -221,7 +226,7 @@ class BatchedLearner:
 
 
 def build_noise(
-    cfgs: Sequence[LearnerConfig], act_dim: int, rngs: Sequence[np.random.Generator]
+    cfgs: Sequence[OffPolicyConfig], act_dim: int, rngs: Sequence[np.random.Generator]
 ) -> Noise:
     """Exploration noise for all agents, with per-agent parameters.
 
@@ -230,7 +235,7 @@ def build_noise(
     exactly 0, so each agent gets bit for bit the noise of its own kind (``make_noise`` gives
     every kind the same OU and Gaussian child streams).
     """
-    kinds = {str(c.noise) for c in cfgs}
+    kinds = {c.noise for c in cfgs}
     kind = kinds.pop() if len(kinds) == 1 else "mixed"
     has_ou = np.array([c.noise in ("ou", "mixed") for c in cfgs])
     has_g = np.array([c.noise in ("gaussian", "mixed") for c in cfgs])

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.config import ReplayConfig
 from uavtrack.agents.learners import Learner, make_learner
 from uavtrack.agents.losses import OffPolicyLosses
 from uavtrack.agents.networks import check_shapes
@@ -82,11 +82,11 @@ class GroupedLearner:
     evaluation, the checkpoints and transfer use, with (K, ...) arguments and results."""
 
     def __init__(self, obs_dim: int, act_dim: int,
-                 configs: LearnerConfig | Sequence[LearnerConfig], seeds: Sequence[int],
+                 configs: ReplayConfig | Sequence[ReplayConfig], seeds: Sequence[int],
                  group_size: int, device: str | torch.device = "cpu") -> None:
         seeds = [int(s) for s in seeds]
         k = len(seeds)
-        cfgs = [configs] * k if isinstance(configs, LearnerConfig) else list(configs)
+        cfgs = [configs] * k if isinstance(configs, ReplayConfig) else list(configs)
         if len(cfgs) != k:
             raise ValueError(f"got {len(cfgs)} configs for {k} seeds: pass one or one per seed")
         self.bounds = group_bounds(k, group_size)

@@ -7,30 +7,33 @@ from collections.abc import Sequence
 import torch
 
 from uavtrack.agents.actor_critic import ActorCritic
-from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.config import OffPolicyConfig, ReplayConfig, SACConfig
 from uavtrack.agents.sac import SAC
 from uavtrack.errors import ConfigError
 
 Learner = ActorCritic | SAC
 
 
-def is_sac(algo: str) -> bool:
-    return algo == "sac"
-
-
 def make_learner(
     obs_dim: int,
     act_dim: int,
-    configs: LearnerConfig | Sequence[LearnerConfig],
+    configs: ReplayConfig | Sequence[ReplayConfig],
     seeds: Sequence[int],
     device: str | torch.device = "cpu",
 ) -> Learner:
-    """SAC for algo "sac" agents, ActorCritic for ddpg / mn-ddpg / td3 ones (ConfigError for a
-    mix: their networks differ, so they cannot share a learner)."""
-    cfgs = [configs] if isinstance(configs, LearnerConfig) else list(configs)
-    kinds = {is_sac(c.algo) for c in cfgs}
-    if len(kinds) > 1:
+    """SAC for SACConfig agents, ActorCritic for OffPolicyConfig (ddpg / mn-ddpg / td3) ones
+    (ConfigError for a mix: their networks differ, so they cannot share a learner)."""
+    single = isinstance(configs, ReplayConfig)  # one config for every seed
+    cfgs = [configs] if isinstance(configs, ReplayConfig) else list(configs)
+    sac = [c for c in cfgs if isinstance(c, SACConfig)]
+    actor_critic = [c for c in cfgs if isinstance(c, OffPolicyConfig)]
+    if len(sac) + len(actor_critic) != len(cfgs):
+        raise ConfigError(f"an off-policy learner trains ddpg, mn-ddpg, td3 or sac agents, got "
+                          f"{[c.algo for c in cfgs]}")
+    if sac and actor_critic:
         raise ConfigError(f"sac agents cannot train side by side with ddpg / mn-ddpg / td3 ones, "
                           f"got {[c.algo for c in cfgs]}: train them in separate runs")
-    cls = SAC if kinds == {True} else ActorCritic
-    return cls(obs_dim, act_dim, configs, seeds, device=device)
+    if sac:
+        return SAC(obs_dim, act_dim, sac[0] if single else sac, seeds, device=device)
+    return ActorCritic(obs_dim, act_dim, actor_critic[0] if single else actor_critic, seeds,
+                       device=device)

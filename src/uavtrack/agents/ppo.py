@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.config import PPOConfig
 from uavtrack.agents.losses import OnPolicyLosses
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes, check_shapes, num_params
 from uavtrack.agents.obs_normalization import OBS_CLIP, RunningMeanStd
@@ -224,7 +224,7 @@ class Acting(NamedTuple):
     """The normalised observation."""
 
 
-def _stack(cfgs: Sequence[LearnerConfig], name: str, dtype: Any = np.float64) -> np.ndarray:
+def _stack(cfgs: Sequence[PPOConfig], name: str, dtype: Any = np.float64) -> np.ndarray:
     return np.array([getattr(c, name) for c in cfgs], dtype=dtype)
 
 
@@ -235,11 +235,11 @@ class PPOLearner:
     ``k * n_worlds : (k + 1) * n_worlds``.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, configs: LearnerConfig | Sequence[LearnerConfig],
+    def __init__(self, obs_dim: int, act_dim: int, configs: PPOConfig | Sequence[PPOConfig],
                  seeds: Sequence[int], device: str | torch.device = "cpu") -> None:
         seeds = [int(s) for s in seeds]
         k = len(seeds)
-        cfgs = [configs] * k if isinstance(configs, LearnerConfig) else list(configs)
+        cfgs = [configs] * k if isinstance(configs, PPOConfig) else list(configs)
         if k < 1 or len(cfgs) != k:
             raise ValueError(f"got {len(cfgs)} configs for {k} seeds: pass one or one per seed")
         if any(c.algo != "ppo" for c in cfgs):
@@ -249,7 +249,7 @@ class PPOLearner:
             values = [getattr(c, name) for c in cfgs]
             bad = next((i for i, v in enumerate(values) if v != values[0]), None)
             if bad is not None:
-                raise ConfigError(f"all PPO agents must share LearnerConfig.{name}: agent 0 has "
+                raise ConfigError(f"all PPO agents must share PPOConfig.{name}: agent 0 has "
                                   f"{values[0]!r}, agent {bad} has {values[bad]!r}")
         c0 = cfgs[0]
         self.obs_dim, self.act_dim, self.num_agents = obs_dim, act_dim, k

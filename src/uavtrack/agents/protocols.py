@@ -39,7 +39,11 @@ class LearnerProtocol(Protocol):
     num_agents: int
     obs_dim: int
     act_dim: int
-    configs: list[LearnerConfig]
+
+    @property
+    def configs(self) -> Sequence[LearnerConfig]:
+        """Each agent's config (of the learner's family)."""
+        ...
     seeds: list[int]
 
     def policy_numpy(self, obs: np.ndarray) -> np.ndarray: ...

@@ -58,10 +58,11 @@ import torch
 from torch import Tensor
 
 from uavtrack.agents import state as saved
-from uavtrack.agents.batched import BatchedLearner, build_noise, float32_array
-from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.batched import BatchedLearner, float32_array
+from uavtrack.agents.config import SACConfig
 from uavtrack.agents.losses import OffPolicyLosses
 from uavtrack.agents.networks import EnsembleMLP, actor_sizes, critic_sizes, num_params
+from uavtrack.agents.noise import make_noise
 from uavtrack.agents.optim import BatchedAdam
 from uavtrack.errors import ConfigError
 
@@ -88,11 +89,11 @@ def squash(out: Tensor, eps: Tensor) -> tuple[Tensor, Tensor]:
     return a, log_prob.sum(-1, keepdim=True)
 
 
-class SAC(BatchedLearner):
+class SAC(BatchedLearner[SACConfig]):
     """K independent SAC agents trained in lockstep with batched tensors (the interface of
     ``ActorCritic``: act, observe, update, episode_start, ready, policy_numpy, state_dict, ...).
 
-    configs: one LearnerConfig (algo "sac") for all agents or one per agent; shapes, batch size
+    configs: one SACConfig for all agents or one per agent; shapes, batch size
     and buffer size must agree; lr, gamma, tau, the entropy settings and learning_starts may
     differ per agent.
     """
@@ -101,7 +102,7 @@ class SAC(BatchedLearner):
         self,
         obs_dim: int,
         act_dim: int,
-        configs: LearnerConfig | Sequence[LearnerConfig],
+        configs: SACConfig | Sequence[SACConfig],
         seeds: Sequence[int],
         device: str | torch.device = "cpu",
     ) -> None:
@@ -133,9 +134,12 @@ class SAC(BatchedLearner):
         self.actor.use_grad_buffer(self.actor_optim.grad[:, :pa])
         self.critic.use_grad_buffer(self.critic_optim.grad)
         self._alpha_grad = self.actor_optim.grad[:, pa:]
-        self.noise = build_noise(self.configs, act_dim, [s[2][0] for s in streams])
+        # Exploring samples the policy with eps from the project's Gaussian noise at variance 1.
+        self.noise = make_noise("gaussian", k, act_dim, [s[2][0] for s in streams],
+                                sigma0_sq=np.ones(k), delta=np.zeros(k))
         self.sampling_rngs = [s[2][2] for s in streams]
         self.policy_delay = np.ones(k, dtype=np.int64)  # an actor step with every critic step
+        self.critic_warmup = np.zeros(k, dtype=np.int64)
 
         # The deterministic policy tanh(mean) as a tanh actor obs -> hidden -> A: the saved
         # policy (``actor.*``) and the one ``policy`` evaluates, synchronised before use.

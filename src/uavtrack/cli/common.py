@@ -189,11 +189,12 @@ def _check_keys(data: dict[str, dict[str, Any]], path: Path) -> None:
     ([world] keys are checked by world_config)."""
     from uavtrack.agents.config import LearnerConfig
     from uavtrack.fallback import fallback_config
+    from uavtrack.options import config_keys
     from uavtrack.safety import safety_config
     from uavtrack.train.settings import TrainSettings
 
     for table, cls in (("learner", LearnerConfig), ("train", TrainSettings)):
-        unknown = set(data.get(table, {})) - {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data.get(table, {})) - config_keys(cls)
         if unknown:
             raise ConfigError(f"{path}: [{table}] has unknown keys {sorted(unknown)} for "
                               f"{cls.__name__}")

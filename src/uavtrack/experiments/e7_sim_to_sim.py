@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.config import LearnerConfig, MNDDPGConfig
 from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import WorldConfig, world_config
 from uavtrack.evaluation import Policy, test_seeds
@@ -46,8 +46,8 @@ METRICS = ("success", "tracking_ratio", "collided", "lost", "return")
 FIGURE_SEED = 1_000_000
 COLORS = ("tab:blue", "tab:green", "tab:brown", "tab:purple")  # first: _draw_3d's UAV
 AIRFRAME = "2D policy for the airframe"
-LOW_NOISE = LearnerConfig(algo="mn-ddpg", noise="gaussian", gauss_sigma0_sq=0.01,
-                          gauss_delta=0.0, actor_lr=3e-5)
+LOW_NOISE = MNDDPGConfig(noise="gaussian", gauss_sigma0_sq=0.01, gauss_delta=0.0,
+                         actor_lr=3e-5)
 """Fine-tuning a policy that already flies the airframe: constant Gaussian noise of std 0.1, no
 OU noise, a third of the actor's learning rate (docs/results/e7/fine_tune_low_noise.toml)."""
 

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from uavtrack.agents.actor_critic import ActorCritic
-from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.config import OffPolicyConfig
 from uavtrack.agents.learners import make_learner
 from uavtrack.agents.noise import Noise, make_noise
 from uavtrack.config import WorldConfig
@@ -59,7 +59,7 @@ class TeamTrainSettings:
     eval_episodes: int = 50
     """Validation episodes (seeds from 2,000,000 on: never the test seeds)."""
     learner: dict[str, Any] = field(default_factory=dict)
-    """LearnerConfig fields; ``algo`` in ddpg, mn-ddpg, td3."""
+    """OffPolicyConfig fields; ``algo`` in ddpg, mn-ddpg, td3."""
 
     def __post_init__(self) -> None:
         for name in ("episodes", "worlds", "eval_every", "eval_episodes"):
@@ -76,8 +76,8 @@ class TeamTrainSettings:
             raise ConfigError(f"team training: algo must be one of {list(OFF_POLICY)}, got "
                               f"{algo!r}")
 
-    def learner_config(self) -> LearnerConfig:
-        return LearnerConfig(**{"algo": "td3", **self.learner})
+    def learner_config(self) -> OffPolicyConfig:
+        return OffPolicyConfig(**{"algo": "td3", **self.learner})
 
 
 @dataclass
@@ -109,7 +109,7 @@ def train_team(cfg: WorldConfig, settings: TeamTrainSettings,
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_json(out / "config.json", {
             "task": task, "world": cfg.to_dict(), "team_train": dataclasses.asdict(settings),
-            "learner": dataclasses.asdict(lcfg),
+            "learner": lcfg.to_dict(),
             "init": None if init is None else str(init.path)})
     trainer = _TeamTrainer(cfg, settings, lcfg, init, log)
     result = trainer.run()
@@ -122,7 +122,7 @@ def train_team(cfg: WorldConfig, settings: TeamTrainSettings,
 class _TeamTrainer:
     """K seeds x ``worlds`` team worlds of M UAVs, one fused learner."""
 
-    def __init__(self, cfg: WorldConfig, settings: TeamTrainSettings, lcfg: LearnerConfig,
+    def __init__(self, cfg: WorldConfig, settings: TeamTrainSettings, lcfg: OffPolicyConfig,
                  init: LoadedPolicy | None, log: Any) -> None:
         self.cfg, self.settings, self.log = cfg, settings, log
         seeds = list(settings.seeds)
@@ -134,10 +134,10 @@ class _TeamTrainer:
         if init is not None:
             _take_actor(learner, init, cfg)
         self.noise: Noise = make_noise(
-            str(lcfg.noise), self.k * self.rows, 2,
+            lcfg.noise, self.k * self.rows, 2,
             [np.random.default_rng([seed, 7, row]) for seed in seeds for row in range(self.rows)],
             ou_beta=lcfg.ou_beta, ou_sigma=lcfg.ou_sigma, ou_mean=lcfg.ou_mean,
-            sigma0_sq=float(lcfg.gauss_sigma0_sq or 0.0), delta=float(lcfg.gauss_delta or 0.0))
+            sigma0_sq=lcfg.gauss_sigma0_sq, delta=lcfg.gauss_delta)
         self.row_episodes = np.zeros(self.k * self.rows, dtype=np.int64)
         self.noise.set_episode(self.row_episodes)
         self.env = TeamVectorEnv(self.k * self.w, config=cfg)
@@ -237,7 +237,7 @@ def _take_actor(learner: ActorCritic, init: LoadedPolicy, cfg: WorldConfig) -> N
     learner.actor_target.flat.copy_(learner.actor.flat)
 
 
-def _write_run(out: Path, cfg: WorldConfig, settings: TeamTrainSettings, lcfg: LearnerConfig,
+def _write_run(out: Path, cfg: WorldConfig, settings: TeamTrainSettings, lcfg: OffPolicyConfig,
                result: TeamTrainResult, init: LoadedPolicy | None, task: str) -> None:
     header = ["seed", "episodes", *TEAM_METRICS]
     lines = [",".join(header)] + [",".join(f"{row[h]:g}" for h in header)

@@ -47,7 +47,7 @@ def groups(which: str, out: Path, num_seeds: int, scale: float,
             train = {k: v for k, v in dataclasses.asdict(run.settings).items()
                      if k != "progress"}
             payload = {"kind": "run", "task": run.task, "world": {},
-                       "learners": [dataclasses.asdict(c) for c in run.learners],
+                       "learners": [c.to_dict() for c in run.learners],
                        "train": train, "extra": run.extra}
         name = os.path.relpath(directory, out).replace(os.sep, "-")
         result.append({"name": name, "configs": [name], "labels": [None], "payload": payload,

@@ -5,7 +5,6 @@ they span (every grid point, times the random draws of the sweep's seed).
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
 from collections.abc import Sequence
@@ -16,6 +15,7 @@ import numpy as np
 
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.config import WorldConfig
+from uavtrack.options import config_keys
 from uavtrack.sweep.options import Fail, number, positive_int, prefixed_text
 from uavtrack.train.settings import TrainSettings
 
@@ -75,8 +75,8 @@ def _check_path(path: str, kind: str, fail: Fail) -> None:
 
     parts = path.split(".")
     tops = _RUN_TOPS if kind == "run" else _CURRICULUM_TOPS
-    fields = {"world": _fields(WorldConfig), "learner": _fields(LearnerConfig),
-              "train": _fields(TrainSettings) - FIXED_TRAIN}
+    fields = {"world": config_keys(WorldConfig), "learner": config_keys(LearnerConfig),
+              "train": config_keys(TrainSettings) - FIXED_TRAIN}
     head = parts[0]
     if head not in tops:
         fail(f"[space] {path!r}: unknown field; a {kind} base sweeps "
@@ -99,10 +99,6 @@ def _check_path(path: str, kind: str, fail: Fail) -> None:
                  "stage.NAME.learner.F)")
     elif len(parts) != 1:
         fail(f"[space] {path!r}: unknown field")
-
-
-def _fields(cls: type) -> set[str]:
-    return {f.name for f in dataclasses.fields(cls)}
 
 
 def _dimension(path: str, spec: Any, fail: Fail) -> Dimension:

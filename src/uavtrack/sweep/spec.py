@@ -392,9 +392,9 @@ def pack_shapes(configs: Sequence[Configuration], payloads: dict[str, dict[str, 
     buckets: dict[str, list[Configuration]] = {}
     for c in configs:
         p = payloads[c.name]
-        learner = LearnerConfig(**p["learners"][0])
+        learner = LearnerConfig.from_dict(p["learners"][0]).to_dict()  # every family's fields
         key = repr((p["task"], sorted(p["world"].items()), sorted(p["train"].items()),
-                    [getattr(learner, n) for n in ActorCritic.shared]))
+                    [learner[n] for n in ActorCritic.shared]))
         buckets.setdefault(key, []).append(c)
     groups: list[Group] = []
     for members in buckets.values():

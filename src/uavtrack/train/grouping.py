@@ -225,11 +225,11 @@ def measure(algo: str, hidden: Sequence[int], batch_size: int, device: str = "cp
     window."""
     import torch
 
-    from uavtrack.agents.config import LearnerConfig
+    from uavtrack.agents.config import ReplayConfig
     from uavtrack.agents.learners import make_learner
 
-    cfg = LearnerConfig(algo=algo, hidden=tuple(hidden), batch_size=batch_size,
-                        buffer_size=4 * batch_size, learning_starts=batch_size)
+    cfg = ReplayConfig(algo=algo, hidden=tuple(hidden), batch_size=batch_size,
+                       buffer_size=4 * batch_size, learning_starts=batch_size)
     rng = np.random.default_rng(0)
     rates = dict.fromkeys(ks, 0.0)
     with torch.random.fork_rng(devices=[]):  # no global stream is touched

@@ -5,8 +5,9 @@ A run's identity (version :data:`VERSION`) is the set of fields of its resolved 
 
 - ``world.*``: every :class:`~uavtrack.config.WorldConfig` field (the task's world, its
   observation, obstacles, disturbances, randomisation);
-- ``learners[i].*``: every :class:`~uavtrack.agents.config.LearnerConfig` field of each agent
-  (the algorithm, network sizes, learning rates, ...);
+- ``learners[i].*``: every field of each agent's config as config.json lists it
+  (:meth:`~uavtrack.agents.config.LearnerConfig.to_dict`: the algorithm, network sizes,
+  learning rates, ..., the other learner families' fields at their fixed value or None);
 - ``train.*``: the :class:`~uavtrack.train.settings.TrainSettings` fields but those that change
   no number of the run: ``progress``, ``tensorboard``, ``device``, ``checkpoint_interval``
   and ``keep_checkpoints`` (the episode count and the seeds are part of it: a resumed run keeps
@@ -60,9 +61,9 @@ def _defaults() -> dict[str, dict[str, Any]]:
     from uavtrack.config import WorldConfig
     from uavtrack.train.settings import TrainSettings
 
-    return {name: _json(dataclasses.asdict(cls()))
-            for name, cls in (("world", WorldConfig), ("learner", LearnerConfig),
-                              ("train", TrainSettings))}
+    return {"world": _json(dataclasses.asdict(WorldConfig())),
+            "learner": _json(LearnerConfig().to_dict()),  # every family's fields
+            "train": _json(dataclasses.asdict(TrainSettings()))}
 
 
 def _table(config: Mapping[str, Any], key: str) -> Mapping[str, Any]:

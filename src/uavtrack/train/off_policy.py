@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from uavtrack.agents.config import ReplayConfig, configs_of
 from uavtrack.agents.grouped import GroupedLearner
 from uavtrack.agents.learners import make_learner
 from uavtrack.agents.losses import OffPolicyLosses
@@ -42,13 +43,13 @@ class Trainer(TrainingRun):
         env = UAVTrackingVectorEnv(self.k, config=self.world_cfg, autoreset_mode="SameStep",
                                    make_world=self._make_world())
         obs_dim, seeds, device = self.world_cfg.obs_dim, self.settings.seeds, self.settings.device
-        c0 = self.cfgs[0]
-        size = run_group_size([c.algo for c in self.cfgs], [str(c.noise) for c in self.cfgs],
-                              c0.hidden, c0.batch_size, obs_dim, device)
+        cfgs = configs_of(ReplayConfig, self.cfgs, "the off-policy loop")
+        size = run_group_size([c.algo for c in cfgs], [c.noise for c in cfgs],
+                              cfgs[0].hidden, cfgs[0].batch_size, obs_dim, device)
         self.group_size = size
         if size is None:
-            return env, make_learner(obs_dim, 2, self.cfgs, seeds, device=device)
-        return env, GroupedLearner(obs_dim, 2, self.cfgs, seeds, size, device=device)
+            return env, make_learner(obs_dim, 2, cfgs, seeds, device=device)
+        return env, GroupedLearner(obs_dim, 2, cfgs, seeds, size, device=device)
 
     def _advance(self, bar: Any, t0: float) -> None:
         """One step of the loop: an environment step and a gradient step for every active

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from uavtrack.agents.config import PPOConfig, configs_of
 from uavtrack.agents.losses import OnPolicyLosses
 from uavtrack.agents.ppo import PPO_OPTIM_PARTS, PPO_PARTS, Acting, PPOLearner, Rollout
 from uavtrack.agents.protocols import OnPolicyLearner
@@ -53,7 +54,8 @@ class PPOTrainer(TrainingRun):
         if self.flight is not None:
             raise ConfigError("PPO does not train in 3D: its many worlds per agent would each "
                               "be a flight simulation; use ddpg, mn-ddpg, td3 or sac")
-        learner = PPOLearner(self.world_cfg.obs_dim, 2, self.cfgs, self.settings.seeds,
+        cfgs = configs_of(PPOConfig, self.cfgs, "PPO's loop")
+        learner = PPOLearner(self.world_cfg.obs_dim, 2, cfgs, self.settings.seeds,
                              device=self.settings.device)
         env = UAVTrackingVectorEnv(self.k * learner.n_worlds, config=self.world_cfg,
                                    autoreset_mode="SameStep")

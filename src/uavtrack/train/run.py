@@ -58,7 +58,7 @@ def resolved_config(world: WorldConfig, learners: Sequence[LearnerConfig],
     """Everything that determines a run, as written to ``config.json``."""
     return {
         "world": world.to_dict(),
-        "learners": [dataclasses.asdict(c) for c in learners],
+        "learners": [c.to_dict() for c in learners],
         "train": dataclasses.asdict(settings),
         **(extra or {}),
     }

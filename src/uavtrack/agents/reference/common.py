@@ -3,19 +3,10 @@
 from __future__ import annotations
 
 import math
-from typing import TypeVar
 
 import numpy as np
 import torch
 from torch import nn
-
-T = TypeVar("T")
-
-
-def resolved(value: T | None) -> T:
-    """A LearnerConfig field of the algorithm, which ``ALGO_DEFAULTS`` fills when left None."""
-    assert value is not None, "LearnerConfig leaves this field unset for another algorithm"
-    return value
 
 
 def seed_streams(seed: int, n: int = 5) -> list[np.random.SeedSequence]:

@@ -29,9 +29,9 @@ import torch
 from torch import Tensor, nn
 from torch.distributions import Normal
 
-from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.config import PPOConfig
 from uavtrack.agents.obs_normalization import OBS_CLIP, OBS_EPSILON
-from uavtrack.agents.reference.common import resolved, seed_streams, torch_generator
+from uavtrack.agents.reference.common import seed_streams, torch_generator
 
 ADAM_EPS = 1e-5  # SB3's for its actor-critic policies
 
@@ -82,22 +82,21 @@ def gae(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, last_values:
 class PPO:
     """One PPO agent (``cfg.algo`` "ppo") with ``cfg.n_worlds`` worlds."""
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig, seed: int) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig, seed: int) -> None:
         self.cfg, self.act_dim = cfg, act_dim
-        # The hyperparameters (LearnerConfig leaves them None for the other algorithms).
-        self.n_epochs, self.minibatch_size = resolved(cfg.n_epochs), resolved(cfg.minibatch_size)
-        self.clip_range, self.clip_range_vf = resolved(cfg.clip_range), cfg.clip_range_vf
-        self.ent_coef, self.vf_coef = resolved(cfg.ent_coef), resolved(cfg.vf_coef)
-        self.max_grad_norm, self.gae_lambda = resolved(cfg.max_grad_norm), resolved(cfg.gae_lambda)
-        self.normalize_obs = resolved(cfg.normalize_obs)
+        self.n_epochs, self.minibatch_size = cfg.n_epochs, cfg.minibatch_size
+        self.clip_range, self.clip_range_vf = cfg.clip_range, cfg.clip_range_vf
+        self.ent_coef, self.vf_coef = cfg.ent_coef, cfg.vf_coef
+        self.max_grad_norm, self.gae_lambda = cfg.max_grad_norm, cfg.gae_lambda
+        self.normalize_obs = cfg.normalize_obs
         ss = seed_streams(seed, 4)
         self.actor = orthogonal_mlp((obs_dim, *cfg.hidden, act_dim), nn.Tanh(), 0.01,
                                     torch_generator(ss[0]))
         self.value = orthogonal_mlp((obs_dim, *cfg.hidden, 1), nn.Identity(), 1.0,
                                     torch_generator(ss[1]))
-        self.log_std = nn.Parameter(torch.full((act_dim,), resolved(cfg.log_std_init)))
+        self.log_std = nn.Parameter(torch.full((act_dim,), cfg.log_std_init))
         self.params = [*self.actor.parameters(), *self.value.parameters(), self.log_std]
-        self.optim = torch.optim.Adam(self.params, lr=resolved(cfg.lr), eps=ADAM_EPS)
+        self.optim = torch.optim.Adam(self.params, lr=cfg.lr, eps=ADAM_EPS)
         self.action_rng, self.minibatch_rng = (np.random.default_rng(s) for s in ss[2:])
         self.obs_mean, self.obs_var, self.obs_count = np.zeros(obs_dim), np.ones(obs_dim), 1e-4
 

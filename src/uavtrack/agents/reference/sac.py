@@ -21,11 +21,10 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.config import SACConfig
 from uavtrack.agents.noise import make_noise
 from uavtrack.agents.reference.common import (
     mlp,
-    resolved,
     seed_streams,
     soft_update,
     torch_generator,
@@ -62,9 +61,9 @@ class Losses(NamedTuple):
 class SAC:
     """One SAC agent (``cfg.algo`` "sac"): act, observe, update."""
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig, seed: int) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, cfg: SACConfig, seed: int) -> None:
         self.cfg, self.act_dim = cfg, act_dim
-        lr, ent_coef = resolved(cfg.lr), resolved(cfg.ent_coef)
+        lr, ent_coef = cfg.lr, cfg.ent_coef
         ss = seed_streams(seed)
         self.actor = mlp((obs_dim, *cfg.hidden, 2 * act_dim), nn.Identity(),
                          torch_generator(ss[0]))

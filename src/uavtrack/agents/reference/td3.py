@@ -3,7 +3,8 @@
 Mirrors ``uavtrack.agents.actor_critic.ActorCritic`` (K agents, stacked weights, hand-derived
 gradients) for a single agent; docs/model.md §4.1 (networks, acting, replay, the update), §4.2
 (the noise), §4.4 (TD3), §4.6 (the random streams). As Stable-Baselines3's td3.py, DDPG is TD3
-with the extras off; ``LearnerConfig``'s ``ALGO_DEFAULTS`` set them per algorithm:
+with the extras off; the algorithm's config class (``DDPGConfig``, ``MNDDPGConfig``,
+``TD3Config``) sets them:
 
 =========  ============  ===================  ============  =================================
 algo       twin critics  target smoothing     policy delay  exploration noise
@@ -27,11 +28,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.config import OffPolicyConfig
 from uavtrack.agents.noise import Noise, make_noise
 from uavtrack.agents.reference.common import (
     mlp,
-    resolved,
     seed_streams,
     soft_update,
     torch_generator,
@@ -49,7 +49,7 @@ class Losses(NamedTuple):
 class TD3:
     """One DDPG / MN-DDPG / TD3 agent (``cfg.algo``): act, observe, update."""
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig, seed: int) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, cfg: OffPolicyConfig, seed: int) -> None:
         self.cfg, self.act_dim = cfg, act_dim
         ss = seed_streams(seed)
         # Actor obs -> hidden -> act (tanh); critic (obs, act) -> hidden -> 1; TD3 has two.
@@ -65,14 +65,12 @@ class TD3:
         noise_rng, self.replay_rng, self.smoothing_rng = (np.random.default_rng(s)
                                                           for s in ss[2:])
         self.noise: Noise = make_noise(
-            str(cfg.noise), 1, act_dim, [noise_rng], ou_beta=cfg.ou_beta, ou_sigma=cfg.ou_sigma,
-            ou_mean=cfg.ou_mean, sigma0_sq=resolved(cfg.gauss_sigma0_sq),
-            delta=resolved(cfg.gauss_delta))
+            cfg.noise, 1, act_dim, [noise_rng], ou_beta=cfg.ou_beta, ou_sigma=cfg.ou_sigma,
+            ou_mean=cfg.ou_mean, sigma0_sq=cfg.gauss_sigma0_sq, delta=cfg.gauss_delta)
         self.replay = ReplayBuffer(cfg.buffer_size, obs_dim, act_dim)
         self.n_observed, self.n_updates, self.episode = 0, 0, -1
-        self.policy_delay = resolved(cfg.policy_delay)
-        self.smoothing, self.smoothing_clip = (resolved(cfg.target_policy_noise),
-                                               resolved(cfg.target_noise_clip))
+        self.policy_delay = cfg.policy_delay
+        self.smoothing, self.smoothing_clip = cfg.target_policy_noise, cfg.target_noise_clip
 
     # --- acting ---------------------------------------------------------------------------
     def episode_start(self) -> None:
