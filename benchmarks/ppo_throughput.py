@@ -28,7 +28,7 @@ from pathlib import Path
 import torch
 
 import uavtrack
-from uavtrack.agents.config import LearnerConfig
+from uavtrack.agents.config import PPOConfig
 from uavtrack.config import world_config
 from uavtrack.train.on_policy import PPOTrainer
 from uavtrack.train.settings import TrainSettings
@@ -43,25 +43,25 @@ class _NoBar:
 
 
 class Ours:
-    def __init__(self, k: int, cfg: LearnerConfig, root: Path) -> None:
+    def __init__(self, k: int, cfg: PPOConfig, root: Path) -> None:
         self.name, self.k = "ours ppo", k
         settings = TrainSettings(episodes=10**6, seeds=tuple(range(k)), eval_interval=10**12,
                                  checkpoint_interval=10**12, progress=False)
         self.trainer = PPOTrainer(root / f"k{k}", world_config("cv"), cfg, settings)
         self.trainer.start()
-        self.trainer._advance(_NoBar(), 0.0)  # warm-up
+        self.trainer.loop.advance(_NoBar(), 0.0)  # warm-up
 
     def run(self, iterations: int) -> tuple[float, float]:
         t = self.trainer
         before = t.step
         start = time.perf_counter()
         for _ in range(iterations):
-            t._advance(_NoBar(), 0.0)
+            t.loop.advance(_NoBar(), 0.0)
         return (t.step - before) * self.k, time.perf_counter() - start
 
 
 class SB3:
-    def __init__(self, cfg: LearnerConfig) -> None:
+    def __init__(self, cfg: PPOConfig) -> None:
         from stable_baselines3 import PPO
         from stable_baselines3.common.env_util import make_vec_env
         from stable_baselines3.common.vec_env import VecNormalize
@@ -71,7 +71,7 @@ class SB3:
         self.model = PPO("MlpPolicy", env, n_steps=cfg.n_steps, batch_size=cfg.minibatch_size,
                          n_epochs=cfg.n_epochs, policy_kwargs={"net_arch": [64, 64]},
                          device="cpu", seed=0, verbose=0)
-        self.per_iteration = cfg.n_worlds * cfg.n_steps  # type: ignore[operator]
+        self.per_iteration = cfg.n_worlds * cfg.n_steps
         self.model.learn(self.per_iteration)  # warm-up
 
     def run(self, iterations: int) -> tuple[float, float]:
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)  # the CLI's training default
     torch.backends.mkldnn.enabled = False  # type: ignore[assignment]
     uavtrack.register_envs()
-    cfg = LearnerConfig(algo="ppo", n_worlds=args.worlds)
+    cfg = PPOConfig(n_worlds=args.worlds)
     load = "/".join(f"{x:.2f}" for x in os.getloadavg())
     print(f"# {ENV_ID}: W = {cfg.n_worlds} worlds per agent, n_steps {cfg.n_steps}, n_epochs "
           f"{cfg.n_epochs}, minibatch {cfg.minibatch_size}; {args.iterations} iteration(s) per "

@@ -197,7 +197,7 @@ def matmul_benches() -> list[MatmulBench]:
 
 @dataclass
 class Loop:
-    """Our training loop: ``Trainer._iteration`` without the metric bookkeeping."""
+    """Our training loop: ``OffPolicyLoop._iteration`` without the metric bookkeeping."""
 
     env: UAVTrackingVectorEnv
     learner: Learner | GroupedLearner

@@ -211,12 +211,12 @@ def test_the_trainer_groups_a_large_run_by_the_measured_size(tmp_path, monkeypat
     seeds = tuple(range(12))
     t = Trainer(tmp_path / "r", WORLD, LearnerConfig(algo="ddpg", **SMALL),
                 _settings(seeds=seeds))
-    assert t.group_size == 8 and isinstance(t.learner, GroupedLearner)
+    assert t.loop.group_size == 8 and isinstance(t.learner, GroupedLearner)
     assert [b - a for a, b in t.learner.bounds] == [6, 6]
     monkeypatch.setattr(grouping, "group_size", lambda *a, **k: 32)
     t = Trainer(tmp_path / "r", WORLD, LearnerConfig(algo="ddpg", **SMALL),
                 _settings(seeds=seeds))
-    assert t.group_size is None and not isinstance(t.learner, GroupedLearner)
+    assert t.loop.group_size is None and not isinstance(t.learner, GroupedLearner)
 
 
 # ------------------------------------------------------------------- choice and the cache

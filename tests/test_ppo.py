@@ -211,8 +211,8 @@ def test_truncation_is_bootstrapped_from_the_final_observation(tmp_path):
     twin = UAVTrackingVectorEnv(4, config=WORLD, autoreset_mode="SameStep")
     twin.reset(seed=world_seeds(5, 4))
     acting = copy.deepcopy(trainer.learner)  # the weights of the rollout (it ends in an update)
-    trainer._advance(_NoBar(), 0.0)
-    buf, gamma = trainer.rollout, np.float32(0.99)
+    trainer.loop.advance(_NoBar(), 0.0)
+    buf, gamma = trainer.loop.rollout, np.float32(0.99)
     truncated = 0
     for t in range(16):
         _, reward, term, trunc, info = twin.step(np.clip(buf.actions[t], -1, 1))

@@ -445,12 +445,12 @@ def test_ppo_through_the_filter_stores_its_own_sample_and_the_world_gets_the_fil
     sent: list[np.ndarray] = []
     step = trainer.env.step
     trainer.env.step = lambda a: (sent.append(np.array(a)), step(a))[1]
-    trainer._advance(None, 0.0)
+    trainer.loop.advance(None, 0.0)
     assert len(sent) == 8
     np.testing.assert_array_equal(np.concatenate(sent), np.tile([-1.0, 1.0], (24, 1)))
-    stored = trainer.rollout.actions.reshape(-1, 2)
+    stored = trainer.loop.rollout.actions.reshape(-1, 2)
     assert not np.allclose(stored, [-1.0, 1.0])  # the policy's own samples, not the command
-    assert np.isfinite(trainer.rollout.log_probs).all()
+    assert np.isfinite(trainer.loop.rollout.log_probs).all()
 
 
 def test_the_speed_governor_holds_the_speed_and_counts_as_a_change():

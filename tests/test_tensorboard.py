@@ -19,6 +19,7 @@ from uavtrack.config import world_config
 from uavtrack.errors import ConfigError
 from uavtrack.io import read_csv
 from uavtrack.rollout import METRICS
+from uavtrack.train.off_policy import OffPolicyLoop
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.tensorboard import noise_scale, run_names
 from uavtrack.train.trainer import Trainer, train
@@ -123,18 +124,18 @@ def test_keep_best_logs_validation_scores(tmp_path):
 
 
 def test_resumed_run_shows_each_episode_once(runs, monkeypatch, tmp_path):
-    original = Trainer._iteration
+    original = OffPolicyLoop._iteration
 
     def crash_at_60(self):
-        if self.step == 59:  # killed: the episodes after the checkpoint at 37 are done again
+        if self.run.step == 59:  # killed: the episodes after the checkpoint at 37 are done again
             raise RuntimeError("killed")
         return original(self)
 
     s = settings(tensorboard=True, checkpoint_interval=37)
-    monkeypatch.setattr(Trainer, "_iteration", crash_at_60)
+    monkeypatch.setattr(OffPolicyLoop, "_iteration", crash_at_60)
     with pytest.raises(RuntimeError):
         train(tmp_path / "r", WORLD, LEARNER, s)
-    monkeypatch.setattr(Trainer, "_iteration", original)
+    monkeypatch.setattr(OffPolicyLoop, "_iteration", original)
     logged = scalars(tmp_path / "r", run_names(["mn-ddpg"], [0])[0])["train/return"]
     assert max(step for step, _ in logged) > 37  # there is something to hide
     resumed = train(tmp_path / "r", WORLD, LEARNER, s, resume=True)

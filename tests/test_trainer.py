@@ -23,6 +23,7 @@ from uavtrack.evaluation import test_seeds as eval_seeds
 from uavtrack.io import read_csv
 from uavtrack.policy import load_policy
 from uavtrack.train import checkpoint as ckpt
+from uavtrack.train.off_policy import OffPolicyLoop
 from uavtrack.train.settings import TrainSettings
 from uavtrack.train.trainer import EPISODE_COLUMNS, EVAL_COLUMNS, Trainer, train
 
@@ -257,18 +258,18 @@ def test_td3_skipped_actor_steps_are_not_failures(tmp_path):
 
 # --------------------------------------------------------------------------- checkpoints
 def test_interrupted_run_resumes_exactly(run, monkeypatch, tmp_path):
-    original = Trainer._iteration
+    original = OffPolicyLoop._iteration
 
     def stop_at_37(self):
         finished = original(self)
-        if self.step == 37:  # mid-episode, as Ctrl-C would
-            self._stop_requested = True
+        if self.run.step == 37:  # mid-episode, as Ctrl-C would
+            self.run._stop_requested = True
         return finished
 
-    monkeypatch.setattr(Trainer, "_iteration", stop_at_37)
+    monkeypatch.setattr(OffPolicyLoop, "_iteration", stop_at_37)
     with pytest.raises(KeyboardInterrupt):
         train(tmp_path / "r", WORLD, LEARNER, settings())
-    monkeypatch.setattr(Trainer, "_iteration", original)
+    monkeypatch.setattr(OffPolicyLoop, "_iteration", original)
     assert (tmp_path / "r" / "checkpoints" / "ckpt-000000037.json").is_file()
     assert not (tmp_path / "r" / "policy.json").exists()
     resumed = train(tmp_path / "r", WORLD, LEARNER, settings(), resume=True)
@@ -428,19 +429,19 @@ def test_keep_best_snapshots_all_four_networks_together(best_run):
 
 
 def test_keep_best_run_resumes_exactly(best_run, monkeypatch, tmp_path):
-    original = Trainer._iteration
+    original = OffPolicyLoop._iteration
 
     def stop_at_70(self):
         finished = original(self)
-        if self.step == 70:
-            self._stop_requested = True
+        if self.run.step == 70:
+            self.run._stop_requested = True
         return finished
 
-    monkeypatch.setattr(Trainer, "_iteration", stop_at_70)
+    monkeypatch.setattr(OffPolicyLoop, "_iteration", stop_at_70)
     s = settings(episodes=5, keep_best=True, validation_episodes=4)
     with pytest.raises(KeyboardInterrupt):
         train(tmp_path / "r", NEAR, LEARNER, s)
-    monkeypatch.setattr(Trainer, "_iteration", original)
+    monkeypatch.setattr(OffPolicyLoop, "_iteration", original)
     train(tmp_path / "r", NEAR, LEARNER, s, resume=True)
     for name in ("policy.safetensors", "final_eval.json", "validation.csv"):
         assert (tmp_path / "r" / name).read_bytes() == (best_run.run_dir / name).read_bytes()

@@ -2,8 +2,9 @@
 
 The run directory is the off-policy trainer's (train/trainer.py: config.json, metrics.csv with
 one row per finished episode and the same columns, eval.csv, validation.csv with ``keep_best``,
-resumable checkpoints, policy.json/.safetensors, final_eval.json); :class:`PPOTrainer` is the run of
-train/run.py (its recorder, keep_best and checkpoints) with another loop. What differs:
+resumable checkpoints, policy.json/.safetensors, final_eval.json); :class:`PPOTrainer` is the
+run of train/run.py (its recorder, keep_best and checkpoints) with another loop,
+:class:`OnPolicyLoop`. What differs:
 
 - the K agents' worlds are one :class:`UAVTrackingVectorEnv` of K * W worlds (agent k owns
   worlds ``k W .. (k + 1) W - 1``); world w of agent k starts from the seed
@@ -43,77 +44,86 @@ def world_seeds(seed: int, worlds: int) -> list[int]:
             for w in range(worlds)]
 
 
-class PPOTrainer(TrainingRun):
-    """The PPO loop in the off-policy trainer's run directory; see the module docstring."""
+class OnPolicyLoop:
+    """PPO's loop of a run, in the off-policy trainer's run directory; see the module
+    docstring."""
 
-    parts = PPO_PARTS
-    optim_parts = PPO_OPTIM_PARTS
+    parts: tuple[str, ...] = PPO_PARTS
+    optim_parts: tuple[str, ...] = PPO_OPTIM_PARTS
     learner: OnPolicyLearner
+    rollout: Rollout
+    """The current rollout's steps (n_steps x every world)."""
 
-    def _build(self) -> tuple[UAVTrackingVectorEnv, OnPolicyLearner]:
-        if self.flight is not None:
+    def __init__(self, run: TrainingRun) -> None:
+        self.run = run
+
+    def build(self) -> tuple[UAVTrackingVectorEnv, OnPolicyLearner]:
+        run = self.run
+        if run.flight is not None:
             raise ConfigError("PPO does not train in 3D: its many worlds per agent would each "
                               "be a flight simulation; use ddpg, mn-ddpg, td3 or sac")
-        cfgs = configs_of(PPOConfig, self.cfgs, "PPO's loop")
-        learner = PPOLearner(self.world_cfg.obs_dim, 2, cfgs, self.settings.seeds,
-                             device=self.settings.device)
-        env = UAVTrackingVectorEnv(self.k * learner.n_worlds, config=self.world_cfg,
+        cfgs = configs_of(PPOConfig, run.cfgs, "PPO's loop")
+        learner = PPOLearner(run.world_cfg.obs_dim, 2, cfgs, run.settings.seeds,
+                             device=run.settings.device)
+        env = UAVTrackingVectorEnv(run.k * learner.n_worlds, config=run.world_cfg,
                                    autoreset_mode="SameStep")
-        self.rollout = Rollout.empty(learner.n_steps, env.num_envs, self.world_cfg.obs_dim, 2)
+        self.rollout = Rollout.empty(learner.n_steps, env.num_envs, run.world_cfg.obs_dim, 2)
         self._gamma = np.repeat(learner.gamma, learner.n_worlds).astype(np.float32)
+        self.learner = learner
         return env, learner
 
-    def _world_seeds(self) -> list[int | None]:
+    def world_seeds(self) -> list[int | None]:
         w = self.learner.n_worlds
-        return [s for seed in self.settings.seeds for s in world_seeds(seed, w)]
+        return [s for seed in self.run.settings.seeds for s in world_seeds(seed, w)]
 
-    def start(self) -> None:
-        super().start()
-        self.learner.record_obs_statistics(self.obs, self.active)
+    def started(self) -> None:
+        """The first observations enter the running statistics."""
+        self.learner.record_obs_statistics(self.run.obs, self.run.active)
 
     # --------------------------------------------------------------------------- the loop
-    def _advance(self, bar: Any, t0: float) -> None:
+    def advance(self, bar: Any, t0: float) -> None:
         """One rollout in every world, then the update of the agents still active (the
         driver: TrainingRun.evaluations)."""
-        learner = self.learner
+        run, learner = self.run, self.learner
         for t in range(learner.n_steps):
             self._rollout_step(t, bar, t0)
-            if not self.active.any():
+            if not run.active.any():
                 return
-        advantages, returns = learner.advantages(self.rollout, learner.normalized(self.obs))
-        losses = learner.update(self.rollout, advantages, returns, self.active)
+        advantages, returns = learner.advantages(self.rollout, learner.normalized(run.obs))
+        losses = learner.update(self.rollout, advantages, returns, run.active)
         self._check_losses(losses)
-        self.recorder.update_losses(self.step, losses, self.active)
+        run.recorder.update_losses(run.step, losses, run.active)
 
     def _rollout_step(self, t: int, bar: Any, t0: float) -> None:
         """Step ``t`` of the rollout: act, step every world, store the step in the rollout."""
+        run = self.run
         acting = self._act()
         # Through the safety filter, PPO keeps its own sample and its probability: the
         # filter is part of the environment it acts in (docs/model.md §10).
-        sent = acting.action if self.shield is None else self.shield(self.obs, acting.action)
-        self.obs, out = step_env(self.env, sent)
-        if self.shield is not None and out.done.any():
-            self.shield.reset(np.flatnonzero(out.done))
-        self.learner.record_obs_statistics(self.obs, self.active)  # first, as VecNormalize
+        sent = acting.action if run.shield is None else run.shield(run.obs, acting.action)
+        run.obs, out = step_env(run.env, sent)
+        if run.shield is not None and out.done.any():
+            run.shield.reset(np.flatnonzero(out.done))
+        self.learner.record_obs_statistics(run.obs, run.active)  # first, as VecNormalize
         reward = self._reward(out)
         buf = self.rollout
         buf.obs[t], buf.actions[t], buf.values[t] = acting.obs, acting.sample, acting.value
         buf.log_probs[t], buf.rewards[t], buf.dones[t] = acting.log_prob, reward, out.done
         w = self.learner.n_worlds
-        self.step += w
-        self.wall = time.perf_counter() - t0
-        live = np.repeat(self.active, w)
-        self.stats.add(out, sent, live)
+        run.step += w
+        run.wall = time.perf_counter() - t0
+        live = np.repeat(run.active, w)
+        run.stats.add(out, sent, live)
         if (out.done & live).any():
             self._record_worlds(out.done & live, bar)
 
     def _act(self) -> Acting:
         """The learner's actions on the current observations (TrainingError if not finite)."""
-        acting = self.learner.act(self.obs)
+        acting = self.learner.act(self.run.obs)
         if not np.all(np.isfinite(acting.action)):
             w = self.learner.n_worlds
             bad = np.unique(np.flatnonzero(~np.isfinite(acting.action).all(axis=1)) // w)
-            raise TrainingError(f"non-finite action at env step {self.step + w} for agents "
+            raise TrainingError(f"non-finite action at env step {self.run.step + w} for agents "
                                 f"{bad.tolist()}")
         return acting
 
@@ -129,29 +139,37 @@ class PPOTrainer(TrainingRun):
 
     def _check_losses(self, losses: OnPolicyLosses) -> None:
         """Stop on the first non-finite loss of an agent that learned."""
+        run = self.run
         for name, values in losses._asdict().items():
-            bad = np.flatnonzero(self.active & ~np.isfinite(values))
+            bad = np.flatnonzero(run.active & ~np.isfinite(values))
             if bad.size:
-                raise TrainingError(f"non-finite {name} at env step {self.step} for agents "
-                                    f"{bad.tolist()}; {self._kept()}")
+                raise TrainingError(f"non-finite {name} at env step {run.step} for agents "
+                                    f"{bad.tolist()}; {run._kept()}")
 
     def _record_worlds(self, finished: np.ndarray, bar: Any) -> None:
         """metrics.csv rows of the episodes that ended in the worlds of ``finished`` (N,),
         up to each agent's budget."""
-        metrics = self.stats.metrics()
-        w, budget = self.learner.n_worlds, self.settings.episodes
+        run = self.run
+        metrics = run.stats.metrics()
+        w, budget = self.learner.n_worlds, run.settings.episodes
         counted = 0
         for i in np.flatnonzero(finished):
             agent = int(i) // w
-            if self.episodes[agent] < budget:
-                self.recorder.episode(agent, int(i), int(self.episodes[agent]), self.step,
-                                      self.wall, metrics)
-                self.episodes[agent] += 1
+            if run.episodes[agent] < budget:
+                run.recorder.episode(agent, int(i), int(run.episodes[agent]), run.step,
+                                     run.wall, metrics)
+                run.episodes[agent] += 1
                 counted += 1
-                if self.recorder.tb is not None:  # TensorBoardLog indexes its arrays by agent
-                    row = {name: np.full(self.k, v[i]) for name, v in metrics.items()}
-                    self.recorder.episodes_ended(self.step, [agent], row,
-                                                 self.learner.exploration_scale())
-        self.stats.clear(finished)
-        self.active &= self.episodes < budget
-        self.recorder.progress(bar, counted, self.step, self.wall)
+                if run.recorder.tb is not None:  # TensorBoardLog indexes its arrays by agent
+                    row = {name: np.full(run.k, v[i]) for name, v in metrics.items()}
+                    run.recorder.episodes_ended(run.step, [agent], row,
+                                                self.learner.exploration_scale())
+        run.stats.clear(finished)
+        run.active &= run.episodes < budget
+        run.recorder.progress(bar, counted, run.step, run.wall)
+
+
+class PPOTrainer(TrainingRun):
+    """A run of PPO's loop (what ``trainer_class`` gives for ppo agents)."""
+
+    loop_class = OnPolicyLoop

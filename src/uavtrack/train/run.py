@@ -2,10 +2,10 @@
 share, composed: the files it writes as it trains (:class:`~uavtrack.train.recorder.RunRecorder`),
 ``keep_best`` (:class:`~uavtrack.train.keep_best.KeepBest`, called after every evaluation) and
 its checkpoints (:class:`~uavtrack.train.checkpointing.Checkpointer`); and the driver that runs
-a loop's iterations between evaluations and checkpoints (:meth:`TrainingRun.evaluations`). A
-loop supplies its worlds and learner (``_build``) and one iteration (``_advance``): the
-off-policy one in off_policy.py, PPO's in on_policy.py. The run directory:
-:mod:`uavtrack.train.trainer`.
+a loop's iterations between evaluations and checkpoints (:meth:`TrainingRun.evaluations`). The
+run holds its loop (a :class:`TrainingLoop`: the off-policy one in off_policy.py, PPO's in
+on_policy.py), which supplies the worlds and the learner, their first seeds and one iteration
+on the run's state. The run directory: :mod:`uavtrack.train.trainer`.
 """
 
 from __future__ import annotations
@@ -16,14 +16,13 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
 from uavtrack import rundir
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.protocols import LearnerProtocol
-from uavtrack.agents.state import OPTIM_PARTS, PARTS
 from uavtrack.config import WorldConfig, conditions
 from uavtrack.env.vector_env import UAVTrackingVectorEnv
 from uavtrack.env.world import TrackingWorld
@@ -68,13 +67,40 @@ SHIELD_PREFIX = "shield."
 """The safety filter's state among a checkpoint's world arrays (the world ignores them)."""
 
 
-class TrainingRun:
-    """Owns the worlds, the learner, the metric files and the checkpoints of one run."""
+class TrainingLoop(Protocol):
+    """What a run's loop supplies, built with the run whose state (step, worlds, episodes,
+    recorder, ...) its iterations advance."""
 
-    parts: tuple[str, ...] = PARTS
+    parts: tuple[str, ...]
     """The learner's networks (policy file, kept snapshots, transfer)."""
-    optim_parts: tuple[str, ...] = OPTIM_PARTS
+    optim_parts: tuple[str, ...]
     """What a training checkpoint adds to them."""
+
+    def __init__(self, run: TrainingRun) -> None: ...
+
+    def build(self) -> tuple[UAVTrackingVectorEnv, LearnerProtocol]:
+        """The training worlds and the learner."""
+        ...
+
+    def world_seeds(self) -> list[int | None]:
+        """The seed of each training world's first reset."""
+        ...
+
+    def started(self) -> None:
+        """After a fresh run's start (its worlds reset, its first evaluation)."""
+        ...
+
+    def advance(self, bar: Any, t0: float) -> None:
+        """One iteration of the loop (``t0``: the perf_counter the run's wall time counts
+        from)."""
+        ...
+
+
+class TrainingRun:
+    """Owns the worlds, the learner, the metric files and the checkpoints of one run; its
+    ``loop_class`` (set by Trainer, PPOTrainer) the loop that trains it."""
+
+    loop_class: ClassVar[type[TrainingLoop]]
     learner: LearnerProtocol
 
     def __init__(
@@ -99,7 +125,8 @@ class TrainingRun:
         self.config = resolved_config(world, self.cfgs, settings, extra_config)
         self.flight = _flight(self.config)
         self.safety = _safety(self.config)
-        self.env, self.learner = self._build()
+        self.loop = self.loop_class(self)
+        self.env, self.learner = self.loop.build()
         self.shield = None if self.safety is None else SafetyFilter.for_world(world, self.safety)
         if init is not None:
             load_init(self.learner, init, self.parts if init_parts is None else init_parts,
@@ -121,18 +148,15 @@ class TrainingRun:
         if settings.tensorboard:
             require_tensorboard()  # before any work: a one-line error naming what to install
 
-    def _build(self) -> tuple[UAVTrackingVectorEnv, LearnerProtocol]:
-        """The training worlds and the learner (the loop's)."""
-        raise NotImplementedError
+    @property
+    def parts(self) -> tuple[str, ...]:
+        """The learner's networks (policy file, kept snapshots, transfer): the loop's."""
+        return self.loop.parts
 
-    def _advance(self, bar: Any, t0: float) -> None:
-        """One iteration of the loop (``t0``: the perf_counter the run's wall time counts
-        from)."""
-        raise NotImplementedError
-
-    def _world_seeds(self) -> list[int | None]:
-        """The seed of each training world's first reset: world k, agent k's seed."""
-        return list(self.settings.seeds)
+    @property
+    def optim_parts(self) -> tuple[str, ...]:
+        """What a training checkpoint adds to them."""
+        return self.loop.optim_parts
 
     def _make_world(self) -> Callable[[WorldConfig, int], TrackingWorld] | None:
         """The worlds' builder: None (the 2D world), or the 3D worlds of ``flight3d``."""
@@ -180,11 +204,12 @@ class TrainingRun:
         remove_events(self.run_dir)
         if self.settings.tensorboard:
             self.recorder.open_tensorboard(self.config)
-        self.obs, _ = self.env.reset(seed=self._world_seeds())
+        self.obs, _ = self.env.reset(seed=self.loop.world_seeds())
         if self.shield is not None:
             self.shield.reset(n=self.env.num_envs)
         self.learner.episode_start(self.active, self.episodes + self.noise_offset)
         self._evaluate()
+        self.loop.started()
 
     def run(self) -> TrainResult:
         """Train until every agent has finished its episodes; then the final evaluation."""
@@ -206,7 +231,7 @@ class TrainingRun:
         try:
             while self.active.any():
                 before = self.step
-                self._advance(bar, t0)
+                self.loop.advance(bar, t0)
                 self.recorder.fps(before, self.step, self._fps())
                 if self.step // s.eval_interval > before // s.eval_interval:
                     self._evaluate()

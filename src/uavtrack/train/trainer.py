@@ -46,8 +46,9 @@ __all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "VALIDATION_COLUMNS", "TrainResult
 
 
 def trainer_class(learners: LearnerConfig | Sequence[LearnerConfig]) -> type[TrainingRun]:
-    """The loop that trains these learners: PPO's on-policy one (train/on_policy.py) or the
-    off-policy one (train/off_policy.py); the two kinds cannot share a run."""
+    """The run of the loop that trains these learners: PPOTrainer, of PPO's on-policy loop
+    (train/on_policy.py), or Trainer, of the off-policy one (train/off_policy.py); the two
+    kinds cannot share a run."""
     algos = [c.algo for c in ([learners] if isinstance(learners, LearnerConfig) else learners)]
     if "ppo" not in algos:
         return Trainer
