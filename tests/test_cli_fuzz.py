@@ -1033,10 +1033,10 @@ def test_nan_stop_says_which_checkpoint_is_kept(tmp_path: Path) -> None:
     trainer.start()
     nan = Losses(critic_loss=np.array([np.nan]), actor_loss=np.array([np.nan]))
     with pytest.raises(TrainingError, match="no checkpoint exists yet"):
-        trainer._guard(nan, np.array([True]))
+        trainer.loop._guard(nan, np.array([True]))
     kept = trainer.save_checkpoint()
     with pytest.raises(TrainingError, match="the last good checkpoint .*ckpt-.* is kept"):
-        trainer._guard(nan, np.array([True]))
+        trainer.loop._guard(nan, np.array([True]))
     assert kept.name.startswith("ckpt-")
 
 
