@@ -10,7 +10,6 @@ agree to 1e-12.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -214,8 +213,8 @@ def test_truncation_is_bootstrapped_from_the_final_observation(tmp_path):
     twin = UAVTrackingVectorEnv(4, config=WORLD, autoreset_mode="SameStep")
     twin.reset(seed=world_seeds(5, 4))
     acting = copy.deepcopy(trainer.learner)  # the weights of the rollout (it ends in an update)
-    trainer._advance(_NoBar(), 0.0)
-    buf, gamma = trainer.rollout, np.float32(0.99)
+    trainer.loop.advance(_NoBar(), 0.0)
+    buf, gamma = trainer.loop.rollout, np.float32(0.99)
     truncated = 0
     for t in range(16):
         _, reward, term, trunc, info = twin.step(np.clip(buf.actions[t], -1, 1))
@@ -389,7 +388,7 @@ def test_bad_values_are_one_line_errors_naming_the_field():
 
 
 def test_ppo_defaults_leave_the_off_policy_configs_as_they_were():
-    ddpg = dataclasses.asdict(LearnerConfig(algo="mn-ddpg"))
+    ddpg = LearnerConfig(algo="mn-ddpg").to_dict()
     assert all(ddpg[name] is None for name in ("n_worlds", "clip_range", "normalize_obs"))
 
 

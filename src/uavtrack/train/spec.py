@@ -42,7 +42,7 @@ def resolved_config(world: WorldConfig, learners: Sequence[LearnerConfig],
     beside world, learners and train; :meth:`RunSpec.config` gives them)."""
     return {
         "world": world.to_dict(),
-        "learners": [dataclasses.asdict(c) for c in learners],
+        "learners": [c.to_dict() for c in learners],
         "train": dataclasses.asdict(settings),
         **(extra or {}),
     }
