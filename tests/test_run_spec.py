@@ -67,7 +67,7 @@ def _trial() -> RunSpec:
     from uavtrack.sweep.trial import _run_spec
 
     payload = {"kind": "run", "task": "cv", "world": {"max_steps": 20},
-               "learners": [dataclasses.asdict(LEARNER)],
+               "learners": [LEARNER.to_dict()],
                "train": {"episodes": 2, "seeds": [0, 1]}, "extra": {"experiment": "e2"}}
     return _run_spec(payload, Path("runs") / "g0")
 
