@@ -17,7 +17,6 @@ episodes), ``heatmap.png`` (policy x condition: tracking ratio and collision rat
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -29,12 +28,13 @@ from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import TASKS, WorldConfig, conditions, world_config
 from uavtrack.evaluation import Policy, evaluate, test_seeds
 from uavtrack.experiments.common import across_agents, ci_csv, ci_summary, format_ci
+from uavtrack.experiments.runs import scaled_preset
 from uavtrack.plots import save_figure
 from uavtrack.safety import SafetyConfig, SafetyFilter
 from uavtrack.storage.files import atomic_write_json, atomic_write_text
 
 if TYPE_CHECKING:  # torch: E5's training only, so that `evaluate --grid` runs without it
-    from uavtrack.train.curriculum import Curriculum
+    pass
 
 FINAL_TEST_EPISODES = 200
 METRICS = ("success", "tracking_ratio", "collided", "lost")
@@ -99,19 +99,6 @@ def grid_row(metrics: Mapping[str, np.ndarray], agents: np.ndarray | None = None
             continue
         row[m] = ci_summary(across_agents(metrics[m] if agents is None else metrics[m][agents]))
     return row
-
-
-def scaled_preset(name: str, num_seeds: int, scale: float,
-                  world: dict[str, Any] | None = None) -> Curriculum:
-    """A shipped curriculum with ``num_seeds`` seeds, its stages' episodes scaled, and
-    ``world`` fields set in every stage."""
-    from uavtrack.train.curriculum import load_curriculum, preset_path
-
-    base = load_curriculum(preset_path(name), list(range(num_seeds)))
-    stages = tuple(dataclasses.replace(s, episodes=max(1, round(s.episodes * scale)),
-                                       world={**s.world, **(world or {})})
-                   for s in base.stages)
-    return dataclasses.replace(base, stages=stages)
 
 
 def _trained(out: Path, num_seeds: int, scale: float, progress: bool,

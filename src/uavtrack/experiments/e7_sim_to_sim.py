@@ -30,8 +30,7 @@ from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import WorldConfig, world_config
 from uavtrack.evaluation import Policy, test_seeds
 from uavtrack.experiments.common import across_agents, ci_csv, ci_summary, format_ci
-from uavtrack.experiments.e5_robustness import scaled_preset
-from uavtrack.experiments.runs import ensure_curriculum
+from uavtrack.experiments.runs import ensure_curriculum, scaled_preset
 from uavtrack.plots import save_figure
 from uavtrack.policies.load import load_policy
 from uavtrack.storage.files import atomic_write_json, atomic_write_text, read_json

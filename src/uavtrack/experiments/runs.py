@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from uavtrack.agents.config import LearnerConfig
 from uavtrack.agents.ppo import PPO_PARTS
@@ -26,7 +26,8 @@ from uavtrack.train.spec import RunSpec
 
 __all__ = ["E2_EPISODES", "E2_TEST_EPISODES", "E4_EPISODES", "FINAL_TEST_EPISODES",
            "PAPER_EXPERIMENTS", "ScratchRun", "e4_scratch_runs", "ensure_curriculum",
-           "scaled_curriculum", "scratch_pair", "scratch_single", "train_scratch", "trainings"]
+           "scaled_curriculum", "scaled_preset", "scratch_pair", "scratch_single", "train_scratch",
+           "trainings"]
 
 E2_TEST_EPISODES = 50  # [P]
 E2_EPISODES = 300  # training episodes of E2's runs and of E4's runs from scratch [R]
@@ -35,14 +36,26 @@ FINAL_TEST_EPISODES = 200
 PAPER_EXPERIMENTS = ["e1", "e2", "e3", "e4"]  # "all": the paper's; E5, E7 (ours) on their own
 
 
+def scaled_preset(name: str, num_seeds: int, scale: float,
+                  world: dict[str, Any] | None = None, algo: str | None = None) -> Curriculum:
+    """A shipped curriculum with ``num_seeds`` seeds, its stages' episodes scaled, ``world``
+    fields set in every stage and, with ``algo``, every stage that learner's; for PPO the
+    transfer stages carry its parts (its networks, log-std and observation statistics)."""
+    base = load_curriculum(preset_path(name), list(range(num_seeds)))
+    stages = []
+    for s in base.stages:
+        s = dataclasses.replace(s, episodes=max(1, round(s.episodes * scale)),
+                                world={**s.world, **(world or {})})
+        if algo is not None:
+            s = dataclasses.replace(s, algo=algo, transfer=PPO_PARTS if algo == "ppo"
+                                    and s.transfer else s.transfer)
+        stages.append(s)
+    return dataclasses.replace(base, stages=tuple(stages))
+
+
 def scaled_curriculum(num_seeds: int, scale: float, algo: str = "mn-ddpg") -> Curriculum:
-    """The shipped curriculum with ``num_seeds`` seeds and every stage's episodes scaled; for
-    PPO the transfer stages carry its parts (its networks, log-std and observation statistics)."""
-    base = load_curriculum(preset_path("curriculum"), list(range(num_seeds)))
-    stages = tuple(dataclasses.replace(
-        s, episodes=max(1, round(s.episodes * scale)), algo=algo,
-        transfer=PPO_PARTS if algo == "ppo" and s.transfer else s.transfer) for s in base.stages)
-    return dataclasses.replace(base, stages=stages)
+    """The shipped curriculum (:func:`scaled_preset` of "curriculum") for ``algo``."""
+    return scaled_preset("curriculum", num_seeds, scale, algo=algo)
 
 
 def ensure_curriculum(out: Path, num_seeds: int, scale: float, progress: bool,
