@@ -41,11 +41,11 @@ test: $(STAMP) $(FLIGHT_STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy src
 	$(BIN)/python -m pytest -q -n auto --dist loadfile
-	$(FLIGHT_VENV)/bin/python -m pytest -q -m flight tests/test_flight3d.py
+	$(FLIGHT_VENV)/bin/python -m pytest -q -m flight tests/env/test_flight3d.py
 
 # Only the 3D tests (marker flight), in the flight venv; the main venv's pytest skips them.
 test-flight: $(FLIGHT_STAMP)
-	$(FLIGHT_VENV)/bin/python -m pytest -q -m flight tests/test_flight3d.py
+	$(FLIGHT_VENV)/bin/python -m pytest -q -m flight tests/env/test_flight3d.py
 
 # Each benchmark prints PASS/FAIL lines for its targets (and exits 1 on a FAIL); run all anyway.
 bench: $(STAMP)

@@ -1,5 +1,5 @@
 """Microseconds per IMMTracker.step: the original step (uavtrack.estimation.imm_reference)
-against the current one, which computes the same floats (tests/test_imm_fast.py).
+against the current one, which computes the same floats (tests/estimation/test_imm_fast.py).
 
 Each size runs the two trackers on the same range/bearing measurements (20 % missed
 detections, as in the field preset), alternating rounds of ``--steps`` steps and keeping each

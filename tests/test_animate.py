@@ -30,7 +30,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 @pytest.fixture(autouse=True, scope="module")
 def _torch_state():
     # `uavtrack train` (the tiny run) switches oneDNN off and flushes denormals, process-wide:
-    # put both back for the test modules that follow (as tests/test_cli.py does).
+    # put both back for the test modules that follow (as tests/cli/test_cli.py does).
     import torch
 
     mkldnn = torch.backends.mkldnn.enabled

@@ -14,9 +14,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from _runs import TINY_CURRICULUM as CURRICULUM
+from _runs import file_tree as _tree
+from _runs import run_main as _main
 from conftest import TINY_RUN_TOML
-from test_run_records import _tree
-from test_run_safety import CURRICULUM, _main
 
 from uavtrack.cli import main
 from uavtrack.limits import LEARNER, OPTIONS, SAFETY, TRAIN, WORLD, Range

@@ -214,3 +214,16 @@ def test_the_env_package_never_imports_the_evaluation():
     env = [m for m in MODULES if m == f"{PACKAGE}.env" or m.startswith(f"{PACKAGE}.env.")]
     reaching = [m for m in sorted(env) if f"{PACKAGE}.evaluation" in _reach(m)]
     assert not reaching, f"modules of the env package that import uavtrack.evaluation: {reaching}"
+
+
+def test_the_tests_mirror_the_package():
+    """Each folder of tests/ holds the tests of the uavtrack package of its name, each file at
+    the top the tests of a top-level module or of the whole package; no file named after
+    anything else than what it tests (a ticket, a session)."""
+    tests = Path(__file__).resolve().parent
+    packages = {p.name for p in (SRC / PACKAGE).iterdir() if (p / "__init__.py").is_file()}
+    folders = {p.name for p in tests.iterdir() if p.is_dir() and any(p.glob("test_*.py"))}
+    assert folders <= packages, f"test folders without a package: {sorted(folders - packages)}"
+    names = [p.stem for p in tests.rglob("test_*.py")]
+    assert len(names) == len(set(names)), "two test files of one name (pytest imports by name)"
+    assert not [n for n in names if any(w in n for w in ("issue", "ticket", "fixes", "session"))]

@@ -1,14 +1,14 @@
 """DDPG, MN-DDPG and TD3 as one learner, batched over K independent agents (model §4.1, §4.2).
 
 Read the one-agent version first: ``agents/reference/td3.py`` (docs/model.md §4.8), which this
-learner equals per agent to float32 rounding (tests/test_reference_learners.py).
+learner equals per agent to float32 rounding (tests/agents/test_reference_learners.py).
 
 Follows Stable-Baselines3's td3.py (its DDPG is TD3 with one critic, policy_delay 1 and no
 target smoothing); the structural difference is the leading agent dimension K on every tensor.
 Agents never interact: each has its own seed, replay rows, noise, Adam state, counters and
 possibly its own hyperparameters (learning rates, gamma, tau, noise). Every gradient is that of
 one agent's own batch-mean loss, so an agent trained among others follows, bit for bit, the
-trajectory it would follow alone (tests/test_learner.py checks this).
+trajectory it would follow alone (tests/agents/test_learner.py checks this).
 
 Speed: the networks are tiny, so time goes into the number of tensor ops, not arithmetic. Hence
 each network and its target share one storage and are evaluated in a single pass, gradients

@@ -14,7 +14,7 @@ Gradients: ``backward`` is written out by hand (three lines per layer) instead o
 autograd. These networks are tiny, so the learner's speed is set by the number of tensor ops and
 by autograd's per-node bookkeeping, not by arithmetic; the explicit backward returns the
 gradient in the flat (M, P) layout and skips what is not needed (weight gradients of a frozen
-critic, input gradients of the first layer). ``tests/test_networks.py`` checks it against
+critic, input gradients of the first layer). ``tests/agents/test_networks.py`` checks it against
 autograd. The tensors never require grad, so no autograd graph is ever built.
 
 ``copies`` > 1 gives each agent several networks of the same shape (TD3's twin critics): member
@@ -381,8 +381,8 @@ def _baddbmm(bias: Tensor, x: Tensor, w: Tensor, single: bool, np_thin: bool = F
     rounding. Such a product of a lone member therefore runs as two identical ones (zero-copy
     expands), so that agent k's arithmetic is bit for bit the same whatever K is and an agent
     trained in a batch follows its solo trajectory exactly. All other shapes already agree
-    (tests/test_networks.py, tests/test_learner.py). With ``np_thin``, a layer of at most
-    ``THIN_COLUMNS`` outputs runs in NumPy, then adds the bias (``thin_matmul``).
+    (tests/agents/test_networks.py, tests/agents/test_learner.py). With ``np_thin``, a layer of at
+    most ``THIN_COLUMNS`` outputs runs in NumPy, then adds the bias (``thin_matmul``).
     """
     if np_thin and w.shape[-1] <= THIN_COLUMNS:
         return _np_bmm(x, w).add_(bias)

@@ -49,7 +49,7 @@ class BatchedAdam:
     op: a fifth of the critic's moments sat there at the end of the curriculum. A subnormal
     m moves a weight by less than 1e-28 (lr <= 1), far below a float32 ulp of any weight, so
     the weights do not change: trained weights were bit for bit the same with and without the
-    flush (tests/test_learner.py, and the shipped curriculum retrained).
+    flush (tests/agents/test_learner.py, and the shipped curriculum retrained).
     """
 
     def __init__(

@@ -1,7 +1,7 @@
 """PPO for K independent agents, each acting in many worlds at once (docs/model.md §4.4, "PPO").
 
 Read the one-agent version first: ``agents/reference/ppo.py`` (docs/model.md §4.8), which this
-learner equals per agent to float32 rounding (tests/test_reference_learners.py).
+learner equals per agent to float32 rounding (tests/agents/test_reference_learners.py).
 
 Modelled on Stable-Baselines3's ``ppo.py`` (and CleanRL's ``ppo_continuous_action.py``):
 
@@ -125,7 +125,7 @@ def ppo_loss(actions: Tensor, mean: Tensor, log_std: Tensor, old_log_prob: Tenso
     ``clip_range_vf`` None: no value clipping. The gradient is written out (autograd's per-op
     bookkeeping cost more than these elementwise ops): where the two surrogate branches tie
     (the ratio inside the clip range) both pass the gradient, as torch's min and clamp do; it
-    equals SB3's autograd gradient to float32 rounding (tests/test_ppo.py).
+    equals SB3's autograd gradient to float32 rounding (tests/agents/test_ppo.py).
     """
     b = advantages.shape[1]
     if b > 1:

@@ -1,14 +1,14 @@
 """SAC batched over K independent agents (docs/model.md §4.4 "SAC").
 
 Read the one-agent version first: ``agents/reference/sac.py`` (docs/model.md §4.8), which this
-learner equals per agent to float32 rounding (tests/test_reference_learners.py).
+learner equals per agent to float32 rounding (tests/agents/test_reference_learners.py).
 
 Follows Stable-Baselines3's sac.py (Haarnoja et al. 2018, v2: twin soft Q-functions, target
 critics, no value network, entropy coefficient tuned toward a target entropy), with the leading
 agent dimension K of ``ActorCritic`` and the same machinery: each network and its target in one
 flat block evaluated in one pass, hand-written backward passes (networks.py), ``BatchedAdam``,
 the shared ``ReplayBuffer``, and per-agent random streams, so that an agent trained among others
-follows, bit for bit, the run it would follow alone (tests/test_sac.py).
+follows, bit for bit, the run it would follow alone (tests/agents/test_sac.py).
 
 Actor: the MLP obs -> hidden... -> 2 |A| outputs [mean, raw log-std] (SB3's ``mu`` and
 ``log_std`` heads on one trunk, as one last layer); log_std = clamp(raw, -20, 2),

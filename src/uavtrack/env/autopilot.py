@@ -17,7 +17,7 @@ rate, holding a commanded altitude (the 2D world's "the autopilot holds height" 
 
 Pure NumPy on one airframe state; :mod:`uavtrack.env.flight3d` calls :meth:`Autopilot.control`
 once per control step. The gains were tuned on PyFlyt 0.29's ``fixedwing`` model (2.35 kg,
-18 N of thrust, 1.6 m span); tests/test_flight3d.py checks how well the commands are followed.
+18 N of thrust, 1.6 m span); tests/env/test_flight3d.py checks how well the commands are followed.
 """
 
 from __future__ import annotations

@@ -41,9 +41,9 @@ Parameters (constructor keywords):
 | ``stay_probability`` | 0.98 | probability of keeping the model for one step |
 | ``init_speed_std`` | 20 m/s | per-axis velocity std at reset (velocity 0) |
 
-How the defaults were chosen (``python tests/test_imm.py tune``, a coordinate search on the
-validation seeds 9000-9003 of ``tests/test_imm.py``, disjoint from its test seeds): 200 worlds
-x 400 steps of the world's random target (CV/CT segments of 2-8 s, turn rates uniform in
+How the defaults were chosen (``python tests/estimation/test_imm.py tune``, a coordinate search on
+the validation seeds 9000-9003 of ``tests/estimation/test_imm.py``, disjoint from its test seeds):
+200 worlds x 400 steps of the world's random target (CV/CT segments of 2-8 s, turn rates uniform in
 +-0.3 rad/s, 20 m/s) at ranges 20-150 m, range noise 3 m, bearing noise 2 deg, GNSS white
 noise 1.5 m, 20 % missed detections in bursts of mean length 5 (raw measurement, the last one
 held while missed: RMSE 7.68 m); score = position RMSE from 2 s on, and the same without misses
@@ -316,8 +316,9 @@ class IMMTracker:
     # step (uavtrack.estimation.imm_reference, the readable specification) become one
     # operation on an (N, M_from, M_to, ...) array, and only the sums over the source model
     # stay loops, run in the original order from a zero start so that every float is the same
-    # (tests/test_imm_fast.py). The np.matmul calls are kept exactly as they were: NumPy hands
-    # each 4x4 product to BLAS, whose FMA kernels round differently from an explicit sum.
+    # (tests/estimation/test_imm_fast.py). The np.matmul calls are kept exactly as they were:
+    # NumPy hands each 4x4 product to BLAS, whose FMA kernels round differently from an explicit
+    # sum.
     def _mix_and_predict(self) -> np.ndarray:
         """IMM interaction then each model's prediction; returns the predicted mode
         probabilities ``cbar`` (N, M)."""

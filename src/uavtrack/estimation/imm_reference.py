@@ -1,9 +1,9 @@
 """The IMM step as first written: the readable reference of :meth:`IMMTracker.step`.
 
 :class:`~uavtrack.estimation.imm.IMMTracker` computes the same floats with fewer, larger NumPy
-operations (bit for bit: tests/test_imm_fast.py); this class keeps the original loops over the
-models, one small operation per model pair, as the specification it is checked against and the
-baseline of benchmarks/imm_step.py. Not used by the package itself.
+operations (bit for bit: tests/estimation/test_imm_fast.py); this class keeps the original loops
+over the models, one small operation per model pair, as the specification it is checked against and
+the baseline of benchmarks/imm_step.py. Not used by the package itself.
 """
 
 from __future__ import annotations

@@ -115,7 +115,7 @@ class OneWorldPath:
         search among the other candidates (:meth:`_nearest_one`). It must stay the twin of
         :meth:`_step`, :meth:`_estimate_wind`, :meth:`_nearest_clear`, :meth:`_clearance` and
         :meth:`_send` (here with :meth:`_remember_one` and :meth:`_guard_one`):
-        tests/test_safety_fast_path.py flies both side by side and compares every step.
+        tests/safety/test_safety_fast_path.py flies both side by side and compares every step.
         (``math.cos`` stands for ``np.cos`` only where they agree: ``_cos``.)
 
         What it leaves out changes no bit of either: the remembered slots the beams saw

@@ -14,8 +14,8 @@ The fused learners train K agents at once with stacked weights and hand-derived 
 speed; these are the same algorithms for one agent, with the same hyperparameters
 (``LearnerConfig``), initialisation, random streams and update order, so that agent k of a fused
 learner with seed s_k follows the reference built with s_k to float32 rounding
-(tests/test_reference_learners.py). To change a loss: change it here first, then re-derive the
-fused gradient until those tests pass again.
+(tests/agents/test_reference_learners.py). To change a loss: change it here first, then re-derive
+the fused gradient until those tests pass again.
 
 Nothing here is imported by ``uavtrack`` or ``uavtrack.agents``: import the modules directly.
 """

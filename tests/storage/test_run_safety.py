@@ -3,8 +3,6 @@ before any work, and nothing given on the command line or left on disk is ignore
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import os
 import signal
@@ -15,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _runs import TINY_CURRICULUM, run_main
 from conftest import TINY_RUN_TOML
 
 from uavtrack.cli import main
@@ -27,38 +26,6 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 TRAIN = TINY_RUN_TOML.replace("final_eval_episodes = 3", "final_eval_episodes = 2")
 
-CURRICULUM = """\
-seeds = [0]
-eval_episodes = 2
-[learner]
-batch_size = 16
-buffer_size = 200
-learning_starts = 10
-[world]
-max_steps = 20
-[train]
-eval_interval = 40
-eval_episodes = 2
-checkpoint_interval = 30
-[[stage]]
-name = "N1"
-task = "cv"
-episodes = 2
-[[stage]]
-name = "final"
-task = "obstacles"
-episodes = 2
-init_from = "N1"
-"""
-
-
-def _main(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = main(argv)
-    return rc, out.getvalue(), err.getvalue()
-
-
 def _snapshot(root: Path) -> dict[Path, bytes]:
     return {p: p.read_bytes() for p in root.rglob("*") if p.is_file() and p.name != ".lock"}
 
@@ -67,7 +34,7 @@ def _snapshot(root: Path) -> dict[Path, bytes]:
 def configs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("cfg")
     (root / "train.toml").write_text(TRAIN)
-    (root / "cur.toml").write_text(CURRICULUM)
+    (root / "cur.toml").write_text(TINY_CURRICULUM)
     return {"train": root / "train.toml", "curriculum": root / "cur.toml"}
 
 
@@ -81,7 +48,7 @@ def test_force_never_removes_a_users_file(configs: dict[str, Path], tmp_path: Pa
     out = tmp_path / "cur"
     args = ["curriculum", "--config", str(configs["curriculum"]), "--out", str(out),
             "--no-progress"]
-    assert _main(args)[0] == 0
+    assert run_main(args)[0] == 0
     assert is_owned(out) and is_owned(out / "N1") and foreign_paths(out) == []
     places = [out / "notes.txt", out / "N1" / "notes.txt", out / "final" / "notes.txt",
               out / "N1" / "checkpoints" / "notes.txt", out / "final" / "tensorboard" / "n.txt",
@@ -90,12 +57,12 @@ def test_force_never_removes_a_users_file(configs: dict[str, Path], tmp_path: Pa
         place.parent.mkdir(parents=True, exist_ok=True)
         place.write_text("the user's\n")
         before = _snapshot(out)
-        rc, _, err = _main([*args, "--force"])
+        rc, _, err = run_main([*args, "--force"])
         assert rc == 2, err
         assert f"--force refused: {place} " in err and len(err.strip().splitlines()) == 1
         assert _snapshot(out) == before  # nothing removed, nothing rewritten
         place.unlink()
-    rc, _, err = _main([*args, "--force"])  # only uavtrack's files: redone
+    rc, _, err = run_main([*args, "--force"])  # only uavtrack's files: redone
     assert rc == 0, err
     assert (out / "mine").is_dir()  # an empty folder of the user's is left alone
 
@@ -104,7 +71,7 @@ def test_force_on_a_folder_named_like_a_stage(configs: dict[str, Path], tmp_path
     out = tmp_path / "x"
     (out / "final").mkdir(parents=True)
     (out / "final" / "paper.tex").write_text("hi\n")
-    rc, _, err = _main(["curriculum", "--config", str(configs["curriculum"]), "--out", str(out),
+    rc, _, err = run_main(["curriculum", "--config", str(configs["curriculum"]), "--out", str(out),
                         "--force", "--no-progress"])
     assert rc == 2 and f"{out / 'final' / 'paper.tex'}" in err
     assert (out / "final" / "paper.tex").read_text() == "hi\n"
@@ -112,19 +79,19 @@ def test_force_on_a_folder_named_like_a_stage(configs: dict[str, Path], tmp_path
 
 def test_train_force_refuses_foreign_files(configs: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "run"
-    assert _main(_train(configs["train"], out))[0] == 0
+    assert run_main(_train(configs["train"], out))[0] == 0
     for place in (out / "a.txt", out / "checkpoints" / "b.txt", out / "tensorboard" / "c.txt"):
         place.parent.mkdir(exist_ok=True)
         place.write_text("x")
         before = _snapshot(out)
-        rc, _, err = _main(_train(configs["train"], out, "--force"))
+        rc, _, err = run_main(_train(configs["train"], out, "--force"))
         assert rc == 2 and str(place) in err
         assert _snapshot(out) == before
         place.unlink()
     # A run made before the marker existed (config.json only) is uavtrack's too.
     (out / ".uavtrack-run").unlink()
     assert is_owned(out)
-    assert _main(_train(configs["train"], out, "--force"))[0] == 0
+    assert run_main(_train(configs["train"], out, "--force"))[0] == 0
 
 
 def test_a_directory_that_is_not_uavtracks_is_foreign_throughout(tmp_path: Path) -> None:
@@ -212,7 +179,7 @@ def test_a_killed_run_resumes_without_a_lock_complaint(configs: dict[str, Path],
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=60)
     assert (out / ".lock").is_file()  # left behind: it must not block the resume
-    rc, _, err = _main(["train", "--resume", str(out), "--no-progress", "--threads", "1"])
+    rc, _, err = run_main(["train", "--resume", str(out), "--no-progress", "--threads", "1"])
     assert rc == 0, err
     assert "locked" not in err
 
@@ -236,12 +203,12 @@ def test_an_impossible_obstacle_placement_is_a_config_error() -> None:
 ])
 def test_a_bad_late_stage_fails_before_anything_is_written(tmp_path: Path, table: str,
                                                            line: str, message: str) -> None:
-    text = CURRICULUM + "\n" + line + "\n" if table == "[[stage]]" else CURRICULUM.replace(
-        "[train]\n", f"[train]\n{line}\n")
+    text = (TINY_CURRICULUM + "\n" + line + "\n" if table == "[[stage]]"
+            else TINY_CURRICULUM.replace("[train]\n", f"[train]\n{line}\n"))
     (tmp_path / "c.toml").write_text(text)
     out = tmp_path / "out"
     start = time.perf_counter()
-    rc, _, err = _main(["curriculum", "--config", str(tmp_path / "c.toml"), "--out", str(out),
+    rc, _, err = run_main(["curriculum", "--config", str(tmp_path / "c.toml"), "--out", str(out),
                         "--no-progress"])
     assert rc == 2 and message in err, err
     assert not out.exists() and time.perf_counter() - start < 20
@@ -249,7 +216,7 @@ def test_a_bad_late_stage_fails_before_anything_is_written(tmp_path: Path, table
 
 def test_train_refuses_an_impossible_world_before_writing(tmp_path: Path) -> None:
     (tmp_path / "c.toml").write_text("[world]\nnum_obstacles = 1000\n")
-    rc, _, err = _main(["train", "--task", "obstacles", "--config", str(tmp_path / "c.toml"),
+    rc, _, err = run_main(["train", "--task", "obstacles", "--config", str(tmp_path / "c.toml"),
                         "--out", str(tmp_path / "out"), "--no-progress"])
     assert rc == 2 and "cannot place 1000 obstacles" in err
     assert not (tmp_path / "out").exists()
@@ -263,40 +230,40 @@ def test_train_refuses_an_impossible_world_before_writing(tmp_path: Path) -> Non
 def test_resume_refuses_options_that_would_change_the_run(tmp_path: Path,
                                                          option: list[str]) -> None:
     (tmp_path / "config.json").write_text('{"world": {}, "learners": [], "train": {}}')
-    rc, _, err = _main(["train", "--resume", str(tmp_path), *option])
+    rc, _, err = run_main(["train", "--resume", str(tmp_path), *option])
     assert rc == 2 and f"{option[0]} cannot be used with --resume" in err
 
 
 def test_curriculum_resume_refuses_seeds(tmp_path: Path) -> None:
     (tmp_path / "curriculum.json").write_text('{"source": {}}')
-    rc, _, err = _main(["curriculum", "--resume", str(tmp_path), "--seeds", "3"])
+    rc, _, err = run_main(["curriculum", "--resume", str(tmp_path), "--seeds", "3"])
     assert rc == 2 and "--seeds cannot be used with --resume" in err
 
 
 def test_evaluate_config_with_unknown_train_keys(tmp_path: Path) -> None:
     (tmp_path / "c.toml").write_text("[train]\nbanana = 1\n")
-    rc, _, err = _main(["evaluate", "pursuit", "--config", str(tmp_path / "c.toml"),
+    rc, _, err = run_main(["evaluate", "pursuit", "--config", str(tmp_path / "c.toml"),
                         "--episodes", "1"])
     assert rc == 2 and "[train] has unknown keys ['banana']" in err
     (tmp_path / "c.toml").write_text("[train]\nepisodes = 3\n")
-    rc, _, err = _main(["evaluate", "pursuit", "--config", str(tmp_path / "c.toml"),
+    rc, _, err = run_main(["evaluate", "pursuit", "--config", str(tmp_path / "c.toml"),
                         "--episodes", "1", "--task", "cv"])
     assert rc == 0 and "its [train] table is not used" in err
 
 
 def test_a_damaged_csv_is_refused_on_resume(configs: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "run"
-    assert _main(_train(configs["train"], out, "--keep-best"))[0] == 0
+    assert run_main(_train(configs["train"], out, "--keep-best"))[0] == 0
     good = {n: (out / n).read_bytes() for n in ("metrics.csv", "eval.csv", "validation.csv")}
     for name, data in good.items():
         (out / name).write_bytes(data[: len(data) // 2])
-        rc, _, err = _main(["train", "--resume", str(out), "--no-progress"])
+        rc, _, err = run_main(["train", "--resume", str(out), "--no-progress"])
         assert rc == 2 and f"{out / name} was truncated since the checkpoint" in err
         (out / name).write_bytes(data.replace(b"0", b"1", 1))
-        rc, _, err = _main(["train", "--resume", str(out), "--no-progress"])
+        rc, _, err = run_main(["train", "--resume", str(out), "--no-progress"])
         assert rc == 2 and f"{out / name} was changed since the checkpoint" in err
         (out / name).write_bytes(data)
-    rc, _, err = _main(["train", "--resume", str(out), "--no-progress"])
+    rc, _, err = run_main(["train", "--resume", str(out), "--no-progress"])
     assert rc == 0, err
 
 
@@ -305,7 +272,7 @@ def test_an_old_checkpoint_without_the_record_still_resumes(configs: dict[str, P
     from uavtrack.train import checkpoint as ckpt
 
     out = tmp_path / "run"
-    assert _main(_train(configs["train"], out))[0] == 0
+    assert run_main(_train(configs["train"], out))[0] == 0
     for manifest in (out / "checkpoints").glob("ckpt-*.json"):
         state = ckpt.load_checkpoint(manifest)
         assert "csv_files" in state.meta
@@ -314,7 +281,7 @@ def test_an_old_checkpoint_without_the_record_still_resumes(configs: dict[str, P
     data = bytearray((out / "metrics.csv").read_bytes())
     data[-2] = ord("7") if data[-2] != ord("7") else ord("8")  # the last wall_time digit
     (out / "metrics.csv").write_bytes(bytes(data))
-    rc, _, err = _main(["train", "--resume", str(out), "--no-progress"])
+    rc, _, err = run_main(["train", "--resume", str(out), "--no-progress"])
     assert rc == 0, err  # no record: not checked (as before)
 
 

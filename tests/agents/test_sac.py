@@ -359,11 +359,12 @@ def test_curriculum_stages_transfer_sac_to_sac_only():
 # --- learning ---------------------------------------------------------------------------------
 # Measured with the default SAC settings on CV-v0, 50 episodes (20,000 steps), 20 test
 # episodes: seeds 0, 1, 2 reached returns 265, 151, 298, success 1.0 each, tracking 0.79, 0.57,
-# 0.78. A uniformly random policy scores about -135 with success 0.22 (tests/test_learning.py).
+# 0.78. A uniformly random policy scores about -135 with success 0.22
+# (tests/train/test_learning.py).
 # The thresholds leave a wide margin under the learned values (mean of seeds 0 and 1: 208,
 # tracking 0.68) and far above the random ones. Marked slow: on the loaded machine (load average
-# 7-9 on 2 cores) it took 103 s, where the MN-DDPG test of tests/test_learning.py (about 30 s on
-# one idle thread) took 117 s.
+# 7-9 on 2 cores) it took 103 s, where the MN-DDPG test of tests/train/test_learning.py (about
+# 30 s on one idle thread) took 117 s.
 SAC_EPISODES = 50
 MIN_EVAL_RETURN = 120.0
 MIN_SUCCESS_GAIN = 0.4  # over the random policy's success rate

@@ -13,8 +13,10 @@ import shutil
 from pathlib import Path
 
 import pytest
-from test_run_safety import CURRICULUM as SAFETY_CURRICULUM
-from test_run_safety import TRAIN, _main
+from _runs import TINY_CURRICULUM as SAFETY_CURRICULUM
+from _runs import file_tree
+from _runs import run_main as _main
+from test_run_safety import TRAIN
 
 from uavtrack.storage.run_directory import MANIFEST, MARKER, foreign_paths
 from uavtrack.train.identity import differs, identity
@@ -25,12 +27,6 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 # "maneuver" here: no obstacles needed).
 TINY = TRAIN
 CURRICULUM = SAFETY_CURRICULUM.replace('task = "obstacles"', 'task = "maneuver"')
-
-
-def _tree(root: Path) -> dict[str, str]:
-    """sha256 of every file under ``root`` (the lock file too), by relative path."""
-    return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 def _train(config: Path, out: Path, *extra: str) -> list[str]:
@@ -97,11 +93,11 @@ def test_force_keeps_a_users_file_and_the_tree(made: dict[str, Path], tmp_path: 
     run = _copy(made["run"], tmp_path / "run")
     (run / place).parent.mkdir(parents=True, exist_ok=True)
     (run / place).write_text("the user's\n")
-    before = _tree(run)
+    before = file_tree(run)
     rc, _, err = _main(_train(made["toml"], run, "--force"))
     assert rc == 2 and len(err.strip().splitlines()) == 1
     assert f"--force refused: {run / place} " in err
-    assert _tree(run) == before
+    assert file_tree(run) == before
 
 
 def test_force_replaces_a_run_of_uavtracks_only(made: dict[str, Path], tmp_path: Path) -> None:
@@ -115,25 +111,25 @@ def test_force_replaces_a_run_of_uavtracks_only(made: dict[str, Path], tmp_path:
 
 def test_force_refuses_an_init_inside_out(made: dict[str, Path], tmp_path: Path) -> None:
     run = _copy(made["run"], tmp_path / "run")
-    before = _tree(run)
+    before = file_tree(run)
     for init in (run, run / "policy.json"):
         rc, _, err = _main(["train", "--task", "maneuver", "--init", str(init), "--out",
                             str(run), "--force", "--episodes", "2", "--no-progress"])
         assert rc == 2 and len(err.strip().splitlines()) == 1
         assert f"--init {init} lies in --out {run}" in err
-        assert _tree(run) == before
+        assert file_tree(run) == before
     cur = _copy(made["cur"], tmp_path / "cur")
-    before = _tree(cur)
+    before = file_tree(cur)
     rc, _, err = _main(["train", "--task", "obstacles", "--init", str(cur / "final"), "--out",
                         str(cur), "--force", "--episodes", "2", "--no-progress"])
     assert rc == 2 and f"--init {cur / 'final'} lies in --out {cur}" in err
-    assert _tree(cur) == before
+    assert file_tree(cur) == before
     (cur / "more.toml").write_text(CURRICULUM)  # a --config of the curriculum's own folder
-    before = _tree(cur)
+    before = file_tree(cur)
     rc, _, err = _main(["curriculum", "--config", str(cur / "more.toml"), "--out", str(cur),
                         "--force", "--no-progress"])
     assert rc == 2 and f"--config {cur / 'more.toml'} lies in --out {cur}" in err
-    assert _tree(cur) == before
+    assert file_tree(cur) == before
 
 
 def _strip_manifests(root: Path) -> None:
@@ -149,10 +145,10 @@ def test_force_in_a_run_from_before_the_manifest(made: dict[str, Path], tmp_path
                         ("tensorboard/ppo-seed9/events.out.tfevents.1", "x")):
         (run / place).parent.mkdir(exist_ok=True)
         (run / place).write_text(text)
-        before = _tree(run)
+        before = file_tree(run)
         rc, _, err = _main(_train(made["toml"], run, "--force"))
         assert rc == 2 and f"--force refused: {run / place} " in err
-        assert _tree(run) == before
+        assert file_tree(run) == before
         (run / place).unlink()
     # a checkpoint of another run is not this run's
     other = _copy(made["cur"] / "N1" / "checkpoints", tmp_path / "other")
@@ -206,11 +202,11 @@ def test_resume_refuses_an_edited_config(made: dict[str, Path], tmp_path: Path,
                                          change: str) -> None:
     run = _copy(made["run"], tmp_path / "run")
     _edit(run, change)
-    before = _tree(run)
+    before = file_tree(run)
     rc, _, err = _main(["train", "--resume", str(run), "--no-progress"])
     assert rc == 2 and len(err.strip().splitlines()) == 1, err
     assert f"error: {FIELDS[change]} is " in err and "not the same run" in err
-    assert _tree(run) == before
+    assert file_tree(run) == before
 
 
 def _unfinish(run: Path) -> None:
@@ -293,11 +289,11 @@ def test_a_curriculum_refuses_a_stage_of_another_run(made: dict[str, Path],
     shutil.rmtree(cur / "N1")
     _copy(made["run"], cur / "N1")  # a finished run of another kind where N1 was
     shutil.rmtree(cur / "final")  # so that N1 is used again
-    before = _tree(cur)
+    before = file_tree(cur)
     rc, _, err = _main(["curriculum", "--resume", str(cur), "--no-progress"])
     assert rc == 2 and len(err.strip().splitlines()) == 1, err
     assert "stage N1 of the curriculum" in err and "not the same run" in err
-    assert _tree(cur) == before
+    assert file_tree(cur) == before
 
 
 def test_a_curriculum_resume_skips_its_own_stages(made: dict[str, Path], tmp_path: Path) -> None:
@@ -406,16 +402,16 @@ def test_a_missing_trial_is_trained_again_and_a_foreign_one_fails(made: dict[str
     records = {g.name: run_group(g.to_dict(), out) for g in plan.groups}
     assert all(r["status"] == "done" for r in records.values())
     dirs = [run_dir(out, g.to_dict()) for g in plan.groups]
-    kept = _tree(dirs[0])
+    kept = file_tree(dirs[0])
     shutil.rmtree(dirs[1])  # deleted: trained again
     shutil.rmtree(dirs[2])
     _copy(made["run"], dirs[2])  # another run in its place: reported, left as it is
-    foreign = _tree(dirs[2])
+    foreign = file_tree(dirs[2])
     log: list[str] = []
     settle_done(plan, out, records, log.append)
-    assert records[plan.groups[0].name]["status"] == "done" and _tree(dirs[0]) == kept
+    assert records[plan.groups[0].name]["status"] == "done" and file_tree(dirs[0]) == kept
     assert records[plan.groups[1].name]["status"] == "done"
     assert (dirs[1] / "final_eval.json").is_file() and "training it again" in log[0]
     third = records[plan.groups[2].name]
     assert third["status"] == "failed" and "not the same run" in third["error"]
-    assert _tree(dirs[2]) == foreign
+    assert file_tree(dirs[2]) == foreign

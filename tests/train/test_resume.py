@@ -2,35 +2,11 @@
 
 from __future__ import annotations
 
-import csv
-import os
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
-
-TINY = """
-[world]
-max_steps = 40
-[learner]
-learning_starts = 50
-buffer_size = 3000
-batch_size = 16
-[train]
-eval_interval = 150
-eval_episodes = 3
-final_eval_episodes = 3
-checkpoint_interval = 100
-"""
-
-
-def _cli(*args: str, **kw) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "uavtrack.cli", *args], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+from _runs import RESUME_TOML, cli_process, csv_rows, wait_for_checkpoints
 
 
 def _train_args(out: Path, config: Path, episodes: int) -> list[str]:
@@ -39,50 +15,34 @@ def _train_args(out: Path, config: Path, episodes: int) -> list[str]:
             "--threads", "1"]
 
 
-def _rows(path: Path, drop: tuple[str, ...] = ("wall_time",)) -> list[dict[str, str]]:
-    with path.open() as f:
-        return [{k: v for k, v in row.items() if k not in drop} for row in csv.DictReader(f)]
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """An uninterrupted run of 30 episodes per agent."""
     root = tmp_path_factory.mktemp("resume")
     config = root / "tiny.toml"
-    config.write_text(TINY)
+    config.write_text(RESUME_TOML)
     out = root / "straight"
-    proc = _cli(*_train_args(out, config, 30))
+    proc = cli_process(*_train_args(out, config, 30))
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
     return out, config
 
 
-def _wait_for_checkpoints(run_dir: Path, count: int, proc: subprocess.Popen) -> None:
-    deadline = time.monotonic() + 240
-    while time.monotonic() < deadline:
-        if len(list((run_dir / "checkpoints").glob("ckpt-*.json"))) >= count:
-            return
-        if proc.poll() is not None:
-            pytest.fail(f"training ended before {count} checkpoints: {proc.stderr.read()}")
-        time.sleep(0.05)
-    pytest.fail("no checkpoint appeared in time")
-
-
 def test_sigkill_and_resume_gives_the_same_metrics(reference, tmp_path: Path) -> None:
     straight, config = reference
     out = tmp_path / "killed"
-    proc = _cli(*_train_args(out, config, 30))
-    _wait_for_checkpoints(out, 2, proc)
+    proc = cli_process(*_train_args(out, config, 30))
+    wait_for_checkpoints(out, 2, proc)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     assert proc.returncode == -signal.SIGKILL
     assert not (out / "policy.json").exists(), "the run finished before it was killed"
 
-    resumed = _cli("train", "--resume", str(out), "--no-progress", "--threads", "1")
+    resumed = cli_process("train", "--resume", str(out), "--no-progress", "--threads", "1")
     _, err = resumed.communicate(timeout=300)
     assert resumed.returncode == 0, err
-    assert _rows(out / "metrics.csv") == _rows(straight / "metrics.csv")
-    assert _rows(out / "eval.csv") == _rows(straight / "eval.csv")
+    assert csv_rows(out / "metrics.csv") == csv_rows(straight / "metrics.csv")
+    assert csv_rows(out / "eval.csv") == csv_rows(straight / "eval.csv")
     assert (out / "policy.safetensors").read_bytes() == (
         straight / "policy.safetensors").read_bytes()
 
@@ -91,8 +51,8 @@ def test_corrupted_newest_checkpoint_falls_back_to_the_previous_one(reference, t
                                                                     ) -> None:
     straight, config = reference
     out = tmp_path / "corrupt"
-    proc = _cli(*_train_args(out, config, 30))
-    _wait_for_checkpoints(out, 2, proc)  # two are kept: the newest and one to fall back on
+    proc = cli_process(*_train_args(out, config, 30))
+    wait_for_checkpoints(out, 2, proc)  # two are kept: the newest and one to fall back on
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     complete = sorted((out / "checkpoints").glob("ckpt-*.json"))
@@ -102,18 +62,18 @@ def test_corrupted_newest_checkpoint_falls_back_to_the_previous_one(reference, t
     data[len(data) // 2] ^= 0xFF
     newest.write_bytes(bytes(data))
 
-    resumed = _cli("train", "--resume", str(out), "--no-progress", "--threads", "1")
+    resumed = cli_process("train", "--resume", str(out), "--no-progress", "--threads", "1")
     _, err = resumed.communicate(timeout=300)
     assert resumed.returncode == 0, err
     assert newest.name.removesuffix(".state.safetensors") in err  # the warning names the file
-    assert _rows(out / "metrics.csv") == _rows(straight / "metrics.csv")
+    assert csv_rows(out / "metrics.csv") == csv_rows(straight / "metrics.csv")
 
 
 def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(reference, tmp_path: Path) -> None:
     _, config = reference
     out = tmp_path / "interrupted"
-    proc = _cli(*_train_args(out, config, 200))
-    _wait_for_checkpoints(out, 1, proc)
+    proc = cli_process(*_train_args(out, config, 200))
+    wait_for_checkpoints(out, 1, proc)
     # (name, write time): a Ctrl-C that lands in the step of a periodic checkpoint rewrites
     # that checkpoint under the same name (on a busy machine it does)
     def written() -> set[tuple[str, int]]:
@@ -128,7 +88,7 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(reference, tmp_path: Path)
 
 
 def test_resume_of_a_directory_without_checkpoints_is_a_clear_error(tmp_path: Path) -> None:
-    proc = _cli("train", "--resume", str(tmp_path), "--no-progress")
+    proc = cli_process("train", "--resume", str(tmp_path), "--no-progress")
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 2
     assert "config.json" in err and "Traceback" not in err

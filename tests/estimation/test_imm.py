@@ -6,8 +6,8 @@ by a UAV at ranges 20-150 m with range noise 3 m, bearing noise 2 deg and GNSS w
 1.5 m per axis, optionally with missed detections in Gilbert-Elliott bursts. The simulator is
 written here (it does not import uavtrack.env) so these tests stand on their own.
 
-``python tests/test_imm.py tune`` reruns the measurement behind the tracker's defaults on the
-validation seeds ``TUNE_SEEDS`` (the tests use other seeds).
+``python tests/estimation/test_imm.py tune`` reruns the measurement behind the tracker's defaults
+on the validation seeds ``TUNE_SEEDS`` (the tests use other seeds).
 """
 
 from __future__ import annotations

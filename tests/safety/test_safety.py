@@ -273,7 +273,7 @@ def test_a_recorded_episode_says_where_the_filter_acted():
 def shielded_run() -> str:
     """The resume tests' tiny run on the final task (obstacles within reach of 40 steps),
     through the safety filter."""
-    from test_resume import TINY
+    from _runs import RESUME_TOML as TINY
 
     return TINY.replace("max_steps = 40", "max_steps = 40\nnum_obstacles = 3\n"
                         "obstacle_along_min = 20.0\nobstacle_along_max = 120.0") + (
@@ -286,7 +286,9 @@ def test_training_through_the_filter_stores_what_was_sent_and_resumes_exactly(tm
     import subprocess
     import sys
 
-    from test_resume import _cli, _rows, _wait_for_checkpoints
+    from _runs import cli_process as _cli
+    from _runs import csv_rows as _rows
+    from _runs import wait_for_checkpoints as _wait_for_checkpoints
 
     config = tmp_path / "shielded.toml"
     config.write_text(shielded_run())

@@ -1,5 +1,5 @@
 """Experiment E6's assembly: the shipped sweeps at a tiny budget, trained in this process (the
-Ray path is tests/test_sweep.py's), then every cell, comparison, table and figure."""
+Ray path is tests/sweep/test_sweep.py's), then every cell, comparison, table and figure."""
 
 from __future__ import annotations
 

@@ -278,7 +278,7 @@ def test_cli_export_onnx_and_its_format_choice(run, tmp_path, capsys):
 
 
 def test_inference_latency_benchmark_runs(capsys):
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "inference_latency.py"
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "inference_latency.py"
     spec = importlib.util.spec_from_file_location("inference_latency", path)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
@@ -361,7 +361,7 @@ def test_exports_act_on_the_raw_observation_alike(which, policy, ppo_policy, tmp
 def test_a_card_written_before_the_normalisation_moved_in_acts_as_it_did():
     """A PPO export of the earlier layout (actor weights, normalisation in the card), written
     by the code before this layout existed: the same actions, bit for bit."""
-    data = Path(__file__).parent / "data"
+    data = Path(__file__).parents[1] / "data"
     actor = NumpyActor.load(data / "ppo_actor_before_in_network.json")
     recorded = json.loads((data / "ppo_actor_before_in_network.actions.json").read_text())
     assert actor.obs_norm is not None and actor.input_clip is None

@@ -21,7 +21,7 @@ fresh temporary working directory, and the property is exactly what the guide pr
 CI runs 150 examples (well under a minute). The longer run is one environment variable away::
 
     UAVTRACK_FUZZ_EXAMPLES=10000 OMP_NUM_THREADS=1 \
-        .venv/bin/python -m pytest tests/test_cli_fuzz.py -q --hypothesis-show-statistics
+        .venv/bin/python -m pytest tests/cli/test_cli_fuzz.py -q --hypothesis-show-statistics
 """
 
 from __future__ import annotations

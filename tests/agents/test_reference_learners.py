@@ -292,7 +292,7 @@ def test_a_changed_hyperparameter_breaks_the_equality(learner):
 
 
 # --- what the reference may import ---------------------------------------------------------------
-REFERENCE = Path(__file__).resolve().parents[1] / "src" / "uavtrack" / "agents" / "reference"
+REFERENCE = Path(__file__).resolve().parents[2] / "src" / "uavtrack" / "agents" / "reference"
 ALLOWED = ("uavtrack.agents.config", "uavtrack.agents.noise", "uavtrack.agents.reference",
            "uavtrack.agents.obs_normalization")
 """The only uavtrack modules the reference imports: never the fused learners it is checked

@@ -395,7 +395,7 @@ def test_ppo_defaults_leave_the_off_policy_configs_as_they_were():
 # ------------------------------------------------------------------ learning
 LEARN_EPISODES = 250
 MIN_EVAL_RETURN = 180.0  # mean over the 3 seeds
-MIN_SUCCESS_GAIN = 0.4  # over the random policy's success rate (0.22, tests/test_learning.py)
+MIN_SUCCESS_GAIN = 0.4  # over the random policy's success rate (0.22, tests/train/test_learning.py)
 
 
 @pytest.mark.slow

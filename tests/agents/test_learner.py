@@ -1,5 +1,5 @@
 """The batched learner: config, replay, Adam, independence, learning (its updates against the
-readable reference: tests/test_reference_learners.py)."""
+readable reference: tests/agents/test_reference_learners.py)."""
 
 from __future__ import annotations
 
@@ -267,7 +267,7 @@ def test_target_values_terminal_and_bootstrap(algo):
         torch.testing.assert_close(y[k, 1:], expect, atol=1e-6, rtol=1e-6)
 
 
-# --- updates: tests/test_reference_learners.py checks them against agents/reference/td3.py ----
+# --- updates: tests/agents/test_reference_learners.py checks them against agents/reference/td3.py
 
 
 # --- independence -----------------------------------------------------------------------------
