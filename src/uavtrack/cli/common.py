@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 SHIPPED_CONDITIONS = ", ".join(f"'{c}'" for c in CONDITIONS)
 ALGO_CHOICES = ALGOS  # the learners, in the order the help lists them
 _CONFIG_TABLES = {"world", "learner", "train", "safety", "fallback", "team"}
-TEAM_TABLE_KEYS = ("worlds", "eval_every", "eval_episodes")
+TEAM_TABLE_KEYS = ("worlds", "eval_every", "eval_episodes", "separation")
 """The [team] table: what a team run (train --task multi) does besides [train] episodes and
 seeds (uavtrack.multi.train.TeamTrainSettings)."""
 

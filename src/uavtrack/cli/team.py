@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -14,6 +15,9 @@ from uavtrack.cli.common import _check_out
 from uavtrack.config import WorldConfig
 from uavtrack.errors import UsageError
 from uavtrack.multi.guidance import team_policy
+
+if TYPE_CHECKING:
+    from uavtrack.multi.separation import SeparationConfig, TeamFilterSpec
 
 TEAM_UNSUPPORTED = ("grid", "flight3d", "shield", "fallback", "resume", "transfer", "keep",
                     "tensorboard", "keep_best", "eval_interval", "checkpoint_interval",
@@ -41,10 +45,26 @@ def command_filter(args: argparse.Namespace, policy: Any, cfg: WorldConfig) -> A
     refuse_unsupported(args, allowed=("shield",))
     single = dataclasses.replace(cfg, num_uavs=1, num_targets=1)  # one UAV's observation
     shield = _shield(args, single, policy)
-    separation = SeparationFilter(cfg) if args.separation else None
+    trained = trained_separation(args, policy)
+    separation = SeparationFilter(cfg, trained) if args.separation else None
     if shield is None and separation is None:
         return None
     return TeamFilter(cfg, separation, shield)
+
+
+def trained_separation(args: argparse.Namespace, policy: Any) -> SeparationConfig | None:
+    """The separation filter's parameters of the run that trained ``policy`` through it
+    (None: the defaults); a note when it was and ``--separation`` is not given."""
+    from uavtrack.multi.separation import SeparationConfig
+
+    config = (getattr(policy, "meta", None) or {}).get("config")
+    table = config.get("separation") if isinstance(config, dict) else None
+    if not isinstance(table, dict):
+        return None
+    if not args.separation:
+        print(f"note: {policy.path} was trained through the separation filter; --separation "
+              "flies it as it was trained", file=sys.stderr)
+    return SeparationConfig(**table)
 
 
 def evaluate(args: argparse.Namespace, policy: Any, cfg: WorldConfig, k: int, source: str,
@@ -99,7 +119,7 @@ def train(args: argparse.Namespace, world: WorldConfig, overrides: dict[str, dic
     from uavtrack.multi.train import TeamTrainSettings, train_team
     from uavtrack.policy import load_policy
 
-    refuse_unsupported(args)
+    refuse_unsupported(args, allowed=("shield",))
     table = dict(overrides.get("train", {}))
     for key in ("episodes", "seeds"):
         given = getattr(args, key)
@@ -115,6 +135,7 @@ def train(args: argparse.Namespace, world: WorldConfig, overrides: dict[str, dic
                           f"team runs take [train] episodes, seeds and a [team] table")
     table.pop("progress", None)
     table.update(overrides.get("team", {}))
+    filters = train_filters(args, world, overrides, table.pop("separation", None), where)
     if "seeds" in table:
         table["seeds"] = tuple(table["seeds"])
     learner = dict(overrides.get("learner", {}))
@@ -130,10 +151,46 @@ def train(args: argparse.Namespace, world: WorldConfig, overrides: dict[str, dic
     init = None if args.init is None else load_policy(args.init)
     print(f"training {len(settings.seeds)} x {learner.get('algo', 'td3')} (one actor shared by "
           f"{world.num_uavs} UAVs) on '{args.task}' for {settings.episodes} team episodes "
+          f"{'' if filters is None else 'through ' + ' and '.join(filters.record()) + ' '}"
           f"-> {out}")
     result = train_team(world, settings, init=init, out=out, task=args.task,
-                        log=None if args.no_progress else print)
+                        log=None if args.no_progress else print, filters=filters)
     best = np.mean([b["team_tracking_ratio"] for b in result.best])
     print(f"done in {result.seconds:.0f} s CPU: best validation team tracking {best:.3f} "
           f"(mean over seeds); policy: {out / 'policy.json'}")
     return 0
+
+
+def train_filters(args: argparse.Namespace, world: WorldConfig,
+                  overrides: dict[str, dict[str, Any]], separation: Any, where: str
+                  ) -> TeamFilterSpec | None:
+    """The filters a team run trains through: ``--separation`` or ``[team] separation =
+    true`` (the filter's defaults), ``--shield`` or ``[safety] enabled = true`` (its parameters:
+    the [safety] table), or None; each checked against the world before the run starts."""
+    import dataclasses
+
+    from uavtrack.errors import ConfigError
+    from uavtrack.limits import check_safety
+    from uavtrack.multi.separation import SeparationConfig, TeamFilterSpec
+    from uavtrack.safety import safety_config
+
+    if separation is not None and not isinstance(separation, bool):
+        raise ConfigError(f"{where}: [team] separation must be true or false, got "
+                          f"{separation!r}")
+    table = overrides.get("safety", {})
+    for flag, key, given in (("separation", "[team] separation", separation),
+                             ("shield", "[safety] enabled", table.get("enabled"))):
+        if getattr(args, flag) and given is False:
+            raise UsageError(f"--{flag} on the command line and {key} = false in {where} "
+                             "disagree; give the setting in one place")
+    safety = safety_config(table, f"[safety] of {where}")
+    shield = args.shield or safety.enabled
+    if not (args.separation or separation or shield):
+        return None
+    spec = TeamFilterSpec(SeparationConfig() if args.separation or separation else None,
+                          safety if shield else None)
+    if spec.safety is not None:
+        check_safety(dataclasses.replace(world, num_uavs=1, num_targets=1), spec.safety,
+                     f"[safety] of {where}")
+    spec.build(world)  # a world the filters cannot fly (no teammates observed): one line now
+    return spec

@@ -33,6 +33,7 @@ from uavtrack.cli.common import (
     _threads,
     _train_episodes,
     field_default,
+    refuse_separation,
 )
 from uavtrack.config import TASKS
 from uavtrack.errors import ConfigError, UsageError
@@ -157,6 +158,12 @@ def add_arguments(sub: Subparsers) -> None:
                         "[safety] table of --config): the transitions hold the command the "
                         "world received (ppo: its own sample, the filter being part of its "
                         "environment), and evaluations fly through it too (default: off)")
+    p.add_argument("--separation", action="store_true", default=None,
+                   help="teams: train through the separation filter, which keeps each UAV "
+                        "clear of its observed teammates (uavtrack.multi.separation; with "
+                        "--shield the safety filter after it): the transitions hold the command "
+                        "the UAVs received, and validations fly through it too ([team] "
+                        "separation = true) (default: off)")
     p.add_argument("--device", default=None,
                    help=f"torch device, e.g. cpu or cuda (default: {_default('device')})")
     p.add_argument("--threads", type=_threads, default=None,
@@ -264,6 +271,7 @@ def _new_run(args: argparse.Namespace) -> int:
         world = checked_world(args.task, world_table, where)
         if world.is_team:
             return team.train(args, world, overrides, where)
+    refuse_separation(args)
     if "team" in overrides:
         raise ConfigError(f"{where}: [team] sets a team run; this world has one UAV and one "
                           "target (--task multi, or [world] num_uavs / num_targets > 1)")
@@ -386,7 +394,7 @@ def _train_safety(args: argparse.Namespace, overrides: dict[str, dict[str, Any]]
 
 _RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "transfer", "keep",
                  "eval_interval", "checkpoint_interval", "keep_best", "device", "out", "force",
-                 "flight3d", "shield")
+                 "flight3d", "shield", "separation")
 """train options a resumed run takes from its config.json: given with --resume, refused.
 --no-progress, --threads and --tensorboard apply (they do not change the run's results)."""
 

@@ -21,15 +21,17 @@ has the last word: an obstacle ends a UAV's flight as surely as a teammate does.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from uavtrack.config import WorldConfig
 from uavtrack.errors import ConfigError
-from uavtrack.safety import SafetyFilter
+from uavtrack.safety import SafetyConfig, SafetyFilter
 
-__all__ = ["SeparationConfig", "SeparationFilter", "TeamFilter"]
+__all__ = ["SeparationConfig", "SeparationFilter", "TeamFilter", "TeamFilterSpec"]
 
 
 @dataclass(frozen=True)
@@ -132,9 +134,13 @@ class TeamFilter:
         self._worlds = -1  # the safety filter's state is per UAV: reset on a new batch
         self.active: np.ndarray = np.zeros(0, dtype=bool)
 
-    def reset(self) -> None:
-        """Forget the safety filter's memory (a new set of episodes)."""
-        self._worlds = -1
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Forget the safety filter's memory: of every UAV (a new set of episodes), or of the
+        UAV rows ``rows`` (their worlds started new episodes)."""
+        if rows is None or self._worlds < 0:
+            self._worlds = -1
+        elif self.shield is not None:
+            self.shield.reset(rows)
 
     def __call__(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
         shape = action.shape
@@ -152,3 +158,34 @@ class TeamFilter:
             active |= self.shield.active
         self.active = active.reshape(shape[:-1])
         return sent.reshape(shape)
+
+
+@dataclass(frozen=True)
+class TeamFilterSpec:
+    """Which filters a team flies through, with their parameters: what a run trained through
+    them records (:meth:`record`) and builds afresh for training and validation."""
+
+    separation: SeparationConfig | None = None
+    safety: SafetyConfig | None = None
+    """The single-UAV safety filter's parameters, for each UAV's own observation."""
+
+    def __post_init__(self) -> None:
+        if self.separation is None and self.safety is None:
+            raise ValueError("TeamFilterSpec needs a separation filter, a safety filter or both")
+
+    def build(self, cfg: WorldConfig) -> TeamFilter:
+        """A fresh :class:`TeamFilter` for ``cfg``'s teams."""
+        single = dataclasses.replace(cfg, num_uavs=1, num_targets=1)  # one UAV's observation
+        shield = None if self.safety is None else SafetyFilter.for_world(single, self.safety)
+        separation = None if self.separation is None else SeparationFilter(cfg, self.separation)
+        return TeamFilter(cfg, separation, shield)
+
+    def record(self) -> dict[str, Any]:
+        """The run's config.json keys: ``separation`` and ``safety`` (as ``train --shield``
+        records it), each only when that filter is on."""
+        record: dict[str, Any] = {}
+        if self.separation is not None:
+            record["separation"] = dataclasses.asdict(self.separation)
+        if self.safety is not None:
+            record["safety"] = {**dataclasses.asdict(self.safety), "enabled": True}
+        return record

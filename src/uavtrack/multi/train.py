@@ -11,6 +11,11 @@ stage): its actor takes the single UAV's weights for the own observation and zer
 the teammate block, so the team starts flying exactly as the single-UAV policy does; the
 critic starts fresh and trains alone for ``critic_warmup`` updates.
 
+With ``filters`` (multi/separation.py: the separation filter, the safety filter or both) the
+team trains through them: every command goes through them before the worlds take it, the
+buffers store the command the worlds received (as the single-UAV ``train --shield``), and
+every validation flies through a fresh copy of them.
+
 The run directory holds ``config.json``, ``eval.csv`` (validation after every
 ``eval_every`` team episodes of each seed) and ``policy`` (each seed's best validation
 snapshot, a policy :func:`uavtrack.policy.load_policy` reads).
@@ -36,6 +41,7 @@ from uavtrack.errors import ConfigError
 from uavtrack.evaluation import validation_seeds
 from uavtrack.io import atomic_write_json, atomic_write_text
 from uavtrack.multi.evaluation import TEAM_METRICS, evaluate_team
+from uavtrack.multi.separation import TeamFilterSpec
 from uavtrack.multi.vector_env import TeamVectorEnv
 from uavtrack.train import checkpoint as ckpt
 
@@ -98,24 +104,26 @@ def score(metrics: dict[str, float]) -> float:
 
 def train_team(cfg: WorldConfig, settings: TeamTrainSettings,
                init: LoadedPolicy | None = None, out: Path | None = None,
-               task: str = "multi", log: Any = None) -> TeamTrainResult:
-    """Train one shared actor per seed on ``cfg``'s teams; write the run to ``out``."""
+               task: str = "multi", log: Any = None, filters: TeamFilterSpec | None = None
+               ) -> TeamTrainResult:
+    """Train one shared actor per seed on ``cfg``'s teams (through ``filters`` when given);
+    write the run to ``out``."""
     if not cfg.is_team:
         raise ConfigError("team training needs a team world: num_uavs or num_targets > 1 "
                           "(--task multi)")
     lcfg = settings.learner_config()
     started = time.process_time()
+    record = {"task": task, "world": cfg.to_dict(), "team_train": dataclasses.asdict(settings),
+              "init": None if init is None else str(init.path),
+              **({} if filters is None else filters.record())}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "config.json", {
-            "task": task, "world": cfg.to_dict(), "team_train": dataclasses.asdict(settings),
-            "learner": dataclasses.asdict(lcfg),
-            "init": None if init is None else str(init.path)})
-    trainer = _TeamTrainer(cfg, settings, lcfg, init, log)
+        atomic_write_json(out / "config.json", {**record, "learner": dataclasses.asdict(lcfg)})
+    trainer = _TeamTrainer(cfg, settings, lcfg, init, log, filters)
     result = trainer.run()
     result.seconds = time.process_time() - started
     if out is not None:
-        _write_run(out, cfg, settings, lcfg, result, init, task)
+        _write_run(out, cfg, settings, lcfg, result, record)
     return result
 
 
@@ -123,8 +131,9 @@ class _TeamTrainer:
     """K seeds x ``worlds`` team worlds of M UAVs, one fused learner."""
 
     def __init__(self, cfg: WorldConfig, settings: TeamTrainSettings, lcfg: LearnerConfig,
-                 init: LoadedPolicy | None, log: Any) -> None:
-        self.cfg, self.settings, self.log = cfg, settings, log
+                 init: LoadedPolicy | None, log: Any, filters: TeamFilterSpec | None) -> None:
+        self.cfg, self.settings, self.log, self.filters = cfg, settings, log, filters
+        self.command_filter = None if filters is None else filters.build(cfg)
         seeds = list(settings.seeds)
         self.k, self.w, self.m = len(seeds), settings.worlds, cfg.num_uavs
         self.rows = self.w * self.m  # UAVs per seed
@@ -148,14 +157,20 @@ class _TeamTrainer:
         self.history: list[dict[str, float]] = []
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """(K, rows, 2): clip(mu(s) + each UAV's noise, -1, 1)."""
+        """(K, rows, 2): clip(mu(s) + each UAV's noise, -1, 1), through the filters if any."""
         mu = self.learner.policy_numpy(obs.reshape(self.k, self.rows, -1))
         noise = self.noise.sample().reshape(self.k, self.rows, 2)
-        return np.clip(mu + noise, -1.0, 1.0).astype(np.float32)
+        action = np.clip(mu + noise, -1.0, 1.0).astype(np.float32)
+        if self.command_filter is None:
+            return action
+        sent = self.command_filter(obs.reshape(-1, obs.shape[-1]), action.reshape(-1, 2))
+        return sent.reshape(action.shape).astype(np.float32)  # what the worlds take and learn
 
     def run(self) -> TeamTrainResult:
         k, rows = self.k, self.rows
         obs, _ = self.env.reset(seed=self.world_seeds)
+        if self.command_filter is not None:
+            self.command_filter.reset()
         next_eval = np.full(k, self.settings.eval_every)
         self._validate(np.ones(k, dtype=bool))  # the initial actor: a snapshot to keep
         while (self.episodes < self.settings.episodes).any():
@@ -178,6 +193,8 @@ class _TeamTrainer:
                     self.learner.update(active[:, j])
             if ended.any():
                 restarted = np.repeat(ended, self.m)
+                if self.command_filter is not None:
+                    self.command_filter.reset(np.flatnonzero(restarted))
                 self.row_episodes[restarted] += 1
                 self.noise.reset(restarted)
                 self.noise.set_episode(self.row_episodes)
@@ -196,7 +213,9 @@ class _TeamTrainer:
     def _validate(self, due: np.ndarray) -> None:
         cfg = self.cfg
         result = evaluate_team(self.learner.policy_numpy, cfg, self.k,
-                               validation_seeds(self.settings.eval_episodes))
+                               validation_seeds(self.settings.eval_episodes),
+                               command_filter=None if self.filters is None
+                               else self.filters.build(cfg))
         means = result.agent_means()
         actor = self.learner.state_dict(("actor",))
         for i in np.flatnonzero(due):
@@ -238,7 +257,9 @@ def _take_actor(learner: ActorCritic, init: LoadedPolicy, cfg: WorldConfig) -> N
 
 
 def _write_run(out: Path, cfg: WorldConfig, settings: TeamTrainSettings, lcfg: LearnerConfig,
-               result: TeamTrainResult, init: LoadedPolicy | None, task: str) -> None:
+               result: TeamTrainResult, record: dict[str, Any]) -> None:
+    """eval.csv and the policy; its meta's ``config`` is the run's ``record`` (its filters
+    too, which evaluate's --separation and --shield then take)."""
     header = ["seed", "episodes", *TEAM_METRICS]
     lines = [",".join(header)] + [",".join(f"{row[h]:g}" for h in header)
                                   for row in result.history]
@@ -250,8 +271,6 @@ def _write_run(out: Path, cfg: WorldConfig, settings: TeamTrainSettings, lcfg: L
             "observation": cfg.observation, "hidden": list(lcfg.hidden), "num_agents": k,
             "algos": [lcfg.algo] * k, "seeds": list(settings.seeds), "parts": ["actor"],
             "twin_critics": bool(lcfg.twin_critics), "team": True,
-            "config": {"task": task, "world": cfg.to_dict(),
-                       "team_train": dataclasses.asdict(settings),
-                       "init": None if init is None else str(init.path)},
+            "config": record,
             "validation": result.best, "cpu_seconds": result.seconds}
     ckpt.save_checkpoint(out / "policy", tensors, meta)
