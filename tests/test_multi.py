@@ -269,7 +269,7 @@ def test_evaluate_flies_pursuit_and_a_single_policy_in_a_team(capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["train", "--task", "multi", "--shield", "--out", "X"], "--shield is not available"),
+    (["train", "--task", "multi", "--flight3d", "--out", "X"], "--flight3d is not available"),
     (["evaluate", "pursuit", "--separation"], "--separation keeps the UAVs of a team apart"),
     (["evaluate", "pursuit", "--task", "multi", "--grid"], "--grid is not available"),
     (["train", "--task", "multi", "--algo", "sac", "--out", "X"], "algo must be one of"),

@@ -131,7 +131,8 @@ class _TeamTrainer:
     """K seeds x ``worlds`` team worlds of M UAVs, one fused learner."""
 
     def __init__(self, cfg: WorldConfig, settings: TeamTrainSettings, lcfg: LearnerConfig,
-                 init: LoadedPolicy | None, log: Any, filters: TeamFilterSpec | None) -> None:
+                 init: LoadedPolicy | None, log: Any, filters: TeamFilterSpec | None = None
+                 ) -> None:
         self.cfg, self.settings, self.log, self.filters = cfg, settings, log, filters
         self.command_filter = None if filters is None else filters.build(cfg)
         seeds = list(settings.seeds)
