@@ -152,6 +152,11 @@ FALLBACK_HELP = ("hand the command to pursuit guidance while the target estimate
 SEPARATION_HELP = ("teams: fly every UAV's command through the separation filter, which keeps it "
                    "clear of its observed teammates (uavtrack.multi.separation); with --shield "
                    "also the safety filter on its own beams; adds shield_interventions")
+TRAIN_SEPARATION_HELP = ("teams: train through the separation filter, which keeps each UAV "
+                         "clear of its observed teammates (uavtrack.multi.separation; with "
+                         "--shield the safety filter after it): the transitions hold the command "
+                         "the UAVs received, and validations fly through it too ([team] "
+                         "separation = true) (default: off)")
 
 THREADS_HELP = (f"torch CPU threads (default: {DEFAULT_THREADS}; 2 helps only many seeds on an "
                 "idle machine)")

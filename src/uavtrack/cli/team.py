@@ -11,9 +11,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from uavtrack.cli.common import _check_out
+from uavtrack.cli.common import _check_out, refuse_separation
 from uavtrack.config import WorldConfig
-from uavtrack.errors import UsageError
+from uavtrack.errors import ConfigError, UsageError
 from uavtrack.multi.guidance import team_policy
 
 if TYPE_CHECKING:
@@ -112,10 +112,28 @@ def animate(args: argparse.Namespace, policy: Any, cfg: WorldConfig, k: int, sou
     return 0
 
 
+def train_if_team(args: argparse.Namespace, overrides: dict[str, dict[str, Any]], where: str,
+                  default_task: str) -> int | None:
+    """``uavtrack train``'s dispatch: a team world's run (its exit code), else None once what
+    only teams take (``--separation``, a [team] table) has been refused."""
+    from uavtrack.options import checked_world
+
+    world_table = overrides.get("world", {})
+    if args.task == "multi" or "num_uavs" in world_table or "num_targets" in world_table:
+        args.task = args.task or default_task
+        world = checked_world(args.task, world_table, where)
+        if world.is_team:
+            return train(args, world, overrides, where)
+    refuse_separation(args)
+    if "team" in overrides:
+        raise ConfigError(f"{where}: [team] sets a team run; this world has one UAV and one "
+                          "target (--task multi, or [world] num_uavs / num_targets > 1)")
+    return None
+
+
 def train(args: argparse.Namespace, world: WorldConfig, overrides: dict[str, dict[str, Any]],
           where: str) -> int:
     """``uavtrack train`` of a team world: a parameter-shared actor per seed."""
-    from uavtrack.errors import ConfigError
     from uavtrack.multi.train import TeamTrainSettings, train_team
     from uavtrack.policy import load_policy
 
@@ -169,7 +187,6 @@ def train_filters(args: argparse.Namespace, world: WorldConfig,
     the [safety] table), or None; each checked against the world before the run starts."""
     import dataclasses
 
-    from uavtrack.errors import ConfigError
     from uavtrack.limits import check_safety
     from uavtrack.multi.separation import SeparationConfig, TeamFilterSpec
     from uavtrack.safety import safety_config

@@ -20,6 +20,7 @@ from uavtrack.cli.common import (
     ALGO_CHOICES,
     SHIPPED_CONDITIONS,
     THREADS_HELP,
+    TRAIN_SEPARATION_HELP,
     _check_out,
     _config_file,
     _existing_path,
@@ -33,7 +34,6 @@ from uavtrack.cli.common import (
     _threads,
     _train_episodes,
     field_default,
-    refuse_separation,
 )
 from uavtrack.config import TASKS
 from uavtrack.errors import ConfigError, UsageError
@@ -159,11 +159,7 @@ def add_arguments(sub: Subparsers) -> None:
                         "world received (ppo: its own sample, the filter being part of its "
                         "environment), and evaluations fly through it too (default: off)")
     p.add_argument("--separation", action="store_true", default=None,
-                   help="teams: train through the separation filter, which keeps each UAV "
-                        "clear of its observed teammates (uavtrack.multi.separation; with "
-                        "--shield the safety filter after it): the transitions hold the command "
-                        "the UAVs received, and validations fly through it too ([team] "
-                        "separation = true) (default: off)")
+                   help=TRAIN_SEPARATION_HELP)
     p.add_argument("--device", default=None,
                    help=f"torch device, e.g. cpu or cuda (default: {_default('device')})")
     p.add_argument("--threads", type=_threads, default=None,
@@ -255,6 +251,7 @@ def _check_before_out(world: WorldConfig, learner: LearnerConfig, settings: Trai
 def _new_run(args: argparse.Namespace) -> int:
     """``train`` without --resume: options and --config -> world, learner, settings -> train."""
     from uavtrack import rundir
+    from uavtrack.cli import team
     from uavtrack.limits import never_updates
     from uavtrack.policy import resolve_policy_path
     from uavtrack.train import checkpoint as ckpt
@@ -263,18 +260,9 @@ def _new_run(args: argparse.Namespace) -> int:
 
     overrides = _read_overrides(args.config)
     where = _source(args.config)
-    world_table = overrides.get("world", {})
-    if args.task == "multi" or "num_uavs" in world_table or "num_targets" in world_table:
-        from uavtrack.cli import team
-
-        args.task = args.task or _TASK
-        world = checked_world(args.task, world_table, where)
-        if world.is_team:
-            return team.train(args, world, overrides, where)
-    refuse_separation(args)
-    if "team" in overrides:
-        raise ConfigError(f"{where}: [team] sets a team run; this world has one UAV and one "
-                          "target (--task multi, or [world] num_uavs / num_targets > 1)")
+    code = team.train_if_team(args, overrides, where, _TASK)
+    if code is not None:
+        return code
     _check_conflicts(args, overrides, where)  # one value per setting, or an error
     args.task = args.task or _TASK
     safety = _train_safety(args, overrides, where)
