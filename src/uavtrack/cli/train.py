@@ -21,6 +21,7 @@ from uavtrack.cli.common import (
     ALGO_CHOICES,
     SHIPPED_CONDITIONS,
     THREADS_HELP,
+    TRAIN_SEPARATION_HELP,
     _check_out,
     _config_file,
     _existing_path,
@@ -160,6 +161,8 @@ def add_arguments(sub: Subparsers) -> None:
                         "[safety] table of --config): the transitions hold the command the "
                         "world received (ppo: its own sample, the filter being part of its "
                         "environment), and evaluations fly through it too (default: off)")
+    p.add_argument("--separation", action="store_true", default=None,
+                   help=TRAIN_SEPARATION_HELP)
     p.add_argument("--device", default=None,
                    help=f"torch device, e.g. cpu or cuda (default: {_default('device')})")
     p.add_argument("--threads", type=_threads, default=None,
@@ -241,6 +244,7 @@ def _check_before_out(world: WorldConfig, learner: LearnerConfig, settings: Trai
 
 def _new_run(args: argparse.Namespace) -> int:
     """``train`` without --resume: options and --config -> world, learner, settings -> train."""
+    from uavtrack.cli import team
     from uavtrack.limits import never_updates
     from uavtrack.policies.saved import resolve_policy_path
     from uavtrack.storage import run_directory as rundir
@@ -250,17 +254,9 @@ def _new_run(args: argparse.Namespace) -> int:
 
     overrides = _read_overrides(args.config)
     where = _source(args.config)
-    world_table = overrides.get("world", {})
-    if args.task == "multi" or "num_uavs" in world_table or "num_targets" in world_table:
-        from uavtrack.cli import team
-
-        args.task = args.task or _TASK
-        world = checked_world(args.task, world_table, where)
-        if world.is_team:
-            return team.train(args, world, overrides, where)
-    if "team" in overrides:
-        raise ConfigError(f"{where}: [team] sets a team run; this world has one UAV and one "
-                          "target (--task multi, or [world] num_uavs / num_targets > 1)")
+    code = team.train_if_team(args, overrides, where, _TASK)
+    if code is not None:
+        return code
     _check_conflicts(args, overrides, where)  # one value per setting, or an error
     args.task = args.task or _TASK
     safety = _train_safety(args, overrides, where)
@@ -376,7 +372,7 @@ def _train_safety(args: argparse.Namespace, overrides: dict[str, dict[str, Any]]
 
 _RESUME_FIXED = ("episodes", "seeds", "config", "algo", "task", "init", "transfer", "keep",
                  "eval_interval", "checkpoint_interval", "keep_best", "device", "out", "force",
-                 "flight3d", "shield")
+                 "flight3d", "shield", "separation")
 """train options a resumed run takes from its config.json: given with --resume, refused.
 --no-progress, --threads and --tensorboard apply (they do not change the run's results)."""
 
