@@ -11,11 +11,13 @@ One observation (1, obs_dim) in, one action out, NumPy arrays on both sides, one
   observations recorded in order from pursuit guidance flying test episodes of the final task
   (beams that see obstacles in a share of the steps, as in flight). One world takes the
   filter's fast path (``SafetyFilter._step_one``); ``... (batched N=1)`` is the same with the
-  filter's batched reference path (``fast_path = False``), and the line under the table gives
-  the fast path's speed-up over it. Before timing, both fly the recorded observations from a
-  fresh start and must send the same commands bit for bit; the header says in what share of
-  those steps the filter had seen points to check and in what share it searched for another
-  command (the slow steps, which set the p99);
+  filter's batched reference path (``fast_path = False``), and ``... (numba)`` the fast path
+  compiled (``ShieldedActor.load(card, kernel="numba")``, when numba is installed: the
+  ``fast`` extra); the lines under the table give the speed-ups. Before timing, each flies
+  the recorded observations from a fresh start and they must send the same commands and end
+  in the same state, bit for bit; the header says in what share of those steps the filter
+  had seen points to check and in what share it searched for another command (the slow
+  steps, which set the p99 of the NumPy kernel);
 - baseline, ``torch nn.Sequential``: the same actor as ``torch.nn.Sequential`` under
   ``torch.no_grad()`` with ``torch.set_num_threads(1)``, ``torch.from_numpy`` in and
   ``.numpy()`` out. The ratio column is each row's median and p99 over the baseline's.
@@ -28,8 +30,10 @@ initialisation (latency does not depend on the weights), or is agent ``--agent``
 The header prints the load average: a p99 also counts the interruptions by other processes, so
 compare on an otherwise idle machine.
 
-Targets: NumpyActor and onnxruntime p99 <= 15 us; NumpyActor + SafetyFilter p99 <= 25 us. The
-process exits with status 1 when one misses it.
+Targets: NumpyActor and onnxruntime p99 <= 15 us; NumpyActor + SafetyFilter p99 <= 25 us, with
+the best kernel installed (numba where it is, the line says which). The process exits with
+status 1 when one misses it. Besides the table: each shielded row's p90, the figure between
+the median and the p99 that a busy machine moves least.
 
     python benchmarks/inference_latency.py [--calls 20000] [--warmup 2000] [--rounds 10]
                                            [--run RUN --agent 0]
@@ -66,6 +70,7 @@ TARGET_P99_US = 15.0
 TARGETS = ("NumpyActor", "onnxruntime")
 SHIELDED = "NumpyActor + SafetyFilter"
 SHIELDED_BATCHED = "NumpyActor + SafetyFilter (batched N=1)"  # shown, not a target
+SHIELDED_NUMBA = "NumpyActor + SafetyFilter (numba)"  # the target's row where numba is installed
 SHIELDED_P99_US = 25.0
 BASELINE = "torch nn.Sequential"
 BOUND = "onnxruntime IOBinding"  # shown, not a target: the plain InferenceSession.run is
@@ -141,8 +146,17 @@ def backends(policy: LoadedPolicy, agent: int, tmp: Path) -> dict[str, Callable[
         card = export_actor(policy, agent, tmp / "shielded",
                             shield=SafetyFilter.for_world(world_config("obstacles")))
         shielded = {SHIELDED: ShieldedActor.load(card), SHIELDED_BATCHED: batched(card)}
+        if has_numba():
+            shielded[SHIELDED_NUMBA] = ShieldedActor.load(card, kernel="numba")
     return {"NumpyActor": numpy_actor, "onnxruntime": run_onnx, BOUND: run_bound,
             BASELINE: run_torch, **shielded}
+
+
+def has_numba() -> bool:
+    """Whether the numba kernel can run here (the ``fast`` extra)."""
+    import importlib.util
+
+    return importlib.util.find_spec("numba") is not None
 
 
 def batched(card: Path) -> ShieldedActor:
@@ -153,19 +167,28 @@ def batched(card: Path) -> ShieldedActor:
 
 
 def check_shielded(card: Path, obs: np.ndarray) -> tuple[float, float]:
-    """Fly ``obs`` in order through fresh fast and batched shielded actors of ``card``: they
-    must send the same commands and end in the same state, bit for bit. Returns the shares of
-    the steps in which the filter had seen points to check and in which it searched."""
-    fast, slow = ShieldedActor.load(card), batched(card)
+    """Fly ``obs`` in order through fresh fast (each kernel) and batched shielded actors of
+    ``card``: they must send the same commands and end in the same state, bit for bit.
+    Returns the shares of the steps in which the filter had seen points to check and in
+    which it searched."""
+    slow = batched(card)
+    fast = {"numpy": ShieldedActor.load(card)}
+    if has_numba():
+        fast["numba"] = ShieldedActor.load(card, kernel="numba")
     looked = searched = 0
     for i, o in enumerate(obs):
-        if fast(o).tobytes() != slow(o).tobytes():  # raised, not asserted: python -O too
-            raise AssertionError(f"the filter's fast and batched paths differ at step {i}")
+        sent = slow(o).tobytes()
+        for kernel, actor in fast.items():  # raised, not asserted: python -O too
+            if actor(o).tobytes() != sent:
+                raise AssertionError(f"the filter's fast path ({kernel}) and its batched path "
+                                     f"differ at step {i}")
         looked += bool(slow.shield.seen.any())
         searched += bool(slow.shield.clearance[0] < slow.shield.config.margin)
-    for name, value in slow.shield.state_arrays().items():
-        if value.tobytes() != fast.shield.state_arrays()[name].tobytes():
-            raise AssertionError(f"the filter's fast and batched paths end in another {name}")
+    for kernel, actor in fast.items():
+        for name, value in slow.shield.state_arrays().items():
+            if value.tobytes() != actor.shield.state_arrays()[name].tobytes():
+                raise AssertionError(f"the filter's fast path ({kernel}) and its batched path "
+                                     f"end in another {name}")
     return looked / len(obs), searched / len(obs)
 
 
@@ -224,14 +247,12 @@ def report(lat: dict[str, np.ndarray]) -> int:
         print(f"| {name}{tag} | {med:.2f} | {p99:.2f} | {med / base_med:.3f} | "
               f"{p99 / base_p99:.3f} |")
     if SHIELDED in lat:
-        fast, slow = lat[SHIELDED], lat[SHIELDED_BATCHED]
-        print(f"{SHIELDED}: fast path over batched N=1: median "
-              f"{np.median(slow) / np.median(fast):.1f}x, p99 "
-              f"{np.percentile(slow, 99) / np.percentile(fast, 99):.1f}x faster; p90 "
-              f"{np.percentile(fast, 90):.2f} us vs {np.percentile(slow, 90):.2f} us")
+        speed_up(lat, SHIELDED, SHIELDED_BATCHED, "fast path over batched N=1")
+    if SHIELDED_NUMBA in lat:
+        speed_up(lat, SHIELDED_NUMBA, SHIELDED, "numba kernel over the NumPy kernel")
     targets = {name: TARGET_P99_US for name in TARGETS}
-    if SHIELDED in results:
-        targets[SHIELDED] = SHIELDED_P99_US
+    if SHIELDED in results:  # the best kernel installed
+        targets[SHIELDED_NUMBA if SHIELDED_NUMBA in results else SHIELDED] = SHIELDED_P99_US
     for name, target in targets.items():
         passed = results[name] <= target
         ok &= passed
@@ -241,6 +262,14 @@ def report(lat: dict[str, np.ndarray]) -> int:
         print("NOTE: other processes keep the machine busy (load > 1): a p99 measures their "
               "interruptions too; rerun on an otherwise idle machine")
     return 0 if ok else 1
+
+
+def speed_up(lat: dict[str, np.ndarray], fast: str, slow: str, what: str) -> None:
+    """The line of ``fast``'s speed-up over ``slow`` (median, p99) and both p90s."""
+    f, s = lat[fast], lat[slow]
+    print(f"{SHIELDED}: {what}: median {np.median(s) / np.median(f):.1f}x, p99 "
+          f"{np.percentile(s, 99) / np.percentile(f, 99):.1f}x faster; p90 "
+          f"{np.percentile(f, 90):.2f} us vs {np.percentile(s, 90):.2f} us")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -261,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
             shares = check_shielded(Path(tmp) / "shielded.json", obs)
         reference = fns[BASELINE](obs[:, 0])
         for name, fn in fns.items():  # all three compute the same actor
-            if name in (SHIELDED, SHIELDED_BATCHED):
+            if name in (SHIELDED, SHIELDED_BATCHED, SHIELDED_NUMBA):
                 continue
             got = np.concatenate([fn(o) for o in obs[:64]])
             np.testing.assert_allclose(got, reference[:64], rtol=0, atol=1e-5, err_msg=name)

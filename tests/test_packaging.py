@@ -40,7 +40,8 @@ def test_the_all_extra_is_every_extra_that_installs_beside_the_others():
     extras = project["optional-dependencies"]
     features = {name: set(reqs) for name, reqs in extras.items()
                 if name not in ("all", "dev", "flight")}
-    assert set(features) == {"anim", "onnx", "sb3", "tensorboard", "sweep", "multi", "tune"}
+    assert set(features) == {"anim", "onnx", "sb3", "tensorboard", "sweep", "multi", "tune",
+                             "fast"}
     assert sorted(extras["all"]) == sorted(set().union(*features.values()))
     # flight pins numpy < 2 (PyFlyt 0.29): left out, as it cannot share the main venv
     assert not set(extras["flight"]) & set(extras["all"])

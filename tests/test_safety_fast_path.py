@@ -1,21 +1,33 @@
-"""The safety filter's one-world fast path (SafetyFilter._step_one) against its batched reference
-(SafetyFilter._step at N = 1): the same commands, the same outputs and the same state, bit for
-bit, at every step of recorded flights, under wind, actuator lag and dead time, with the target
-estimate in the observation; and what the fast path's shortcuts rely on."""
+"""The safety filter's one-world fast path (SafetyFilter._step_one, and the same step compiled:
+kernel "numba") against its batched reference (SafetyFilter._step at N = 1): the same commands,
+the same outputs and the same state, bit for bit, at every step of recorded flights, under
+wind, actuator lag and dead time, with the target estimate in the observation; what the fast
+path's shortcuts rely on; and how a kernel is chosen."""
 
 from __future__ import annotations
+
+import importlib.util
+import json
+import sys
 
 import numpy as np
 import pytest
 from gymnasium.utils import seeding
 
+import uavtrack.safety
 from uavtrack.agents.guidance import PursuitGuidance
 from uavtrack.config import world_config
 from uavtrack.env.world import TrackingWorld
+from uavtrack.errors import CheckpointError, ConfigError
 from uavtrack.onboard import NumpyActor, ShieldedActor
 from uavtrack.policy import export_actor, load_policy
 from uavtrack.safety import SafetyConfig, SafetyFilter
 from uavtrack.safety.model import relevant_boxes
+
+needs_numba = pytest.mark.skipif(importlib.util.find_spec("numba") is None,
+                                 reason="the numba kernel: pip install 'uavtrack[fast]'")
+# Every test of the fast path runs with each kernel of the one-world step.
+KERNELS = ["numpy", pytest.param("numba", marks=needs_numba)]
 
 SEEDS = (1_000_000, 1_000_001, 1_000_003)  # test episodes of the final task that meet obstacles
 
@@ -26,10 +38,12 @@ def bits(x: np.ndarray) -> tuple[str, tuple[int, ...], bytes]:
     return x.dtype.str, x.shape, np.ascontiguousarray(x).tobytes()
 
 
-def pair(cfg, config=None, refuse=True) -> tuple[SafetyFilter, SafetyFilter]:
-    """A filter on the fast path and one on the batched path, both for ``cfg``; with
-    ``refuse``, each refuses the other's path, so neither can pass by taking the same one."""
-    fast, slow = SafetyFilter.for_world(cfg, config), SafetyFilter.for_world(cfg, config)
+def pair(cfg, config=None, refuse=True, kernel="numpy") -> tuple[SafetyFilter, SafetyFilter]:
+    """A filter on the fast path (of ``kernel``) and one on the batched path, both for
+    ``cfg``; with ``refuse``, each refuses the other's path, so neither can pass by taking the
+    same one (and the numba kernel's refuses the NumPy kernel's)."""
+    fast = SafetyFilter.for_world(cfg, config, kernel=kernel)
+    slow = SafetyFilter.for_world(cfg, config)
     slow.fast_path = False
 
     def other_path(*args):
@@ -37,6 +51,8 @@ def pair(cfg, config=None, refuse=True) -> tuple[SafetyFilter, SafetyFilter]:
 
     if refuse:
         fast._step, slow._step_one = other_path, other_path
+        if kernel != "numpy":
+            fast._step_one = fast._load_one = other_path
     return fast, slow
 
 
@@ -49,12 +65,12 @@ def assert_same(fast: SafetyFilter, slow: SafetyFilter, where: str) -> None:
 
 
 def fly(cfg, config=None, policy=None, noise=0.0, seeds=SEEDS, steps=250,
-        compare_state=True) -> dict[str, int]:
+        compare_state=True, kernel="numpy") -> dict[str, int]:
     """Pursuit guidance (or ``policy``) flies ``cfg`` through the fast filter; the batched
     filter gets the same observations and proposals. Every step: the same command, outputs
     and (``compare_state``) state; else the state at the end of each episode only, so that the
     fast path's own copy of it runs untouched. Returns what the filter did, in steps."""
-    fast, slow = pair(cfg, config)
+    fast, slow = pair(cfg, config, kernel=kernel)
     policy = policy or PursuitGuidance(cfg)
     rng = np.random.default_rng(0)
     done = {"steps": 0, "seen": 0, "searched": 0, "active": 0}
@@ -106,24 +122,28 @@ CONDITIONS = {
 }
 
 
+@pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("name", list(CONDITIONS))
-def test_recorded_flights_are_the_same_through_both_paths(name):
+def test_recorded_flights_are_the_same_through_both_paths(name, kernel):
     cfg, config, blind, noise, searches = CONDITIONS[name]
     policy = PursuitGuidance(cfg, avoid_gain=0.0) if blind else None
-    done = fly(cfg, config, policy=policy, noise=noise)
+    done = fly(cfg, config, policy=policy, noise=noise, kernel=kernel)
     # The flights exercise the filter: points to check, searches, changed commands.
     assert done["seen"] >= 100 and done["searched"] >= searches, done
     assert done["active"] >= min(searches, 3), done
 
 
-def test_the_fast_path_keeps_its_own_state_between_reads():
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_the_fast_path_keeps_its_own_state_between_reads(kernel):
     # No state read in an episode: the fast path's lazily kept state (its memory slots
     # without returns) must come out the same at its end.
     cfg = LAGGED.replace(wind_speed=4.0)
-    done = fly(cfg, policy=PursuitGuidance(cfg, avoid_gain=0.0), compare_state=False)
+    done = fly(cfg, policy=PursuitGuidance(cfg, avoid_gain=0.0), compare_state=False,
+               kernel=kernel)
     assert done["searched"] >= 30, done
 
 
+@pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize(("cfg", "config"), [
     (world_config("obstacles"), SafetyConfig()),
     (world_config("obstacles"), SafetyConfig(wind_window=0.0, blends=2, backup_turns=(1.0,))),
@@ -132,11 +152,11 @@ def test_the_fast_path_keeps_its_own_state_between_reads():
     (LAGGED, None),
     (world_config("obstacles"), SafetyConfig(max_speed=20.0)),
 ], ids=["defaults", "no wind fit, one turn", "dead time, three turns", "lag", "governor"])
-def test_random_observations_and_commands_are_the_same_through_both_paths(cfg, config):
+def test_random_observations_and_commands_are_the_same_through_both_paths(cfg, config, kernel):
     # Beams that see something in half the readings, anywhere, and commands past [-1, 1]
     # (clipped), from positions that jump: every branch, not only what a flight meets.
     rng = np.random.default_rng(7)
-    fast, slow = pair(cfg, config)
+    fast, slow = pair(cfg, config, kernel=kernel)
     b = len(cfg.sensor_angles_deg)
     searched = 0
     for t in range(400):
@@ -151,9 +171,10 @@ def test_random_observations_and_commands_are_the_same_through_both_paths(cfg, c
     assert searched >= 20
 
 
-def test_resets_loads_and_arrays_changed_in_place_reach_the_fast_path():
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_resets_loads_and_arrays_changed_in_place_reach_the_fast_path(kernel):
     cfg = LAGGED
-    fast, slow = pair(cfg, refuse=False)  # three worlds for a step: the batched path
+    fast, slow = pair(cfg, refuse=False, kernel=kernel)  # three worlds: the batched path
     world = TrackingWorld(cfg, 1)
     world.reset_world(0, seeding.np_random(SEEDS[1])[0])
     blind = PursuitGuidance(cfg, avoid_gain=0.0)
@@ -208,12 +229,14 @@ def test_cells_off_a_backups_box_read_as_off_the_table():
     assert checked > 50
 
 
-def test_a_shielded_actor_flies_one_world_through_the_fast_path(tmp_path):
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_a_shielded_actor_flies_one_world_through_the_fast_path(tmp_path, kernel):
     policy = load_policy("pretrained:final")
     card = export_actor(policy, 0, tmp_path / "actor", shield=SafetyFilter.for_world(
         world_config("obstacles")))
-    onboard = ShieldedActor.load(card)
-    reference = SafetyFilter.from_card(onboard.shield.to_card())
+    onboard = ShieldedActor.load(card, kernel=kernel)
+    assert onboard.shield.kernel == kernel
+    reference = SafetyFilter.from_card(onboard.shield.to_card(), kernel="numpy")
     reference.fast_path = False
     actor = NumpyActor.load(card)
     cfg = world_config("obstacles")
@@ -228,3 +251,37 @@ def test_a_shielded_actor_flies_one_world_through_the_fast_path(tmp_path):
         if world.collided[0] or world.lost[0]:
             break
     assert_same(onboard.shield, reference, "end")
+
+
+def test_a_kernel_is_checked_and_travels_in_a_card_only_when_asked_for(tmp_path):
+    cfg = world_config("obstacles")
+    shield = SafetyFilter.for_world(cfg)
+    assert shield.kernel == "numpy" and "kernel" not in shield.to_card()  # cards as before
+    with pytest.raises(ConfigError, match=r"^kernel must be one of 'numpy', 'numba', got 'c'$"):
+        SafetyFilter.for_world(cfg, kernel="c")
+    entry = {**shield.to_card(), "kernel": "fortran"}
+    with pytest.raises(ConfigError, match="safety filter entry: kernel .*'fortran'"):
+        SafetyFilter.from_card(entry)
+    card = export_actor(load_policy("pretrained:final"), 0, tmp_path / "actor", shield=shield)
+    data = json.loads(card.read_text())
+    data["safety"]["kernel"] = "cuda"
+    card.write_text(json.dumps(data))
+    with pytest.raises(CheckpointError, match="kernel .*'cuda'"):
+        ShieldedActor.load(card)
+    assert ShieldedActor.load(card, kernel="numpy").shield.kernel == "numpy"  # it overrides
+
+
+@needs_numba
+def test_a_numba_kernel_travels_in_the_card():
+    shield = SafetyFilter.for_world(world_config("obstacles"), kernel="numba")
+    assert shield.to_card()["kernel"] == "numba"
+    assert SafetyFilter.from_card(shield.to_card()).kernel == "numba"
+    assert SafetyFilter.from_card(shield.to_card(), kernel="numpy").kernel == "numpy"
+
+
+def test_the_numba_kernel_without_numba_says_what_to_install(monkeypatch):
+    monkeypatch.setitem(sys.modules, "numba", None)  # import numba: ImportError
+    monkeypatch.delitem(sys.modules, "uavtrack.safety.kernel_numba", raising=False)
+    monkeypatch.delattr(uavtrack.safety, "kernel_numba", raising=False)
+    with pytest.raises(ConfigError, match=r"needs numba: pip install 'uavtrack\[fast\]'"):
+        SafetyFilter.for_world(world_config("obstacles"), kernel="numba")

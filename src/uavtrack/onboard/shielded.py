@@ -24,7 +24,9 @@ class ShieldedActor:
     (:mod:`uavtrack.fallback`) between the actor and the filter.
 
     The filter keeps state per world between calls (the obstacles it has seen, its commands on
-    their way): call :meth:`reset` when an episode starts.
+    their way): call :meth:`reset` when an episode starts. ``load(path, kernel="numba")`` runs
+    its one-world step compiled (the ``fast`` extra; the same commands bit for bit, faster:
+    docs/guide/safety.md), whatever kernel the card names.
     """
 
     def __init__(self, actor: NumpyActor, shield: SafetyFilter,
@@ -35,8 +37,9 @@ class ShieldedActor:
         self.actor, self.shield, self.fallback = actor, shield, fallback
 
     @classmethod
-    def load(cls, path: str | Path) -> ShieldedActor:
-        """Read an actor card with a ``safety`` entry (``uavtrack export --shield``)."""
+    def load(cls, path: str | Path, kernel: str | None = None) -> ShieldedActor:
+        """Read an actor card with a ``safety`` entry (``uavtrack export --shield``); its
+        filter's kernel is ``kernel`` ("numpy" or "numba"), or the card's (default numpy)."""
         actor = NumpyActor.load(path)
         entry = actor.card.get("safety")
         if entry is None:
@@ -45,7 +48,7 @@ class ShieldedActor:
         try:
             fallback = (GuidanceFallback.from_card(actor, actor.card, str(card_path_of(path)))
                         if "fallback" in actor.card else None)
-            return cls(actor, SafetyFilter.from_card(entry), fallback)
+            return cls(actor, SafetyFilter.from_card(entry, kernel), fallback)
         except ConfigError as e:
             raise CheckpointError(f"{card_path_of(path)}: {e}") from None
 

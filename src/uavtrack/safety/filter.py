@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any, overload
 import numpy as np
 
 from uavtrack.errors import ConfigError
+from uavtrack.safety.compiled import CompiledStep, check_kernel
 from uavtrack.safety.config import SafetyConfig, safety_config
 from uavtrack.safety.model import (
     WIND_PRIOR,
@@ -55,7 +56,7 @@ class _Synced:
         one = obj.__dict__.get("_one")
         if one is not None:
             obj._write_back(one, self.state)
-            if self.state:
+            if self.state and type(one) is _One:  # the numba kernel's state is the arrays
                 obj.__dict__["_one"] = None
         try:
             return obj.__dict__[self.slot]
@@ -93,7 +94,8 @@ class SafetyFilter(OneWorldPath):
     past_position, past_air = _Synced(), _Synced()
     active, change, clearance = _Synced(state=False), _Synced(state=False), _Synced(state=False)
 
-    def __init__(self, airframe: Airframe, config: SafetyConfig | None = None) -> None:
+    def __init__(self, airframe: Airframe, config: SafetyConfig | None = None,
+                 kernel: str = "numpy") -> None:
         self._one: _One | None = None  # the fast path's copy of the state (before any array)
         self.airframe = airframe
         self.config = config or SafetyConfig()
@@ -130,22 +132,32 @@ class SafetyFilter(OneWorldPath):
         self.n = 0
         self.active = np.zeros(0, dtype=bool)
         self.change = np.zeros(0)
+        self.kernel = check_kernel(kernel)
+        """What runs the one-world step: "numpy" (:meth:`_step_one`) or "numba" (the same
+        step compiled, bit for bit: :mod:`uavtrack.safety.compiled`)."""
+        self._fast_step = self._step_one if kernel == "numpy" else CompiledStep(self).step
 
     @classmethod
-    def for_world(cls, cfg: WorldConfig, config: SafetyConfig | None = None) -> SafetyFilter:
+    def for_world(cls, cfg: WorldConfig, config: SafetyConfig | None = None,
+                  kernel: str = "numpy") -> SafetyFilter:
         """A filter for the worlds of ``cfg`` (its airframe and its observation layout)."""
-        return cls(Airframe.of_world(cfg, config), config)
+        return cls(Airframe.of_world(cfg, config), config, kernel)
 
     def to_card(self) -> dict[str, Any]:
-        """The filter as JSON values (an exported actor card's ``safety`` entry)."""
+        """The filter as JSON values (an exported actor card's ``safety`` entry); the kernel
+        only where it is not the default (a card of the default reads as before)."""
+        kernel = {} if self.kernel == "numpy" else {"kernel": self.kernel}
         return {"format": CARD_FORMAT, "airframe": dataclasses.asdict(self.airframe),
-                "config": dataclasses.asdict(self.config)}
+                "config": dataclasses.asdict(self.config), **kernel}
 
     @classmethod
-    def from_card(cls, card: Mapping[str, Any]) -> SafetyFilter:
-        """The filter :meth:`to_card` wrote; a damaged entry is a one-line ConfigError."""
+    def from_card(cls, card: Mapping[str, Any], kernel: str | None = None) -> SafetyFilter:
+        """The filter :meth:`to_card` wrote, with its kernel or ``kernel``; a damaged entry
+        is a one-line ConfigError."""
         if not isinstance(card, Mapping) or card.get("format") != CARD_FORMAT:
             raise ConfigError(f"not a uavtrack safety filter entry: {card!r:.80}")
+        kernel = check_kernel(card.get("kernel", "numpy") if kernel is None else kernel,
+                              "safety filter entry: kernel")
         try:
             fields = {f.name for f in dataclasses.fields(Airframe)}
             raw = dict(card["airframe"])
@@ -158,7 +170,8 @@ class SafetyFilter(OneWorldPath):
             if isinstance(e, ConfigError):
                 raise
             raise ConfigError(f"safety filter entry: bad airframe: {e}") from None
-        return cls(airframe, safety_config(card.get("config", {}), "safety filter entry"))
+        return cls(airframe, safety_config(card.get("config", {}), "safety filter entry"),
+                   kernel)
 
     # ------------------------------------------------------------------ the table
     def _build_table(self) -> None:
@@ -226,9 +239,9 @@ class SafetyFilter(OneWorldPath):
                 and type(action) is np.ndarray and obs.dtype.char in "fd"
                 and action.dtype.char in "fd"):  # the onboard loop's call, checked in short
             if obs.shape == self._one_shape and action.shape == (2,):
-                return self._step_one(obs, action)
+                return self._fast_step(obs, action)
             if obs.shape == self._row_shape and action.shape == (1, 2):
-                return self._step_one(obs[0], action[0]).reshape(1, 2)
+                return self._fast_step(obs[0], action[0]).reshape(1, 2)
         obs = np.asarray(obs, dtype=np.float64)
         action = np.asarray(action, dtype=np.float64)
         single = obs.ndim == 1
@@ -239,7 +252,7 @@ class SafetyFilter(OneWorldPath):
         if obs2.shape[0] != self.n:
             self.reset(n=obs2.shape[0])
         if self.n == 1 and self.fast_path:
-            one = self._step_one(obs2[0], u[0])
+            one = self._fast_step(obs2[0], u[0])
             return one if single else one.reshape(action.shape)
         out = self._step(obs2, np.clip(u, -1.0, 1.0))
         return out[0] if single else out.reshape(action.shape)

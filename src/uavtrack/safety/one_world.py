@@ -460,6 +460,9 @@ class OneWorldPath:
         """Write the fast path's outputs (new arrays, once a step) and, with ``state``, its
         copy of the state into the arrays."""
         d = self.__dict__
+        if not isinstance(one, _One):  # the numba kernel's (safety/compiled.py): it shares
+            one.write_back(d)  # the arrays, so only the outputs are written
+            return
         if not one.written:
             d["_arr_active"] = np.array([one.active])
             d["_arr_change"] = np.array([one.change])
