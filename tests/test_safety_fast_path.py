@@ -151,7 +151,9 @@ def test_the_fast_path_keeps_its_own_state_between_reads(kernel):
                                              backup_turns=(1.0, 0.25, 0.0), drift=0.0)),
     (LAGGED, None),
     (world_config("obstacles"), SafetyConfig(max_speed=20.0)),
-], ids=["defaults", "no wind fit, one turn", "dead time, three turns", "lag", "governor"])
+    (world_config("obstacles"), SafetyConfig(resolution=0.75)),  # the numba kernel divides
+], ids=["defaults", "no wind fit, one turn", "dead time, three turns", "lag", "governor",
+        "cells of 0.75 m"])
 def test_random_observations_and_commands_are_the_same_through_both_paths(cfg, config, kernel):
     # Beams that see something in half the readings, anywhere, and commands past [-1, 1]
     # (clipped), from positions that jump: every branch, not only what a flight meets.

@@ -146,7 +146,8 @@ def _constants(shield: SafetyFilter, k: Any) -> tuple[np.ndarray, np.ndarray]:
                k.C_RES: c.resolution, k.C_RATE0: shield._rate0,
                k.C_RATE_STEP: shield._rate_step,
                k.C_MAX_SPEED: math.nan if c.max_speed is None else c.max_speed,
-               k.C_SPAN: a.v_max - a.v_min, k.C_MID: 0.5 * (a.v_max + a.v_min)}
+               k.C_SPAN: a.v_max - a.v_min, k.C_MID: 0.5 * (a.v_max + a.v_min),
+               k.C_PER_CELL: _exact_reciprocal(c.resolution)}
     lists = {k.I_ANGLES: shield.angles.tolist(),
              k.I_TABS: [float(t) for t, _ in shield.backups],
              k.I_SIGNS: [s for _, s in shield.backups], k.I_TURNS: shield._backup_turn_list,
@@ -165,3 +166,10 @@ def _constants(shield: SafetyFilter, k: Any) -> tuple[np.ndarray, np.ndarray]:
     for i, value in values.items():
         ints[i] = value
     return np.array(consts, dtype=np.float64), ints
+
+
+def _exact_reciprocal(x: float) -> float:
+    """1 / ``x`` where ``x`` is a power of two (then ``v * (1 / x)`` is ``v / x`` bit for
+    bit), else 0."""
+    mantissa, _ = math.frexp(x)
+    return 1.0 / x if mantissa == 0.5 else 0.0

@@ -41,7 +41,7 @@ F_BEAMS = F_WINDOW + 4  # this step's beam readings (B), then the queue (d, 2), 
 # sign, its turn command, the blends, the boxes of the cells that matter (relevant_boxes).
 (C_DT, C_V_MIN, C_V_MAX, C_A_MAX, C_OMEGA_MAX, C_BRAKE, C_ALPHA, C_KEEP, C_HIT_BELOW, C_RANGE,
  C_POSITION_SCALE, C_RADIUS, C_MARGIN, C_CAP, C_CAP32, C_LOW_X, C_LOW_Y, C_RES, C_RATE0,
- C_RATE_STEP, C_MAX_SPEED, C_SPAN, C_MID) = range(23)
+ C_RATE_STEP, C_MAX_SPEED, C_SPAN, C_MID, C_PER_CELL) = range(24)
 
 
 @njit(cache=True)
@@ -247,7 +247,7 @@ def _nearest_approach(bx: np.ndarray, by: np.ndarray, x: float, y: float) -> flo
     return nearest
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _clearance(ints: np.ndarray, consts: np.ndarray, pairs: np.ndarray, bx: np.ndarray,
                by: np.ndarray, q: np.ndarray, leads: np.ndarray, x: float, y: float, cx: float,
                cy: float, v: float, w: float, wx: float, wy: float, before: float,
@@ -283,14 +283,14 @@ def _clearance(ints: np.ndarray, consts: np.ndarray, pairs: np.ndarray, bx: np.n
     return _min(_min(best, before), consts[C_CAP]) - consts[C_RADIUS], best
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _backup_nearest(ints: np.ndarray, consts: np.ndarray, pairs: np.ndarray,
                     px: np.ndarray, py: np.ndarray, cwx: float, cwy: float, sign: float,
                     slab: int, best: float, leads: np.ndarray, k: int) -> float:
     """How near backup ``k`` (its table ``slab``, mirrored by ``sign``) comes to the points
     (px, py): their least distance, or the first at or under ``best`` (it cannot win). The
     point that was nearest last (``leads[k]``) first, then the others in order."""
-    nx, ny, res = ints[I_NX], ints[I_NY], consts[C_RES]
+    nx, ny, res, per_cell = ints[I_NX], ints[I_NY], consts[C_RES], consts[C_PER_CELL]
     low_x, low_y, cap32 = consts[C_LOW_X], consts[C_LOW_Y], consts[C_CAP32]
     row, box = slab * nx * ny, ints[I_BOXES] + 4 * slab
     x_low, x_high = consts[box], consts[box + 1]
@@ -301,11 +301,12 @@ def _backup_nearest(ints: np.ndarray, consts: np.ndarray, pairs: np.ndarray,
         qx, qy = px[i], sign * py[i]
         if not (x_low <= qx <= x_high and y_low <= qy <= y_high):
             continue  # off the box: the time 0, so the gap read at the same cell, the cap
-        u, s = (qx - low_x) / res, (qy - low_y) / res
+        u, s = _cells(qx - low_x, res, per_cell), _cells(qy - low_y, res, per_cell)
         t = 0.0
         if 0 <= u < nx and 0 <= s < ny:
             t = float(pairs[2 * (row + int(u) * ny + int(s))])
-        u, s = (qx - cwx * t - low_x) / res, (sign * (py[i] - cwy * t) - low_y) / res
+        u = _cells(qx - cwx * t - low_x, res, per_cell)
+        s = _cells(sign * (py[i] - cwy * t) - low_y, res, per_cell)
         gap = cap32
         if 0 <= u < nx and 0 <= s < ny:
             gap = float(pairs[2 * (row + int(u) * ny + int(s)) + 1])
@@ -314,6 +315,13 @@ def _backup_nearest(ints: np.ndarray, consts: np.ndarray, pairs: np.ndarray,
             if nearest <= best:
                 break
     return nearest
+
+
+@njit(cache=True, inline="always")
+def _cells(length: float, res: float, per_cell: float) -> float:
+    """``length / res``; as ``length * per_cell`` where ``per_cell`` is 1 / res, exact (``res``
+    a power of two: both round the same real number), else 0 (faster: no division)."""
+    return length * per_cell if per_cell else length / res
 
 
 @njit(cache=True)
