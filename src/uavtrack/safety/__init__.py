@@ -22,14 +22,16 @@ yaw-rate state, in the body frame); a step is a handful of array lookups, batche
 One world (the onboard computer's case) takes a fast path with the same results bit for bit:
 Python floats for its scalars and for the check of the proposed command, the remembered points
 only where the beams saw something, NumPy for the search among the other candidate commands
-(:meth:`SafetyFilter._step_one`).
+(:meth:`SafetyFilter._step_one`); or, with ``kernel="numba"`` (the ``fast`` extra), the same
+step compiled, with the same results bit for bit (:mod:`uavtrack.safety.compiled`).
 
 NumPy only (no torch, no training code): the onboard runtime (:mod:`uavtrack.onboard`) uses it
 as it is, with the parameters an exported card carries (:meth:`SafetyFilter.to_card`).
 
 The package, one part per module: ``config.py`` the parameters (the ``[safety]`` table),
 ``model.py`` the airframe and the backup maneuvers' table, ``filter.py`` the batched filter
-(the reference step), ``one_world.py`` its single-world fast path.
+(the reference step), ``one_world.py`` its single-world fast path, ``compiled.py`` the kernels
+of that path and ``kernel_numba.py`` the numba one (imported only when asked for).
 """
 
 from uavtrack.safety.config import SafetyConfig, safety_config

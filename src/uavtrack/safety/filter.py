@@ -83,7 +83,9 @@ class SafetyFilter(OneWorldPath):
     (Euclidean norm of the difference, in action units).
 
     One world (N == 1) takes a fast path, :meth:`_step_one`, with the same outputs and the
-    same state bit for bit; :meth:`_step` is the reference it must match.
+    same state bit for bit; :meth:`_step` is the reference it must match. ``kernel="numba"``
+    runs that path compiled (:class:`~uavtrack.safety.compiled.CompiledStep`, the ``fast``
+    extra), bit for bit too.
     """
 
     # The per-world state (STATE) and the outputs: plain arrays, except that the fast path
