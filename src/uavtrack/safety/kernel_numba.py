@@ -196,17 +196,15 @@ def _guard(f: np.ndarray, ints: np.ndarray, consts: np.ndarray, pairs: np.ndarra
     v = _min(_max(v + acc * dt, consts[C_V_MIN]), consts[C_V_MAX])
     psi = psi + rate * dt
     cx, cy = math.cos(psi), math.sin(psi)
-    # Scratch: the points in a path's frame, and per backup the point nearest it last
-    q, leads = np.empty((2, len(bx))), np.zeros(ints[I_K], dtype=np.int64)
-    clearance, best = _clearance(ints, consts, pairs, bx, by, q, leads,
-                                 x + (v * cx + wx) * dt,
+    q = np.empty((2, len(bx)))  # scratch: the points in a path's frame
+    clearance, best = _clearance(ints, consts, pairs, bx, by, q, x + (v * cx + wx) * dt,
                                  y + (v * cy + wy) * dt, cx, cy, v, rate, wx, wy, before,
                                  -math.inf)
     if clearance < consts[C_MARGIN]:
         # The nearest points first: the backups' early exits come sooner (no result moves)
         order = np.argsort(bx * bx + by * by)
-        c0, c1 = _nearest(f, ints, consts, pairs, bx[order], by[order], q, leads * 0,
-                          wx, wy, clearance, best, rollout)
+        c0, c1 = _nearest(f, ints, consts, pairs, bx[order], by[order], q, wx, wy,
+                          clearance, best, rollout)
         return clearance, c0, c1
     return clearance, p0, p1
 
@@ -249,7 +247,7 @@ def _nearest_approach(bx: np.ndarray, by: np.ndarray, x: float, y: float) -> flo
 
 @njit(cache=True, inline="always")
 def _clearance(ints: np.ndarray, consts: np.ndarray, pairs: np.ndarray, bx: np.ndarray,
-               by: np.ndarray, q: np.ndarray, leads: np.ndarray, x: float, y: float, cx: float,
+               by: np.ndarray, q: np.ndarray, x: float, y: float, cx: float,
                cy: float, v: float, w: float, wx: float, wy: float, before: float,
                floor: float) -> tuple[float, float]:
     """``_clear_floats``: the clearance of the backups after a command whose path ends at
@@ -273,8 +271,7 @@ def _clearance(ints: np.ndarray, consts: np.ndarray, pairs: np.ndarray, bx: np.n
         if ints[I_RATES] > 1:
             wi = _index((sign * w - consts[C_RATE0]) / consts[C_RATE_STEP], ints[I_RATES])
         slab = (int(consts[ints[I_TABS] + k]) * ints[I_SPEEDS] + vi) * ints[I_RATES] + wi
-        nearest = _backup_nearest(ints, consts, pairs, px, py, cwx, cwy, sign, slab, best,
-                                  leads, k)
+        nearest = _backup_nearest(ints, consts, pairs, px, py, cwx, cwy, sign, slab, best)
         if nearest > best:
             best = nearest
             ints[I_LEAD] = k
@@ -286,18 +283,16 @@ def _clearance(ints: np.ndarray, consts: np.ndarray, pairs: np.ndarray, bx: np.n
 @njit(cache=True, inline="always")
 def _backup_nearest(ints: np.ndarray, consts: np.ndarray, pairs: np.ndarray,
                     px: np.ndarray, py: np.ndarray, cwx: float, cwy: float, sign: float,
-                    slab: int, best: float, leads: np.ndarray, k: int) -> float:
-    """How near backup ``k`` (its table ``slab``, mirrored by ``sign``) comes to the points
-    (px, py): their least distance, or the first at or under ``best`` (it cannot win). The
-    point that was nearest last (``leads[k]``) first, then the others in order."""
+                    slab: int, best: float) -> float:
+    """How near a backup (its table ``slab``, mirrored by ``sign``) comes to the points
+    (px, py): their least distance, or the first at or under ``best`` (it cannot win)."""
     nx, ny, res, per_cell = ints[I_NX], ints[I_NY], consts[C_RES], consts[C_PER_CELL]
     low_x, low_y, cap32 = consts[C_LOW_X], consts[C_LOW_Y], consts[C_CAP32]
     row, box = slab * nx * ny, ints[I_BOXES] + 4 * slab
     x_low, x_high = consts[box], consts[box + 1]
     y_low, y_high = consts[box + 2], consts[box + 3]
-    nearest, lead = cap32, leads[k]
-    for j in range(len(px)):
-        i = lead if j == 0 else (j - 1 if j <= lead else j)
+    nearest = cap32
+    for i in range(len(px)):
         qx, qy = px[i], sign * py[i]
         if not (x_low <= qx <= x_high and y_low <= qy <= y_high):
             continue  # off the box: the time 0, so the gap read at the same cell, the cap
@@ -311,7 +306,7 @@ def _backup_nearest(ints: np.ndarray, consts: np.ndarray, pairs: np.ndarray,
         if 0 <= u < nx and 0 <= s < ny:
             gap = float(pairs[2 * (row + int(u) * ny + int(s)) + 1])
         if gap < nearest:
-            nearest, leads[k] = gap, i
+            nearest = gap
             if nearest <= best:
                 break
     return nearest
@@ -326,8 +321,8 @@ def _cells(length: float, res: float, per_cell: float) -> float:
 
 @njit(cache=True)
 def _nearest(f: np.ndarray, ints: np.ndarray, consts: np.ndarray, pairs: np.ndarray,
-             bx: np.ndarray, by: np.ndarray, q: np.ndarray, leads: np.ndarray, wx: float,
-             wy: float, clearance: float, best: float,
+             bx: np.ndarray, by: np.ndarray, q: np.ndarray, wx: float, wy: float,
+             clearance: float, best: float,
              rollout: tuple[float, float, float, float, float, float, float]
              ) -> tuple[float, float]:
     """``_nearest_one``: the first candidate (blends toward each backup) that keeps the
@@ -350,7 +345,7 @@ def _nearest(f: np.ndarray, ints: np.ndarray, consts: np.ndarray, pairs: np.ndar
             rate_c = rate + alpha * (c1 * consts[C_OMEGA_MAX] - rate)
             psi_c = psi + rate_c * dt
             cx, cy = math.cos(psi_c), math.sin(psi_c)
-            clear, nearest = _clearance(ints, consts, pairs, bx, by, q, leads,
+            clear, nearest = _clearance(ints, consts, pairs, bx, by, q,
                                         x + (v_c * cx + wx) * dt, y + (v_c * cy + wy) * dt,
                                         cx, cy, v_c, rate_c, wx, wy, before, best)
             if nearest > best:  # else it keeps no more than the most so far
