@@ -21,6 +21,9 @@ if TYPE_CHECKING:
 
 __all__ = ["KERNELS", "CompiledStep", "check_kernel"]
 
+# The solve's gufunc takes out= (the public np.linalg.solve of a NumPy that moved it: not)
+_solve_into: Any = _solve if isinstance(_solve, np.ufunc) else None
+
 KERNELS = ("numpy", "numba")
 """The kernels of a filter's one-world step; the first is the default."""
 
@@ -38,12 +41,17 @@ class _Packed:
     array (``f``), the step count one of an int64 array (``ints``), so that the kernel
     changes them in place and a read needs nothing written back but the outputs."""
 
-    __slots__ = ("f", "ints", "seen", "lhs", "rhs", "outputs_at", "written")
+    __slots__ = ("f", "ints", "seen", "lhs", "rhs", "theta", "t0", "t1", "psi0", "outputs_at",
+                 "written")
 
     def __init__(self, f: np.ndarray, ints: np.ndarray, seen: np.ndarray, k: Any) -> None:
         self.f, self.ints, self.seen = f, ints, seen
         self.lhs = f[k.F_LHS:k.F_LHS + 16].reshape(4, 4)
         self.rhs = f[k.F_LHS_RHS:k.F_LHS_RHS + 4].reshape(4, 1)
+        # The solve's and the arctan2's outputs, views made once (no array a step)
+        self.theta = f[k.F_THETA:k.F_THETA + 4].reshape(4, 1)
+        self.t0, self.t1 = f[k.F_THETA:k.F_THETA + 1], f[k.F_THETA + 1:k.F_THETA + 2]
+        self.psi0 = f[k.F_PSI0:k.F_PSI0 + 1]
         self.outputs_at = k.F_CHANGE, k.F_CLEARANCE
         self.written = True
 
@@ -77,15 +85,16 @@ class CompiledStep:
         one = shield.__dict__["_one"]  # not the NumPy kernel's _One: one of these
         if one is None:
             one = shield.__dict__["_one"] = self._pack(shield.__dict__)
-        psi0 = 0.0
         if k.start(obs, action, one.f, one.ints, self.consts):  # the wind fit: its solve
-            theta = _solve(one.lhs, one.rhs)
-            t0, t1 = theta[0, 0], theta[1, 0]
+            if _solve_into is not None:
+                _solve_into(one.lhs, one.rhs, out=one.theta)
+            else:
+                one.theta[...] = _solve(one.lhs, one.rhs)
+            t0, t1 = one.t0[0], one.t1[0]
             if t0 != t0 or t1 != t1:  # NaN: a singular system; np.linalg.solve says so
-                theta = np.linalg.solve(one.lhs, one.rhs)
-                t0, t1 = theta[0, 0], theta[1, 0]
-            psi0 = float(np.arctan2(t1, t0))
-        k.finish(psi0, one.f, one.ints, one.seen, self.pairs, self.consts)
+                one.theta[...] = np.linalg.solve(one.lhs, one.rhs)
+            np.arctan2(one.t1, one.t0, out=one.psi0)
+        k.finish(one.f, one.ints, one.seen, self.pairs, self.consts)
         one.written = False
         return one.f[k.F_CHOSEN:k.F_CHOSEN + 2].copy()
 

@@ -6,9 +6,9 @@ below), on the filter's state packed into one float64 and one int64 array (layou
 and ``I_`` offsets here, the ``C_`` ones in the constants).
 
 Between the two the caller solves the wind fit's 4 x 4 system and takes its ``np.arctan2``
-in NumPy (its LAPACK and its SIMD arctan2 are not what numba would call: the same bits need
-the same functions). Imports numba: only :mod:`uavtrack.safety.compiled` imports this module,
-and only when the kernel is asked for."""
+in NumPy, into ``f[F_THETA:]`` and ``f[F_PSI0]`` (its LAPACK and its SIMD arctan2 are not
+what numba would call: the same bits need the same functions). Imports numba: only
+:mod:`uavtrack.safety.compiled` imports this module, and only when the kernel is asked for."""
 
 from __future__ import annotations
 
@@ -31,7 +31,8 @@ F_LHS_RHS = F_LHS + 16
 F_CHOSEN = F_LHS_RHS + 4  # the outputs: the command sent (2), its change, the clearance
 F_CHANGE, F_CLEARANCE = F_CHOSEN + 2, F_CHOSEN + 3
 F_SPEED, F_ASKED, F_PROPOSAL, F_WINDOW = F_CHOSEN + 4, F_CHOSEN + 5, F_CHOSEN + 7, F_CHOSEN + 9
-F_BEAMS = F_WINDOW + 4  # this step's beam readings (B), then the queue (d, 2), the memory
+F_THETA, F_PSI0 = F_WINDOW + 4, F_WINDOW + 8  # the caller's solve (4, 1), its arctan2
+F_BEAMS = F_PSI0 + 1  # this step's beam readings (B), then the queue (d, 2), the memory
 # The int64 state (ints): the step count, the backup tried first, then constants.
 # The offsets into f of the queue and the memory, and into consts of its lists, are there too.
 (I_STEPS, I_LEAD, I_BEAMS_AT, I_B, I_MEMORY, I_DELAY, I_NX, I_NY, I_SPEEDS, I_RATES, I_K,
@@ -120,14 +121,14 @@ def _wind_system(f: np.ndarray, ints: np.ndarray, consts: np.ndarray, pos_x: flo
 
 
 @njit(cache=True)
-def finish(psi0: float, f: np.ndarray, ints: np.ndarray, seen: np.ndarray, pairs: np.ndarray,
+def finish(f: np.ndarray, ints: np.ndarray, seen: np.ndarray, pairs: np.ndarray,
            consts: np.ndarray) -> None:
-    """The rest of the step: the wind from the fit's heading ``psi0`` (when :func:`start`
+    """The rest of the step: the wind from the fit's heading ``f[F_PSI0]`` (when :func:`start`
     asked for the solve), this step's returns into memory, the check of the proposal and the
     search, the outputs (``f[F_CHOSEN:]``) and the command sent into the airframe model."""
     if ints[I_WIND] and ints[I_STEPS] >= WIND_STEPS:
         g0, g1, v0, v1 = f[F_WINDOW], f[F_WINDOW + 1], f[F_WINDOW + 2], f[F_WINDOW + 3]
-        cos0, sin0 = math.cos(psi0), math.sin(psi0)
+        cos0, sin0 = math.cos(f[F_PSI0]), math.sin(f[F_PSI0])
         f[F_WIND] = (cos0 * g0 + sin0 * g1) - v0
         f[F_WIND + 1] = (-sin0 * g0 + cos0 * g1) - v1
     _remember(f, ints, seen, consts)
