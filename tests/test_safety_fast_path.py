@@ -287,3 +287,25 @@ def test_the_numba_kernel_without_numba_says_what_to_install(monkeypatch):
     monkeypatch.delattr(uavtrack.safety, "kernel_numba", raising=False)
     with pytest.raises(ConfigError, match=r"needs numba: pip install 'uavtrack\[fast\]'"):
         SafetyFilter.for_world(world_config("obstacles"), kernel="numba")
+
+
+@needs_numba
+def test_a_numba_filter_pickles_and_copies_mid_flight():
+    import copy
+    import pickle
+
+    cfg = world_config("obstacles", wind_speed=4.0)
+    fast, slow = pair(cfg, kernel="numba", refuse=False)
+    world = TrackingWorld(cfg, 1)
+    world.reset_world(0, seeding.np_random(SEEDS[0])[0])
+    blind = PursuitGuidance(cfg, avoid_gain=0.0)
+    for t in range(120):
+        obs = world.observation()
+        proposal = blind(obs)
+        if t in (30, 60):  # the copy flies on in the filter's place, state and all
+            fast = copy.deepcopy(fast) if t == 30 else pickle.loads(pickle.dumps(fast))
+        sent = fast(obs, proposal)
+        assert bits(sent) == bits(slow(obs, proposal)), f"step {t}"
+        assert_same(fast, slow, f"step {t}")
+        world.step(sent)
+    assert fast.kernel == "numba" and type(fast.__dict__["_one"]).__name__ == "_Packed"

@@ -41,8 +41,8 @@ class _Packed:
     array (``f``), the step count one of an int64 array (``ints``), so that the kernel
     changes them in place and a read needs nothing written back but the outputs."""
 
-    __slots__ = ("f", "ints", "seen", "lhs", "rhs", "theta", "t0", "t1", "psi0", "outputs_at",
-                 "written")
+    __slots__ = ("f", "ints", "seen", "lhs", "rhs", "theta", "t0", "t1", "psi0", "chosen",
+                 "outputs_at", "written")
 
     def __init__(self, f: np.ndarray, ints: np.ndarray, seen: np.ndarray, k: Any) -> None:
         self.f, self.ints, self.seen = f, ints, seen
@@ -52,6 +52,7 @@ class _Packed:
         self.theta = f[k.F_THETA:k.F_THETA + 4].reshape(4, 1)
         self.t0, self.t1 = f[k.F_THETA:k.F_THETA + 1], f[k.F_THETA + 1:k.F_THETA + 2]
         self.psi0 = f[k.F_PSI0:k.F_PSI0 + 1]
+        self.chosen = f[k.F_CHOSEN:k.F_CHOSEN + 2]
         self.outputs_at = k.F_CHANGE, k.F_CLEARANCE
         self.written = True
 
@@ -75,28 +76,43 @@ class CompiledStep:
         except ImportError:
             raise ConfigError("the safety filter's kernel 'numba' needs numba: pip install "
                               "'uavtrack[fast]' (or use kernel 'numpy')") from None
-        self.k, self.shield = kernel_numba, shield
+        self.shield = shield
+        self._bind(kernel_numba)
         _check_agrees(kernel_numba)
         self.consts, self.int_consts = _constants(shield, kernel_numba)
         self.pairs = interleaved_table(shield.airframe, shield.config)
 
+    def _bind(self, kernel_numba: Any) -> None:
+        self.k, self._start, self._finish = kernel_numba, kernel_numba.start, kernel_numba.finish
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Without the kernel's module (bound again when loaded: a filter pickles, copies)."""
+        return {name: v for name, v in self.__dict__.items()
+                if name not in ("k", "_start", "_finish")}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        from uavtrack.safety import kernel_numba
+
+        self.__dict__.update(state)
+        self._bind(kernel_numba)
+
     def step(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
-        shield, k = self.shield, self.k
-        one = shield.__dict__["_one"]  # not the NumPy kernel's _One: one of these
+        d = self.shield.__dict__
+        one = d["_one"]  # not the NumPy kernel's _One: one of these
         if one is None:
-            one = shield.__dict__["_one"] = self._pack(shield.__dict__)
-        if k.start(obs, action, one.f, one.ints, self.consts):  # the wind fit: its solve
+            one = d["_one"] = self._pack(d)
+        if self._start(obs, action, one.f, one.ints, self.consts):  # the wind fit: its solve
             if _solve_into is not None:
                 _solve_into(one.lhs, one.rhs, out=one.theta)
             else:
                 one.theta[...] = _solve(one.lhs, one.rhs)
-            t0, t1 = one.t0[0], one.t1[0]
-            if t0 != t0 or t1 != t1:  # NaN: a singular system; np.linalg.solve says so
-                one.theta[...] = np.linalg.solve(one.lhs, one.rhs)
             np.arctan2(one.t1, one.t0, out=one.psi0)
-        k.finish(one.f, one.ints, one.seen, self.pairs, self.consts)
+            if one.psi0[0] != one.psi0[0]:  # a NaN in theta: np.linalg.solve says if singular
+                one.theta[...] = np.linalg.solve(one.lhs, one.rhs)
+                np.arctan2(one.t1, one.t0, out=one.psi0)
+        self._finish(one.f, one.ints, one.seen, self.pairs, self.consts)
         one.written = False
-        return one.f[k.F_CHOSEN:k.F_CHOSEN + 2].copy()
+        return one.chosen.copy()
 
     def _pack(self, d: dict[str, Any]) -> _Packed:
         """The filter's (single-world) state arrays copied into a :class:`_Packed` and made

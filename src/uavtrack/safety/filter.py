@@ -139,6 +139,16 @@ class SafetyFilter(OneWorldPath):
         step compiled, bit for bit: :mod:`uavtrack.safety.compiled`)."""
         self._fast_step = self._step_one if kernel == "numpy" else CompiledStep(self).step
 
+    def __getstate__(self) -> dict[str, Any]:
+        """The filter to pickle or copy: the numba kernel's state (views of one array, which a
+        copy would not keep shared) left for the next step to pack again from the arrays."""
+        state = self.__dict__.copy()
+        one = state.get("_one")
+        if one is not None and not isinstance(one, _One):
+            self._write_back(one, False)  # its outputs into the arrays first
+            state.update(self.__dict__, _one=None)
+        return state
+
     @classmethod
     def for_world(cls, cfg: WorldConfig, config: SafetyConfig | None = None,
                   kernel: str = "numpy") -> SafetyFilter:
