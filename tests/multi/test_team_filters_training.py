@@ -119,6 +119,13 @@ def test_a_run_through_both_filters_records_them_and_evaluate_flies_it_through_t
     code, out, _ = _main(["evaluate", str(run), "--task", "multi", "--episodes", "1",
                           "--separation", "--shield", "--json"], capsys)
     assert code == 0 and "shield_interventions" in json.loads(out)["per_agent"]
+    # what `train --resume` advises for a team run: train it again with --force
+    code, _, err = _main(["train", "--resume", str(run)], capsys)
+    assert code == 2 and "train it again with --force" in err
+    code, _, err = _main(["train", "--task", "multi", "--config", str(config), "--out",
+                          str(run), "--no-progress", "--force"], capsys)
+    assert code == 0, err
+    assert "separation" not in json.loads((run / "config.json").read_text())
 
 
 def test_the_team_table_switches_separation_on(tmp_path, capsys):

@@ -43,6 +43,7 @@ from uavtrack.multi.evaluation import TEAM_METRICS, evaluate_team
 from uavtrack.multi.separation import TeamFilterSpec
 from uavtrack.multi.vector_env import TeamVectorEnv
 from uavtrack.storage.files import atomic_write_json, atomic_write_text
+from uavtrack.storage.run_directory import write_marker
 from uavtrack.train import checkpoint as ckpt
 
 if TYPE_CHECKING:
@@ -118,6 +119,7 @@ def train_team(cfg: WorldConfig, settings: TeamTrainSettings,
               **({} if filters is None else filters.record())}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
+        write_marker(out, "run")  # uavtrack's: --force may replace what it writes there
         atomic_write_json(out / "config.json", {**record, "learner": lcfg.to_dict()})
     trainer = _TeamTrainer(cfg, settings, lcfg, init, log, filters)
     result = trainer.run()
