@@ -1,5 +1,5 @@
 """What several test folders share: a tiny training config, the CLI in a subprocess or in this
-process, a run's CSV rows and file hashes, waiting for checkpoints."""
+process, a run's CSV rows and file hashes, waiting for checkpoints, TensorBoard's scalars."""
 
 from __future__ import annotations
 
@@ -13,9 +13,11 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from uavtrack.cli import main
+from uavtrack.storage.files import read_csv
 
 RESUME_TOML = """
 [world]
@@ -90,3 +92,25 @@ def run_main(argv: list[str]) -> tuple[int, str, str]:
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         rc = main(argv)
     return rc, out.getvalue(), err.getvalue()
+
+
+def scalars(run_dir, name: str) -> dict[str, list[tuple[int, float]]]:
+    """Every scalar tag of one agent's TensorBoard run: [(step, value)] in step order."""
+    from tensorboard.backend.event_processing import event_accumulator
+
+    acc = event_accumulator.EventAccumulator(str(run_dir / "tensorboard" / name),
+                                             size_guidance={event_accumulator.SCALARS: 0})
+    acc.Reload()
+    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+
+
+def csv_column(path, agent: int, column: str) -> list[tuple[int, float]]:
+    """One agent's (env_step, value) of a metric CSV's ``column``."""
+    header, rows = read_csv(path)
+    a, s, c = header.index("agent"), header.index("env_step"), header.index(column)
+    return [(int(r[s]), float(r[c])) for r in rows if int(r[a]) == agent]
+
+
+def f32(pairs: list[tuple[int, float]]) -> list[tuple[int, float]]:
+    """TensorBoard keeps scalars as float32."""
+    return [(s, float(np.float32(v))) for s, v in pairs]

@@ -269,7 +269,9 @@ def test_every_shipped_toml_still_loads(path: Path) -> None:
         if "team" in tables:  # a team run's settings (uavtrack.multi.train)
             from uavtrack.multi.train import TeamTrainSettings
 
-            TeamTrainSettings(**tables["team"], learner=tables.get("learner", {}))
+            team = dict(tables["team"])
+            assert team.pop("separation", False) in (True, False)  # the CLI's switch
+            TeamTrainSettings(**team, learner=tables.get("learner", {}))
 
 
 def _run_configs() -> list[Path]:

@@ -446,7 +446,8 @@ def test_cli_sigkill_and_resume_gives_the_same_run(tmp_path):
     metrics, evaluations and policy bytes as the run left alone."""
     import signal
 
-    from tests.test_resume import _cli, _wait_for_checkpoints
+    from _runs import cli_process as _cli
+    from _runs import wait_for_checkpoints as _wait_for_checkpoints
 
     config = tmp_path / "tiny.toml"
     config.write_text(PPO_TINY)
@@ -475,7 +476,7 @@ def test_cli_sigkill_and_resume_gives_the_same_run(tmp_path):
 
 def test_tensorboard_logs_the_episodes_losses_and_evaluations(tmp_path):
     pytest.importorskip("tensorboard")
-    from tests.test_tensorboard import csv_column, f32, scalars
+    from _runs import csv_column, f32, scalars
 
     cfg = LearnerConfig(algo="ppo", **SMALL)
     result = train(tmp_path / "tb", WORLD, cfg, settings(tensorboard=True))

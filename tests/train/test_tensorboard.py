@@ -11,6 +11,7 @@ import os
 import numpy as np
 import pytest
 import torch
+from _runs import csv_column, f32, scalars
 
 from uavtrack.agents import LearnerConfig
 from uavtrack.agents.noise import make_noise, make_rngs
@@ -40,25 +41,6 @@ def settings(**kw) -> TrainSettings:
     base = dict(episodes=3, seeds=(0, 1), eval_interval=30, eval_episodes=2,
                 final_eval_episodes=5, checkpoint_interval=10_000, progress=False)
     return TrainSettings(**{**base, **kw})
-
-
-def scalars(run_dir, name: str) -> dict[str, list[tuple[int, float]]]:
-    """Every scalar tag of one agent's TensorBoard run: [(step, value)] in step order."""
-    acc = event_accumulator.EventAccumulator(str(run_dir / "tensorboard" / name),
-                                             size_guidance={event_accumulator.SCALARS: 0})
-    acc.Reload()
-    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
-
-
-def csv_column(path, agent: int, column: str) -> list[tuple[int, float]]:
-    header, rows = read_csv(path)
-    a, s, c = header.index("agent"), header.index("env_step"), header.index(column)
-    return [(int(r[s]), float(r[c])) for r in rows if int(r[a]) == agent]
-
-
-def f32(pairs: list[tuple[int, float]]) -> list[tuple[int, float]]:
-    """TensorBoard keeps scalars as float32."""
-    return [(s, float(np.float32(v))) for s, v in pairs]
 
 
 @pytest.fixture(scope="module")
