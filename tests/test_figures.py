@@ -26,23 +26,23 @@ def test_every_mark_of_the_world_picture_has_a_legend_entry():
 
 
 def test_the_quick_report_says_it_is_not_what_the_targets_measure():
-    from uavtrack.experiments.report import _targets_note
+    from uavtrack.experiments.report import targets_note
     from uavtrack.train.curriculum import load_curriculum, preset_path
 
-    note = _targets_note(load_curriculum(preset_path("quick")))
+    note = targets_note(load_curriculum(preset_path("quick")))
     assert "not the measurement the targets are for" in note[0]
     assert "40 + 40 + 200 episodes with 2 seed(s)" in note[0]
-    assert _targets_note(load_curriculum(preset_path("curriculum"))) == []
+    assert targets_note(load_curriculum(preset_path("curriculum"))) == []
 
 
 def test_sweep_heatmap_numbers_are_black_on_light_cells_and_white_on_dark() -> None:
     from matplotlib.figure import Figure
 
-    from uavtrack.sweep.results import _heatmap
+    from uavtrack.sweep.results import draw_heatmap
 
     rows = [{"a": a, "b": b, "return_mean": float(v)}
             for (a, b), v in {(1, 1): 0.0, (2, 1): 1.0, (1, 2): 9.0, (2, 2): 10.0}.items()]
     ax = Figure().subplots()
-    _heatmap(ax, rows, ("a", "b"), "return")
+    draw_heatmap(ax, rows, ("a", "b"), "return")
     colours = {t.get_text(): t.get_color() for t in ax.texts}
     assert colours == {"0": "white", "1": "white", "9": "black", "10": "black"}

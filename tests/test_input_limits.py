@@ -246,7 +246,7 @@ def _shipped_tomls() -> list[Path]:
 @pytest.mark.parametrize("path", _shipped_tomls(), ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_shipped_toml_still_loads(path: Path) -> None:
     from uavtrack.agents.config import LearnerConfig
-    from uavtrack.cli.common import _read_overrides
+    from uavtrack.cli.common import read_overrides
     from uavtrack.options import checked_world, make_config
     from uavtrack.storage.files import read_toml
     from uavtrack.train.curriculum import check_curriculum, parse_curriculum
@@ -261,7 +261,7 @@ def test_every_shipped_toml_still_loads(path: Path) -> None:
 
         load_sweep(path)
     else:  # a --config file: each of its tables
-        tables = _read_overrides(path)
+        tables = read_overrides(path)
         for task in ("cv", "maneuver", "obstacles", "multi"):
             checked_world(task, tables.get("world", {}), str(path))
         make_config(LearnerConfig, tables.get("learner", {}), str(path))

@@ -64,12 +64,12 @@ def _plain() -> RunSpec:
 
 
 def _trial() -> RunSpec:
-    from uavtrack.sweep.trial import _run_spec
+    from uavtrack.sweep.trial import trial_spec
 
     payload = {"kind": "run", "task": "cv", "world": {"max_steps": 20},
                "learners": [LEARNER.to_dict()],
                "train": {"episodes": 2, "seeds": [0, 1]}, "extra": {"experiment": "e2"}}
-    return _run_spec(payload, Path("runs") / "g0")
+    return trial_spec(payload, Path("runs") / "g0")
 
 
 def _specs() -> dict[str, RunSpec]:

@@ -14,14 +14,14 @@ from uavtrack.errors import UsageError
 
 @pytest.fixture(scope="module")
 def e6_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
-    from uavtrack.experiments.e6_curricula import SWEEPS, _plan
+    from uavtrack.experiments.e6_curricula import SWEEPS, e6_plan
     from uavtrack.storage.run_directory import release
     from uavtrack.sweep.trial import run_group
 
     out = tmp_path_factory.mktemp("e6")
     plans = {}
     for name in SWEEPS:
-        plan, resumed = _plan(name, out / name, 1, 0.02)
+        plan, resumed = e6_plan(name, out / name, 1, 0.02)
         assert not resumed
         for group in plan.groups:
             assert run_group(group.to_dict(), out / name)["status"] == "done"
@@ -106,12 +106,12 @@ def test_e6_cells_tables_and_figure(e6_runs: tuple[Path, dict]) -> None:
 
 
 def test_e6_refuses_a_directory_started_with_other_seeds(e6_runs: tuple[Path, dict]) -> None:
-    from uavtrack.experiments.e6_curricula import _plan
+    from uavtrack.experiments.e6_curricula import e6_plan
     from uavtrack.storage.run_directory import release
 
     out, _ = e6_runs
-    plan, resumed = _plan("e6-fast-scratch", out / "e6-fast-scratch", 1, 0.02)
+    plan, resumed = e6_plan("e6-fast-scratch", out / "e6-fast-scratch", 1, 0.02)
     release(out / "e6-fast-scratch")
     assert resumed and len(plan.groups) == 1
     with pytest.raises(UsageError, match="other seeds or budgets"):
-        _plan("e6-fast-scratch", out / "e6-fast-scratch", 2, 0.02)
+        e6_plan("e6-fast-scratch", out / "e6-fast-scratch", 2, 0.02)

@@ -223,14 +223,14 @@ def _main(argv: list[str], capsys) -> tuple[int, str, str]:
 
 def test_a_team_run_starts_from_the_single_policy_and_saves_a_policy_evaluate_reads(
         tmp_path, capsys):
-    from uavtrack.multi.train import TeamTrainSettings, _TeamTrainer, train_team
+    from uavtrack.multi.train import TeamTrainer, TeamTrainSettings, train_team
     from uavtrack.policies.load import load_policy
 
     single = load_policy("pretrained:final")
     cfg = world_config("multi")
     settings = TeamTrainSettings(episodes=2, seeds=(0, 3), eval_every=1, eval_episodes=4,
                                  learner={"algo": "td3", "learning_starts": 200})
-    trainer = _TeamTrainer(cfg, settings, settings.learner_config(), single, None)
+    trainer = TeamTrainer(cfg, settings, settings.learner_config(), single, None)
     obs = np.random.default_rng(0).uniform(-1, 1, (2, 6, cfg.obs_dim)).astype(np.float32)
     own = cfg.obs_dim - 5 * cfg.neighbours
     # Transferred: seed k flies as the single policy's agent k on the own observation.

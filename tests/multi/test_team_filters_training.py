@@ -12,7 +12,7 @@ import pytest
 
 from uavtrack.config import world_config
 from uavtrack.multi.separation import SeparationConfig, TeamFilter, TeamFilterSpec
-from uavtrack.multi.train import TeamTrainSettings, _TeamTrainer
+from uavtrack.multi.train import TeamTrainer, TeamTrainSettings
 from uavtrack.safety import SafetyConfig
 
 TINY = TeamTrainSettings(episodes=1, seeds=(0, 1), eval_every=1, eval_episodes=2,
@@ -47,7 +47,7 @@ def test_the_buffer_stores_the_command_the_uavs_received_not_the_proposal(monkey
     # A margin no two UAVs 20 m apart can keep: the filter changes their commands while they
     # see each other.
     spec = TeamFilterSpec(separation=SeparationConfig(margin=100.0))
-    trainer = _TeamTrainer(cfg, TINY, TINY.learner_config(), None, None, spec)
+    trainer = TeamTrainer(cfg, TINY, TINY.learner_config(), None, None, spec)
     recorded = _Recorded(trainer.command_filter)
     trainer.command_filter = recorded
     monkeypatch.setattr(trainer, "_validate", lambda due: None)
@@ -89,7 +89,7 @@ def test_validations_fly_through_a_fresh_copy_of_the_same_filters(monkeypatch):
         return real(policy, cfg, k, seeds[:1], command_filter=command_filter)
 
     monkeypatch.setattr(team_train, "evaluate_team", evaluate)
-    trainer = _TeamTrainer(cfg, TINY, TINY.learner_config(), None, None, spec)
+    trainer = TeamTrainer(cfg, TINY, TINY.learner_config(), None, None, spec)
     trainer._validate(np.ones(2, dtype=bool))
     (used,) = seen
     assert isinstance(used, TeamFilter) and used is not trainer.command_filter

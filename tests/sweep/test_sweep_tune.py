@@ -94,12 +94,12 @@ def test_a_curriculum_base_refuses_a_scheduler(tmp_path: Path,
 
 def test_a_sweep_without_the_keys_plans_as_before(tmp_path: Path) -> None:
     from uavtrack.sweep import load_sweep
-    from uavtrack.sweep.results import _columns
+    from uavtrack.sweep.results import result_columns
 
     plan = load_sweep(_write(tmp_path, "[sweep]\nseeds = [0]\n" + BASE
                              + '[space]\n"learner.critic_lr" = [1e-3, 2e-3]\n'))
     assert plan.adaptive is None
-    assert "env_steps" not in _columns(plan, [])  # results.csv keeps its columns
+    assert "env_steps" not in result_columns(plan, [])  # results.csv keeps its columns
 
 
 # ---------------------------------------------------------------- CPUs a trial asks for

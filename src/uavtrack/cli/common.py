@@ -1,5 +1,5 @@
 """What several commands share: the parser's class and option types, the --config file
-(``_read_overrides``), run directories (``_check_out``), the policy's world (``_policy_world``),
+(``read_overrides``), run directories (``_check_out``), the policy's world (``_policy_world``),
 the safety filter (``_shield``) and the guidance fallback (``_fallback``).
 
 Nothing here imports torch at module level: the torch-free commands (demo, evaluate, animate)
@@ -170,7 +170,7 @@ def field_default(cls: type, name: str) -> Any:
 
 
 # ---------------------------------------------------------------------- the --config file
-def _read_overrides(path: Path | None) -> dict[str, dict[str, Any]]:
+def read_overrides(path: Path | None) -> dict[str, dict[str, Any]]:
     """The tables of a --config file (none without one), each checked for unknown keys."""
     if path is None:
         return {}
@@ -282,7 +282,7 @@ def _shield(args: argparse.Namespace, cfg: WorldConfig, policy: Any = None
     from uavtrack.limits import check_safety
     from uavtrack.safety import SafetyFilter, safety_config
 
-    given = _read_overrides(args.config).get("safety")
+    given = read_overrides(args.config).get("safety")
     trained = _table(_table(getattr(policy, "meta", None) or {}, "config"), "safety")
     if given is not None:
         safety = safety_config(given, f"[safety] of {_source(args.config)}")
@@ -310,7 +310,7 @@ def _fallback(args: argparse.Namespace, cfg: WorldConfig, policy: Policy) -> Pol
     asks for it (parameters: the [fallback] table of --config), else ``policy`` itself."""
     from uavtrack.fallback import GuidanceFallback, fallback_config
 
-    config = fallback_config(_read_overrides(args.config).get("fallback", {}),
+    config = fallback_config(read_overrides(args.config).get("fallback", {}),
                              f"[fallback] of {_source(args.config)}")
     if not (getattr(args, "fallback", False) or config.enabled):
         return policy
@@ -328,7 +328,7 @@ def _evaluation_subject(args: argparse.Namespace
     from uavtrack.agents.guidance import PursuitGuidance
     from uavtrack.policies.source import load_any_policy
 
-    tables = _read_overrides(args.config)
+    tables = read_overrides(args.config)
     overrides = tables.get("world", {})
     unused = sorted(t for t in tables if t not in ("world", "safety", "fallback") and tables[t])
     if unused:  # said, not silently ignored

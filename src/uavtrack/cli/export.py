@@ -13,8 +13,8 @@ from uavtrack.cli.common import (
     _fallback,
     _policy_source,
     _policy_world,
-    _read_overrides,
     _shield,
+    read_overrides,
 )
 from uavtrack.config import TASKS
 from uavtrack.errors import UsageError
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
                          f"{policy.num_agents} agents), got {args.agent}")
     shield = fallback = None
     if args.shield or args.fallback or args.config:
-        cfg = _policy_world(policy, args.task, _read_overrides(args.config).get("world", {}),
+        cfg = _policy_world(policy, args.task, read_overrides(args.config).get("world", {}),
                             args.config)
         shield = _shield(args, cfg, policy)
         monitored = _fallback(args, cfg, policy)

@@ -15,10 +15,10 @@ from uavtrack.cli.common import (
     _cpus,
     _existing_file,
     _note_cpus,
-    _read_overrides,
     _seed_count,
     _source,
     _threads,
+    read_overrides,
 )
 from uavtrack.errors import UsageError
 from uavtrack.experiments.reproduce import DEFAULT_SEEDS, EXPERIMENTS, Request, check, reproduce
@@ -103,7 +103,7 @@ def _safety(config: Path | None) -> SafetyConfig:
     """The [safety] table of a --config file (without one: the defaults)."""
     from uavtrack.safety import safety_config
 
-    tables = _read_overrides(config)
+    tables = read_overrides(config)
     return safety_config(tables.get("safety", {}), f"[safety] of {_source(config)}")
 
 

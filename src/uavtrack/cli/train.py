@@ -27,7 +27,6 @@ from uavtrack.cli.common import (
     _existing_path,
     _interval,
     _policy_source,
-    _read_overrides,
     _refuse_with_resume,
     _same_value,
     _seed_list,
@@ -35,6 +34,7 @@ from uavtrack.cli.common import (
     _threads,
     _train_episodes,
     field_default,
+    read_overrides,
 )
 from uavtrack.config import TASKS
 from uavtrack.errors import ConfigError, UsageError
@@ -252,7 +252,7 @@ def _new_run(args: argparse.Namespace) -> int:
     from uavtrack.train.entry import run_or_resume
     from uavtrack.train.transfer import check_init
 
-    overrides = _read_overrides(args.config)
+    overrides = read_overrides(args.config)
     where = _source(args.config)
     code = team.train_if_team(args, overrides, where, _TASK)
     if code is not None:

@@ -73,7 +73,7 @@ def sweep_data(name: str, num_seeds: int | None, scale: float) -> dict[str, Any]
     return data
 
 
-def _plan(name: str, out: Path, num_seeds: int | None, scale: float) -> tuple[SweepPlan, bool]:
+def e6_plan(name: str, out: Path, num_seeds: int | None, scale: float) -> tuple[SweepPlan, bool]:
     """The sweep's plan, its directory locked and created; whether it resumes an earlier start
     (refused when that start had other seeds or budgets)."""
     from uavtrack.storage import run_directory as rundir
@@ -106,7 +106,7 @@ def e6(out: Path, num_seeds: int | None, scale: float, progress: bool,
     t0 = time.perf_counter()
     for name in SWEEPS:
         directory = out / name
-        plan, resume = _plan(name, directory, num_seeds, scale)
+        plan, resume = e6_plan(name, directory, num_seeds, scale)
         try:
             outcome = run_sweep(plan, directory, address=address, cpus=cpus, resume=resume,
                                 log=log)

@@ -58,7 +58,7 @@ def curriculum_report(curriculum: Curriculum, out: str | Path) -> Path:
         cells = [final_means[m], *([last_means[m]] if last_rows else []), float(baseline[m][0])]
         lines.append(f"| {m} | " + " | ".join(f"{c:.3f}" for c in cells)
                      + f" | {targets.get(m, '')} |")
-    lines += ["", *_targets_note(curriculum),
+    lines += ["", *targets_note(curriculum),
               "Learning curves: the mean across seeds of each seed's moving average over 20 "
               "episodes; the band is mean ± 1.96 sd/√n, a normal-approximation 95% interval "
               "of that mean, which with few seeds is wide and only a rough guide.", ""]
@@ -104,7 +104,7 @@ def _animation_lines(policy: Any, cfg: WorldConfig, path: Path, label: str) -> l
             "world as above, beside the UAV-target distance and D_e.", ""]
 
 
-def _targets_note(curriculum: Curriculum) -> list[str]:
+def targets_note(curriculum: Curriculum) -> list[str]:
     """A paragraph for a curriculum shorter than the full one: not what the targets measure."""
     full = load_curriculum(preset_path("curriculum"))
     if sum(s.episodes for s in curriculum.stages) >= sum(s.episodes for s in full.stages):

@@ -121,7 +121,7 @@ def train_team(cfg: WorldConfig, settings: TeamTrainSettings,
         out.mkdir(parents=True, exist_ok=True)
         write_marker(out, "run")  # uavtrack's: --force may replace what it writes there
         atomic_write_json(out / "config.json", {**record, "learner": lcfg.to_dict()})
-    trainer = _TeamTrainer(cfg, settings, lcfg, init, log, filters)
+    trainer = TeamTrainer(cfg, settings, lcfg, init, log, filters)
     result = trainer.run()
     result.seconds = time.process_time() - started
     if out is not None:
@@ -129,7 +129,7 @@ def train_team(cfg: WorldConfig, settings: TeamTrainSettings,
     return result
 
 
-class _TeamTrainer:
+class TeamTrainer:
     """K seeds x ``worlds`` team worlds of M UAVs, one fused learner."""
 
     def __init__(self, cfg: WorldConfig, settings: TeamTrainSettings, lcfg: OffPolicyConfig,

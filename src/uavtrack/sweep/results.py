@@ -162,7 +162,7 @@ def _statistics(plan: SweepPlan, directory: Path, label: str | None,
     return row
 
 
-def _columns(plan: SweepPlan, rows: list[dict[str, Any]]) -> list[str]:
+def result_columns(plan: SweepPlan, rows: list[dict[str, Any]]) -> list[str]:
     cols = ["config", *row_params(plan), "group", "status", "seeds"]
     if plan.adaptive is not None:  # only then: a grid's table stays as it always was
         a = plan.adaptive.objective
@@ -180,7 +180,7 @@ def write_results(plan: SweepPlan, out: str | Path,
     """results.csv, results.md and the figures; the paths written."""
     out = Path(out)
     rows = collect(plan, out, records)
-    cols = _columns(plan, rows)
+    cols = result_columns(plan, rows)
     with AtomicCsvWriter(out / "results.csv", cols) as w:
         for row in rows:
             w.append([_cell(row.get(c, "")) for c in cols])
@@ -296,13 +296,13 @@ def _figure(plan: SweepPlan, out: Path, rows: list[dict[str, Any]], metric: str)
     line_ax.set_ylabel(f"{metric} (mean, 95% bootstrap CI)")
     if split:
         line_ax.legend(fontsize=8)
-        _heatmap(axes[1], rows, p, metric)
+        draw_heatmap(axes[1], rows, p, metric)
     fig.suptitle(f"{plan.name}: {metric}, {len(plan.seeds)} seeds per configuration")
     fig.tight_layout()
     return save_figure(fig, out / f"fig_{metric}.png")
 
 
-def _heatmap(ax: Any, rows: list[dict[str, Any]], p: tuple[str, ...], metric: str) -> None:
+def draw_heatmap(ax: Any, rows: list[dict[str, Any]], p: tuple[str, ...], metric: str) -> None:
     xs = sorted({r[p[0]] for r in rows}, key=_sort_key)
     ys = sorted({r[p[1]] for r in rows}, key=_sort_key)
     grid = np.full((len(ys), len(xs)), np.nan)

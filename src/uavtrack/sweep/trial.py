@@ -113,7 +113,7 @@ def _train(payload: dict[str, Any], directory: Path,
 
     if payload["kind"] == "curriculum":
         return _train_curriculum(payload, directory, log)
-    outcome = run_or_resume(_run_spec(payload, directory), directory,
+    outcome = run_or_resume(trial_spec(payload, directory), directory,
                             check=_trial_check(directory))  # the trial's own run if finished
     return _attempt(outcome.action, outcome.resumed_from)
 
@@ -125,7 +125,7 @@ def _attempt(action: str, resumed_from: Path | None) -> dict[str, Any]:
     return {"action": action, "resumed_from": None if resumed_from is None else resumed_from.name}
 
 
-def _run_spec(payload: dict[str, Any], directory: Path) -> RunSpec:
+def trial_spec(payload: dict[str, Any], directory: Path) -> RunSpec:
     """What a run trial trains: its world, learners and settings, recorded as the sweep's
     group (with what the payload adds, e.g. the experiment of ``reproduce --ray``)."""
     from uavtrack.sweep.spec import build_run
@@ -165,7 +165,7 @@ def check_done(payload: dict[str, Any], directory: Path) -> None:
         return
     if not run_finished(directory):
         raise MissingRun(f"{directory} holds no finished run (missing or unfinished)")
-    check_finished(_run_spec(payload, directory), directory, _trial_check(directory))
+    check_finished(trial_spec(payload, directory), directory, _trial_check(directory))
 
 
 class MissingRun(UavtrackError):
@@ -300,7 +300,7 @@ class ReportingRun:
             record.update(status="failed", error=_first_line(e))
         attempt["wall_s"] = round(time.perf_counter() - t0, 3)
         if record["status"] == "done":
-            settings = _run_spec(self.group["payload"], self.directory).settings
+            settings = trial_spec(self.group["payload"], self.directory).settings
             last = validation_report(self.directory, settings)
             record.update(env_steps=last["env_steps"], episodes=last["episodes"])
             final = {**last, "done": True, "status": "done", "error": ""}
@@ -314,7 +314,7 @@ class ReportingRun:
         from uavtrack.train.entry import plan_run
 
         directory = self.directory
-        spec = _run_spec(self.group["payload"], directory)
+        spec = trial_spec(self.group["payload"], directory)
         plan = plan_run(spec, directory, check=_trial_check(directory))
         attempt.update(_attempt(plan.action, None if plan.checkpoint is None
                                 else plan.checkpoint.path))
@@ -353,7 +353,7 @@ def adopt_run(donor: Path, checkpoint: str, group: dict[str, Any], out: Path,
     from uavtrack.storage import run_directory as rundir
     from uavtrack.storage.files import read_json
     directory = run_dir(out, group)
-    spec = _run_spec(group["payload"], directory)
+    spec = trial_spec(group["payload"], directory)
     config = spec.config()
     stem = checkpoint.removesuffix(".json")
     sources = [donor / n for n in ("metrics.csv", "eval.csv", "validation.csv")]
