@@ -26,7 +26,7 @@ def main() -> None:
         cfg = world_config("multi", num_uavs=m, num_targets=n)
         own = cfg.obs_dim - NEIGHBOUR_VALUES * cfg.neighbours
 
-        def zero_shot(obs: np.ndarray) -> np.ndarray:
+        def zero_shot(obs: np.ndarray, own: int = own) -> np.ndarray:
             return single(obs[..., :own])
 
         for label, policy, k in (("assignment + pursuit", TeamPursuit(cfg), 1),
