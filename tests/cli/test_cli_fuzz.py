@@ -182,6 +182,7 @@ TEAM_VALUES: dict[str, list[Any]] = {  # the [team] table of a --task multi run
     "worlds": [1, 2, 0, -1, 10**12, "x"],
     "eval_every": [1, 0, 10**12],
     "eval_episodes": [1, 0, -1, 10**12],
+    "separation": [True, False, "x"],
     "bogus_team_key": [1],
 }
 STAGE_VALUES: dict[str, list[Any]] = {
@@ -417,7 +418,9 @@ def _train_argv(draw: st.DrawFn, s: dict[str, Any]) -> list[str]:
                                                 "4097", "64", *EDGE_TEXTS]), 4),
             *draw(_pick([[], [], ["--force"], ["--keep-best"], ["--keep", "replay"],
                          ["--keep", "replay,x"], ["--transfer", "actor"],
-                         ["--transfer", "actor,log_std"], ["--transfer", "x"]]))]
+                         ["--transfer", "actor,log_std"], ["--transfer", "x"]])),
+            *draw(_pick([[], [], [], ["--shield"], ["--separation"],
+                         ["--separation", "--shield"]]))]
     if "{config}" not in argv:  # the default episode budget would be long
         argv = [a for a in argv if a != "--config"]
         argv += ["--config", "{tiny}"]
