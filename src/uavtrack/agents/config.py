@@ -171,8 +171,7 @@ class ReplayConfig(LearnerConfig):
             # A batch is drawn from the replay buffer, which never holds more than its size.
             _fail("batch_size", f"at most buffer_size = {self.buffer_size} (a batch is drawn "
                   "from the replay buffer, which holds no more)", self.batch_size)
-        if not isinstance(self.start_when_full, bool):
-            _fail("start_when_full", "a bool", self.start_when_full)
+        _check_bool("start_when_full", self.start_when_full)
 
 
 @dataclass(frozen=True)
@@ -207,8 +206,7 @@ class OffPolicyConfig(ReplayConfig):
             _fail("noise", f"one of {NOISE_KINDS}", self.noise)
         for name in ("ou_beta", "ou_sigma", "ou_mean", "gauss_sigma0_sq", "gauss_delta"):
             _check(self, name)
-        if not isinstance(self.twin_critics, bool):
-            _fail("twin_critics", "a bool", self.twin_critics)
+        _check_bool("twin_critics", self.twin_critics)
         for name in ("policy_delay", "target_policy_noise", "target_noise_clip"):
             _check(self, name)
 
@@ -243,9 +241,15 @@ class TD3Config(OffPolicyConfig):
     target_noise_clip: float = 0.5
 
 
-_UNUSED_BY_SAC_AND_PPO = {"actor_lr": 1e-4, "critic_lr": 1e-3, "critic_warmup": 0,
-                          "ou_beta": 0.1, "ou_sigma": 0.2, "ou_mean": 0.0, "policy_delay": 1,
-                          "target_policy_noise": 0.0, "target_noise_clip": 0.0}
+def _defaults(cls: type, names: tuple[str, ...]) -> dict[str, Any]:
+    """The dataclass defaults of ``cls``'s fields ``names``."""
+    return {f.name: f.default for f in dataclasses.fields(cls) if f.name in names}
+
+
+_UNUSED_BY_SAC_AND_PPO = _defaults(OffPolicyConfig, (
+    "actor_lr", "critic_lr", "critic_warmup", "ou_beta", "ou_sigma", "ou_mean", "policy_delay",
+    "target_policy_noise", "target_noise_clip"))
+"""The off-policy learners' fields SAC and PPO do not hold, at OffPolicyConfig's defaults."""
 
 
 @dataclass(frozen=True)
@@ -276,8 +280,7 @@ class SACConfig(ReplayConfig):
         _check(self, "ent_coef")
         if self.ent_coef == 0:  # alpha is learned as log(alpha), and a fixed 0 is no SAC
             _fail("ent_coef", "> 0 for algo 'sac'", self.ent_coef)
-        if not isinstance(self.learn_ent_coef, bool):
-            _fail("learn_ent_coef", "a bool", self.learn_ent_coef)
+        _check_bool("learn_ent_coef", self.learn_ent_coef)
         if self.target_entropy is not None:
             _check(self, "target_entropy")
 
@@ -307,8 +310,9 @@ class PPOConfig(LearnerConfig):
     normalize_obs: bool = True  # running mean/var of the observations, as VecNormalize
 
     FIXED: ClassVar[Mapping[str, Any]] = {
-        **_UNUSED_BY_SAC_AND_PPO, "tau": 0.005, "batch_size": 128, "buffer_size": 100_000,
-        "learning_starts": 2000, "start_when_full": False, "noise": "none",
+        **_UNUSED_BY_SAC_AND_PPO, **_defaults(ReplayConfig, (
+            "tau", "batch_size", "buffer_size", "learning_starts", "start_when_full")),
+        "noise": "none",
         "gauss_sigma0_sq": 0.0, "gauss_delta": 0.0, "twin_critics": False}
     FIXED_WHY: ClassVar[str] = ("learns on policy: no replay, exploration noise, critics or "
                                 "target networks")
@@ -322,8 +326,7 @@ class PPOConfig(LearnerConfig):
             _check(self, "clip_range_vf")
         for name in ("gae_lambda", "ent_coef", "vf_coef", "max_grad_norm", "log_std_init"):
             _check(self, name)
-        if not isinstance(self.normalize_obs, bool):
-            _fail("normalize_obs", "a bool", self.normalize_obs)
+        _check_bool("normalize_obs", self.normalize_obs)
         rollout = int(self.n_worlds) * int(self.n_steps)  # checked above
         if rollout % int(self.minibatch_size) != 0:
             _fail("minibatch_size", f"a divisor of n_worlds * n_steps = {rollout}",
@@ -361,8 +364,7 @@ def _check_inert(name: str, value: Any) -> None:
         if value not in NOISE_KINDS:
             _fail("noise", f"one of {NOISE_KINDS}", value)
     elif name == "start_when_full":
-        if not isinstance(value, bool):
-            _fail(name, "a bool", value)
+        _check_bool(name, value)
     else:
         _check_value(name, value)
 
@@ -386,6 +388,11 @@ def _check_hidden(cfg: LearnerConfig) -> None:
 
 def _fail(name: str, what: str, value: object) -> NoReturn:
     raise ConfigError(f"LearnerConfig.{name} must be {what}, got {value!r}")
+
+
+def _check_bool(name: str, value: object) -> None:
+    if not isinstance(value, bool):
+        _fail(name, "a bool", value)
 
 
 def _is_int(v: object) -> bool:

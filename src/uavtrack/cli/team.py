@@ -37,14 +37,11 @@ def command_filter(args: argparse.Namespace, policy: Any, cfg: WorldConfig) -> A
     """The filters ``--separation`` and ``--shield`` put between the team and its UAVs (the
     safety filter on each UAV's own observation, its [safety] table as for one UAV), or
     None."""
-    import dataclasses
-
     from uavtrack.cli.common import _shield
-    from uavtrack.multi.separation import SeparationFilter, TeamFilter
+    from uavtrack.multi.separation import SeparationFilter, TeamFilter, one_uav_world
 
     refuse_unsupported(args, allowed=("shield",))
-    single = dataclasses.replace(cfg, num_uavs=1, num_targets=1)  # one UAV's observation
-    shield = _shield(args, single, policy)
+    shield = _shield(args, one_uav_world(cfg), policy)
     trained = trained_separation(args, policy)
     separation = SeparationFilter(cfg, trained) if args.separation else None
     if shield is None and separation is None:
@@ -185,10 +182,8 @@ def train_filters(args: argparse.Namespace, world: WorldConfig,
     """The filters a team run trains through: ``--separation`` or ``[team] separation =
     true`` (the filter's defaults), ``--shield`` or ``[safety] enabled = true`` (its parameters:
     the [safety] table), or None; each checked against the world before the run starts."""
-    import dataclasses
-
     from uavtrack.limits import check_safety
-    from uavtrack.multi.separation import SeparationConfig, TeamFilterSpec
+    from uavtrack.multi.separation import SeparationConfig, TeamFilterSpec, one_uav_world
     from uavtrack.safety import safety_config
 
     if separation is not None and not isinstance(separation, bool):
@@ -207,7 +202,6 @@ def train_filters(args: argparse.Namespace, world: WorldConfig,
     spec = TeamFilterSpec(SeparationConfig() if args.separation or separation else None,
                           safety if shield else None)
     if spec.safety is not None:
-        check_safety(dataclasses.replace(world, num_uavs=1, num_targets=1), spec.safety,
-                     f"[safety] of {where}")
+        check_safety(one_uav_world(world), spec.safety, f"[safety] of {where}")
     spec.build(world)  # a world the filters cannot fly (no teammates observed): one line now
     return spec

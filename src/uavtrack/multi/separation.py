@@ -31,7 +31,8 @@ from uavtrack.config import WorldConfig
 from uavtrack.errors import ConfigError
 from uavtrack.safety import SafetyConfig, SafetyFilter
 
-__all__ = ["SeparationConfig", "SeparationFilter", "TeamFilter", "TeamFilterSpec"]
+__all__ = ["SeparationConfig", "SeparationFilter", "TeamFilter", "TeamFilterSpec",
+           "one_uav_world"]
 
 
 @dataclass(frozen=True)
@@ -160,6 +161,12 @@ class TeamFilter:
         return sent.reshape(shape)
 
 
+def one_uav_world(cfg: WorldConfig) -> WorldConfig:
+    """``cfg`` with one UAV and one target: the world of a UAV's own observation, which the
+    single-UAV safety filter of a team is built for."""
+    return dataclasses.replace(cfg, num_uavs=1, num_targets=1)
+
+
 @dataclass(frozen=True)
 class TeamFilterSpec:
     """Which filters a team flies through, with their parameters: what a run trained through
@@ -175,8 +182,8 @@ class TeamFilterSpec:
 
     def build(self, cfg: WorldConfig) -> TeamFilter:
         """A fresh :class:`TeamFilter` for ``cfg``'s teams."""
-        single = dataclasses.replace(cfg, num_uavs=1, num_targets=1)  # one UAV's observation
-        shield = None if self.safety is None else SafetyFilter.for_world(single, self.safety)
+        shield = (None if self.safety is None
+                  else SafetyFilter.for_world(one_uav_world(cfg), self.safety))
         separation = None if self.separation is None else SeparationFilter(cfg, self.separation)
         return TeamFilter(cfg, separation, shield)
 
